@@ -1,0 +1,75 @@
+"""Small planar-geometry helpers shared by every layer of the tick.
+
+Conventions used across the suite:
+
+* poses are ``(x, y, theta)`` in metres and radians, world frame, theta counter-clockwise
+  from +x;
+* angles are wrapped to ``[-pi, pi)``;
+* occupancy grids are indexed ``grid[row, col]`` with ``col`` growing with ``x`` and
+  ``row`` growing with ``y`` (so an image of the grid is upside down; flip it to show it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["wrap_angle", "GridSpec", "rotation"]
+
+
+def wrap_angle(a):
+    """Wrap an angle (scalar or array) to ``[-pi, pi)``."""
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def rotation(theta: float) -> np.ndarray:
+    """2x2 rotation matrix of ``theta`` radians."""
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    """Placement of a metric occupancy grid in the world.
+
+    Cell ``(row, col)`` covers ``x in [x0 + col*res, x0 + (col+1)*res)`` and
+    ``y in [y0 + row*res, y0 + (row+1)*res)``.
+    """
+
+    x0: float
+    y0: float
+    resolution: float
+    width: int  # number of columns (x)
+    height: int  # number of rows (y)
+
+    def __post_init__(self) -> None:
+        if not self.resolution > 0:
+            raise ValueError(f"grid resolution must be > 0, got {self.resolution}")
+        if self.width <= 0 or self.height <= 0:
+            raise ValueError(f"grid size must be positive, got {self.width} x {self.height}")
+
+    @classmethod
+    def covering(cls, xmin: float, ymin: float, xmax: float, ymax: float,
+                 resolution: float = 0.005, margin: float = 0.05) -> "GridSpec":
+        """Smallest grid at ``resolution`` covering the box plus ``margin`` on every side."""
+        x0, y0 = xmin - margin, ymin - margin
+        width = int(np.ceil((xmax - xmin + 2 * margin) / resolution))
+        height = int(np.ceil((ymax - ymin + 2 * margin) / resolution))
+        return cls(float(x0), float(y0), float(resolution), width, height)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(rows, cols)``, the numpy shape of the grid."""
+        return (self.height, self.width)
+
+    def to_cell(self, xy) -> np.ndarray:
+        """World ``(..., 2)`` points to integer ``(..., 2)`` cells as ``(col, row)``."""
+        xy = np.asarray(xy, dtype=float)
+        cells = np.floor((xy - (self.x0, self.y0)) / self.resolution)
+        return cells.astype(np.int64)
+
+    def to_world(self, cells) -> np.ndarray:
+        """Integer ``(..., 2)`` ``(col, row)`` cells to the world points at their centres."""
+        cells = np.asarray(cells, dtype=float)
+        return (cells + 0.5) * self.resolution + (self.x0, self.y0)
