@@ -73,3 +73,32 @@ class GridSpec:
         """Integer ``(..., 2)`` ``(col, row)`` cells to the world points at their centres."""
         cells = np.asarray(cells, dtype=float)
         return (cells + 0.5) * self.resolution + (self.x0, self.y0)
+
+
+def ray_cast_segments(origin, angles, segments, max_range: float) -> np.ndarray:
+    """Analytic 2D ray cast: distance along each ray to the nearest segment.
+
+    Args:
+        origin: ``(2,)`` ray origin.
+        angles: ``(n,)`` world-frame ray directions.
+        segments: ``(m, 2, 2)`` segments ``[[ax, ay], [bx, by]]``.
+        max_range: reading of a ray that hits nothing within range.
+
+    Returns:
+        ``(n,)`` distances, ``max_range`` where nothing is hit.
+    """
+    o = np.asarray(origin, float)
+    d = np.stack([np.cos(angles), np.sin(angles)], axis=-1)[:, None, :]  # (n, 1, 2)
+    segs = np.asarray(segments, float).reshape(-1, 2, 2)
+    if len(segs) == 0:
+        return np.full(len(np.atleast_1d(angles)), float(max_range))
+    a = segs[None, :, 0, :] - o  # (1, m, 2)
+    e = segs[None, :, 1, :] - segs[None, :, 0, :]
+    cross = lambda u, v: u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]  # noqa: E731
+    denom = cross(d, e)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = cross(a, e) / denom  # distance along the ray
+        s = cross(a, d) / denom  # position along the segment
+    hit = (np.abs(denom) > 1e-12) & (t >= 0) & (s >= 0) & (s <= 1)
+    t = np.where(hit, t, np.inf).min(axis=1)
+    return np.minimum(t, max_range)

@@ -107,3 +107,24 @@ register_profile(_THESIS.scaled(0.8, "thesis-0.8"))
 register_profile(NoiseProfile(name="noiseless", sim_q=(0.0, 0.0), sim_r=(0.0, 0.0), q=(1e-6, 1e-6),
                               r=(1e-6, 1e-6), cx=(0.25, 0.25, 0.27),
                               description="no simulated noise; tiny filter noise (for tests)"))
+
+
+def calibrated_profile(base: str | NoiseProfile = "thesis", *, q=None, name: str | None = None,
+                       cx_floor: float = 1e-6) -> NoiseProfile:
+    """A profile whose filter noise matches what the simulator injects.
+
+    The filter's ``q`` and ``r`` are set to ``base``'s ``sim_q`` and ``sim_r`` (or ``q``, e.g.
+    an estimate from a log of true against odometry motion), and its additive state noise
+    ``cx`` to a small floor: the simulator adds no noise to the pose itself, and the floor only
+    keeps the pose covariance positive definite (and absorbs the unicycle model's
+    discretisation error).
+    """
+    base = get_profile(base)
+    q = base.sim_q if q is None else tuple(float(v) for v in q)
+    return replace(base, name=name or f"{base.name}-calibrated", q=tuple(q), r=tuple(base.sim_r),
+                   cx=(float(cx_floor),) * 3,
+                   description=f"filter noise = simulated noise of {base.name!r}, state noise floor {cx_floor}")
+
+
+__all__.append("calibrated_profile")
+register_profile(calibrated_profile("thesis", name="calibrated"))

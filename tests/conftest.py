@@ -1,0 +1,23 @@
+"""Shared fixtures: real MuJoCo worlds, built once per test session where they are read-only."""
+
+from __future__ import annotations
+
+import pytest
+
+from trajslam_bench.world import World
+
+
+@pytest.fixture
+def open_world() -> World:
+    """A reset world with no walls near the start, noiseless sensors (exact checks)."""
+    world = World("landmarks-15", noise="noiseless")
+    world.reset(seed=12)
+    return world
+
+
+@pytest.fixture
+def walls_world() -> World:
+    """The 15-walls scenario at test seed 12 with the thesis noise."""
+    world = World("walls-15")
+    world.reset(seed=12)
+    return world

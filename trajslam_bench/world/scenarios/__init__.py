@@ -1,0 +1,119 @@
+"""Named, versioned scenarios: one module per layout, a registry that loads by name.
+
+A scenario turns a seed into an :class:`~trajslam_bench.world.arena.Arena`. The built-in
+ones reproduce the layouts of the thesis's experiments; users add their own without
+touching the package, either with :func:`register` (a function ``rng -> Arena``) or by
+passing the path of an MJCF arena file wherever a scenario name is expected (see
+:mod:`trajslam_bench.world.user_arena` for the file's conventions)::
+
+    from trajslam_bench.world import scenarios
+    scenarios.register("my-room", my_build_function, version=1, description="...")
+    scenarios.register_mjcf("my-maze", "path/to/maze.xml")
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from trajslam_bench.world.arena import Arena
+from trajslam_bench.world.errors import ArenaError
+
+__all__ = ["Scenario", "register", "register_mjcf", "get_scenario", "scenario_names", "make_arena", "TEST_SEEDS"]
+
+TEST_SEEDS = (12, 1111, 98, 4321, 123)
+"""The five test seeds of the thesis protocol."""
+
+_BUILTIN_MODULES = ("fixed_sensing", "reward_compare", "landmarks", "walls", "maze")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named arena generator.
+
+    Attributes:
+        name: registry name, e.g. ``walls-15``.
+        build: ``build(rng) -> Arena``; all randomness must come from ``rng``.
+        version: bumped whenever the generator's output for a seed changes.
+        randomized: whether the arena depends on the seed (fixed layouts reuse one model).
+        description: one line for ``trajslam-bench scenarios``.
+    """
+
+    name: str
+    build: Callable[[np.random.Generator], Arena]
+    version: int = 1
+    randomized: bool = True
+    description: str = ""
+
+    def make(self, seed: int | None = 0) -> Arena:
+        """The arena of ``seed``: bit for bit the same on every run and machine."""
+        rng = np.random.default_rng(seed)
+        arena = self.build(rng)
+        arena.name, arena.seed, arena.version = self.name, seed if self.randomized else None, self.version
+        return arena
+
+
+_REGISTRY: dict[str, Scenario] = {}
+
+
+def register(name: str, build: Callable[[np.random.Generator], Arena], *, version: int = 1,
+             randomized: bool = True, description: str = "", overwrite: bool = False) -> Scenario:
+    """Register a scenario under ``name`` and return it."""
+    if name in _REGISTRY and not overwrite:
+        raise ValueError(f"scenario {name!r} is already registered")
+    scenario = Scenario(name, build, version, randomized, description)
+    _REGISTRY[name] = scenario
+    return scenario
+
+
+def register_mjcf(name: str, path: str | Path, *, version: int = 1, description: str = "",
+                  overwrite: bool = False) -> Scenario:
+    """Register the arena of an MJCF file (see :mod:`trajslam_bench.world.user_arena`)."""
+    from trajslam_bench.world.user_arena import mjcf_scenario
+
+    scenario = mjcf_scenario(path, name=name, version=version, description=description)
+    if name in _REGISTRY and not overwrite:
+        raise ValueError(f"scenario {name!r} is already registered")
+    _REGISTRY[name] = scenario
+    return scenario
+
+
+def get_scenario(name: str | Path | Scenario) -> Scenario:
+    """A scenario by registry name, or the scenario of an MJCF file path (``*.xml``)."""
+    if isinstance(name, Scenario):
+        return name
+    _load_builtins()
+    key = str(name)
+    if key in _REGISTRY:
+        return _REGISTRY[key]
+    if key.endswith(".xml"):
+        from trajslam_bench.world.user_arena import mjcf_scenario
+
+        return mjcf_scenario(key)
+    raise ArenaError(f"unknown scenario {key!r}; known: {', '.join(scenario_names())} (or a path to an MJCF .xml file)")
+
+
+def scenario_names() -> list[str]:
+    """Names of all registered scenarios, built-in first."""
+    _load_builtins()
+    return list(_REGISTRY)
+
+
+def make_arena(name: str | Path | Scenario, seed: int | None = 0) -> Arena:
+    """Shortcut: the arena of scenario ``name`` for ``seed``."""
+    return get_scenario(name).make(seed)
+
+
+_loaded = False
+
+
+def _load_builtins() -> None:
+    global _loaded
+    if not _loaded:
+        _loaded = True
+        for module in _BUILTIN_MODULES:
+            importlib.import_module(f"{__name__}.{module}")

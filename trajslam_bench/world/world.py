@@ -1,0 +1,184 @@
+"""The stepping API: one arena, one robot, its sensors, at the 0.1 s control tick.
+
+``World.reset(seed)`` builds (or reuses) the MuJoCo model of the scenario's arena for that
+seed and returns tick 0; ``World.step((v, w))`` runs the physics substeps of one control
+tick and returns the tick's :class:`~trajslam_bench.world.frame.SensorFrame`. Everything
+random (layout, sensor noise) comes from generators seeded by ``reset``.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from trajslam_bench.noise import NoiseProfile, get_profile
+from trajslam_bench.world.arena import Arena
+from trajslam_bench.world.errors import PhysicsError
+from trajslam_bench.world.frame import SensorFrame
+from trajslam_bench.world.mjcf_builder import ROBOT_PREFIX, compile_model
+from trajslam_bench.world.robot import RobotSpec
+from trajslam_bench.world.scenarios import Scenario, get_scenario
+from trajslam_bench.world.sensors import LandmarkDetector, Lidar, LidarConfig
+
+__all__ = ["World", "CONTROL_DT"]
+
+CONTROL_DT = 0.1
+"""Control tick (s): one short-term goal, one filter predict, one scan."""
+
+_TIP_COS = np.cos(np.radians(45))
+
+
+class World:
+    """A scenario's arena with the differential-drive robot and its sensors, on MuJoCo.
+
+    Args:
+        scenario: a registered scenario name, a path to an MJCF arena file, or a
+            :class:`~trajslam_bench.world.scenarios.Scenario`.
+        noise: noise profile (name or object) whose ``sim_q`` / ``sim_r`` the sensors use.
+        lidar: the LIDAR fan; default 120 rays at 3 deg, 0.6 m.
+        dt: control tick (s); must be a whole number of physics timesteps.
+    """
+
+    def __init__(self, scenario: str | Scenario = "landmarks-15", *, noise: str | NoiseProfile = "thesis",
+                 lidar: LidarConfig | None = None, dt: float = CONTROL_DT) -> None:
+        self.scenario = scenario if isinstance(scenario, Scenario) else get_scenario(scenario)
+        self.noise = get_profile(noise)
+        self.lidar_config = lidar or LidarConfig()
+        if not dt > 0:
+            raise ValueError(f"control tick dt must be > 0, got {dt}")
+        self.dt = float(dt)
+        self._master = np.random.default_rng()
+        self._model_key = None
+        self.arena: Arena | None = None
+        self.model: mujoco.MjModel | None = None
+        self.data: mujoco.MjData | None = None
+        self.xml: str = ""
+        self.episode_seed: int | None = None
+        self.tick = 0
+        self.frame: SensorFrame | None = None
+
+    # --- lifecycle ----------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> SensorFrame:
+        """Start an episode and return its tick-0 frame.
+
+        With a seed, the episode is the one that seed defines (arena and noise), and the
+        world's generator is reseeded so later ``reset()`` calls without a seed follow a
+        reproducible sequence of episodes.
+        """
+        if seed is not None:
+            seed = int(seed)
+            self._master = np.random.default_rng(seed)
+            episode_seed = seed
+        else:
+            episode_seed = int(self._master.integers(0, 2**31 - 1))
+        self.episode_seed = episode_seed
+        key = (self.scenario.name, self.scenario.version, episode_seed if self.scenario.randomized else None)
+        if key != self._model_key:
+            self._load(self.scenario.make(episode_seed))
+            self._model_key = key
+        self._rng = np.random.default_rng([episode_seed, 0x5E45])
+        mujoco.mj_resetData(self.model, self.data)
+        mujoco.mj_forward(self.model, self.data)
+        self._warnings = self._warning_count()
+        self.tick = 0
+        self._wheel_angles = self.data.qpos[self._wheel_qpos].copy()
+        self.frame = self._sense(np.zeros(2), np.zeros(2), collided=False)
+        return self.frame
+
+    def _load(self, arena: Arena) -> None:
+        model, xml = compile_model(arena)
+        ratio = self.dt / model.opt.timestep
+        if abs(ratio - round(ratio)) > 1e-6:
+            raise ValueError(f"dt={self.dt} is not a whole number of physics timesteps ({model.opt.timestep})")
+        self.arena, self.model, self.xml = arena, model, xml
+        self.data = mujoco.MjData(model)
+        self.n_substeps = int(round(ratio))
+        self.robot = RobotSpec.from_model(model, ROBOT_PREFIX)
+        self._base_body = int(model.geom(f"{ROBOT_PREFIX}chassis").bodyid[0])
+        free = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
+        self._free_qpos = int(model.jnt_qposadr[free[0]])
+        self._wheel_qpos = np.array([model.joint(f"{ROBOT_PREFIX}wheel_left").qposadr[0],
+                                     model.joint(f"{ROBOT_PREFIX}wheel_right").qposadr[0]])
+        self._lidar_z = float(model.site(f"{ROBOT_PREFIX}lidar").pos[2])
+        self._bumper = int(model.sensor_adr[model.sensor(f"{ROBOT_PREFIX}bumper").id])
+        self.lidar = Lidar(model, self.lidar_config, exclude_body=self._base_body)
+        self.detector = LandmarkDetector(model, arena.landmarks, self.lidar_config.max_range,
+                                         exclude_body=self._base_body)
+
+    # --- the tick ----------------------------------------------------------------------
+    def step(self, command) -> SensorFrame:
+        """Apply ``command = (v, w)`` for one control tick and return the sensed frame.
+
+        Raises:
+            RuntimeError: before ``reset``.
+            ValueError: a command that is not two finite numbers.
+            PhysicsError: the simulation produced NaNs, warnings, or tipped the robot.
+        """
+        if self.data is None:
+            raise RuntimeError("call reset() before step()")
+        u = np.asarray(command, dtype=float).reshape(-1)
+        if u.shape != (2,) or not np.all(np.isfinite(u)):
+            raise ValueError(f"command must be two finite numbers (v, w), got {command!r}")
+        collided = self.physics_step(u)
+        wheels = self.data.qpos[self._wheel_qpos]
+        wheel_speeds = (wheels - self._wheel_angles) / self.dt
+        self._wheel_angles = wheels.copy()
+        odometry = self.robot.body_velocity(wheel_speeds) + self._rng.normal(0.0, np.sqrt(self.noise.sim_q))
+        self.tick += 1
+        self.frame = self._sense(odometry, u, collided)
+        return self.frame
+
+    def physics_step(self, u: np.ndarray) -> bool:
+        """Run the substeps of one tick under command ``u``; return whether a wall was touched."""
+        m, d = self.model, self.data
+        d.ctrl[:] = self.robot.wheel_speeds(u[0], u[1])
+        # the bumper touch sensor sums contact normal forces over the chassis side; reading
+        # one float per substep is far cheaper than scanning d.contact from Python
+        bumper, touched = self._bumper, 0.0
+        sensordata = d.sensordata
+        for _ in range(self.n_substeps):
+            mujoco.mj_step(m, d)
+            touched += sensordata[bumper]
+        self._check_physics()
+        return touched > 0.0
+
+    def _check_physics(self) -> None:
+        d = self.data
+        if not np.all(np.isfinite(d.qpos)) or not np.all(np.isfinite(d.qvel)):
+            raise PhysicsError(f"non-finite state at tick {self.tick + 1} (episode seed {self.episode_seed})")
+        count = self._warning_count()
+        if count != self._warnings:
+            names = [mujoco.mjtWarning(i).name for i in np.flatnonzero(d.warning.number)]
+            self._warnings = count
+            raise PhysicsError(f"MuJoCo warnings at tick {self.tick + 1}: {', '.join(names)}")
+        q = d.qpos[self._free_qpos + 3: self._free_qpos + 7]
+        up = 1 - 2 * (q[1] ** 2 + q[2] ** 2)  # z-component of the chassis' up axis
+        if up < _TIP_COS:
+            raise PhysicsError(f"robot tipped over at tick {self.tick + 1} (tilt {np.degrees(np.arccos(up)):.0f} deg)")
+
+    def _warning_count(self) -> int:
+        return int(self.data.warning.number.sum())
+
+    def _sense(self, odometry: np.ndarray, command: np.ndarray, collided: bool) -> SensorFrame:
+        pose = self.pose
+        origin = np.array([pose[0], pose[1], self.data.qpos[self._free_qpos + 2] + self._lidar_z])
+        ranges = self.lidar.scan(self.data, origin, pose[2], self._rng)
+        ids, lm_range, lm_bearing = self.detector.observe(self.data, origin, pose[2], self.noise.sim_r, self._rng)
+        return SensorFrame(tick=self.tick, pose_true=pose, odometry=np.asarray(odometry, float),
+                           scan_angles=self.lidar.angles, scan_ranges=ranges, landmark_ids=ids,
+                           landmark_ranges=lm_range, landmark_bearings=lm_bearing, collided=collided,
+                           command=np.asarray(command, float))
+
+    # --- state --------------------------------------------------------------------------
+    @property
+    def pose(self) -> np.ndarray:
+        """True planar pose ``(x, y, theta)`` of the robot."""
+        q = self.data.qpos[self._free_qpos: self._free_qpos + 7]
+        w, x, y, z = q[3:7]
+        theta = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        return np.array([q[0], q[1], theta])
+
+    @property
+    def landmarks(self) -> np.ndarray:
+        """True landmark positions ``(L, 2)`` of the current arena."""
+        return self.arena.landmarks
