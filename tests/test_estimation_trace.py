@@ -1,0 +1,108 @@
+"""Trace recording, .npz round trip, offline replay; consistency diagnostics; noise calibration."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from trajslam_bench.estimation import (EKFSLAM, TRACE_KEYS, EstimationError, KinematicStream, TraceRecorder,
+                                       chi2_interval, consistency_summary, estimate_control_noise, load_trace,
+                                       nees, replay)
+from trajslam_bench.metrics import trace_metrics
+from trajslam_bench.noise import calibrated_profile, get_profile
+
+LANDMARKS = np.array([[1.0, 0.3], [1.3, 1.0], [0.7, 1.7], [-0.2, 1.8], [-0.6, 1.1], [-0.3, 0.2]])
+
+
+def record_run(n_ticks=250, seed=4, **kwargs):
+    stream = KinematicStream(LANDMARKS, noise="thesis", seed=seed)
+    frame = stream.reset()
+    ekf = EKFSLAM(frame.pose_true, noise="calibrated", **kwargs)
+    rec = TraceRecorder(ekf, LANDMARKS)
+    for t in range(n_ticks):
+        rec.step_frame(frame)
+        frame = stream.step((0.3, 0.3))
+    return rec
+
+
+def test_trace_has_exactly_the_documented_arrays_and_layout():
+    rec = record_run()
+    tr = rec.to_arrays()
+    assert set(tr) == set(TRACE_KEYS)
+    T, n = tr["x_est"].shape[0], rec.ekf.n_landmarks
+    assert tr["x_true"].shape == (T, 3) and tr["odometry"].shape == (T, 2)
+    assert tr["x_est"].shape == tr["p_diag"].shape == (T, 3 + 2 * n)
+    assert tr["landmarks_true"].shape == (n, 2)
+    K = tr["obs_tick"].size
+    assert K == tr["obs_range"].size == tr["obs_bearing"].size == tr["obs_landmark"].size > 0
+    assert np.all(np.diff(tr["obs_tick"]) >= 0)
+    # NaN exactly where a landmark was not yet in the state
+    first = {}
+    for t, s in zip(tr["obs_tick"], tr["obs_landmark"]):
+        first.setdefault(int(s), int(t))
+    for s in range(n):
+        col = 3 + 2 * s
+        assert np.all(np.isnan(tr["x_est"][:first[s], col])) and np.all(np.isfinite(tr["x_est"][first[s]:, col]))
+    np.testing.assert_array_equal(tr["x_est"][-1], rec.ekf.state)
+    np.testing.assert_allclose(tr["landmarks_true"], LANDMARKS[rec.ekf.slot_ids])
+    assert tr["x0"].shape == (3,) and np.all(tr["P0"] == 0)
+    np.testing.assert_allclose(tr["Q"], get_profile("calibrated").Q)
+
+
+def test_round_trip_and_replay_reproduce_the_estimate(tmp_path):
+    rec = record_run()
+    path = tmp_path / "run.npz"
+    rec.save(path)
+    tr = load_trace(path)
+    for k, v in rec.to_arrays().items():
+        np.testing.assert_array_equal(tr[k], v)
+    again = replay(tr)
+    np.testing.assert_array_equal(again["x_est"], tr["x_est"])
+    np.testing.assert_array_equal(again["p_diag"], tr["p_diag"])
+    cross = replay(tr, method="filterpy")
+    np.testing.assert_allclose(cross["x_est"], tr["x_est"], rtol=0, atol=1e-10)
+    m = trace_metrics(tr, trajectory_length=25)
+    assert len(m["trajectories"]) == 10 and m["rmse_landmarks"] < 0.1 and m["rmse_position"] < 0.1
+
+
+def test_load_trace_rejects_other_files(tmp_path):
+    np.savez(tmp_path / "x.npz", a=np.zeros(3))
+    with pytest.raises(EstimationError, match="missing"):
+        load_trace(tmp_path / "x.npz")
+
+
+def test_nees_nis_of_a_calibrated_filter_are_near_their_dof():
+    """Known correspondence, 250 ticks: NIS mean near 2 and NEES mean within a factor of 2 of 3
+    (EKF-SLAM slowly becomes overconfident, the Euler model has a small error on arcs)."""
+    rec = record_run(known_correspondence=True)
+    tr = rec.to_arrays()
+    e = nees(tr["x_true"], tr["x_est"][:, :3], np.array(rec.pose_covariances))
+    s = consistency_summary(e, rec.nis)
+    assert 1.5 < s["nees"]["mean"] < 6.0
+    assert 1.6 < s["nis"]["mean"] < 2.5
+    assert s["nis"]["fraction_within"] > 0.9
+    assert s["nis"]["n"] == len(rec.nis) > 200
+
+
+def test_nees_hand_computed_and_chi2_interval():
+    e = nees(np.array([[1.0, 2.0, 3.0]]), np.array([[0.0, 0.0, 3.0 - 2 * np.pi + 0.5]]),
+             np.diag([1.0, 4.0, 0.25])[None])
+    assert e[0] == pytest.approx(1.0 + 1.0 + 1.0)
+    lo, hi = chi2_interval(2)
+    assert lo == pytest.approx(0.0506356, abs=1e-6) and hi == pytest.approx(7.377759, abs=1e-5)
+
+
+def test_estimate_control_noise_recovers_simulated_q():
+    stream = KinematicStream(LANDMARKS, noise="thesis", seed=9)
+    poses, odo = [stream.reset().pose_true], [np.zeros(2)]
+    rng = np.random.default_rng(1)
+    for t in range(4000):
+        f = stream.step((0.2 + 0.1 * rng.random(), rng.uniform(-0.5, 0.5)))
+        poses.append(f.pose_true)
+        odo.append(f.odometry)
+    Qhat = estimate_control_noise(np.array(poses), np.array(odo), 0.1)
+    np.testing.assert_allclose(np.diag(Qhat), get_profile("thesis").sim_q, rtol=0.1)
+    assert abs(Qhat[0, 1]) < 1e-3
+    prof = calibrated_profile("thesis-0.6", q=np.diag(Qhat))
+    assert prof.q == tuple(np.diag(Qhat)) and prof.r == get_profile("thesis-0.6").sim_r
+    assert get_profile("calibrated").q == get_profile("thesis").sim_q

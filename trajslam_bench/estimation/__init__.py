@@ -1,0 +1,31 @@
+"""EKF-SLAM estimation layer: filter, data association, noise calibration, traces.
+
+The filter works on any odometry + range-bearing stream; nothing here needs the world::
+
+    import numpy as np
+    from trajslam_bench.estimation import EKFSLAM
+
+    ekf = EKFSLAM(x0=(0.0, 0.0, 0.0), noise="calibrated", dt=0.1)   # or Q=, R=, Cx= arrays
+    for odometry, observations in stream:          # (v, w) and (k, 2) rows of (range, bearing)
+        tick = ekf.step(odometry, observations)    # predict + associate/update each + checks
+        reward_c1 = -tick.trace_K                  # sum of trace(K) over the tick's updates
+        reward_c2 = -tick.trace_P                  # trace(P) after the tick
+    pose, landmarks, P = ekf.pose, ekf.landmarks, ekf.covariance
+
+With the true landmark ids (``known_correspondence=True``) pass ``landmark_ids=`` to
+:meth:`EKFSLAM.step`. :class:`TraceRecorder` records a run to ``.npz``, :func:`replay`
+re-runs it offline, :mod:`.consistency` scores NEES / NIS. Invalid inputs (non-finite
+odometry or observations, bearings with ``|b| > 2 pi``) and a covariance that stops being
+positive definite raise :class:`EstimationError`.
+"""
+
+from .association import CHI2_2DOF_95, CHI2_2DOF_99, CHI2_2DOF_9999, Association, mahalanobis_to_landmarks, nearest_within_gate
+from .consistency import chi2_interval, consistency_summary, estimate_control_noise, nees
+from .ekf_slam import EKFSLAM, EstimationError, NotPositiveDefiniteError, TickSummary
+from .synthetic import KinematicFrame, KinematicStream
+from .trace import TRACE_KEYS, TraceRecorder, load_trace, replay
+
+__all__ = ["EKFSLAM", "EstimationError", "NotPositiveDefiniteError", "TickSummary", "Association",
+           "CHI2_2DOF_95", "CHI2_2DOF_99", "CHI2_2DOF_9999", "mahalanobis_to_landmarks", "nearest_within_gate",
+           "nees", "chi2_interval", "consistency_summary", "estimate_control_noise",
+           "KinematicStream", "KinematicFrame", "TraceRecorder", "load_trace", "replay", "TRACE_KEYS"]

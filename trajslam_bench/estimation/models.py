@@ -1,0 +1,125 @@
+"""Motion and observation models of the EKF-SLAM filter, with their Jacobians.
+
+Pose ``(x, y, theta)``; control ``u = (v, w)`` (odometry, m/s and rad/s); observation
+``z = (range, bearing)`` with the bearing in the robot frame, wrapped to ``[-pi, pi)``.
+All functions work on plain numpy arrays and know nothing about the filter's state layout.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..geometry import wrap_angle
+
+__all__ = [
+    "motion_model",
+    "motion_jacobians",
+    "observation_model",
+    "observation_jacobians",
+    "inverse_observation",
+    "inverse_observation_jacobians",
+    "observation_residual",
+]
+
+
+def _wrap(a: float) -> float:
+    # scalar wrap_angle without the array round-trip (hot path)
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def motion_model(pose, u, dt: float) -> np.ndarray:
+    """Unicycle Euler step (thesis eq. 2.15): the heading of the *start* of the tick moves the robot.
+
+    ``x' = x + dt v cos(theta)``, ``y' = y + dt v sin(theta)``, ``theta' = wrap(theta + dt w)``.
+    """
+    x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
+    v, w = float(u[0]), float(u[1])
+    return np.array([x + dt * v * math.cos(th), y + dt * v * math.sin(th), _wrap(th + dt * w)])
+
+
+def motion_jacobians(pose, u, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Jacobians of :func:`motion_model` at the prior pose.
+
+    Returns:
+        ``G`` (3x3), d pose' / d pose (thesis eq. 2.17, robot block), and ``V`` (3x2),
+        d pose' / d u, which maps the control noise Q into pose space.
+    """
+    th = float(pose[2])
+    v = float(u[0])
+    c, s = math.cos(th), math.sin(th)
+    G = np.array([[1.0, 0.0, -dt * v * s],
+                  [0.0, 1.0, dt * v * c],
+                  [0.0, 0.0, 1.0]])
+    V = np.array([[dt * c, 0.0],
+                  [dt * s, 0.0],
+                  [0.0, dt]])
+    return G, V
+
+
+def observation_model(pose, landmark) -> np.ndarray:
+    """Expected ``(range, bearing)`` of a landmark from a pose (thesis eq. 2.23 to 2.25)."""
+    dx = float(landmark[0]) - float(pose[0])
+    dy = float(landmark[1]) - float(pose[1])
+    return np.array([math.hypot(dx, dy), _wrap(math.atan2(dy, dx) - float(pose[2]))])
+
+
+def observation_jacobians(pose, landmark) -> tuple[np.ndarray, np.ndarray]:
+    """Jacobians of :func:`observation_model` (thesis eq. 2.27 without the selector T).
+
+    Returns:
+        ``H_r`` (2x3), d z / d pose, and ``H_l`` (2x2), d z / d landmark.
+
+    A landmark at the robot position has no defined bearing; the filter rejects such a
+    geometry before it gets here.
+    """
+    dx = float(landmark[0]) - float(pose[0])
+    dy = float(landmark[1]) - float(pose[1])
+    q = dx * dx + dy * dy
+    r = math.sqrt(q)
+    Hr = np.array([[-dx / r, -dy / r, 0.0],
+                   [dy / q, -dx / q, -1.0]])
+    Hl = np.array([[dx / r, dy / r],
+                   [-dy / q, dx / q]])
+    return Hr, Hl
+
+
+def inverse_observation(pose, z) -> np.ndarray:
+    """World position of a landmark seen at ``z = (range, bearing)`` from ``pose`` (eq. 2.22)."""
+    r, b = float(z[0]), float(z[1])
+    a = float(pose[2]) + b
+    return np.array([float(pose[0]) + r * math.cos(a), float(pose[1]) + r * math.sin(a)])
+
+
+def inverse_observation_jacobians(pose, z) -> tuple[np.ndarray, np.ndarray]:
+    """Jacobians of :func:`inverse_observation`.
+
+    Returns:
+        ``J_r`` (2x3), d landmark / d pose, and ``J_z`` (2x2), d landmark / d z; they give the
+        new landmark's covariance ``J_r P_rr J_r^T + J_z R J_z^T`` and its cross-covariance
+        ``J_r P_r*`` with the rest of the state.
+    """
+    r, b = float(z[0]), float(z[1])
+    a = float(pose[2]) + b
+    c, s = math.cos(a), math.sin(a)
+    Jr = np.array([[1.0, 0.0, -r * s],
+                   [0.0, 1.0, r * c]])
+    Jz = np.array([[c, -r * s],
+                   [s, r * c]])
+    return Jr, Jz
+
+
+def observation_residual(z, z_hat) -> np.ndarray:
+    """Innovation ``z - z_hat`` with the bearing difference wrapped to ``[-pi, pi)``.
+
+    Works on ``(2,)`` and ``(2, 1)`` vectors (filterpy passes columns) and on ``(m, 2)`` stacks.
+    """
+    z = np.asarray(z, dtype=float)
+    z_hat = np.asarray(z_hat, dtype=float)
+    y = z - z_hat
+    if y.ndim == 2 and y.shape[1] == 1 and y.shape[0] == 2:
+        y[1, 0] = wrap_angle(y[1, 0])
+    else:
+        y[..., 1] = wrap_angle(y[..., 1])
+    return y
