@@ -7,3 +7,16 @@ import os as _os
 _os.environ.setdefault("MUJOCO_GL", "disable")
 
 __version__ = "0.1.0"
+
+
+def _register_envs() -> None:
+    """Register both Gymnasium environments (string entry points: nothing heavy is imported)."""
+    import gymnasium as gym
+
+    for name, entry in (("trajslam_bench/LowLevel-v0", "trajslam_bench.envs.low_level:LowLevelEnv"),
+                        ("trajslam_bench/HighLevel-v0", "trajslam_bench.envs.high_level:HighLevelEnv")):
+        if name not in gym.registry:
+            gym.register(id=name, entry_point=entry)
+
+
+_register_envs()

@@ -4,7 +4,9 @@ Sub-commands:
 
 * ``scenarios``: list the registered scenarios;
 * ``arena SCENARIO --seed N [-o arena.xml] [--png top.png]``: write the standalone MJCF of
-  one arena and/or its top-down picture.
+  one arena and/or its top-down picture;
+* ``run SCENARIO --high AGENT --low AGENT --seeds 12,1111 --episodes K [--json out.json]
+  [--trace DIR] [--render out.gif]``: run the closed loop and score it.
 """
 
 from __future__ import annotations
@@ -53,6 +55,99 @@ def _cmd_arena(args: argparse.Namespace) -> int:
     return 0
 
 
+def _parse_seeds(text: str) -> list[int]:
+    try:
+        seeds = [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seeds must be comma-separated integers, got {text!r}") from None
+    if not seeds:
+        raise argparse.ArgumentTypeError("give at least one seed")
+    return seeds
+
+
+def _summary_table(results: list[dict]) -> str:
+    import numpy as np
+
+    keys = [("coverage", "coverage %", "{:.1f}"), ("rmse_position", "pos m", "{:.4f}"),
+            ("rmse_orientation", "orient rad", "{:.4f}"), ("rmse_landmarks", "lmk m", "{:.4f}"),
+            ("collision_free", "coll-free", "{:.1f}"), ("trajectories", "traj", "{:.1f}")]
+    header = f"{'seed':>6} {'eps':>4} " + " ".join(f"{label:>11}" for _, label, _ in keys) + f" {'collided':>9}"
+    lines = [header, "-" * len(header)]
+    groups: dict = {}
+    for r in results:
+        groups.setdefault(r["seed"], []).append(r)
+    groups["all"] = results
+    for seed, rows in groups.items():
+        cells = []
+        for key, _, fmt in keys:
+            vals = np.array([r[key] for r in rows], float)
+            vals = vals[np.isfinite(vals)]
+            cells.append(f"{fmt.format(vals.mean()) if vals.size else 'nan':>11}")
+        collided = sum(bool(r["collided"]) for r in rows)
+        lines.append(f"{seed!s:>6} {len(rows):>4} " + " ".join(cells) + f" {collided:>9}")
+    return "\n".join(lines)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    import json
+
+    from tqdm import tqdm
+
+    from trajslam_bench.agents.base import agent_names
+    from trajslam_bench.envs.episode import Episode, EpisodeConfig
+    from trajslam_bench.envs.runner import FIXED, run_episode
+    from trajslam_bench.world.scenarios import get_scenario
+
+    scenario = get_scenario(args.scenario)
+    fixed = len(scenario.make(args.seeds[0]).sensing_locations) > 0
+    high = args.high or (FIXED if fixed else "nearest-landmark")
+    if high != FIXED and high not in agent_names("high"):
+        raise KeyError(f"unknown high-level agent {high!r}; known: {', '.join([FIXED] + agent_names('high'))}")
+    if args.low not in agent_names("low"):
+        raise KeyError(f"unknown low-level agent {args.low!r}; known: {', '.join(agent_names('low'))}")
+    config = EpisodeConfig(scenario=scenario, noise=args.noise, filter_noise=args.filter_noise,
+                           n_trajectories=args.trajectories, trajectory=args.trajectory,
+                           known_correspondence=args.known_correspondence)
+    episode = Episode(config, record_trace=args.trace is not None)
+    animator = None
+    results = []
+    total = len(args.seeds) * args.episodes
+    bar = tqdm(total=total, desc=f"{scenario.name} {high}/{args.low}", unit="ep", disable=args.quiet)
+    for seed in args.seeds:
+        for k in range(args.episodes):
+            on_tick = None
+            if args.render is not None and animator is None:
+                from trajslam_bench.render.episode_video import EpisodeVideo
+
+                animator = EpisodeVideo(episode)
+                on_tick = animator.on_tick
+            episode.on_tick = on_tick
+            result = run_episode(episode, high, args.low, seed, k, reset_seed=(k == 0))
+            results.append(result)
+            if args.trace is not None:
+                path = Path(args.trace) / f"{scenario.name}_seed{seed}_ep{k}.npz"
+                path.parent.mkdir(parents=True, exist_ok=True)
+                episode.save_trace(path)
+            if animator is not None and on_tick is not None:
+                animator.save(args.render)
+            bar.set_postfix(coverage=f"{result['coverage']:.0f}%", rmse=f"{result['rmse_position']:.3f}")
+            bar.update(1)
+    bar.close()
+    print(_summary_table(results))
+    if args.render is not None:
+        print(f"wrote {args.render}")
+    if args.json is not None:
+        payload = {"scenario": scenario.name, "scenario_version": scenario.version, "high": high, "low": args.low,
+                   "seeds": args.seeds, "episodes_per_seed": args.episodes, "config": {
+                       "noise": args.noise, "filter_noise": args.filter_noise, "n_trajectories": args.trajectories,
+                       "trajectory": args.trajectory, "known_correspondence": args.known_correspondence},
+                   "episodes": results}
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(payload, indent=1, allow_nan=True))
+        print(f"wrote {args.json}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``trajslam-bench``."""
     parser = argparse.ArgumentParser(prog="trajslam-bench", description=__doc__.split("\n\n")[0])
@@ -70,12 +165,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resolution", type=float, default=3.0, help="LIDAR ray spacing in degrees (default 3)")
     p.add_argument("--range", type=float, default=0.6, help="LIDAR max range in m (default 0.6)")
     p.set_defaults(func=_cmd_arena)
+
+    p = sub.add_parser("run", help="run and score the closed loop (any high-level + any low-level agent)")
+    p.add_argument("scenario", nargs="?", default="wall-1", help="scenario name or MJCF path (default wall-1)")
+    p.add_argument("--high", default=None,
+                   help="high-level agent (default: 'fixed' where the scenario prescribes sensing locations, "
+                        "else nearest-landmark)")
+    p.add_argument("--low", default="shortest-path", help="low-level agent (default shortest-path)")
+    p.add_argument("--seeds", type=_parse_seeds, default=[12, 1111, 98, 4321, 123],
+                   help="comma-separated protocol seeds (default: the five test seeds)")
+    p.add_argument("--episodes", type=int, default=1, help="episodes per seed (default 1; the thesis used 20)")
+    p.add_argument("--trajectories", type=int, default=10, help="trajectories per episode (default 10)")
+    p.add_argument("--trajectory", choices=("bezier", "cubic"), default="bezier")
+    p.add_argument("--noise", default="thesis", help="simulated noise profile (default thesis)")
+    p.add_argument("--filter-noise", default="calibrated", help="filter noise profile (default calibrated)")
+    p.add_argument("--known-correspondence", action="store_true", help="give the filter the true landmark ids")
+    p.add_argument("--json", help="write per-episode metrics here")
+    p.add_argument("--trace", help="keep each episode's filter trace (.npz) in this folder")
+    p.add_argument("--render", help="animate the first episode top-down (.gif or .mp4)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_run)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``trajslam-bench`` console script."""
     args = build_parser().parse_args(argv)
+    if getattr(args, "episodes", 1) < 1:
+        build_parser().error("--episodes must be >= 1")
     try:
         return int(args.func(args) or 0)
     except (ValueError, KeyError, RuntimeError, OSError) as exc:

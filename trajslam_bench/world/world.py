@@ -8,6 +8,8 @@ random (layout, sensor noise) comes from generators seeded by ``reset``.
 
 from __future__ import annotations
 
+import time
+
 import mujoco
 import numpy as np
 
@@ -56,6 +58,8 @@ class World:
         self.episode_seed: int | None = None
         self.tick = 0
         self.frame: SensorFrame | None = None
+        self.timings = {"physics": 0.0, "sensing": 0.0}
+        """Seconds spent in physics substeps and in sensing since construction."""
 
     # --- lifecycle ----------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> SensorFrame:
@@ -119,13 +123,17 @@ class World:
         u = np.asarray(command, dtype=float).reshape(-1)
         if u.shape != (2,) or not np.all(np.isfinite(u)):
             raise ValueError(f"command must be two finite numbers (v, w), got {command!r}")
+        t0 = time.perf_counter()
         collided = self.physics_step(u)
+        t1 = time.perf_counter()
         wheels = self.data.qpos[self._wheel_qpos]
         wheel_speeds = (wheels - self._wheel_angles) / self.dt
         self._wheel_angles = wheels.copy()
         odometry = self.robot.body_velocity(wheel_speeds) + self._rng.normal(0.0, np.sqrt(self.noise.sim_q))
         self.tick += 1
         self.frame = self._sense(odometry, u, collided)
+        self.timings["physics"] += t1 - t0
+        self.timings["sensing"] += time.perf_counter() - t1
         return self.frame
 
     def physics_step(self, u: np.ndarray) -> bool:

@@ -1,0 +1,89 @@
+"""The closed loop on real physics: following, the valid region, reproducibility, every pairing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from trajslam_bench.agents.base import agent_names
+from trajslam_bench.envs import Episode, EpisodeConfig, run_episode
+from trajslam_bench.world import scenario_names
+
+OPEN_SEEDS = (12, 1111, 98, 4321, 123)
+
+
+def _ahead(episode, distance):
+    p = episode.ekf.pose
+    return p[:2] + distance * np.array([np.cos(p[2]), np.sin(p[2])])
+
+
+@pytest.mark.parametrize("action,tolerance", [
+    (np.zeros(3), 0.05),                    # the straight line
+    (np.array([0.6, 0.3, -0.3]), 0.10),      # a gentle S
+    (np.array([-0.3, -0.5, 0.5]), 0.16),     # a curve that starts backwards
+])
+def test_bezier_followed_by_pd_ends_near_its_sensing_location(action, tolerance):
+    """In open space the robot ends within ``tolerance`` m of a location 0.3 m ahead after the
+    25 goals (truth, not the estimate). Wilder loops than these outrun the 0.5 m/s base in
+    25 ticks and end further away: a physical limit the agent has to learn."""
+    episode = Episode(EpisodeConfig(scenario="landmarks-15"))
+    errors = []
+    for seed in OPEN_SEEDS:
+        episode.reset(seed)
+        episode.set_target_point(_ahead(episode, 0.3))
+        result = episode.run_trajectory(action)
+        assert result.steps == 25 and not result.collided
+        errors.append(result.target_error)
+    assert max(errors) < tolerance, errors
+
+
+def test_valid_region_keeps_every_sensing_location_clear_of_lidar_hits():
+    episode = Episode(EpisodeConfig(scenario="walls-15", n_trajectories=8))
+    rng = np.random.default_rng(0)
+    checked = 0
+    for seed in (12, 98):
+        episode.reset(seed)
+        while not episode.done:
+            pose, scan = episode.ekf.pose, episode.frame
+            hit = scan.scan_ranges < episode.config.lidar.max_range - 1e-6
+            a = scan.scan_angles[hit] + pose[2]
+            hits = pose[:2] + scan.scan_ranges[hit, None] * np.stack([np.cos(a), np.sin(a)], 1)
+            episode.set_target(rng.uniform(-1, 1, 2))
+            if episode.done:
+                break
+            if len(hits):
+                assert np.min(np.linalg.norm(hits - episode.target, axis=1)) >= 0.1 - 1e-9
+                checked += 1
+            episode.run_trajectory(rng.uniform(-0.3, 0.3, 3))
+    assert checked >= 5
+
+
+def test_same_seed_same_episode_metrics_twice():
+    def strip(r):
+        return {k: v for k, v in r.items() if k not in ("wall_time_s", "timings_s")}
+
+    a = run_episode(EpisodeConfig(scenario="wall-1", n_trajectories=4), "random", "random", seed=4321)
+    b = run_episode(EpisodeConfig(scenario="wall-1", n_trajectories=4), "random", "random", seed=4321)
+    assert strip(a) == strip(b)
+    c = run_episode(EpisodeConfig(scenario="wall-1", n_trajectories=4), "random", "random", seed=123)
+    assert strip(a) != strip(c)
+
+
+def test_fixed_scenarios_visit_every_prescribed_location():
+    result = run_episode(EpisodeConfig(scenario="fixed-sensing"), "fixed", "shortest-path", seed=12)
+    assert result["trajectories"] == 5
+    assert result["coverage"] == 100.0
+
+
+@pytest.mark.parametrize("scenario", sorted(scenario_names()))
+def test_every_scenario_runs_with_every_baseline_pair(scenario):
+    config = EpisodeConfig(scenario=scenario, n_trajectories=2)
+    episode = Episode(config)
+    highs = ["fixed"] if len(episode.world.scenario.make(12).sensing_locations) else agent_names("high")
+    for high in highs:
+        for low in agent_names("low"):
+            r = run_episode(episode, high, low, seed=12)
+            assert 1 <= r["trajectories"] <= 2 or r["aborted"]
+            for key in ("rmse_position", "rmse_orientation", "coverage", "collision_free"):
+                assert key in r
+            assert 0.0 <= r["coverage"] <= 100.0

@@ -1,0 +1,127 @@
+"""Both Gymnasium environments on real physics: checkers, seeding, vector envs, bad actions."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import trajslam_bench  # noqa: F401  (registers the environments)
+from trajslam_bench.envs import HighLevelEnv, LowLevelEnv
+
+FAST = dict(n_trajectories=3)
+
+
+@pytest.mark.parametrize("env_id,kwargs", [
+    ("trajslam_bench/LowLevel-v0", dict(scenario="landmarks-15")),
+    ("trajslam_bench/LowLevel-v0", dict(scenario="fixed-sensing", reward="c1")),
+    ("trajslam_bench/HighLevel-v0", dict(scenario="wall-1")),
+])
+def test_envs_pass_both_checkers(env_id, kwargs):
+    env = gym.make(env_id, **kwargs, **FAST)
+    gym_check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(LowLevelEnv(**kwargs, **FAST) if "Low" in env_id else HighLevelEnv(**kwargs, **FAST), warn=True)
+
+
+def _rollout(env, seed, actions):
+    obs, _ = env.reset(seed=seed)
+    out = []
+    for a in actions:
+        obs, reward, terminated, truncated, info = env.step(a)
+        out.append((reward, info["rmse_position"], info["coverage"], obs["state"].copy()))
+        if terminated or truncated:
+            break
+    return out
+
+
+def test_same_seed_same_episode_metrics():
+    actions = np.random.default_rng(0).uniform(-1, 1, (3, 3))
+    a = _rollout(LowLevelEnv("wall-1", **FAST), 1111, actions)
+    b = _rollout(LowLevelEnv("wall-1", **FAST), 1111, actions)
+    assert len(a) == len(b) > 0
+    for x, y in zip(a, b):
+        assert x[:3] == y[:3]
+        np.testing.assert_array_equal(x[3], y[3])
+
+
+def test_low_level_reward_is_minus_trace_sum_and_collision_penalty():
+    env = LowLevelEnv("landmarks-15", reward="c2", **FAST)
+    env.reset(seed=12)
+    _, reward, terminated, _, info = env.step(np.zeros(3))
+    assert reward == pytest.approx(-info["sum_trace_P"]) and not info["collided"]
+    env_c1 = LowLevelEnv("landmarks-15", reward="c1", **FAST)
+    env_c1.reset(seed=12)
+    _, reward1, _, _, info1 = env_c1.step(np.zeros(3))
+    assert reward1 == pytest.approx(-info1["sum_trace_K"])
+
+
+def test_collision_ends_low_level_episode_with_penalty():
+    env = LowLevelEnv("walls-15", high="random", n_trajectories=10)
+    hit = False
+    for seed in range(6):
+        env.reset(seed=seed)
+        done = False
+        while not done:
+            # the widest loops the action space allows: they leave the safe corridor
+            _, reward, terminated, truncated, info = env.step(np.array([1.0, 1.0, -1.0]))
+            done = terminated or truncated
+            if info["collided"]:
+                assert reward == -2000.0 and terminated
+                hit = True
+        if hit:
+            break
+    assert hit, "wide loops among 15 walls should hit a wall within a few episodes"
+
+
+def test_high_level_reward_is_coverage():
+    env = HighLevelEnv("landmarks-15", **FAST)
+    env.reset(seed=98)
+    _, reward, terminated, truncated, info = env.step(np.array([0.0, 1.0]))
+    assert reward == pytest.approx(info["coverage"]) or info["collided"]
+
+
+def test_bad_actions_are_clear_errors_or_documented_clips():
+    env = LowLevelEnv("landmarks-15", **FAST)
+    env.reset(seed=12)
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(np.array([np.nan, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(2))
+    _, _, _, _, info = env.step(np.array([5.0, -7.0, 0.0]))  # clipped to [-1, 1]
+    assert info["steps"] > 0
+    high = HighLevelEnv("landmarks-15", **FAST)
+    high.reset(seed=12)
+    with pytest.raises(ValueError):
+        high.step(np.array([np.nan, 0.0]))
+
+
+def test_unknown_agent_names_are_clear_errors():
+    with pytest.raises(KeyError, match="unknown low-level agent 'teleport'"):
+        HighLevelEnv("landmarks-15", low="teleport")
+    with pytest.raises(KeyError, match="unknown high-level agent"):
+        LowLevelEnv("landmarks-15", high="oracle-of-delphi")
+
+
+def test_gymnasium_vector_env():
+    envs = gym.vector.SyncVectorEnv([lambda: LowLevelEnv("landmarks-15", **FAST) for _ in range(2)])
+    obs, _ = envs.reset(seed=[1, 2])
+    assert obs["state"].shape == (2, envs.single_observation_space["state"].shape[0])
+    obs, reward, terminated, truncated, _ = envs.step(np.zeros((2, 3), np.float32))
+    assert reward.shape == (2,) and np.all(np.isfinite(reward))
+    envs.close()
+
+
+def test_sb3_subproc_vec_env():
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    venv = SubprocVecEnv([lambda: HighLevelEnv("landmarks-15", **FAST) for _ in range(2)], start_method="fork")
+    try:
+        venv.seed(5)
+        obs = venv.reset()
+        assert obs["grid"].shape == (2, 1, 72, 72) and obs["grid"].dtype == np.uint8
+        obs, reward, done, info = venv.step(np.zeros((2, 2), np.float32))
+        assert reward.shape == (2,)
+    finally:
+        venv.close()

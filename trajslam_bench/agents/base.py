@@ -1,0 +1,177 @@
+"""One agent interface for both levels of the hierarchy, and a registry that loads by name.
+
+An agent maps an observation to a normalised action in ``[-1, 1]^d``:
+
+* a **high-level** agent (``level = "high"``) returns ``(a0, a1)``: a sensing location in
+  polar form around the robot (see :mod:`trajslam_bench.planning.sensing`);
+* a **low-level** agent (``level = "low"``) returns ``(a1, a2, a3)``: the free parameters of
+  the trajectory to the current sensing location (see :mod:`trajslam_bench.planning.bezier`).
+
+``observation`` is exactly what the level's Gymnasium environment returns, so a learned
+policy sees the same thing in training and in scoring. Classic planners may also read the
+:class:`DecisionContext`, the robot's full-resolution knowledge (estimate, covariance, full
+occupancy grid, scan). Fields under ``truth`` are privileged: only the thesis's
+nearest-unobserved-landmark heuristic reads them, and it says so.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+from typing import Any, Callable, Literal
+
+import numpy as np
+
+from trajslam_bench.geometry import GridSpec
+
+__all__ = ["Agent", "DecisionContext", "Truth", "SensingConfig", "register_agent", "make_agent", "agent_names",
+           "Level"]
+
+Level = Literal["high", "low"]
+
+
+@dataclass(frozen=True)
+class SensingConfig:
+    """How a high-level action becomes a sensing location (thesis 4.3.2)."""
+
+    d_min: float = 0.1
+    d_max: float = 0.5
+    margin: float = 0.1
+    max_range: float = 0.6
+
+
+@dataclass(frozen=True)
+class Truth:
+    """Privileged ground truth, for oracle-style heuristics only.
+
+    Attributes:
+        landmarks: true landmark positions ``(L, 2)``.
+        discovered: boolean ``(L,)``, landmarks observed at least once this episode.
+        pose: the true robot pose.
+    """
+
+    landmarks: np.ndarray
+    discovered: np.ndarray
+    pose: np.ndarray
+
+
+@dataclass(frozen=True)
+class DecisionContext:
+    """What the robot knows when a decision is due (copies; agents may not mutate the loop).
+
+    Attributes:
+        pose: estimated pose ``(x, y, theta)``.
+        state: full EKF state ``(3 + 2n,)``.
+        covariance: full EKF covariance ``(3 + 2n, 3 + 2n)``.
+        grid: full-resolution occupancy grid (uint8: 0 occupied, 127 unknown, 255 free).
+        grid_spec: where the grid lies in the world.
+        scan_angles, scan_ranges: the latest LIDAR scan (robot frame).
+        sensing: how high-level actions map to sensing locations.
+        target: the sensing location the low level must reach (``None`` at the high level).
+        Q, R, Cx, dt: the filter's noise model and tick, for planners that simulate it.
+        trajectory_kind: ``"bezier"`` or ``"cubic"``; n_goals: goals per trajectory.
+        action_scale: scale of the low-level action (0.5 m by default).
+        truth: privileged ground truth (see :class:`Truth`).
+    """
+
+    pose: np.ndarray
+    state: np.ndarray
+    covariance: np.ndarray
+    grid: np.ndarray
+    grid_spec: GridSpec
+    scan_angles: np.ndarray
+    scan_ranges: np.ndarray
+    sensing: SensingConfig
+    Q: np.ndarray
+    R: np.ndarray
+    Cx: np.ndarray
+    dt: float
+    target: np.ndarray | None = None
+    trajectory_kind: str = "bezier"
+    n_goals: int = 25
+    action_scale: float = 0.5
+    truth: Truth | None = field(default=None, repr=False)
+
+    @property
+    def landmarks(self) -> np.ndarray:
+        """Estimated landmark positions ``(n, 2)``."""
+        return self.state[3:].reshape(-1, 2)
+
+
+class Agent(abc.ABC):
+    """Base class of every agent, heuristic or learned.
+
+    Subclasses set ``level`` and ``name`` and implement :meth:`act`. :meth:`reset` is called
+    at the start of every episode with a seed derived from the episode's, so stochastic
+    agents are reproducible.
+    """
+
+    level: Level
+    name: str = "agent"
+
+    def __init__(self) -> None:
+        self.rng = np.random.default_rng()
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start an episode; reseed the agent's generator."""
+        self.rng = np.random.default_rng(seed)
+
+    @abc.abstractmethod
+    def act(self, observation: dict[str, np.ndarray], context: DecisionContext | None = None) -> np.ndarray:
+        """The normalised action for ``observation``."""
+
+    @property
+    def action_dim(self) -> int:
+        """2 for the high level, 3 for the low level."""
+        return 2 if self.level == "high" else 3
+
+
+_AGENTS: dict[tuple[str, str], Callable[..., Agent]] = {}
+
+
+def register_agent(level: Level, name: str, factory: Callable[..., Agent], *, overwrite: bool = False) -> None:
+    """Make ``factory(**kwargs)`` loadable as ``make_agent(level, name, **kwargs)``."""
+    if level not in ("high", "low"):
+        raise ValueError(f"level must be 'high' or 'low', got {level!r}")
+    if (level, name) in _AGENTS and not overwrite:
+        raise ValueError(f"{level}-level agent {name!r} is already registered")
+    _AGENTS[(level, name)] = factory
+
+
+def agent_names(level: Level) -> list[str]:
+    """Registered agent names of a level."""
+    _load_builtins()
+    return [n for (lv, n) in _AGENTS if lv == level]
+
+
+def make_agent(level: Level, name: str | Agent, **kwargs: Any) -> Agent:
+    """Build a registered agent by name (an :class:`Agent` instance passes through)."""
+    if isinstance(name, Agent):
+        if name.level != level:
+            raise ValueError(f"agent {name.name!r} is a {name.level}-level agent, not {level}-level")
+        return name
+    _load_builtins()
+    try:
+        factory = _AGENTS[(level, name)]
+    except KeyError:
+        raise KeyError(f"unknown {level}-level agent {name!r}; known: {', '.join(agent_names(level))}") from None
+    agent = factory(**kwargs)
+    agent.name = name
+    return agent
+
+
+_loaded = False
+
+
+def _load_builtins() -> None:
+    global _loaded
+    if not _loaded:
+        _loaded = True
+        import importlib
+
+        for module in ("high_level", "low_level"):
+            try:
+                importlib.import_module(f"trajslam_bench.agents.{module}")
+            except ModuleNotFoundError as exc:  # a module still being written must not hide the others
+                if exc.name != f"trajslam_bench.agents.{module}":
+                    raise

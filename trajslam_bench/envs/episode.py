@@ -1,0 +1,379 @@
+"""The closed loop of one exploration episode (thesis fig. 4.1), shared by every entry point.
+
+An :class:`Episode` owns the world, the EKF-SLAM, the occupancy-grid mapper and the PD
+follower, and advances in *decisions*:
+
+1. a sensing location is chosen (:meth:`Episode.set_target` from a high-level action, or
+   :meth:`Episode.set_target_point` for scenarios with prescribed locations);
+2. a trajectory to it is shaped (:meth:`Episode.run_trajectory` with a low-level action),
+   discretised into ``n_goals`` short-term goals, one per 0.1 s control tick;
+3. each tick: PD command from the *estimated* pose -> physics -> sensors -> filter
+   predict/update -> mapper update. Data flows one way; nothing here looks at the truth
+   except to score.
+
+The Gymnasium environments of both levels and the episode runner all drive this class, so a
+policy is trained and scored on exactly the same loop.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from typing import Callable
+
+import numpy as np
+
+from trajslam_bench.agents.base import DecisionContext, SensingConfig, Truth
+from trajslam_bench.control import PDFollower
+from trajslam_bench.estimation import EKFSLAM, EstimationError, TraceRecorder
+from trajslam_bench.mapping import OccupancyGridMapper, map_quality
+from trajslam_bench.metrics import coverage, trajectory_rmse
+from trajslam_bench.noise import get_profile
+from trajslam_bench.planning import NoValidSensingLocation, Trajectory, make_trajectory, sensing_location
+from trajslam_bench.world import LidarConfig, PhysicsError, World
+from trajslam_bench.world.scenarios import Scenario
+
+__all__ = ["EpisodeConfig", "Episode", "TrajectoryResult", "TickRecord"]
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """Everything that defines an episode besides the agents and the seed.
+
+    Attributes:
+        scenario: scenario name, MJCF path or :class:`Scenario`.
+        noise: noise profile of the simulated sensors.
+        filter_noise: noise profile the filter assumes. ``calibrated`` (the default)
+            matches the simulated noise; ``thesis`` reproduces the thesis's filter, whose
+            state noise Cx (0.25 m^2 per tick) swamps a 0.6 m sensor and makes the map
+            unusable; ``None`` uses ``noise`` for both.
+        n_trajectories: trajectories per episode (thesis 5.2.4: 10).
+        n_goals: short-term goals per trajectory (thesis 4.5: 25).
+        trajectory: ``"bezier"`` (eq. 4.13) or ``"cubic"`` (Appendix A.2).
+        action_scale: metres per unit of the low-level Bezier action (0.5).
+        lidar: the LIDAR fan.
+        sensing: how high-level actions become sensing locations.
+        known_correspondence: the filter is told the true landmark ids (no association).
+        max_landmarks: landmark slots of the padded EKF state in observations.
+        grid_resolution: occupancy grid resolution (m/px).
+        grid_view: ``"egocentric"`` or ``"arena"`` 72 x 72 high-level grid view.
+        stop_when_all_discovered: end the episode once every landmark was observed.
+        collision_penalty_low, collision_penalty_high: thesis 5.3.1 (-2000) and 4.3 (-200).
+        max_v, max_w: the PD follower's saturation (clipped to the robot's wheel limits).
+    """
+
+    scenario: str | Scenario = "landmarks-15"
+    noise: str = "thesis"
+    filter_noise: str | None = "calibrated"
+    n_trajectories: int = 10
+    n_goals: int = 25
+    trajectory: str = "bezier"
+    action_scale: float = 0.5
+    lidar: LidarConfig = field(default_factory=LidarConfig)
+    sensing: SensingConfig = field(default_factory=SensingConfig)
+    known_correspondence: bool = False
+    max_landmarks: int = 48
+    grid_resolution: float = 0.005
+    grid_view: str = "egocentric"
+    stop_when_all_discovered: bool = True
+    collision_penalty_low: float = -2000.0
+    collision_penalty_high: float = -200.0
+    max_v: float = 0.5
+    max_w: float = 4.0
+
+    def __post_init__(self) -> None:
+        if self.n_trajectories < 1 or self.n_goals < 1:
+            raise ValueError("n_trajectories and n_goals must be >= 1")
+        if self.trajectory not in ("bezier", "cubic"):
+            raise ValueError(f"trajectory must be 'bezier' or 'cubic', got {self.trajectory!r}")
+        if self.grid_view not in ("egocentric", "arena"):
+            raise ValueError(f"grid_view must be 'egocentric' or 'arena', got {self.grid_view!r}")
+        if abs(self.sensing.max_range - self.lidar.max_range) > 1e-12:
+            object.__setattr__(self, "sensing", replace(self.sensing, max_range=self.lidar.max_range))
+
+
+@dataclass
+class TickRecord:
+    """What one tick of the loop produced; handed to ``on_tick`` observers (rendering)."""
+
+    tick: int
+    trajectory_index: int
+    goal_index: int
+    goals: np.ndarray
+    target: np.ndarray
+    command: np.ndarray
+    pose_true: np.ndarray
+    state: np.ndarray
+    covariance: np.ndarray
+    frame: object
+    collided: bool
+    summary: object = None
+
+
+@dataclass
+class TrajectoryResult:
+    """Metrics of one trajectory (eq. 4.21 averages over its steps), JSON-ready via :meth:`as_dict`."""
+
+    index: int
+    steps: int
+    rmse_position: float
+    rmse_orientation: float
+    rmse_landmarks: float
+    sum_trace_K: float
+    sum_trace_P: float
+    collided: bool
+    target_error: float
+    landmarks_discovered: int
+    new_landmarks: int
+    aborted: str | None = None
+
+    def as_dict(self) -> dict:
+        """Plain JSON types."""
+        return {k: (float(v) if isinstance(v, (np.floating, float)) and not isinstance(v, bool) else v)
+                for k, v in self.__dict__.items()}
+
+
+class Episode:
+    """One exploration episode: world, filter, mapper and follower, advanced by decisions.
+
+    Args:
+        config: the episode's settings.
+        on_tick: optional observer called with a :class:`TickRecord` after every tick.
+        record_trace: keep a :class:`~trajslam_bench.estimation.TraceRecorder` of the
+            filter (see :meth:`save_trace`).
+    """
+
+    def __init__(self, config: EpisodeConfig | None = None, on_tick: Callable[[TickRecord], None] | None = None,
+                 record_trace: bool = False) -> None:
+        self.config = config or EpisodeConfig()
+        self.record_trace = record_trace
+        self.recorder: TraceRecorder | None = None
+        self.world = World(self.config.scenario, noise=self.config.noise, lidar=self.config.lidar)
+        self.filter_profile = get_profile(self.config.filter_noise or self.config.noise)
+        self.on_tick = on_tick
+        self.timings = {"filter": 0.0, "mapper": 0.0, "planning": 0.0}
+        self.ekf: EKFSLAM | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+    def reset(self, seed: int | None = None) -> None:
+        """Start a new episode (see :meth:`World.reset` for the seed semantics)."""
+        frame = self.world.reset(seed)
+        arena = self.world.arena
+        cfg = self.config
+        self.ekf = EKFSLAM(x0=arena.start_pose, noise=self.filter_profile, dt=self.world.dt,
+                           known_correspondence=cfg.known_correspondence)
+        self.spec = arena.grid_spec(cfg.grid_resolution)
+        self.mapper = OccupancyGridMapper(self.spec)
+        # the follower's own turn-rate limit (4 rad/s) sits well below the wheels' 12.5 rad/s:
+        # spinning at the wheel limit scrubs the tyres and wrecks the odometry
+        self.follower = PDFollower(dt=self.world.dt, max_v=min(cfg.max_v, self.world.robot.max_v),
+                                   max_w=min(cfg.max_w, self.world.robot.max_w))
+        self.discovered = np.zeros(len(arena.landmarks), bool)
+        self.frame = frame
+        self.tick = 0
+        self.trajectories: list[TrajectoryResult] = []
+        self.location = arena.start_pose[:2].copy()
+        self.target: np.ndarray | None = None
+        self.trajectory: Trajectory | None = None
+        self.prev_action = np.zeros(3)
+        self.collided = False
+        self.aborted: str | None = None
+        self.fixed_index = 0
+        self.follow_fixed = self.has_fixed_locations
+        self.recorder = TraceRecorder(self.ekf, arena.landmarks) if self.record_trace else None
+        # tick 0 is a tick like the others (zero odometry): every row of a trace is
+        # predict + updates, so it replays exactly
+        self._filter_and_map(frame)
+        self.discovered[frame.landmark_ids] = True
+
+    # ------------------------------------------------------------------ status
+    @property
+    def arena(self):
+        """The current episode's arena (ground truth)."""
+        return self.world.arena
+
+    @property
+    def n_done(self) -> int:
+        """Trajectories completed so far."""
+        return len(self.trajectories)
+
+    @property
+    def has_fixed_locations(self) -> bool:
+        """The scenario prescribes its sensing locations (S1..Sn)."""
+        return len(self.arena.sensing_locations) > 0
+
+    @property
+    def all_discovered(self) -> bool:
+        return bool(self.discovered.all())
+
+    @property
+    def done(self) -> bool:
+        """No further decision is due: collision, abort, all trajectories, everything seen,
+        or (when ``follow_fixed``) every prescribed sensing location visited."""
+        cfg = self.config
+        return (self.collided or self.aborted is not None or self.n_done >= cfg.n_trajectories
+                or (cfg.stop_when_all_discovered and self.all_discovered and not self.follow_fixed)
+                or (self.follow_fixed and self.n_done >= len(self.arena.sensing_locations)))
+
+    @property
+    def coverage(self) -> float:
+        """Percentage of the arena's landmarks observed at least once."""
+        return coverage(np.flatnonzero(self.discovered), len(self.discovered)) if len(self.discovered) else 100.0
+
+    def truth(self) -> Truth:
+        """Privileged ground truth for oracle heuristics."""
+        return Truth(self.arena.landmarks.copy(), self.discovered.copy(), self.world.pose)
+
+    def context(self, level: str) -> DecisionContext:
+        """What the robot knows now, for an agent of ``level`` (``"high"`` or ``"low"``)."""
+        cfg = self.config
+        return DecisionContext(
+            pose=self.ekf.pose, state=self.ekf.state, covariance=self.ekf.covariance, grid=self.mapper.grid.copy(),
+            grid_spec=self.spec, scan_angles=self.frame.scan_angles, scan_ranges=self.frame.scan_ranges.copy(),
+            sensing=cfg.sensing, Q=self.ekf.control_noise.copy(), R=self.ekf.R.copy(), Cx=self.ekf.state_noise.copy(),
+            dt=self.world.dt, target=None if level == "high" or self.target is None else self.target.copy(),
+            trajectory_kind=cfg.trajectory, n_goals=cfg.n_goals, action_scale=cfg.action_scale, truth=self.truth())
+
+    # ------------------------------------------------------------------ decisions
+    def set_target(self, action) -> dict:
+        """Turn a high-level action into the next sensing location (valid region of 4.3.2).
+
+        Returns the sensing-location details (snapped / clipped). When no direction is
+        valid the episode is aborted (``self.aborted`` says why) and ``{}`` is returned.
+        """
+        cfg = self.config
+        t0 = time.perf_counter()
+        try:
+            loc = sensing_location(self.ekf.pose, action, self.frame.scan_angles, self.frame.scan_ranges,
+                                   max_range=cfg.lidar.max_range, d_min=cfg.sensing.d_min, d_max=cfg.sensing.d_max,
+                                   margin=cfg.sensing.margin)
+        except NoValidSensingLocation as exc:
+            self.aborted = f"no valid sensing location: {exc}"
+            return {}
+        finally:
+            self.timings["planning"] += time.perf_counter() - t0
+        self.target = np.asarray(loc.position, float)
+        return {"distance": loc.distance, "angle": loc.angle, "angle_snapped": loc.angle_snapped,
+                "distance_clipped": loc.distance_clipped}
+
+    def set_target_point(self, point) -> None:
+        """Use a prescribed world-frame sensing location (fixed-location scenarios)."""
+        p = np.asarray(point, float).reshape(-1)
+        if p.shape != (2,) or not np.all(np.isfinite(p)):
+            raise ValueError(f"a sensing location must be two finite numbers, got {point!r}")
+        self.target = p
+
+    def next_fixed_location(self) -> np.ndarray:
+        """The next prescribed sensing location; advances the sequence."""
+        loc = self.arena.sensing_locations[self.fixed_index]
+        self.fixed_index += 1
+        return loc
+
+    def run_trajectory(self, action) -> TrajectoryResult:
+        """Shape the trajectory to the current target with a low-level action and follow it.
+
+        Stops early on a collision (the trajectory and the episode end there). Physics or
+        filter faults abort the episode and are reported in the result, not raised.
+        """
+        if self.target is None:
+            raise RuntimeError("set a sensing location (set_target) before run_trajectory")
+        if self.done:
+            raise RuntimeError("the episode is over; call reset()")
+        cfg = self.config
+        t0 = time.perf_counter()
+        traj = make_trajectory(cfg.trajectory, self.ekf.pose, self.target, action, n_goals=cfg.n_goals,
+                               action_scale=cfg.action_scale)
+        self.timings["planning"] += time.perf_counter() - t0
+        self.trajectory = traj
+        self.follower.reset()
+        n_before = self.ekf.n_landmarks
+        discovered_before = int(self.discovered.sum())
+        poses_true, poses_est, lm_est = [], [], []
+        sum_k = sum_p = 0.0
+        collided, aborted = False, None
+        for g, goal in enumerate(traj.goals):
+            try:
+                summary = self._tick(goal)
+            except (PhysicsError, EstimationError) as exc:
+                aborted = f"{type(exc).__name__}: {exc}"
+                break
+            sum_k += summary.trace_K
+            sum_p += summary.trace_P
+            poses_true.append(self.frame.pose_true)
+            poses_est.append(self.ekf.pose)
+            lm_est.append(self.ekf.landmarks)
+            if self.on_tick is not None:
+                self.on_tick(TickRecord(self.tick, self.n_done, g, traj.goals, self.target, self.frame.command,
+                                        self.frame.pose_true, self.ekf.state, self.ekf.covariance, self.frame,
+                                        self.frame.collided, summary))
+            if self.frame.collided:
+                collided = True
+                break
+        result = self._score(poses_true, poses_est, lm_est, sum_k, sum_p, collided, aborted,
+                             n_before, discovered_before)
+        self.trajectories.append(result)
+        self.collided |= collided
+        if aborted:
+            self.aborted = aborted
+        self.location = self.target.copy()
+        self.prev_action = np.asarray(traj.action, float)
+        return result
+
+    def _tick(self, goal: np.ndarray):
+        t0 = time.perf_counter()
+        command = self.follower.command(self.ekf.pose, goal)
+        self.timings["planning"] += time.perf_counter() - t0
+        frame = self.world.step(command)
+        summary = self._filter_and_map(frame)
+        self.discovered[frame.landmark_ids] = True
+        self.frame = frame
+        self.tick += 1
+        return summary
+
+    def _filter_and_map(self, frame):
+        t0 = time.perf_counter()
+        summary = self.ekf.step_frame(frame)
+        if self.recorder is not None:
+            self.recorder.record(summary, frame.odometry, frame.observations, frame.pose_true)
+        t1 = time.perf_counter()
+        self.mapper.update(self.ekf.pose, frame.scan_angles, frame.scan_ranges, self.config.lidar.max_range)
+        self.timings["filter"] += t1 - t0
+        self.timings["mapper"] += time.perf_counter() - t1
+        return summary
+
+    def _score(self, poses_true, poses_est, lm_est, sum_k, sum_p, collided, aborted, n_before,
+               discovered_before) -> TrajectoryResult:
+        steps = len(poses_true)
+        if steps:
+            m = self.ekf.n_landmarks
+            padded = np.full((steps, m, 2), np.nan)
+            for k, lm in enumerate(lm_est):
+                padded[k, : len(lm)] = lm
+            metrics = trajectory_rmse(np.array(poses_true), np.array(poses_est), self.landmark_truth(), padded)
+        else:
+            metrics = {"rmse_position": float("nan"), "rmse_orientation": float("nan"), "rmse_landmarks": float("nan")}
+        return TrajectoryResult(
+            index=self.n_done, steps=steps, rmse_position=metrics["rmse_position"],
+            rmse_orientation=metrics["rmse_orientation"], rmse_landmarks=metrics["rmse_landmarks"],
+            sum_trace_K=float(sum_k), sum_trace_P=float(sum_p), collided=bool(collided),
+            target_error=float(np.linalg.norm(self.world.pose[:2] - self.target)),
+            landmarks_discovered=int(self.discovered.sum()) - discovered_before,
+            new_landmarks=self.ekf.n_landmarks - n_before, aborted=aborted)
+
+    def landmark_truth(self) -> np.ndarray:
+        """True position behind each landmark slot of the state ``(n, 2)`` (NaN: no true landmark)."""
+        ids = np.asarray(self.ekf.slot_ids, int)
+        truth = np.full((len(ids), 2), np.nan)
+        ok = (ids >= 0) & (ids < len(self.arena.landmarks))
+        truth[ok] = self.arena.landmarks[ids[ok]]
+        return truth
+
+    def save_trace(self, path) -> None:
+        """Write the filter's trace of this episode to ``path`` (``.npz``)."""
+        if self.recorder is None:
+            raise RuntimeError("the episode was not recording; create it with record_trace=True")
+        self.recorder.save(path)
+
+    def map_quality(self) -> dict:
+        """Map quality of the current grid against the arena's ground truth."""
+        return map_quality(self.mapper.grid, self.arena.ground_truth_grid(self.spec), self.spec)

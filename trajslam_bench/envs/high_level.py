@@ -1,0 +1,89 @@
+"""``trajslam_bench/HighLevel-v0``: one step = one sensing location, reached by a low-level planner.
+
+The agent picks a sensing location in polar form around the robot (thesis 4.3.2; invalid
+directions snap to the LIDAR's valid region, distances are clipped to it); a pluggable
+low-level planner shapes the trajectory there. Reward (eq. 4.11):
+``100 - 100 * L_undiscovered / L_all`` after the trajectory, ``collision_penalty_high``
+(-200) on a collision. An episode has at most ``n_trajectories`` (10) steps and ends when
+every landmark is discovered.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from trajslam_bench.agents.base import Agent, make_agent
+from trajslam_bench.envs.episode import Episode, EpisodeConfig
+from trajslam_bench.envs.observations import high_level_observation, high_level_space
+from trajslam_bench.envs.runner import agent_seed, choose_trajectory_action
+
+__all__ = ["HighLevelEnv"]
+
+
+class HighLevelEnv(gym.Env):
+    """Gymnasium environment of the sensing-location (high-level) policy.
+
+    Args:
+        scenario: scenario name or MJCF path.
+        low: the low-level planner: an agent name (``shortest-path`` by default) or an
+            :class:`Agent` (for instance a trained TD3 trajectory policy).
+        config: further :class:`EpisodeConfig` fields.
+
+    ``info`` holds the trajectory's metrics, the sensing-location details (``angle_snapped``,
+    ``distance_clipped``) and the coverage.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
+
+    def __init__(self, scenario: str = "landmarks-15", low: str | Agent = "shortest-path",
+                 render_mode: str | None = None, **config: Any) -> None:
+        self.config = EpisodeConfig(scenario=scenario, **config)
+        self.episode = Episode(self.config)
+        self.low = make_agent("low", low)
+        self.render_mode = render_mode
+        self.observation_space = high_level_space(self.config.max_landmarks, self.config.lidar.n_rays)
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self._episode_count = 0
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        return high_level_observation(self.episode, self.config.max_landmarks)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is None and self._episode_count == 0:
+            seed = int(self.np_random.integers(0, 2**31 - 1))
+        self.episode.reset(seed)
+        self.episode.follow_fixed = False
+        self.low.reset(agent_seed(self.episode.world.episode_seed, 0, "low"))
+        self._episode_count += 1
+        return self._obs(), {"episode_seed": self.episode.world.episode_seed, "coverage": self.episode.coverage}
+
+    def step(self, action):
+        ep = self.episode
+        if ep.done:
+            raise RuntimeError("step() called on a finished episode; call reset()")
+        placed = ep.set_target(np.asarray(action, dtype=float))
+        info: dict = {"sensing": placed}
+        if ep.aborted is None:
+            result = ep.run_trajectory(choose_trajectory_action(ep, self.low))
+            info.update(result.as_dict())
+        reward = self.config.collision_penalty_high if ep.collided else 100.0 - 100.0 * float(
+            (~ep.discovered).sum()) / max(len(ep.discovered), 1)
+        terminated = bool(ep.collided or ep.all_discovered)
+        truncated = bool(ep.done and not terminated)
+        info.update(coverage=ep.coverage, aborted=ep.aborted)
+        return self._obs(), float(reward), terminated, truncated, info
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from trajslam_bench.render.topdown import Canvas, draw_arena, draw_pose
+
+        canvas = Canvas(self.episode.arena.bounds, 150)
+        draw_arena(canvas, self.episode.arena, seen=np.flatnonzero(self.episode.discovered))
+        draw_pose(canvas, self.episode.world.pose)
+        return canvas.image[..., ::-1].copy()

@@ -1,0 +1,79 @@
+"""Observation spaces and builders of the two levels (thesis eq. 4.12 and 4.3.3).
+
+Both are ``gymnasium.spaces.Dict`` of ``Box`` entries so Stable-Baselines3's
+``MultiInputPolicy`` takes them as they are; the occupancy grid is a channel-first uint8
+image in ``[0, 255]``, which SB3 recognises as an image and feeds to its CNN.
+
+* ``state`` ``(3 + 2 * max_landmarks,)``: the EKF state (pose, then landmark slots),
+  zero-padded; ``mask`` ``(max_landmarks,)`` is 1 where a slot holds a landmark. Landmarks
+  beyond ``max_landmarks`` are left out of the observation (the filter keeps them).
+* ``lidar`` ``(n_rays,)``: ranges divided by the maximum range, in ``[0, 1]``.
+* low level only: ``sensing`` ``(4,)``, the current and the next sensing location (world
+  frame), and ``prev_action`` ``(3,)``.
+* high level only: ``grid`` ``(1, 72, 72)`` uint8, the median-blurred occupancy grid view.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+
+__all__ = ["GRID_SIZE", "low_level_space", "high_level_space", "padded_state"]
+
+GRID_SIZE = 72
+_BIG = 1e3  # generous finite bounds: states are metres and radians
+
+
+def padded_state(state: np.ndarray, max_landmarks: int) -> tuple[np.ndarray, np.ndarray]:
+    """The EKF state zero-padded to ``3 + 2 * max_landmarks`` and its landmark mask."""
+    out = np.zeros(3 + 2 * max_landmarks, np.float32)
+    n = min((len(state) - 3) // 2, max_landmarks)
+    out[: 3 + 2 * n] = state[: 3 + 2 * n]
+    mask = np.zeros(max_landmarks, np.float32)
+    mask[:n] = 1.0
+    return out, mask
+
+
+def _common(max_landmarks: int, n_rays: int) -> dict[str, spaces.Space]:
+    return {
+        "state": spaces.Box(-_BIG, _BIG, (3 + 2 * max_landmarks,), np.float32),
+        "mask": spaces.Box(0.0, 1.0, (max_landmarks,), np.float32),
+        "lidar": spaces.Box(0.0, 1.0, (n_rays,), np.float32),
+    }
+
+
+def low_level_space(max_landmarks: int, n_rays: int) -> spaces.Dict:
+    """Observation space of the low-level (trajectory) policy."""
+    entries = _common(max_landmarks, n_rays)
+    entries["sensing"] = spaces.Box(-_BIG, _BIG, (4,), np.float32)
+    entries["prev_action"] = spaces.Box(-1.0, 1.0, (3,), np.float32)
+    return spaces.Dict(entries)
+
+
+def high_level_space(max_landmarks: int, n_rays: int, grid_size: int = GRID_SIZE) -> spaces.Dict:
+    """Observation space of the high-level (sensing-location) policy."""
+    entries = _common(max_landmarks, n_rays)
+    entries["grid"] = spaces.Box(0, 255, (1, grid_size, grid_size), np.uint8)
+    return spaces.Dict(entries)
+
+
+def low_level_observation(episode, max_landmarks: int) -> dict[str, np.ndarray]:
+    """The low-level observation of an :class:`~trajslam_bench.envs.episode.Episode` now."""
+    state, mask = padded_state(episode.ekf.state, max_landmarks)
+    target = episode.target if episode.target is not None else episode.location
+    return {"state": state, "mask": mask, "lidar": _lidar(episode),
+            "sensing": np.concatenate([episode.location, target]).astype(np.float32),
+            "prev_action": np.clip(episode.prev_action, -1, 1).astype(np.float32)}
+
+
+def high_level_observation(episode, max_landmarks: int) -> dict[str, np.ndarray]:
+    """The high-level observation of an :class:`~trajslam_bench.envs.episode.Episode` now."""
+    state, mask = padded_state(episode.ekf.state, max_landmarks)
+    cfg = episode.config
+    view = episode.mapper.policy_view(episode.ekf.pose, size=GRID_SIZE, mode=cfg.grid_view)
+    return {"state": state, "mask": mask, "lidar": _lidar(episode), "grid": view[None].astype(np.uint8)}
+
+
+def _lidar(episode) -> np.ndarray:
+    r = episode.config.lidar.max_range
+    return np.clip(episode.frame.scan_ranges / r, 0.0, 1.0).astype(np.float32)
