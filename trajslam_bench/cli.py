@@ -6,7 +6,8 @@ Sub-commands:
 * ``arena SCENARIO --seed N [-o arena.xml] [--png top.png]``: write the standalone MJCF of
   one arena and/or its top-down picture;
 * ``run SCENARIO --high AGENT --low AGENT --seeds 12,1111 --episodes K [--json out.json]
-  [--trace DIR] [--render out.gif]``: run the closed loop and score it.
+  [--trace DIR] [--render out.gif]``: run the closed loop and score it;
+* ``consistency SCENARIO --profiles thesis,calibrated``: the filter's NEES / NIS per profile.
 """
 
 from __future__ import annotations
@@ -148,6 +149,20 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_consistency(args: argparse.Namespace) -> int:
+    import json
+
+    from trajslam_bench.bench.consistency import format_consistency, profile_consistency
+
+    rows = profile_consistency(args.scenario, [p for p in args.profiles.split(",") if p], args.seeds,
+                               n_trajectories=args.trajectories)
+    print(format_consistency(rows))
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+        print(f"wrote {args.json}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``trajslam-bench``."""
     parser = argparse.ArgumentParser(prog="trajslam-bench", description=__doc__.split("\n\n")[0])
@@ -185,6 +200,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--render", help="animate the first episode top-down (.gif or .mp4)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("consistency", help="filter consistency (pose NEES, innovation NIS) per noise profile")
+    p.add_argument("scenario", nargs="?", default="landmarks-15")
+    p.add_argument("--profiles", default="thesis,thesis-0.8,thesis-0.6,calibrated")
+    p.add_argument("--seeds", type=_parse_seeds, default=[12, 1111, 98, 4321, 123])
+    p.add_argument("--trajectories", type=int, default=10)
+    p.add_argument("--json", help="write the rows here")
+    p.set_defaults(func=_cmd_consistency)
     return parser
 
 

@@ -1,5 +1,19 @@
-"""Top-down pictures drawn with OpenCV (no OpenGL backend needed)."""
+"""Top-down pictures and episode animations drawn with OpenCV (no OpenGL backend needed)."""
 
 from trajslam_bench.render.topdown import Canvas, draw_arena, draw_scan, draw_pose, arena_picture
+from trajslam_bench.render.animation import (
+    PALETTE,
+    SIGMA_95,
+    EpisodeAnimator,
+    draw_covariance_ellipse,
+    draw_estimate,
+    draw_grid_panel,
+    draw_path,
+    draw_trajectory,
+)
 
-__all__ = ["Canvas", "draw_arena", "draw_scan", "draw_pose", "arena_picture"]
+__all__ = [
+    "Canvas", "draw_arena", "draw_scan", "draw_pose", "arena_picture",
+    "PALETTE", "SIGMA_95", "EpisodeAnimator", "draw_covariance_ellipse", "draw_estimate",
+    "draw_grid_panel", "draw_path", "draw_trajectory",
+]

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Mapping
 
 import cv2
 import numpy as np
@@ -49,11 +50,19 @@ class Canvas:
 
     def px(self, xy) -> np.ndarray:
         """World ``(..., 2)`` points to integer pixel ``(..., 2)`` ``(u, v)`` coordinates."""
+        return np.round(self.px_float(xy)).astype(np.int32)
+
+    def px_float(self, xy) -> np.ndarray:
+        """World ``(..., 2)`` points to unrounded pixel ``(..., 2)`` ``(u, v)`` coordinates.
+
+        Pixel centres sit on integers (OpenCV's convention), so ``np.round`` of this is
+        :meth:`px`; the fractional part lets sub-pixel drawing (``shift``) stay exact.
+        """
         xy = np.asarray(xy, float)
         xmin, _, _, ymax = self.bounds
         u = (xy[..., 0] - xmin + self.margin) * self.px_per_m
         v = (ymax + self.margin - xy[..., 1]) * self.px_per_m
-        return np.round(np.stack([u, v], axis=-1)).astype(np.int32)
+        return np.stack([u, v], axis=-1)
 
     def length(self, metres: float) -> int:
         """A length in metres as a whole number of pixels (at least 1)."""
@@ -72,6 +81,10 @@ class Canvas:
         return path
 
 
+def _merged(colors: Mapping[str, tuple[int, int, int]] | None) -> dict:
+    return COLORS if not colors else {**COLORS, **colors}
+
+
 def _star(canvas: Canvas, center, radius_px: int, color, filled: bool = True) -> None:
     angles = np.pi / 2 + np.arange(10) * np.pi / 5
     r = np.where(np.arange(10) % 2 == 0, radius_px, radius_px * 0.45)
@@ -83,37 +96,62 @@ def _star(canvas: Canvas, center, radius_px: int, color, filled: bool = True) ->
         cv2.polylines(canvas.image, [pts], True, color, 1, cv2.LINE_AA)
 
 
-def draw_arena(canvas: Canvas, arena: Arena, seen: np.ndarray | None = None) -> None:
-    """Floor, walls, obstacles, landmarks (filled when in ``seen``), sensing locations."""
-    cv2.fillPoly(canvas.image, [canvas.px(arena.boundary)], COLORS["floor"], cv2.LINE_AA)
+def draw_arena(canvas: Canvas, arena: Arena, seen: np.ndarray | None = None,
+               colors: Mapping[str, tuple[int, int, int]] | None = None, labels: bool = True) -> None:
+    """Floor, walls, obstacles, landmarks (ringed when in ``seen``), sensing locations.
+
+    ``colors`` overrides entries of :data:`COLORS` (BGR) by key; ``labels=False`` leaves
+    out the ``S1 ..`` names of the sensing locations.
+    """
+    pal = _merged(colors)
+    cv2.fillPoly(canvas.image, [canvas.px(arena.boundary)], pal["floor"], cv2.LINE_AA)
     for box in arena.boxes:
-        cv2.fillPoly(canvas.image, [canvas.px(box.corners())], COLORS[box.kind], cv2.LINE_AA)
+        cv2.fillPoly(canvas.image, [canvas.px(box.corners())], pal[box.kind], cv2.LINE_AA)
     seen_set = set(np.asarray(seen if seen is not None else [], int).tolist())
     for i, lm in enumerate(arena.landmarks):
         if i in seen_set:
-            _star(canvas, lm, canvas.length(0.035), COLORS["landmark_seen"])
-        _star(canvas, lm, canvas.length(0.025), COLORS["landmark"], filled=True)
+            _star(canvas, lm, canvas.length(0.035), pal["landmark_seen"])
+        _star(canvas, lm, canvas.length(0.025), pal["landmark"], filled=True)
     for i, s in enumerate(arena.sensing_locations):
         c = canvas.px(s)
         r = canvas.length(0.03)
         diamond = np.array([[c[0], c[1] - r], [c[0] + r, c[1]], [c[0], c[1] + r], [c[0] - r, c[1]]], np.int32)
-        cv2.fillPoly(canvas.image, [diamond], COLORS["sensing"], cv2.LINE_AA)
-        canvas.text(f"S{i + 1}", (int(c[0] + r + 2), int(c[1] + 4)), 0.4)
+        cv2.fillPoly(canvas.image, [diamond], pal["sensing"], cv2.LINE_AA)
+        if labels:
+            canvas.text(f"S{i + 1}", (int(c[0] + r + 2), int(c[1] + 4)), 0.4, pal["text"])
 
 
-def draw_scan(canvas: Canvas, pose, angles, ranges, max_range: float) -> None:
-    """The LIDAR fan from ``pose``: rays as lines, hits as dots (heading ray highlighted)."""
+def draw_scan(canvas: Canvas, pose, angles, ranges, max_range: float,
+              colors: Mapping[str, tuple[int, int, int]] | None = None, alpha: float = 0.45,
+              hit_radius: int = 2) -> None:
+    """The LIDAR fan from ``pose``: rays as translucent lines, hits as dots.
+
+    ``colors`` overrides the ``ray`` / ``hit`` entries of :data:`COLORS`; ``alpha`` is the
+    opacity of the rays.
+    """
+    pal = _merged(colors)
     x, y, theta = pose
+    ranges = np.asarray(ranges, float)
     a = np.asarray(angles) + theta
     ends = np.stack([x + np.cos(a) * ranges, y + np.sin(a) * ranges], axis=1)
     o = canvas.px((x, y))
-    overlay = canvas.image.copy()
-    for end, r in zip(canvas.px(ends), ranges):
-        cv2.line(overlay, tuple(o), tuple(end), COLORS["ray"], 1, cv2.LINE_AA)
-    cv2.addWeighted(overlay, 0.45, canvas.image, 0.55, 0, canvas.image)
-    for end, r in zip(canvas.px(ends), ranges):
+    ends_px = canvas.px(ends)
+    # Blend only the fan's bounding box: outside it the overlay equals the image, so the
+    # result is the same as blending the whole canvas, at a fraction of the cost.
+    h, w = canvas.image.shape[:2]
+    pts = np.vstack([ends_px, o[None]])
+    u0, v0 = np.clip(pts.min(axis=0) - 2, 0, (w, h))
+    u1, v1 = np.clip(pts.max(axis=0) + 3, 0, (w, h))
+    if u1 > u0 and v1 > v0:
+        roi = canvas.image[v0:v1, u0:u1]
+        overlay = roi.copy()
+        off = np.array([u0, v0])
+        for end in ends_px:
+            cv2.line(overlay, tuple(o - off), tuple(end - off), pal["ray"], 1, cv2.LINE_AA)
+        cv2.addWeighted(overlay, alpha, roi, 1.0 - alpha, 0, roi)
+    for end, r in zip(ends_px, ranges):
         if r < max_range - 1e-6:
-            cv2.circle(canvas.image, tuple(end), 2, COLORS["hit"], -1, cv2.LINE_AA)
+            cv2.circle(canvas.image, tuple(end), hit_radius, pal["hit"], -1, cv2.LINE_AA)
 
 
 def draw_pose(canvas: Canvas, pose, radius: float = 0.05, color=COLORS["robot"]) -> None:

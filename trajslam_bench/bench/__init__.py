@@ -1,0 +1,1 @@
+"""Scoring and diagnostics built on the episode runner."""
