@@ -105,4 +105,7 @@ def test_estimate_control_noise_recovers_simulated_q():
     assert abs(Qhat[0, 1]) < 1e-3
     prof = calibrated_profile("thesis-0.6", q=np.diag(Qhat))
     assert prof.q == tuple(np.diag(Qhat)) and prof.r == get_profile("thesis-0.6").sim_r
-    assert get_profile("calibrated").q == get_profile("thesis").sim_q
+    # the registered profile adds the base's measured wheel slip to the injected noise
+    calibrated = get_profile("calibrated")
+    assert calibrated.q[0] >= get_profile("thesis").sim_q[0] and calibrated.q[1] > get_profile("thesis").sim_q[1]
+    assert calibrated.r == get_profile("thesis").sim_r

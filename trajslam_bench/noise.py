@@ -127,4 +127,12 @@ def calibrated_profile(base: str | NoiseProfile = "thesis", *, q=None, name: str
 
 
 __all__.append("calibrated_profile")
-register_profile(calibrated_profile("thesis", name="calibrated"))
+
+#: Odometry noise of the MuJoCo base under the ``thesis`` profile, measured with
+#: ``estimation.estimate_control_noise`` (true motion against odometry) over landmarks-30
+#: seeds 1..6: (0.0101, 0.0030) driving straight to sensing locations, (0.0100, 0.0063)
+#: on random Bezier loops. The wheels' slip on turns adds to the injected sigma_w^2 = 0.0017;
+#: the filter assumes a value between the two.
+MEASURED_THESIS_Q = (0.0101, 0.004)
+
+register_profile(calibrated_profile("thesis", q=MEASURED_THESIS_Q, name="calibrated"))

@@ -71,6 +71,7 @@ class DecisionContext:
         Q, R, Cx, dt: the filter's noise model and tick, for planners that simulate it.
         trajectory_kind: ``"bezier"`` or ``"cubic"``; n_goals: goals per trajectory.
         action_scale: scale of the low-level action (0.5 m by default).
+        max_v, max_w: the follower's speed limits (m/s, rad/s); robot_radius: m.
         truth: privileged ground truth (see :class:`Truth`).
     """
 
@@ -90,6 +91,9 @@ class DecisionContext:
     trajectory_kind: str = "bezier"
     n_goals: int = 25
     action_scale: float = 0.5
+    max_v: float = 0.5
+    max_w: float = 4.0
+    robot_radius: float = 0.05
     truth: Truth | None = field(default=None, repr=False)
 
     @property

@@ -30,7 +30,7 @@ from trajslam_bench.mapping import OccupancyGridMapper, map_quality
 from trajslam_bench.metrics import coverage, trajectory_rmse
 from trajslam_bench.noise import get_profile
 from trajslam_bench.planning import NoValidSensingLocation, Trajectory, make_trajectory, sensing_location
-from trajslam_bench.world import LidarConfig, PhysicsError, World
+from trajslam_bench.world import ROBOT_RADIUS, LidarConfig, PhysicsError, World
 from trajslam_bench.world.scenarios import Scenario
 
 __all__ = ["EpisodeConfig", "Episode", "TrajectoryResult", "TickRecord"]
@@ -232,7 +232,8 @@ class Episode:
             grid_spec=self.spec, scan_angles=self.frame.scan_angles, scan_ranges=self.frame.scan_ranges.copy(),
             sensing=cfg.sensing, Q=self.ekf.control_noise.copy(), R=self.ekf.R.copy(), Cx=self.ekf.state_noise.copy(),
             dt=self.world.dt, target=None if level == "high" or self.target is None else self.target.copy(),
-            trajectory_kind=cfg.trajectory, n_goals=cfg.n_goals, action_scale=cfg.action_scale, truth=self.truth())
+            trajectory_kind=cfg.trajectory, n_goals=cfg.n_goals, action_scale=cfg.action_scale,
+            max_v=self.follower.max_v, max_w=self.follower.max_w, robot_radius=ROBOT_RADIUS, truth=self.truth())
 
     # ------------------------------------------------------------------ decisions
     def set_target(self, action) -> dict:

@@ -20,12 +20,28 @@ import numpy as np
 
 from ..geometry import wrap_angle
 
+
 __all__ = ["CHI2_2DOF_95", "CHI2_2DOF_99", "CHI2_2DOF_9999", "Association", "mahalanobis_to_landmarks", "nearest_within_gate"]
 
 #: chi-square quantiles for 2 degrees of freedom
 CHI2_2DOF_95 = 5.991464547107979
 CHI2_2DOF_99 = 9.21034037197618
 CHI2_2DOF_9999 = 18.420680743952367
+
+_TINY = np.finfo(float).tiny
+_PI = np.array(np.pi)
+_TWO_PI = np.array(2.0 * np.pi)
+# rows: P_r,l entries (x, y, theta) x (l_x, l_y), then P_ll; columns: delta, -beta, C_xt, -C_yt,
+# tau (twice: S00 and S11 each add their own constants)
+_C_MAP = np.zeros((10, 6))
+_C_MAP[[0, 3], 0] = -1.0, 1.0
+_C_MAP[[6, 9], 0] = 0.5, -0.5
+_C_MAP[[1, 2], 1] = 1.0, 1.0
+_C_MAP[[7, 8], 1] = -0.5, -0.5
+_C_MAP[4, 2] = -1.0
+_C_MAP[5, 3] = 1.0
+_C_MAP[[0, 3], 4:] = -1.0
+_C_MAP[[6, 9], 4:] = 0.5
 
 
 @dataclass(frozen=True)
@@ -51,13 +67,14 @@ class Association:
 
 
 def mahalanobis_to_landmarks(pose: np.ndarray, landmarks: np.ndarray, P: np.ndarray, R: np.ndarray,
-                             z: np.ndarray) -> np.ndarray:
+                             z) -> np.ndarray:
     """Squared Mahalanobis distances of an observation to every landmark in the state.
 
     Vectorised over the ``m`` landmarks (O(m) work): for each landmark ``j`` the innovation
     covariance ``S_j = H_j P H_j^T + R`` is formed from the robot block, the robot-landmark
     cross block and the landmark block of ``P`` only, because ``H_j`` has non-zero columns only
-    there.
+    there. Only the symmetric part of those blocks enters ``S_j`` (the cross block is read from
+    the robot rows ``P[:3]``).
 
     Args:
         pose: robot pose ``(3,)``.
@@ -72,12 +89,83 @@ def mahalanobis_to_landmarks(pose: np.ndarray, landmarks: np.ndarray, P: np.ndar
     m = landmarks.shape[0]
     if m == 0:
         return np.empty(0)
+    # At these sizes numpy's per-call overhead, not arithmetic, is the cost, so the closed form
+    # below is arranged to need few (and mostly array-array) ufunc calls. With the landmark
+    # offset d = l - p = r n (n the unit vector), u = p_xy - l and the covariance C of
+    # (u, theta), H_j = [[-n^T, 0, n^T], [t^T / r, -1, -t^T / r]] (thesis eq. 2.27, t = (s, -c))
+    # gives S00 = n'Cn, S01 = n'Ct / r + n.C_ut, S11 = t'Ct / q + 2 t.C_ut / r + P_tt (plus R).
+    # With C_uu = [[tau + delta, beta], [beta, tau - delta]], n'Cn = tau + Re((delta - i beta) n^2)
+    # and t'Ct = tau - Re(...), so two complex products (one by n^2, one by n) give all the
+    # rotated terms at once.
+    n = 3 + 2 * m
+    lm = np.ascontiguousarray(landmarks, dtype=float)
+    d = lm.view(np.complex128)[:, 0] - complex(pose[0], pose[1])
+    dx, dy = d.real, d.imag
+    q = dx * dx
+    q += dy * dy
+    if not q.min() >= _TINY:
+        # a landmark (numerically) at the robot: n is undefined there
+        return _mahalanobis_batched(pose, landmarks, P, R, z)
+    r = np.sqrt(q)
+    rot = np.empty((m, 2), np.complex128)
+    np.divide(d, r, out=rot[:, 1])
+    np.multiply(rot[:, 1], rot[:, 1], out=rot[:, 0])
+    # per landmark [P_r,l (3x2) | P_ll (2x2)], mapped linearly onto the terms of C
+    X = np.empty((m, 10))
+    X[:, :6].reshape(m, 3, 2)[...] = P[:3, 3:n].reshape(3, m, 2).transpose(1, 0, 2)
+    X[:, 6:].reshape(m, 2, 2)[...] = P[3:n, 3:n].reshape(m, 2, m, 2).diagonal(0, 0, 2).transpose(2, 0, 1)
+    (pxx, pxy, pxt), (pyx, pyy, pyt), (ptx, pty, ptt) = P[:3, :3].tolist()
+    (r00, r01), (r10, r11) = np.asarray(R, dtype=float).tolist()
+    V = X @ _C_MAP
+    tau = 0.5 * (pxx + pyy)
+    V += np.array([0.5 * (pxx - pyy), -0.5 * (pxy + pyx), 0.5 * (pxt + ptx), -0.5 * (pyt + pty),
+                   tau + r00, tau])
+    rotated = (V[:, :4].view(np.complex128) * rot).view(float)  # (m, 4): Re, Im of both products
+    scaled = rotated[:, 1::2] / r[:, None]
+    E = rotated[:, 0]
+    S00 = V[:, 4] + E
+    S11 = V[:, 5] - E
+    S11 /= q
+    S11 -= scaled[:, 1]
+    S11 -= scaled[:, 1]
+    S11 += ptt + r11
+    S01 = rotated[:, 2] - scaled[:, 0]
+    S01 += 0.5 * (r01 + r10)
+    y0 = float(z[0]) - r
+    y1 = np.arctan2(dy, dx)
+    y1 -= float(pose[2])
+    np.subtract(float(z[1]), y1, out=y1)
+    y1 += _PI
+    y1 %= _TWO_PI
+    y1 -= _PI
+    det = S00 * S11
+    det -= S01 * S01
+    # d^2 = y^T adj(S) y / det
+    w = S01 * y1
+    num = S11 * y0
+    num -= w
+    num -= w
+    num *= y0
+    w = S00 * y1
+    w *= y1
+    num += w
+    if det.min() > 0.0 and S00.min() > 0.0:
+        num /= det
+        return num
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d2 = num / det
+    return np.where((det > 0.0) & (S00 > 0.0), d2, np.inf)
+
+
+def _mahalanobis_batched(pose, landmarks, P, R, z) -> np.ndarray:
+    """:func:`mahalanobis_to_landmarks` as batched ``H P H^T`` products; also defined where a
+    landmark coincides with the robot (there ``q`` is floored at the smallest normal float)."""
+    m = landmarks.shape[0]
     dx = landmarks[:, 0] - pose[0]
     dy = landmarks[:, 1] - pose[1]
     q = dx * dx + dy * dy
-    q = np.where(q > 0.0, q, np.finfo(float).tiny)
+    q = np.where(q > 0.0, q, _TINY)
     r = np.sqrt(q)
-    # H_r (m,2,3) and H_l (m,2,2), thesis eq. 2.27
     Hr = np.zeros((m, 2, 3))
     Hr[:, 0, 0] = -dx / r
     Hr[:, 0, 1] = -dy / r
@@ -109,8 +197,6 @@ def mahalanobis_to_landmarks(pose: np.ndarray, landmarks: np.ndarray, P: np.ndar
     with np.errstate(divide="ignore", invalid="ignore"):
         d2 = (d * y0 * y0 - 2.0 * b * y0 * y1 + a * y1 * y1) / det
     return np.where((det > 0.0) & (a > 0.0), d2, np.inf)
-
-
 def nearest_within_gate(d2: np.ndarray, gate: float, new_landmark: float | None = None) -> tuple[str, int, float]:
     """Nearest-neighbour decision on squared Mahalanobis distances.
 

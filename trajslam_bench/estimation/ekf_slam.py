@@ -299,7 +299,8 @@ class EKFSLAM(ExtendedKalmanFilter):
         u = np.asarray(u, dtype=float).reshape(-1)
         if u.shape != (2,):
             raise EstimationError(f"odometry must be (v, w), got shape {u.shape}")
-        if not np.all(np.isfinite(u)):
+        v, w = u.tolist()
+        if not (math.isfinite(v) and math.isfinite(w)):
             raise EstimationError(f"odometry must be finite, got {u}")
         dt = self.dt if dt is None else float(dt)
         if not (math.isfinite(dt) and dt > 0):
@@ -318,6 +319,16 @@ class EKFSLAM(ExtendedKalmanFilter):
         if abs(b) > self.max_bearing:
             raise EstimationError(f"bearing {b} is far outside [-pi, pi) (|b| > {self.max_bearing})")
         return r, (b + math.pi) % _TWO_PI - math.pi
+
+    def _check_observations(self, zs: np.ndarray) -> list[tuple[float, float]]:
+        """:meth:`_check_observation` for every row of a ``(k, 2)`` float array."""
+        checked = []
+        max_bearing = self.max_bearing
+        for r, b in zs.tolist():
+            if not (math.isfinite(r) and math.isfinite(b) and r > 0.0 and abs(b) <= max_bearing):
+                self._check_observation((r, b))  # raises with the specific message
+            checked.append((r, (b + math.pi) % _TWO_PI - math.pi))
+        return checked
 
     # ------------------------------------------------------------------ predict
     def predict(self, u=(0.0, 0.0), dt: float | None = None) -> None:
@@ -392,8 +403,7 @@ class EKFSLAM(ExtendedKalmanFilter):
             known = self._id_to_slot.get(int(landmark_id))
             kind, slot, d2 = ("new", n, float("nan")) if known is None else ("update", known, float("nan"))
         else:
-            d2s = mahalanobis_to_landmarks(self._xv[:3], self._xv[3:].reshape(-1, 2), self.P, self.R,
-                                           np.array(z))
+            d2s = mahalanobis_to_landmarks(self._xv[:3], self._xv[3:].reshape(-1, 2), self.P, self.R, z)
             kind, slot, d2 = nearest_within_gate(d2s, self.association_threshold, self.new_landmark_threshold)
         if kind == "new":
             self._augment(z)
@@ -440,8 +450,9 @@ class EKFSLAM(ExtendedKalmanFilter):
         xv, P = self._xv, self.P
         i = 3 + 2 * slot
         # scalar maths: at these sizes numpy's per-call overhead would dominate the update
-        x, y, th = xv[0], xv[1], xv[2]
-        dx, dy = xv[i] - x, xv[i + 1] - y
+        x, y, th = xv[:3].tolist()
+        lx, ly = xv[i:i + 2].tolist()
+        dx, dy = lx - x, ly - y
         q = dx * dx + dy * dy
         if q <= 1e-18:
             raise EstimationError(f"landmark {slot} estimate coincides with the robot position")
@@ -452,11 +463,17 @@ class EKFSLAM(ExtendedKalmanFilter):
         idx[3] = i
         idx[4] = i + 1
         PHt = P[:, idx] @ Hs.T
-        S = Hs @ PHt[idx] + self.R
-        a, b, d = S[0, 0], 0.5 * (S[0, 1] + S[1, 0]), S[1, 1]
+        (s00, s01), (s10, s11) = (Hs @ PHt[idx]).tolist()
+        (r00, r01), (r10, r11) = self.R.tolist()
+        s00 += r00
+        s01 += r01
+        s10 += r10
+        s11 += r11
+        a, b, d = s00, 0.5 * (s01 + s10), s11
         det = a * d - b * b
         if not (a > 0.0 and det > 0.0 and math.isfinite(det)):
-            self._fail(f"innovation covariance of landmark {slot} is not positive definite: {S.tolist()}")
+            self._fail(f"innovation covariance of landmark {slot} is not positive definite: "
+                       f"{[[s00, s01], [s10, s11]]}")
         SI = np.array([[d / det, -b / det], [-b / det, a / det]])
         K = PHt @ SI
         y0 = z[0] - r
@@ -476,7 +493,7 @@ class EKFSLAM(ExtendedKalmanFilter):
         trace_k = float(K[0, 0] + K[1, 1])
         self.tick_trace_K += trace_k
         nis = (d * y0 * y0 - 2.0 * b * y0 * y1 + a * y1 * y1) / det
-        return trace_k, float(nis)
+        return trace_k, nis
 
     def _update_filterpy(self, slot: int, z: np.ndarray) -> tuple[float, float]:
         n = self._dim
@@ -521,9 +538,12 @@ class EKFSLAM(ExtendedKalmanFilter):
         P = self.P
         if self.method == "filterpy":
             P[...] = 0.5 * (P + P.T)
+        diag = P.diagonal()
+        trace_p = float(diag.sum())
         if self.pd_check != "none":
-            diag = np.diagonal(P)
-            if not (np.all(np.isfinite(self._xv)) and np.all(np.isfinite(diag))):
+            # a finite sum proves every term finite; an overflowing one is decided exactly
+            if not (math.isfinite(trace_p) and math.isfinite(float(self._xv.sum()))) and not (
+                    np.all(np.isfinite(self._xv)) and np.all(np.isfinite(diag))):
                 self._fail("state or covariance is not finite")
             if diag.min() < 0.0:
                 self._fail(f"covariance has a negative variance at index {int(np.argmin(diag))}")
@@ -532,8 +552,7 @@ class EKFSLAM(ExtendedKalmanFilter):
                     np.linalg.cholesky(P)
                 except np.linalg.LinAlgError:
                     self._fail("covariance is not positive definite (Cholesky failed)")
-        return TickSummary(tuple(self._tick_associations), float(self.tick_trace_K), float(np.trace(P)),
-                           self.n_landmarks)
+        return TickSummary(tuple(self._tick_associations), float(self.tick_trace_K), trace_p, self.n_landmarks)
 
     def step(self, u, observations=(), landmark_ids=None, dt: float | None = None) -> TickSummary:
         """One control tick: predict with odometry ``u``, apply every observation, close the tick.
@@ -550,7 +569,7 @@ class EKFSLAM(ExtendedKalmanFilter):
         self._ensure_ok()
         u, dt = self._check_control(u, dt)
         zs = np.asarray(observations, dtype=float).reshape(-1, 2) if len(observations) else np.empty((0, 2))
-        zs = [self._check_observation(z) for z in zs]
+        zs = self._check_observations(zs)
         if landmark_ids is not None:
             landmark_ids = np.asarray(landmark_ids).reshape(-1)
             if landmark_ids.shape[0] != len(zs):
