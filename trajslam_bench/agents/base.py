@@ -174,8 +174,4 @@ def _load_builtins() -> None:
         import importlib
 
         for module in ("high_level", "low_level"):
-            try:
-                importlib.import_module(f"trajslam_bench.agents.{module}")
-            except ModuleNotFoundError as exc:  # a module still being written must not hide the others
-                if exc.name != f"trajslam_bench.agents.{module}":
-                    raise
+            importlib.import_module(f"trajslam_bench.agents.{module}")
