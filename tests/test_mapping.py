@@ -261,3 +261,21 @@ def test_quality_tolerance_and_counts():
     assert map_quality(mapped, gt, 0.01, occupied_tolerance_px=0)["occupied_accuracy"] == 0.0
     with pytest.raises(ValueError):
         map_quality(mapped, gt[:, :19], 0.01)
+
+
+def test_mapper_on_the_real_world_matches_ground_truth():
+    """Scans of the MuJoCo LIDAR drawn at the true pose: walls occupied, open floor free."""
+    from trajslam_bench.mapping import map_quality
+    from trajslam_bench.world import World
+
+    world = World("walls-15", noise="noiseless")
+    frame = world.reset(seed=12)
+    spec = world.arena.grid_spec()
+    mapper = OccupancyGridMapper(spec)
+    for k in range(60):
+        mapper.update(frame.pose_true, frame.scan_angles, frame.scan_ranges, 0.6)
+        frame = world.step((0.12, 0.6 * np.sin(k / 8)))
+    quality = map_quality(mapper.grid, world.arena.ground_truth_grid(spec), spec)
+    assert quality["free_accuracy"] > 0.99
+    assert quality["occupied_accuracy"] > 0.9
+    assert quality["explored_area_m2"] > 0.3
