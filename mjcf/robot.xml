@@ -2,7 +2,7 @@
      (priority 1 so their frictionless contact wins over the floor's friction).
      Sized for the suite's distances (LIDAR 0.6 m, safety margin 0.1 m): chassis radius 0.05 m.
      Every geom is in group 3 so the LIDAR's geomgroup mask never sees the robot itself.
-     The attachment frame receives the free joint when the arena composes the model. -->
+     The arena builder attaches the base body at the start pose under the prefix "diffbot/". -->
 <mujoco model="diffbot">
   <compiler angle="radian"/>
   <default>
@@ -19,20 +19,23 @@
     </default>
   </default>
   <worldbody>
-    <geom name="chassis" class="body" type="cylinder" size="0.05 0.015" pos="0 0 0.035" mass="0.4"/>
-    <geom name="caster_front" class="caster" pos="0.035 0 0.01"/>
-    <geom name="caster_rear" class="caster" pos="-0.035 0 0.01"/>
-    <site name="lidar" pos="0 0 0.06" size="0.005" group="3"/>
-    <!-- Bumper: a touch sensor over the chassis side (z 0.01..0.1 m). Floor contacts lie
-         below it, so it reads only contacts with walls and obstacles. -->
-    <site name="bumper" type="cylinder" size="0.07 0.045" pos="0 0 0.055" group="5" rgba="1 0 0 0.1"/>
-    <body name="wheel_left" pos="0 0.04 0.02">
-      <joint name="wheel_left" class="wheel"/>
-      <geom name="wheel_left" class="wheel"/>
-    </body>
-    <body name="wheel_right" pos="0 -0.04 0.02">
-      <joint name="wheel_right" class="wheel"/>
-      <geom name="wheel_right" class="wheel"/>
+    <body name="base">
+      <freejoint name="base"/>
+      <geom name="chassis" class="body" type="cylinder" size="0.05 0.015" pos="0 0 0.035" mass="0.4"/>
+      <geom name="caster_front" class="caster" pos="0.035 0 0.01"/>
+      <geom name="caster_rear" class="caster" pos="-0.035 0 0.01"/>
+      <site name="lidar" pos="0 0 0.06" size="0.005" group="3"/>
+      <!-- Bumper: a touch sensor over the chassis side (z 0.01..0.1 m). Floor contacts lie
+           below it, so it reads only contacts with walls and obstacles. -->
+      <site name="bumper" type="cylinder" size="0.07 0.045" pos="0 0 0.055" group="5" rgba="1 0 0 0.1"/>
+      <body name="wheel_left" pos="0 0.04 0.02">
+        <joint name="wheel_left" class="wheel"/>
+        <geom name="wheel_left" class="wheel"/>
+      </body>
+      <body name="wheel_right" pos="0 -0.04 0.02">
+        <joint name="wheel_right" class="wheel"/>
+        <geom name="wheel_right" class="wheel"/>
+      </body>
     </body>
   </worldbody>
   <sensor>

@@ -25,7 +25,7 @@ def test_all_thesis_scenarios_are_registered():
 @pytest.mark.parametrize("seed", TEST_SEEDS)
 def test_scenario_compiles_and_start_is_valid(name, seed):
     arena = make_arena(name, seed)
-    model, xml = compile_model(arena)
+    model, _ = compile_model(arena)
     assert model.nu == 2 and model.ngeom > len(arena.boxes)
     if name in LANDMARKS:
         assert len(arena.landmarks) == LANDMARKS[name]
@@ -43,7 +43,7 @@ def test_scenario_compiles_and_start_is_valid(name, seed):
 def test_seed_gives_same_arena_bit_for_bit():
     for name in ("walls-15", "landmarks-30", "wall-1"):
         a, b = make_arena(name, 1111), make_arena(name, 1111)
-        assert compile_model(a)[1] == compile_model(b)[1]
+        assert compile_model(a)[1].to_xml() == compile_model(b)[1].to_xml()
         assert not np.array_equal(a.landmarks, make_arena(name, 12).landmarks)
 
 
@@ -66,11 +66,12 @@ def test_ground_truth_grid_marks_walls_and_free_floor():
 def test_exported_arena_reloads_as_a_user_file(tmp_path):
     arena = make_arena("walls-5", 4321)
     path = tmp_path / "arena.xml"
-    path.write_text(compile_model(arena)[1])
+    path.write_text(compile_model(arena)[1].to_xml())
     mujoco.MjModel.from_xml_path(str(path))
     back = load_arena(path)
-    np.testing.assert_allclose(back.landmarks, arena.landmarks, atol=1e-8)
-    np.testing.assert_allclose(back.start_pose, arena.start_pose, atol=1e-8)
+    # MuJoCo writes 6 significant digits: micrometres
+    np.testing.assert_allclose(back.landmarks, arena.landmarks, atol=1e-5)
+    np.testing.assert_allclose(back.start_pose, arena.start_pose, atol=1e-5)
     np.testing.assert_allclose(back.boundary, arena.boundary)
     world = World(str(path))
     assert world.reset(seed=0).scan_ranges.shape == (120,)

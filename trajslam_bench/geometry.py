@@ -102,3 +102,28 @@ def ray_cast_segments(origin, angles, segments, max_range: float) -> np.ndarray:
     hit = (np.abs(denom) > 1e-12) & (t >= 0) & (s >= 0) & (s <= 1)
     t = np.where(hit, t, np.inf).min(axis=1)
     return np.minimum(t, max_range)
+
+
+def point_segment_distance(points, segments) -> np.ndarray:
+    """Distances ``(n, m)`` from ``(n, 2)`` points to ``(m, 2, 2)`` segments."""
+    p = np.asarray(points, float).reshape(-1, 1, 2)
+    s = np.asarray(segments, float).reshape(1, -1, 2, 2)
+    a, ab = s[..., 0, :], s[..., 1, :] - s[..., 0, :]
+    denom = np.maximum(np.einsum("...i,...i->...", ab, ab), 1e-300)
+    t = np.clip(np.einsum("...i,...i->...", p - a, ab) / denom, 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
+
+
+def segment_distance(segments_a, segments_b) -> np.ndarray:
+    """Distances ``(n, m)`` between two sets of 2D segments ``(n, 2, 2)`` and ``(m, 2, 2)``."""
+    A = np.asarray(segments_a, float).reshape(-1, 2, 2)
+    B = np.asarray(segments_b, float).reshape(-1, 2, 2)
+    d = np.minimum(point_segment_distance(A[:, 0], B), point_segment_distance(A[:, 1], B))
+    d = np.minimum(d, np.minimum(point_segment_distance(B[:, 0], A), point_segment_distance(B[:, 1], A)).T)
+    cross = lambda u, v: u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]  # noqa: E731
+    a0, a1 = A[:, None, 0], A[:, None, 1]
+    b0, b1 = B[None, :, 0], B[None, :, 1]
+    d1, d2 = cross(a1 - a0, b0 - a0), cross(a1 - a0, b1 - a0)
+    d3, d4 = cross(b1 - b0, a0 - b0), cross(b1 - b0, a1 - b0)
+    crossing = (d1 * d2 < 0) & (d3 * d4 < 0)
+    return np.where(crossing, 0.0, d)

@@ -7,9 +7,11 @@ randomness comes from one ``numpy.random.Generator`` so one seed gives one arena
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
-from trajslam_bench.geometry import ray_cast_segments
+from trajslam_bench.geometry import ray_cast_segments, segment_distance
 from trajslam_bench.world.arena import WALL_THICKNESS, Arena, Box
 
 __all__ = [
@@ -46,20 +48,35 @@ def boundary_walls(boundary: np.ndarray, thickness: float = WALL_THICKNESS) -> l
 
 
 def _boxes_apart(box: Box, others: list[Box], gap: float) -> bool:
-    """Whether ``box`` keeps ``gap`` from every box in ``others`` (checked on sampled outlines)."""
+    """Whether ``box`` keeps ``gap`` from every box in ``others`` (exact, for convex boxes)."""
     if not others:
         return True
-    outline = _outline(box)
-    for o in others:
-        if np.min(o.distance(outline)) < gap or np.min(box.distance(_outline(o))) < gap:
-            return False
-    return True
+    edges = _edges(box)
+    other_edges = np.concatenate([_edges(o) for o in others])
+    if np.min(segment_distance(edges, other_edges)) < gap:
+        return False
+    # far-apart edges can still mean one box inside the other: test one corner each way
+    return not (_inside_any(box.corners()[0], others) or _inside_any_box(box, [o.corners()[0] for o in others]))
 
 
-def _outline(box: Box, per_edge: int = 12) -> np.ndarray:
+@lru_cache(maxsize=4096)
+def _edges(box: Box) -> np.ndarray:
     c = box.corners()
-    t = np.linspace(0, 1, per_edge, endpoint=False)[:, None]
-    return np.concatenate([a + t * (b - a) for a, b in zip(c, np.roll(c, -1, axis=0))])
+    return np.stack([c, np.roll(c, -1, axis=0)], axis=1)
+
+
+def _inside_any(point: np.ndarray, boxes: list[Box]) -> bool:
+    centers = np.array([b.center for b in boxes])
+    halves = np.array([b.half_size for b in boxes])
+    yaws = np.array([b.yaw for b in boxes])
+    d = point - centers
+    c, s = np.cos(yaws), np.sin(yaws)
+    local = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
+    return bool(np.any(np.all(np.abs(local) <= halves, axis=1)))
+
+
+def _inside_any_box(box: Box, points: list[np.ndarray]) -> bool:
+    return bool(np.any(box.distance(np.array(points)) == 0.0))
 
 
 def _inside(arena_boundary: np.ndarray, points: np.ndarray, margin: float) -> bool:

@@ -54,7 +54,7 @@ class World:
         self.arena: Arena | None = None
         self.model: mujoco.MjModel | None = None
         self.data: mujoco.MjData | None = None
-        self.xml: str = ""
+        self.mjspec: mujoco.MjSpec | None = None
         self.episode_seed: int | None = None
         self.tick = 0
         self.frame: SensorFrame | None = None
@@ -90,11 +90,11 @@ class World:
         return self.frame
 
     def _load(self, arena: Arena) -> None:
-        model, xml = compile_model(arena)
+        model, mjspec = compile_model(arena)
         ratio = self.dt / model.opt.timestep
         if abs(ratio - round(ratio)) > 1e-6:
             raise ValueError(f"dt={self.dt} is not a whole number of physics timesteps ({model.opt.timestep})")
-        self.arena, self.model, self.xml = arena, model, xml
+        self.arena, self.model, self.mjspec = arena, model, mjspec
         self.data = mujoco.MjData(model)
         self.n_substeps = int(round(ratio))
         self.robot = RobotSpec.from_model(model, ROBOT_PREFIX)
@@ -185,6 +185,13 @@ class World:
         w, x, y, z = q[3:7]
         theta = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
         return np.array([q[0], q[1], theta])
+
+    @property
+    def xml(self) -> str:
+        """Standalone MJCF text of the current model (``mujoco.MjModel.from_xml_string`` loads it)."""
+        if self.mjspec is None:
+            raise RuntimeError("call reset() first: there is no model yet")
+        return self.mjspec.to_xml()
 
     @property
     def landmarks(self) -> np.ndarray:
