@@ -268,9 +268,16 @@ def test_greedy_uncertainty_beats_or_ties_the_straight_line(open_run, angle):
     action = agent.act({}, ctx)
     np.testing.assert_array_equal(agent.last_candidates[0], STRAIGHT)
     assert len(agent.last_candidates) == 17
-    straight, chosen = agent.simulate(ctx, STRAIGHT), agent.simulate(ctx, action)
-    assert chosen <= straight
-    assert chosen == pytest.approx(np.min(agent.last_scores))
+    # the choice minimises the decision cost (predicted uncertainty relative to the straight
+    # line plus turning), and last_scores are the simulated uncertainties themselves
+    chosen = agent.simulate(ctx, action)
+    assert chosen == pytest.approx(agent.last_scores[agent.last_choice])
+    assert agent.last_scores[0] == pytest.approx(agent.simulate(ctx, STRAIGHT))
+    costs = agent.last_costs
+    assert costs[agent.last_choice] == pytest.approx(np.min(costs)) and costs[agent.last_choice] <= costs[0]
+    np.testing.assert_allclose(costs, agent.decision_costs(agent.last_scores, agent.last_turning))
+    if agent.last_choice != 0:  # a curve must beat the straight line by the threshold
+        assert costs[agent.last_choice] <= 1.0
     # the search re-uses the real filter: observing from a wider range gives more updates, less trace
     blind = replace(ctx, sensing=replace(ctx.sensing, max_range=1e-3))
     assert agent.simulate(ctx, STRAIGHT) < agent.simulate(blind, STRAIGHT)
@@ -336,7 +343,50 @@ def test_greedy_uncertainty_when_everything_is_blocked(open_run):
         agent.act({}, replace(ctx, target=None))
 
 
+def test_greedy_rollout_is_the_pd_follower_on_the_base(open_run):
+    """The vectorised rollout drives exactly like PDFollower + wheel saturation + motion model."""
+    from trajslam_bench.control import PDFollower
+    from trajslam_bench.estimation.models import motion_model
+
+    ctx = open_run.low_context((0.8, 1.0))  # a target well off the heading: saturated turns
+    agent = GreedyUncertainty(n_candidates=6)
+    agent.reset(2)
+    goals = np.stack([agent.trajectory(ctx, a) for a in agent.candidates()])
+    commands, poses = agent.rollout_many(ctx, goals)
+    assert np.abs(commands[:, :, 1]).max() == pytest.approx(4.0)  # the episode follower's limit
+    for i, seq in enumerate(goals):
+        pose, follower = np.asarray(ctx.pose, float).copy(), PDFollower(dt=ctx.dt, max_v=0.5, max_w=4.0)
+        for k, goal in enumerate(seq):
+            u = agent.robot.body_velocity(agent.robot.wheel_speeds(*follower.command(pose, goal)))
+            pose = motion_model(pose, u, ctx.dt)
+            np.testing.assert_allclose(commands[i, k], u, atol=1e-12)
+            np.testing.assert_allclose(poses[i, k, :2], pose[:2], atol=1e-12)
+            assert wrap_angle(poses[i, k, 2] - pose[2]) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_greedy_turning_costs_and_slip(open_run):
+    ctx = open_run.low_context((0.6, 1.0))
+    loopy = np.array([-1.0, 1.0, -1.0])
+    plain, slip = GreedyUncertainty(slip=None), GreedyUncertainty()
+    # turn-dependent yaw noise: more predicted uncertainty on a loop, and more than without it
+    assert slip.simulate(ctx, loopy) > plain.simulate(ctx, loopy)
+    # equal predicted uncertainty: the one that turns less wins; a curve needs the threshold
+    agent = GreedyUncertainty(turn_cost=0.2, gain_threshold=0.02)
+    costs = agent.decision_costs(np.array([10.0, 10.0, 9.9, 9.0, np.inf]), np.array([1.0, 0.5, 1.0, 1.0, 0.0]))
+    np.testing.assert_allclose(costs[:4], [1.0, 1.0 - 0.1 + 0.02, 0.99 + 0.02, 0.9 + 0.02])
+    assert costs[4] == np.inf
+    # a blocked straight line: the best open candidate is the reference, with no threshold
+    costs = agent.decision_costs(np.array([np.inf, 8.0, 4.0]), np.array([0.0, 1.0, 2.0]))
+    np.testing.assert_allclose(costs[1:], [2.0 - 0.2, 1.0])  # 8 / 4 less 0.2 for turning 1 rad less
+
+
 def test_greedy_options_validate():
+    with pytest.raises(ValueError):
+        GreedyUncertainty(slip=(0.5, -1.0))
+    with pytest.raises(ValueError):
+        GreedyUncertainty(turn_cost=-0.1)
+    with pytest.raises(ValueError):
+        GreedyUncertainty(max_w=0.0)
     with pytest.raises(ValueError):
         GreedyUncertainty(motion="teleport")
     with pytest.raises(ValueError):

@@ -11,8 +11,9 @@ Registered names (``make_agent("low", name)``):
 * ``shortest-path``: ``(0, 0, 0)``; for the Bezier ``p2 = p1`` and ``p3 = p4``, the straight
   segment to the sensing location.
 * ``greedy-uncertainty``: Kollar & Roy (2008)'s idea as a one-step search: simulate the
-  filter along a set of candidate trajectories and keep the one that leaves the least
-  uncertainty (the R_c2 reward).
+  filter (with the base's turn-dependent odometry noise) along a set of candidate
+  trajectories and keep the one with the least predicted uncertainty (the R_c2 reward)
+  plus a cost per radian of turning.
 """
 
 from __future__ import annotations
@@ -73,7 +74,7 @@ class ShortestPath(Agent):
 
 
 class GreedyUncertainty(Agent):
-    """Pick, among candidate trajectories, the one the filter expects to end most certain.
+    """Kollar & Roy (2008) as a one-step search: least predicted uncertainty, least turning.
 
     Per decision:
 
@@ -89,22 +90,67 @@ class GreedyUncertainty(Agent):
        count as passable.
     3. For each remaining candidate the filter is simulated along it. The mean motion is
        the closed loop's with noise-free odometry: ``motion="pd"`` runs the suite's
-       :class:`~trajslam_bench.control.PDFollower` (Table 5.1 gains, the robot's speed
-       limits) on the predicted pose, one goal per tick, saturates the wheels as the base
-       does, and integrates :func:`~trajslam_bench.estimation.models.motion_model`;
-       ``motion="direct"`` instead turns to face each goal and moves to its foot on the
-       heading line in one tick (``w = dPhi / dt``, ``v = e cos(dPhi) / dt``). The
-       covariance runs through a copy of the real :class:`EKFSLAM`: ``predict(u)``, then for
-       every *estimated* landmark within ``context.sensing.max_range`` of the predicted
-       pose, ``observe(h(x), slot=j)``. An observation equal to its prediction has zero
+       :class:`~trajslam_bench.control.PDFollower` (Table 5.1 gains, the episode
+       follower's limits ``max_v``, ``max_w`` within the robot's) on the predicted pose,
+       one goal per tick, saturates the wheels as the base does, and integrates
+       :func:`~trajslam_bench.estimation.models.motion_model`; ``motion="direct"``
+       instead turns to face each goal and moves to its foot on the heading line in one
+       tick (``w = dPhi / dt``, ``v = e cos(dPhi) / dt``). The covariance runs through a
+       copy of the real :class:`EKFSLAM`: ``predict(u)``, then for every *estimated*
+       landmark within ``context.sensing.max_range`` of the predicted pose,
+       ``observe(h(x), slot=j)``. An observation equal to its prediction has zero
        innovation, so the mean stays put while ``P`` shrinks exactly as a real update
        would shrink it (the EKF covariance update does not depend on ``z``). Line of
        sight is not checked, and landmarks not yet in the map are unknown to the
-       simulation.
-    4. Score: ``score="sum"``: the sum over the ticks of ``trace(P)`` after the tick (the
-       negated R_c2 reward, eq. 4.18); ``score="final"``: ``trace(P)`` at the end. The
-       lowest score wins and the straight line wins ties. When every candidate is blocked,
-       the one keeping farthest from obstacles is returned.
+       simulation (the agent reads only the robot's knowledge, never ``context.truth``).
+    4. Wheel slip: the real odometry's yaw-rate error grows with the turn rate, which the
+       filter's constant ``Q`` does not model. Measured on the MuJoCo base (about 9,800
+       ticks of random, straight and greedy episodes on landmarks-15 and wall-1, true
+       motion against odometry): ``sigma_w^2 = 0.0022 + 0.0013 |w|`` (0.0022 below
+       0.25 rad/s, 0.0073 at 3 to 5 rad/s), while the v-error stays at 0.010 whatever
+       the turn. The simulation therefore predicts with
+       ``Q_ww(w) = Q_ww (slip[0] + slip[1] |w|)``; the default ``(0.55, 0.33)`` turns the
+       calibrated ``Q_ww = 0.004`` into that fit.
+    5. Score: ``score="sum"``: the sum over the ticks of ``trace(P)`` after the tick (the
+       negated R_c2 reward, eq. 4.18); ``score="final"``: ``trace(P)`` at the end
+       (:attr:`last_scores`). The decision cost (:attr:`last_costs`) of candidate ``i``,
+       relative to the straight line ``0``, is::
+
+           J_i = S_i / S_0 + turn_cost (Theta_i - Theta_0) + gain_threshold [i != 0]
+
+       with ``Theta = sum_k |w_k| dt`` the heading change (rad) of the rollout. This is
+       Kollar & Roy's finding that sharp turns cause mapping errors, made a cost: even
+       with the slip-aware ``Q`` the predicted ``trace(P)`` barely reacts to turning
+       (landmark variances dominate it), yet loopy paths are where the real filter, whose
+       ``Q`` stays constant, becomes overconfident in its heading, mis-associates and
+       duplicates landmarks. ``gain_threshold`` leaves the straight line only for a
+       predicted gain worth it. The lowest cost wins and the straight line wins ties.
+       When the straight line is blocked the best finite score stands in for ``S_0``
+       and no threshold applies. When every candidate is blocked, the one keeping
+       farthest from obstacles is returned.
+
+    Measured (``nearest-landmark`` high level, default ``EpisodeConfig``, mean of the test
+    seeds 12, 1111, 98, 4321, 123; landmark RMSE / position RMSE in m / collisions):
+
+    ==================  ======================  ======================
+    low level           landmarks-15            wall-1
+    ==================  ======================  ======================
+    random              0.0288 / 0.0232 / 1     0.0392 / 0.0294 / 4
+    shortest-path       0.0312 / 0.0288 / 0     0.0303 / 0.0201 / 2
+    greedy, plain K&R   0.0441 / 0.0324 / 0     0.0532 / 0.0361 / 2
+    greedy (defaults)   0.0200 / 0.0190 / 0     0.0314 / 0.0263 / 2
+    ==================  ======================  ======================
+
+    "plain K&R" is ``slip=None, turn_cost=0, gain_threshold=0`` with the follower's
+    limits at the wheels' (12.5 rad/s) as before. On 14 other seeds (1 to 15 without 12)
+    the defaults give 0.0519 / 0.0409 landmark RMSE against random's 0.0683 / 0.0495
+    (landmarks-15 / wall-1, 15 seeds for random), with 1 collision in 28 episodes; the
+    straight line (0.0484 / 0.0341) stays as good there, so the gain is mostly over
+    random and over the plain search, not over the straight line. Episodes are short
+    (ten 2.5 s trajectories) and single association failures dominate a seed's score,
+    so five seeds differ by tens of percent. One decision takes about 80 ms (median) on one
+    core with 30 landmarks and all 17 candidates open, 25 ms with 6; the simulated EKF
+    updates are most of it, the rollout being vectorised over the candidates.
 
     Args:
         n_candidates: random candidates besides the straight line.
@@ -118,10 +164,22 @@ class GreedyUncertainty(Agent):
             decision with 30 landmarks on one core) and picked the same candidate as the
             exact ``1`` in 26 of 28 recorded decisions.
         robot: the base whose limits and wheel saturation the ``"pd"`` rollout applies.
+        slip: ``(base, per_rad_s)`` of the turn-rate dependent yaw-rate noise (step 4);
+            ``None`` simulates with the filter's constant ``Q``.
+        turn_cost: cost per radian of heading change beyond the straight line's, in units
+            of the straight line's score (step 5). 0.2: one extra radian must buy 20 %
+            less predicted uncertainty.
+        gain_threshold: relative predicted gain a curve must bring over the straight line.
+        max_v, max_w: the follower's limits (``EpisodeConfig`` defaults 0.5 m/s, 4 rad/s:
+            the episode's follower turns at most 4 rad/s, well below the wheels'
+            12.5 rad/s, and a rollout at the wheel limit predicts tighter arcs than the
+            robot drives).
 
     Attributes:
         last_candidates: ``(K + 1, 3)`` actions of the last decision (row 0 the straight line).
-        last_scores: ``(K + 1,)`` their scores (``inf`` for blocked candidates).
+        last_scores: ``(K + 1,)`` their simulated uncertainty (``inf`` for blocked candidates).
+        last_turning: ``(K + 1,)`` heading change (rad) of each candidate's rollout.
+        last_costs: ``(K + 1,)`` decision costs ``J`` (``inf`` for blocked candidates).
         last_choice: index of the chosen candidate.
         last_clearance: ``(K + 1,)`` smallest distance (m) to an occupied cell along each
             candidate's paths (``-inf``: leaves the grid).
@@ -132,8 +190,8 @@ class GreedyUncertainty(Agent):
 
     def __init__(self, n_candidates: int = 16, clearance: float | None = None, motion: str = "pd",
                  score: str = "sum", update_stride: int = 2, robot: RobotSpec = SUITE_ROBOT,
-                 slip: tuple[float, float] | None = (0.55, 0.33), turn_cost: float = 0.0,
-                 gain_threshold: float = 0.0) -> None:
+                 slip: tuple[float, float] | None = (0.55, 0.33), turn_cost: float = 0.2,
+                 gain_threshold: float = 0.02, max_v: float = 0.5, max_w: float = 4.0) -> None:
         super().__init__()
         if int(n_candidates) != n_candidates or n_candidates < 0:
             raise ValueError(f"n_candidates must be a non-negative integer, got {n_candidates}")
@@ -149,11 +207,20 @@ class GreedyUncertainty(Agent):
             raise ValueError(f"update_stride must be a positive integer, got {update_stride}")
         self.update_stride = int(update_stride)
         self.robot = robot
+        if slip is not None and (len(slip) != 2 or min(slip) < 0 or not np.all(np.isfinite(slip))):
+            raise ValueError(f"slip must be None or two finite non-negative numbers, got {slip!r}")
         self.slip = None if slip is None else (float(slip[0]), float(slip[1]))
+        if not (turn_cost >= 0 and gain_threshold >= 0 and math.isfinite(turn_cost) and math.isfinite(gain_threshold)):
+            raise ValueError(f"turn_cost and gain_threshold must be finite and >= 0, got {turn_cost}, {gain_threshold}")
         self.turn_cost = float(turn_cost)
         self.gain_threshold = float(gain_threshold)
+        if not (max_v > 0 and max_w > 0):
+            raise ValueError(f"max_v and max_w must be > 0, got {max_v}, {max_w}")
+        self.max_v, self.max_w = float(max_v), float(max_w)
         self.last_candidates = np.zeros((0, 3))
         self.last_scores = np.zeros(0)
+        self.last_turning = np.zeros(0)
+        self.last_costs = np.zeros(0)
         self.last_choice = 0
         self.last_clearance = np.zeros(0)
 
@@ -214,21 +281,53 @@ class GreedyUncertainty(Agent):
 
     def rollout(self, context: DecisionContext, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Noise-free mean motion along ``goals``: commands ``(n, 2)`` and poses after each tick ``(n, 3)``."""
-        pose = np.asarray(context.pose, float).copy()
+        commands, poses = self.rollout_many(context, np.asarray(goals, float)[None])
+        return commands[0], poses[0]
+
+    def rollout_many(self, context: DecisionContext, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`rollout` of ``K`` goal sequences ``(K, n, 2)`` at once: ``(K, n, 2)``, ``(K, n, 3)``.
+
+        The same maths as :meth:`PDFollower.command <trajslam_bench.control.PDFollower.command>`,
+        :meth:`RobotSpec.wheel_speeds` and :func:`motion_model`, vectorised over the
+        candidates: one follower call per tick and candidate in Python made the rollout
+        half of a decision.
+        """
+        goals = np.asarray(goals, float)
+        k_count, n = goals.shape[:2]
         dt = float(context.dt)
+        x, y, th = (np.full(k_count, float(c)) for c in np.asarray(context.pose, float)[:3])
+        commands, poses = np.empty((k_count, n, 2)), np.empty((k_count, n, 3))
         robot = self.robot
-        follower = PDFollower(dt=dt, max_v=robot.max_v, max_w=robot.max_w) if self.motion == "pd" else None
-        commands, poses = np.empty((len(goals), 2)), np.empty((len(goals), 3))
-        for k, goal in enumerate(goals):
-            if follower is not None:
+        follower = PDFollower(dt=dt, max_v=min(self.max_v, robot.max_v), max_w=min(self.max_w, robot.max_w))
+        gains = follower.gains
+        prev_e = prev_phi = None
+        for k in range(n):
+            dx, dy = goals[:, k, 0] - x, goals[:, k, 1] - y
+            e_pos = np.hypot(dx, dy)
+            d_phi = wrap_angle(np.arctan2(dy, dx) - th)
+            if self.motion == "pd":
+                if prev_e is None:  # no derivative kick on the first goal (PDFollower.reset)
+                    prev_e, prev_phi = e_pos, d_phi
+                v = gains.kp_v * e_pos + gains.kd_v * (e_pos - prev_e) / dt
+                w = gains.kp_w * d_phi + gains.kd_w * wrap_angle(d_phi - prev_phi) / dt
+                prev_e, prev_phi = e_pos, d_phi
+                v = np.clip(v, -follower.max_v, follower.max_v)
+                w = np.clip(w, -follower.max_w, follower.max_w)
                 # the base scales both wheels down together when one saturates, which is
                 # what the odometry (and so the filter's predict) then reports
-                u = robot.body_velocity(robot.wheel_speeds(*follower.command(pose, goal)))
+                half = robot.track / 2
+                left, right = (v - w * half) / robot.wheel_radius, (v + w * half) / robot.wheel_radius
+                peak = np.maximum(np.abs(left), np.abs(right))
+                scale = np.where(peak > robot.max_wheel_speed, robot.max_wheel_speed / np.maximum(peak, 1e-300), 1.0)
+                left, right = left * scale, right * scale
+                v = robot.wheel_radius * (left + right) / 2
+                w = robot.wheel_radius * (right - left) / robot.track
             else:
-                e_pos, d_phi = PDFollower.errors(pose, goal)
-                u = (e_pos * math.cos(d_phi) / dt, d_phi / dt)
-            pose = motion_model(pose, u, dt)
-            commands[k], poses[k] = u, pose
+                v, w = e_pos * np.cos(d_phi) / dt, d_phi / dt
+            x, y = x + dt * v * np.cos(th), y + dt * v * np.sin(th)
+            th = wrap_angle(th + dt * w)
+            commands[:, k, 0], commands[:, k, 1] = v, w
+            poses[:, k, 0], poses[:, k, 1], poses[:, k, 2] = x, y, th
         return commands, poses
 
     def scratch_filter(self, context: DecisionContext) -> EKFSLAM:
@@ -256,13 +355,15 @@ class GreedyUncertainty(Agent):
         seen = (ranges <= r_max) & (ranges > 1e-6)
         # the last tick always updates, so "final" scores see the sensing location
         seen[(np.arange(len(poses)) - (len(poses) - 1)) % self.update_stride != 0] = False
+        # the yaw-rate noise the base really shows at each tick's turn rate (wheel slip)
+        q_ww = float(np.asarray(context.Q, float)[1, 1])
+        turn_q = None if self.slip is None else q_ww * (self.slip[0] + self.slip[1] * np.abs(commands[:, 1]))
+        Qk = np.array(context.Q, float)
         total = 0.0
-        Q0 = np.asarray(context.Q, float)
         for k in range(len(poses)):
-            if self.slip is not None:
-                Qk = Q0.copy()
-                Qk[1, 1] = Q0[1, 1] * (self.slip[0] + self.slip[1] * abs(commands[k, 1]))
-                ekf.control_noise = Qk
+            if turn_q is not None:
+                Qk[1, 1] = turn_q[k]
+                ekf.control_noise = Qk  # predict reads it; the scratch filter is overwritten per call
             ekf.predict(commands[k])
             for j in np.flatnonzero(seen[k]).tolist():
                 ekf.observe((ranges[k, j], bearings[k, j]), slot=j)
@@ -275,20 +376,34 @@ class GreedyUncertainty(Agent):
         commands, poses = self.rollout(context, self.trajectory(context, action))
         return self.uncertainty(context, commands, poses, ekf)
 
+    def decision_costs(self, scores: np.ndarray, turning: np.ndarray) -> np.ndarray:
+        """Costs ``J`` (step 5) of candidates with simulated ``scores`` and ``turning`` (rad).
+
+        Row 0 is the straight line; ``inf`` scores (blocked) stay ``inf``.
+        """
+        scores, turning = np.asarray(scores, float), np.asarray(turning, float)
+        finite = np.isfinite(scores)
+        if not finite.any():
+            return scores.copy()
+        # the straight line is the reference; when it is blocked, the best open candidate is
+        ref = 0 if finite[0] else int(np.argmin(np.where(finite, scores, np.inf)))
+        costs = scores / max(float(scores[ref]), 1e-300) + self.turn_cost * (turning - turning[ref])
+        if finite[0]:
+            costs[1:] += self.gain_threshold
+        return np.where(finite, costs, np.inf)
+
     # ------------------------------------------------------------------ decision
     def act(self, observation, context: DecisionContext | None = None) -> np.ndarray:
-        """The candidate with the lowest simulated uncertainty (see the class docstring)."""
+        """The candidate with the lowest decision cost (see the class docstring)."""
         context = _require_target(context, self.name)
         actions = self.candidates()
-        plans = []
-        paths = []
-        for a in actions:
-            goals = self.trajectory(context, a)
-            commands, poses = self.rollout(context, goals)
-            plans.append((commands, poses))
-            # both the planned curve and where the follower is expected to drive must be clear:
-            # a goal behind the robot makes the PD follower sweep a wide arc off the curve
-            paths.append(np.vstack((self.path_points(context, goals), self.path_points(context, poses))))
+        all_goals = np.stack([self.trajectory(context, a) for a in actions])
+        all_commands, all_poses = self.rollout_many(context, all_goals)
+        plans = list(zip(all_commands, all_poses))
+        # both the planned curve and where the follower is expected to drive must be clear:
+        # a goal behind the robot makes the PD follower sweep a wide arc off the curve
+        paths = [np.vstack((self.path_points(context, g), self.path_points(context, p)))
+                 for g, p in zip(all_goals, all_poses)]
         low, first = self.path_clearance(context, paths)
         # a robot already closer than the clearance may stay that close (it has to leave
         # somehow), but no path may take it closer still
@@ -297,21 +412,17 @@ class GreedyUncertainty(Agent):
         ekf = self.scratch_filter(context)
         for i in np.flatnonzero(ok).tolist():
             scores[i] = self.uncertainty(context, *plans[i], ekf)
-        turning = np.array([float(np.sum(np.abs(c[:, 1]))) * float(context.dt) for c, _ in plans])
-        self.last_turning = turning
-        raw = scores.copy()
-        if np.isfinite(scores[0]) and scores[0] > 0:
-            scores = scores / scores[0] + self.turn_cost * (turning - turning[0])
-            scores[1:] += self.gain_threshold
-        if np.isfinite(scores).any():
-            best = int(np.argmin(scores))
+        turning = np.abs(all_commands[:, :, 1]).sum(axis=1) * float(context.dt)
+        costs = self.decision_costs(scores, turning)
+        if np.isfinite(costs).any():
+            best = int(np.argmin(costs))
             # the straight line keeps ties (up to round-off)
-            if np.isfinite(scores[0]) and scores[0] <= scores[best] + 1e-9 * max(1.0, abs(scores[best])):
+            if np.isfinite(costs[0]) and costs[0] <= costs[best] + 1e-9 * max(1.0, abs(costs[best])):
                 best = 0
         else:
             best = int(np.argmax(low))  # all blocked: the one that keeps farthest away (first on ties)
         self.last_candidates, self.last_scores, self.last_choice = actions, scores, best
-        self.last_clearance = low
+        self.last_turning, self.last_costs, self.last_clearance = turning, costs, low
         return actions[best].copy()
 
 
