@@ -6,11 +6,17 @@ Three implementations, grouped per landmark count:
 * ``dense``: a PythonRobotics-style reference with full-width Jacobians and dense products;
 * ``filterpy``: filterpy's generic ``predict`` and (Joseph-form) ``update``.
 
+Group "closed-loop filter tick": :meth:`EKFSLAM.step_frame` as the closed loop calls it,
+predict + 4 observations associated by Mahalanobis distance + ``end_tick``, at 15/30/100
+landmarks.
+
 Run ``python -m pytest tests/benchmarks/test_speed_ekf.py --benchmark-only``; with
 ``--benchmark-disable`` each body runs once and the results are still checked.
 """
 
 from __future__ import annotations
+
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -131,3 +137,49 @@ def test_tick_speed(benchmark, impl, n_landmarks):
         assert np.all(np.diagonal(ekf.P) > 0)
     np.testing.assert_allclose(got_x, expected.x, rtol=0, atol=1e-10)
     np.testing.assert_allclose(got_P, expected.P, rtol=0, atol=1e-10)
+
+
+# ---------------------------------------------------------------- closed-loop tick
+CLOSED_LOOP_SIZES = [15, 30, 100]
+N_CLOSED_LOOP_OBS = 4
+
+
+def make_closed_loop_case(n_landmarks: int, seed: int = 0):
+    """A mapped state and a sensor frame re-observing 4 of its landmarks, zero odometry.
+
+    Zero odometry keeps the frame consistent with the estimate, so every repetition of the tick
+    associates the same landmarks and does the same work.
+    """
+    rng = np.random.default_rng(seed)
+    n = 3 + 2 * n_landmarks
+    x = np.concatenate([[0.0, 0.0, 0.3], rng.uniform(-3, 3, 2 * n_landmarks)])
+    A = rng.standard_normal((n, n)) / np.sqrt(n)
+    P = 1e-3 * A @ A.T + 1e-4 * np.eye(n)
+    slots = rng.choice(n_landmarks, N_CLOSED_LOOP_OBS, replace=False)
+    ranges, bearings = [], []
+    for j in slots:
+        d = x[3 + 2 * j:5 + 2 * j] - x[:2]
+        ranges.append(np.hypot(*d) + 0.005)
+        bearings.append(wrap(np.arctan2(d[1], d[0]) - x[2] + 0.005))
+    frame = SimpleNamespace(odometry=np.zeros(2), landmark_ranges=np.array(ranges),
+                            landmark_bearings=np.array(bearings), landmark_ids=slots.copy())
+    return x, P, frame, slots
+
+
+@pytest.mark.parametrize("n_landmarks", CLOSED_LOOP_SIZES)
+def test_closed_loop_tick_speed(benchmark, n_landmarks):
+    x, P, frame, slots = make_closed_loop_case(n_landmarks)
+    ekf = EKFSLAM(noise="calibrated", capacity=n_landmarks)
+    ekf.set_state(x, P)
+    summary = ekf.step_frame(frame)
+    assert [(a.kind, a.slot) for a in summary.associations] == [("update", int(j)) for j in slots]
+    ref = DenseEKFSLAM(x, P, ekf.control_noise, ekf.R, ekf.state_noise)
+    ref.predict(frame.odometry, ekf.dt)
+    for z, j in zip(np.stack([frame.landmark_ranges, frame.landmark_bearings], -1), slots):
+        ref.update(z, int(j))
+    np.testing.assert_allclose(ekf.state, ref.x, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(ekf.covariance, 0.5 * (ref.P + ref.P.T), rtol=0, atol=1e-10)
+    benchmark.group = "closed-loop filter tick"
+    benchmark.extra_info.update({"landmarks": n_landmarks, "state_dim": x.size, "observations": N_CLOSED_LOOP_OBS})
+    summary = benchmark(ekf.step_frame, frame)
+    assert [(a.kind, a.slot) for a in summary.associations] == [("update", int(j)) for j in slots]

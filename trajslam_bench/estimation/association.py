@@ -67,21 +67,21 @@ class Association:
 
 
 def mahalanobis_to_landmarks(pose: np.ndarray, landmarks: np.ndarray, P: np.ndarray, R: np.ndarray,
-                             z) -> np.ndarray:
+                             z: np.ndarray) -> np.ndarray:
     """Squared Mahalanobis distances of an observation to every landmark in the state.
 
     Vectorised over the ``m`` landmarks (O(m) work): for each landmark ``j`` the innovation
     covariance ``S_j = H_j P H_j^T + R`` is formed from the robot block, the robot-landmark
     cross block and the landmark block of ``P`` only, because ``H_j`` has non-zero columns only
-    there. Only the symmetric part of those blocks enters ``S_j`` (the cross block is read from
-    the robot rows ``P[:3]``).
+    there. The robot and landmark blocks enter through their symmetric parts; the cross block
+    is read from the robot rows ``P[:3]``.
 
     Args:
         pose: robot pose ``(3,)``.
         landmarks: ``(m, 2)`` landmark estimates.
         P: full covariance, at least ``(3 + 2m) x (3 + 2m)``.
         R: ``(2, 2)`` observation noise.
-        z: ``(2,)`` observation ``(range, bearing)``.
+        z: ``(2,)`` observation ``(range, bearing)`` (any sequence of two numbers).
 
     Returns:
         ``(m,)`` array of ``d^2``; ``inf`` where ``S_j`` is not positive definite.
@@ -95,9 +95,8 @@ def mahalanobis_to_landmarks(pose: np.ndarray, landmarks: np.ndarray, P: np.ndar
     # (u, theta), H_j = [[-n^T, 0, n^T], [t^T / r, -1, -t^T / r]] (thesis eq. 2.27, t = (s, -c))
     # gives S00 = n'Cn, S01 = n'Ct / r + n.C_ut, S11 = t'Ct / q + 2 t.C_ut / r + P_tt (plus R).
     # With C_uu = [[tau + delta, beta], [beta, tau - delta]], n'Cn = tau + Re((delta - i beta) n^2)
-    # and t'Ct = tau - Re(...), so two complex products (one by n^2, one by n) give all the
-    # rotated terms at once.
-    n = 3 + 2 * m
+    # and t'Ct = tau - Re(...), so one complex product by n^2 and one by n give all the rotated
+    # terms.
     lm = np.ascontiguousarray(landmarks, dtype=float)
     d = lm.view(np.complex128)[:, 0] - complex(pose[0], pose[1])
     dx, dy = d.real, d.imag
@@ -107,29 +106,28 @@ def mahalanobis_to_landmarks(pose: np.ndarray, landmarks: np.ndarray, P: np.ndar
         # a landmark (numerically) at the robot: n is undefined there
         return _mahalanobis_batched(pose, landmarks, P, R, z)
     r = np.sqrt(q)
-    rot = np.empty((m, 2), np.complex128)
-    np.divide(d, r, out=rot[:, 1])
-    np.multiply(rot[:, 1], rot[:, 1], out=rot[:, 0])
-    # per landmark [P_r,l (3x2) | P_ll (2x2)], mapped linearly onto the terms of C
-    X = np.empty((m, 10))
-    X[:, :6].reshape(m, 3, 2)[...] = P[:3, 3:n].reshape(3, m, 2).transpose(1, 0, 2)
-    X[:, 6:].reshape(m, 2, 2)[...] = P[3:n, 3:n].reshape(m, 2, m, 2).diagonal(0, 0, 2).transpose(2, 0, 1)
+    unit = d / r
+    # per landmark [P_r,l (3x2) | P_ll (2x2)] in one gather, mapped linearly onto the terms of C
+    rows, cols = _gather_index(m)
+    V = P[rows, cols] @ _C_MAP
     (pxx, pxy, pxt), (pyx, pyy, pyt), (ptx, pty, ptt) = P[:3, :3].tolist()
     (r00, r01), (r10, r11) = np.asarray(R, dtype=float).tolist()
-    V = X @ _C_MAP
     tau = 0.5 * (pxx + pyy)
     V += np.array([0.5 * (pxx - pyy), -0.5 * (pxy + pyx), 0.5 * (pxt + ptx), -0.5 * (pyt + pty),
                    tau + r00, tau])
-    rotated = (V[:, :4].view(np.complex128) * rot).view(float)  # (m, 4): Re, Im of both products
-    scaled = rotated[:, 1::2] / r[:, None]
-    E = rotated[:, 0]
+    Vc = V[:, :4].view(np.complex128)
+    w = Vc[:, 0] * (unit * unit)  # E - iF
+    h = Vc[:, 1] * unit  # n.C_ut - i t.C_ut
+    E = w.real
     S00 = V[:, 4] + E
     S11 = V[:, 5] - E
     S11 /= q
-    S11 -= scaled[:, 1]
-    S11 -= scaled[:, 1]
+    g = h.imag / r
+    S11 -= g
+    S11 -= g
     S11 += ptt + r11
-    S01 = rotated[:, 2] - scaled[:, 0]
+    S01 = w.imag / r
+    np.subtract(h.real, S01, out=S01)
     S01 += 0.5 * (r01 + r10)
     y0 = float(z[0]) - r
     y1 = np.arctan2(dy, dx)
@@ -155,6 +153,22 @@ def mahalanobis_to_landmarks(pose: np.ndarray, landmarks: np.ndarray, P: np.ndar
     with np.errstate(divide="ignore", invalid="ignore"):
         d2 = num / det
     return np.where((det > 0.0) & (S00 > 0.0), d2, np.inf)
+
+
+_GATHER_ROWS = np.empty((0, 10), dtype=np.intp)
+_GATHER_COLS = np.empty((0, 10), dtype=np.intp)
+
+
+def _gather_index(m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column indices of ``[P_r,l_j | P_l_j,l_j]`` (10 entries) for landmarks ``j < m``;
+    those of fewer landmarks are the leading rows, so one table serves every map size."""
+    global _GATHER_ROWS, _GATHER_COLS
+    if _GATHER_ROWS.shape[0] < m:
+        cap = max(m, 2 * _GATHER_ROWS.shape[0], 64)
+        i = 3 + 2 * np.arange(cap)[:, None]
+        _GATHER_ROWS = np.concatenate([np.broadcast_to([[0, 0, 1, 1, 2, 2]], (cap, 6)), i + [[0, 0, 1, 1]]], axis=1)
+        _GATHER_COLS = np.concatenate([i + [[0, 1, 0, 1, 0, 1]], i + [[0, 1, 0, 1]]], axis=1)
+    return _GATHER_ROWS[:m], _GATHER_COLS[:m]
 
 
 def _mahalanobis_batched(pose, landmarks, P, R, z) -> np.ndarray:
@@ -213,7 +227,7 @@ def nearest_within_gate(d2: np.ndarray, gate: float, new_landmark: float | None 
     new_landmark = gate if new_landmark is None else new_landmark
     if d2.size == 0:
         return "new", 0, float("inf")
-    j = int(np.argmin(d2))
+    j = int(d2.argmin())
     best = float(d2[j])
     if best < gate:
         return "update", j, best

@@ -198,6 +198,7 @@ class EKFSLAM(ExtendedKalmanFilter):
         self._I = np.eye(3)
         self.K = np.zeros((3, 2))
         self._idx = np.array([0, 1, 2, 3, 4])
+        self._downdate = np.empty(0)
 
     def set_state(self, x, P) -> None:
         """Replace state and covariance (``3 + 2n`` entries); validates shape, symmetry, PSD."""
@@ -357,8 +358,9 @@ class EKFSLAM(ExtendedKalmanFilter):
             self._store(self.x, self.P)
             return
         P = self.P
-        P[:3, :3] = G @ P[:3, :3] @ G.T + noise
-        P[:3, :3] = 0.5 * (P[:3, :3] + P[:3, :3].T)
+        Prr = G @ P[:3, :3] @ G.T
+        Prr += noise
+        P[:3, :3] = 0.5 * (Prr + Prr.T)
         if self._dim > 3:
             P[:3, 3:] = G @ P[:3, 3:]
             P[3:, :3] = P[:3, 3:].T
@@ -474,22 +476,31 @@ class EKFSLAM(ExtendedKalmanFilter):
         if not (a > 0.0 and det > 0.0 and math.isfinite(det)):
             self._fail(f"innovation covariance of landmark {slot} is not positive definite: "
                        f"{[[s00, s01], [s10, s11]]}")
-        SI = np.array([[d / det, -b / det], [-b / det, a / det]])
-        K = PHt @ SI
+        # S = L L^T with L lower triangular; W = PHt L^-T so that W W^T = PHt S^-1 PHt^T.
+        # K = PHt S^-1 and W come from one product (one BLAS call instead of two).
+        l11 = math.sqrt(a)
+        l21 = b / l11
+        l22 = math.sqrt(det / a)
+        si00, si01, si11 = d / det, -b / det, a / det
+        KW = PHt @ np.array([[si00, si01, 1.0 / l11, -l21 / (l11 * l22)], [si01, si11, 0.0, 1.0 / l22]])
+        K, W = KW[:, :2], KW[:, 2:]
         y0 = z[0] - r
         y1 = (z[1] - (math.atan2(dy, dx) - th) + math.pi) % _TWO_PI - math.pi
         innov = np.array([y0, y1])
         xv += K @ innov
-        xv[2] = (xv[2] + math.pi) % _TWO_PI - math.pi
-        # S = L L^T with L lower triangular; W = PHt L^-T so that W W^T = PHt S^-1 PHt^T
-        l11 = math.sqrt(a)
-        l21 = b / l11
-        l22 = math.sqrt(det / a)
-        W = PHt @ np.array([[1.0 / l11, -l21 / (l11 * l22)], [0.0, 1.0 / l22]])
+        xv[2] = (float(xv[2]) + math.pi) % _TWO_PI - math.pi
         # W @ W.T would make numpy call syrk (several times slower than gemm for a rank-2
-        # product here); a copy keeps it on gemm, whose k=2 dot products are mirror-exact
-        P -= W @ W.copy().T
-        self.K, self.S, self.SI, self.y = K, np.array([[a, b], [b, d]]), SI, innov
+        # product here); a copy keeps it on gemm, whose k=2 dot products are mirror-exact.
+        # The product goes to a kept buffer: a fresh n x n temporary of a large map is a new
+        # mapping whose page faults cost more than the product.
+        n = self._dim
+        if self._downdate.size < n * n:
+            self._downdate = np.empty(max(n * n, 2 * self._downdate.size))
+        WWt = self._downdate[:n * n].reshape(n, n)
+        np.matmul(W, W.copy().T, out=WWt)
+        P -= WWt
+        self.K, self.S, self.y = K, np.array([[a, b], [b, d]]), innov
+        self.SI = np.array([[si00, si01], [si01, si11]])
         trace_k = float(K[0, 0] + K[1, 1])
         self.tick_trace_K += trace_k
         nis = (d * y0 * y0 - 2.0 * b * y0 * y1 + a * y1 * y1) / det
@@ -576,14 +587,18 @@ class EKFSLAM(ExtendedKalmanFilter):
                 raise EstimationError("landmark_ids must have one id per observation")
         elif self.known_correspondence and zs:
             raise EstimationError("known-correspondence mode needs the landmark id of every observation")
+        ids = [None] * len(zs) if landmark_ids is None else [int(i) for i in landmark_ids.tolist()]
         self._predict(u, dt)
-        for k, z in enumerate(zs):
-            self._observe(z, None if landmark_ids is None else int(landmark_ids[k]), None)
+        for z, landmark_id in zip(zs, ids):
+            self._observe(z, landmark_id, None)
         return self.end_tick()
 
     def step_frame(self, frame, dt: float | None = None) -> TickSummary:
         """:meth:`step` on anything with ``odometry``, ``landmark_ranges``, ``landmark_bearings``
         and ``landmark_ids`` attributes (such as the world's ``SensorFrame``)."""
-        zs = np.stack([np.asarray(frame.landmark_ranges, float), np.asarray(frame.landmark_bearings, float)], -1)
+        ranges = np.asarray(frame.landmark_ranges, float).reshape(-1)
+        zs = np.empty((ranges.shape[0], 2))
+        zs[:, 0] = ranges
+        zs[:, 1] = np.asarray(frame.landmark_bearings, float).reshape(-1)
         ids = np.asarray(frame.landmark_ids) if len(zs) else None
         return self.step(frame.odometry, zs, ids, dt)
