@@ -125,3 +125,13 @@ def test_sb3_subproc_vec_env():
         assert reward.shape == (2,)
     finally:
         venv.close()
+
+
+def test_rgb_render_shows_the_arena():
+    env = HighLevelEnv("wall-1", render_mode="rgb_array", **FAST)
+    env.reset(seed=12)
+    image = env.render()
+    assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3 and image.std() > 10
+    assert LowLevelEnv("wall-1", **FAST).render() is None
+    with pytest.raises(ValueError, match="render_mode"):
+        LowLevelEnv("wall-1", render_mode="human")

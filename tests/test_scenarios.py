@@ -95,16 +95,34 @@ def test_malformed_user_arena_is_a_clear_error(tmp_path, body, match):
 
 
 def test_impossible_spawn_is_a_clear_error(tmp_path):
-    src = (get_scenario("maze").make(0), )
-    maze = open(__import__("trajslam_bench.world.mjcf_builder", fromlist=["MJCF_DIR"]).MJCF_DIR / "maze.xml").read()
+    from trajslam_bench.world.mjcf_builder import MJCF_DIR
+
+    maze = (MJCF_DIR / "maze.xml").read_text()
     inside_obstacle = maze.replace('<site name="start" pos="0.4 0.4 0.001"', '<site name="start" pos="0.4 2.4 0.001"')
     path = tmp_path / "maze_bad.xml"
     path.write_text(inside_obstacle)
     with pytest.raises(ArenaError, match="cannot spawn"):
         World(str(path))
-    assert src
 
 
 def test_missing_file_is_a_clear_error():
     with pytest.raises(ArenaError, match="does not exist"):
         World("no/such/arena.xml")
+
+
+def test_obstacles_contribute_four_corner_landmarks_and_keep_their_gap():
+    from trajslam_bench.world import Arena, Scenario
+    from trajslam_bench.world.layout import boundary_walls, rectangle, sample_obstacles, sample_start_pose
+
+    rng = np.random.default_rng(3)
+    boundary = rectangle(3.0, 3.0)
+    walls = boundary_walls(boundary)
+    boxes = sample_obstacles(rng, boundary, walls, 6, gap=0.2)
+    arena = Arena("boxes", 3, boundary, walls + boxes, np.zeros((0, 2)), np.zeros(3))
+    arena.start_pose = sample_start_pose(rng, arena)
+    assert len(arena.landmarks) == 24
+    for i, b in enumerate(boxes):
+        others = [o for j, o in enumerate(boxes) if j != i]
+        assert min(o.distance(b.corners()).min() for o in others) >= 0.2 - 1e-9
+    frame = World(Scenario("boxes", lambda r: arena, randomized=False)).reset(0)
+    assert frame.scan_ranges.shape == (120,)

@@ -12,19 +12,19 @@ from __future__ import annotations
 
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from trajslam_bench.agents.base import Agent, make_agent
-from trajslam_bench.envs.episode import Episode, EpisodeConfig
+from trajslam_bench.envs.episode import EpisodeConfig
+from trajslam_bench.envs.episode_env import EpisodeEnv
 from trajslam_bench.envs.observations import high_level_observation, high_level_space
 from trajslam_bench.envs.runner import agent_seed, choose_trajectory_action
 
 __all__ = ["HighLevelEnv"]
 
 
-class HighLevelEnv(gym.Env):
+class HighLevelEnv(EpisodeEnv):
     """Gymnasium environment of the sensing-location (high-level) policy.
 
     Args:
@@ -37,35 +37,26 @@ class HighLevelEnv(gym.Env):
     ``distance_clipped``) and the coverage.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
-
     def __init__(self, scenario: str = "landmarks-15", low: str | Agent = "shortest-path",
                  render_mode: str | None = None, **config: Any) -> None:
-        self.config = EpisodeConfig(scenario=scenario, **config)
-        self.episode = Episode(self.config)
+        super().__init__(EpisodeConfig(scenario=scenario, **config), render_mode)
         self.low = make_agent("low", low)
-        self.render_mode = render_mode
         self.observation_space = high_level_space(self.config.max_landmarks, self.config.lidar.n_rays)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
-        self._episode_count = 0
 
     def _obs(self) -> dict[str, np.ndarray]:
         return high_level_observation(self.episode, self.config.max_landmarks)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        if seed is None and self._episode_count == 0:
-            seed = int(self.np_random.integers(0, 2**31 - 1))
-        self.episode.reset(seed)
+        self._start_episode(seed)
         self.episode.follow_fixed = False
         self.low.reset(agent_seed(self.episode.world.episode_seed, 0, "low"))
-        self._episode_count += 1
         return self._obs(), {"episode_seed": self.episode.world.episode_seed, "coverage": self.episode.coverage}
 
     def step(self, action):
         ep = self.episode
-        if ep.done:
-            raise RuntimeError("step() called on a finished episode; call reset()")
+        self._check_running()
         placed = ep.set_target(np.asarray(action, dtype=float))
         info: dict = {"sensing": placed}
         if ep.aborted is None:
@@ -77,13 +68,3 @@ class HighLevelEnv(gym.Env):
         truncated = bool(ep.done and not terminated)
         info.update(coverage=ep.coverage, aborted=ep.aborted)
         return self._obs(), float(reward), terminated, truncated, info
-
-    def render(self):
-        if self.render_mode != "rgb_array":
-            return None
-        from trajslam_bench.render.topdown import Canvas, draw_arena, draw_pose
-
-        canvas = Canvas(self.episode.arena.bounds, 150)
-        draw_arena(canvas, self.episode.arena, seen=np.flatnonzero(self.episode.discovered))
-        draw_pose(canvas, self.episode.world.pose)
-        return canvas.image[..., ::-1].copy()

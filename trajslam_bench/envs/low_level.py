@@ -11,12 +11,12 @@ from __future__ import annotations
 
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from trajslam_bench.agents.base import Agent, make_agent
-from trajslam_bench.envs.episode import Episode, EpisodeConfig
+from trajslam_bench.envs.episode import EpisodeConfig
+from trajslam_bench.envs.episode_env import EpisodeEnv
 from trajslam_bench.envs.observations import low_level_observation, low_level_space
 from trajslam_bench.envs.runner import FIXED, agent_seed, choose_target
 
@@ -25,7 +25,7 @@ __all__ = ["LowLevelEnv"]
 REWARDS = ("c1", "c2")
 
 
-class LowLevelEnv(gym.Env):
+class LowLevelEnv(EpisodeEnv):
     """Gymnasium environment of the trajectory (low-level) policy.
 
     Args:
@@ -42,43 +42,34 @@ class LowLevelEnv(gym.Env):
     cut short by a fault or by no valid sensing location.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
-
     def __init__(self, scenario: str = "landmarks-30", reward: str = "c2", high: str | Agent | None = None,
                  render_mode: str | None = None, **config: Any) -> None:
         if reward not in REWARDS:
             raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
         self.reward_kind = reward
-        self.config = EpisodeConfig(scenario=scenario, **config)
-        self.episode = Episode(self.config)
+        super().__init__(EpisodeConfig(scenario=scenario, **config), render_mode)
         fixed = len(self.episode.world.scenario.make(0).sensing_locations) > 0
         high = high if high is not None else (FIXED if fixed else "nearest-landmark")
         self.high = None if high == FIXED else make_agent("high", high)
-        self.render_mode = render_mode
         n_rays = self.config.lidar.n_rays
         self.observation_space = low_level_space(self.config.max_landmarks, n_rays)
         self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
-        self._episode_count = 0
 
     def _obs(self) -> dict[str, np.ndarray]:
         return low_level_observation(self.episode, self.config.max_landmarks)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        if seed is None and self._episode_count == 0:
-            seed = int(self.np_random.integers(0, 2**31 - 1))
-        self.episode.reset(seed)
+        self._start_episode(seed)
         if self.high is not None:
             self.high.reset(agent_seed(self.episode.world.episode_seed, 0, "high"))
         self.episode.follow_fixed = self.high is None
-        self._episode_count += 1
         choose_target(self.episode, self.high)
         return self._obs(), {"episode_seed": self.episode.world.episode_seed, "aborted": self.episode.aborted}
 
     def step(self, action):
         ep = self.episode
-        if ep.done:
-            raise RuntimeError("step() called on a finished episode; call reset()")
+        self._check_running()
         result = ep.run_trajectory(np.asarray(action, dtype=float))
         if result.collided:
             reward = self.config.collision_penalty_low
@@ -90,14 +81,3 @@ class LowLevelEnv(gym.Env):
         truncated = bool(ep.done and not terminated)
         info = {**result.as_dict(), "coverage": ep.coverage, "aborted": ep.aborted}
         return self._obs(), float(reward), terminated, truncated, info
-
-    def render(self):
-        if self.render_mode != "rgb_array":
-            return None
-        from trajslam_bench.render.topdown import Canvas, draw_arena, draw_pose
-
-        canvas = Canvas(self.episode.arena.bounds, 150)
-        draw_arena(canvas, self.episode.arena, seen=np.flatnonzero(self.episode.discovered))
-        draw_pose(canvas, self.episode.world.pose)
-        return canvas.image[..., ::-1].copy()
-

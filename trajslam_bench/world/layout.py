@@ -84,39 +84,44 @@ def _inside(arena_boundary: np.ndarray, points: np.ndarray, margin: float) -> bo
     return bool(np.all((points >= lo) & (points <= hi)))
 
 
+def _sample_boxes(rng: np.random.Generator, boundary: np.ndarray, placed: list[Box], count: int, draw, *,
+                  gap: float, margin: float, max_tries: int, what: str) -> list[Box]:
+    """Rejection-sample ``count`` boxes ``draw(rng, centre)``, ``gap`` apart from everything."""
+    boxes: list[Box] = []
+    lo, hi = boundary.min(axis=0), boundary.max(axis=0)
+    for _ in range(max_tries):
+        if len(boxes) == count:
+            return boxes
+        box = draw(rng, rng.uniform(lo, hi))
+        if _inside(boundary, box.corners(), margin) and _boxes_apart(box, placed + boxes, gap):
+            boxes.append(box)
+    if len(boxes) == count:
+        return boxes
+    raise LayoutError(f"could place only {len(boxes)} of {count} {what} in {max_tries} tries")
+
+
 def sample_walls(rng: np.random.Generator, boundary: np.ndarray, placed: list[Box], count: int, *,
                  length: tuple[float, float] = (0.3, 0.9), gap: float = 0.18, margin: float = 0.15,
                  max_tries: int = 5000) -> list[Box]:
     """``count`` thin walls of random length and orientation, ``gap`` apart from everything."""
-    walls: list[Box] = []
-    lo, hi = boundary.min(axis=0), boundary.max(axis=0)
-    for _ in range(max_tries):
-        if len(walls) == count:
-            return walls
-        c = rng.uniform(lo, hi)
+    def draw(rng, c):
         half = rng.uniform(*length) / 2
         yaw = rng.uniform(0.0, np.pi)
-        box = Box("wall", (float(c[0]), float(c[1])), (float(half), WALL_THICKNESS / 2), float(yaw))
-        if _inside(boundary, box.corners(), margin) and _boxes_apart(box, placed + walls, gap):
-            walls.append(box)
-    raise LayoutError(f"could place only {len(walls)} of {count} walls in {max_tries} tries")
+        return Box("wall", (float(c[0]), float(c[1])), (float(half), WALL_THICKNESS / 2), float(yaw))
+
+    return _sample_boxes(rng, boundary, placed, count, draw, gap=gap, margin=margin, max_tries=max_tries, what="walls")
 
 
 def sample_obstacles(rng: np.random.Generator, boundary: np.ndarray, placed: list[Box], count: int, *,
                      size: tuple[float, float] = (0.1, 0.3), gap: float = 0.18, margin: float = 0.15,
                      max_tries: int = 5000) -> list[Box]:
     """``count`` box obstacles with random side lengths in ``size`` and random yaw."""
-    boxes: list[Box] = []
-    lo, hi = boundary.min(axis=0), boundary.max(axis=0)
-    for _ in range(max_tries):
-        if len(boxes) == count:
-            return boxes
-        c = rng.uniform(lo, hi)
+    def draw(rng, c):
         hx, hy = rng.uniform(*size, size=2) / 2
-        box = Box("obstacle", (float(c[0]), float(c[1])), (float(hx), float(hy)), float(rng.uniform(0, np.pi / 2)))
-        if _inside(boundary, box.corners(), margin) and _boxes_apart(box, placed + boxes, gap):
-            boxes.append(box)
-    raise LayoutError(f"could place only {len(boxes)} of {count} obstacles in {max_tries} tries")
+        return Box("obstacle", (float(c[0]), float(c[1])), (float(hx), float(hy)), float(rng.uniform(0, np.pi / 2)))
+
+    return _sample_boxes(rng, boundary, placed, count, draw, gap=gap, margin=margin, max_tries=max_tries,
+                         what="obstacles")
 
 
 def sample_points(rng: np.random.Generator, boundary: np.ndarray, boxes: list[Box], count: int, *,
