@@ -101,7 +101,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     scenario = get_scenario(args.scenario)
     fixed = len(scenario.make(args.seeds[0]).sensing_locations) > 0
-    high = args.high or (FIXED if fixed else "nearest-landmark")
+    high = args.high or (FIXED if fixed else "frontier")
     if high != FIXED and high not in agent_names("high"):
         raise KeyError(f"unknown high-level agent {high!r}; known: {', '.join([FIXED] + agent_names('high'))}")
     if args.low not in agent_names("low"):
@@ -185,7 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", nargs="?", default="wall-1", help="scenario name or MJCF path (default wall-1)")
     p.add_argument("--high", default=None,
                    help="high-level agent (default: 'fixed' where the scenario prescribes sensing locations, "
-                        "else nearest-landmark)")
+                        "else frontier)")
     p.add_argument("--low", default="shortest-path", help="low-level agent (default shortest-path)")
     p.add_argument("--seeds", type=_parse_seeds, default=[12, 1111, 98, 4321, 123],
                    help="comma-separated protocol seeds (default: the five test seeds)")
