@@ -7,13 +7,19 @@ import pytest
 
 from trajslam_bench.estimation import (CHI2_2DOF_95, EKFSLAM, KinematicStream, mahalanobis_to_landmarks,
                                        nearest_within_gate)
+from trajslam_bench.estimation import kernels
+
+needs_numba = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba is not importable")
+BACKENDS = ["numpy", pytest.param("numba", marks=needs_numba)]
+DISTANCES = {"numpy": mahalanobis_to_landmarks, "numba": kernels.mahalanobis_to_landmarks}
 
 
 def wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def test_vectorised_distance_equals_dense_innovation_covariance():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_vectorised_distance_equals_dense_innovation_covariance(backend):
     rng = np.random.default_rng(0)
     n = 3 + 2 * 6
     A = rng.standard_normal((n, n))
@@ -21,7 +27,7 @@ def test_vectorised_distance_equals_dense_innovation_covariance():
     x = rng.standard_normal(n)
     R = np.diag([0.002, 0.00017])
     z = np.array([0.7, 0.4])
-    d2 = mahalanobis_to_landmarks(x[:3], x[3:].reshape(-1, 2), P, R, z)
+    d2 = DISTANCES[backend](x[:3], x[3:].reshape(-1, 2), P, R, z)
     for j in range(6):
         i = 3 + 2 * j
         dx, dy = x[i] - x[0], x[i + 1] - x[1]
@@ -47,8 +53,9 @@ def ring_of_landmarks(n=8, radius=1.3, centre=(0.0, 1.0)):
     return np.stack([centre[0] + radius * np.cos(a), centre[1] + radius * np.sin(a)], axis=1)
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_no_merge_no_duplicate_under_thesis_noise(seed):
+def test_no_merge_no_duplicate_under_thesis_noise(seed, backend):
     """Regime: simulated odometry and sensor noise of the ``thesis`` profile (Table 5.2), the
     filter on the ``calibrated`` profile (the same Q and R, a 1e-6 state-noise floor), gate
     5.99 and new-landmark threshold 18.42. Eight landmarks on a ring, neighbours 0.99 m apart
@@ -59,7 +66,7 @@ def test_no_merge_no_duplicate_under_thesis_noise(seed):
     assert np.allclose(np.linalg.norm(lm - np.roll(lm, 1, axis=0), axis=1), 0.995, atol=0.01)
     stream = KinematicStream(lm, noise="thesis", seed=seed)
     frame = stream.reset()
-    ekf = EKFSLAM(frame.pose_true, noise="calibrated")
+    ekf = EKFSLAM(frame.pose_true, noise="calibrated", backend=backend)
     both_seen = 0
     for t in range(420):
         # ids are passed only to record which true landmark created each slot
@@ -74,16 +81,18 @@ def test_no_merge_no_duplicate_under_thesis_noise(seed):
     assert err.max() < 0.1
 
 
-def test_single_threshold_rule_is_available():
-    ekf = EKFSLAM(noise="calibrated", new_landmark_threshold=None)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_single_threshold_rule_is_available(backend):
+    ekf = EKFSLAM(noise="calibrated", new_landmark_threshold=None, backend=backend)
     assert ekf.new_landmark_threshold is None and ekf.association_threshold == CHI2_2DOF_95
     ekf.step((0.0, 0.0), [(0.5, 0.0)])
     # 0.5 m further along the same ray: far outside the gate, a new landmark straight away
     assert ekf.step((0.0, 0.0), [(1.0, 0.0)]).n_new == 1
 
 
-def test_known_correspondence_maps_ids_to_slots():
-    ekf = EKFSLAM(noise="calibrated", known_correspondence=True)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_known_correspondence_maps_ids_to_slots(backend):
+    ekf = EKFSLAM(noise="calibrated", known_correspondence=True, backend=backend)
     s = ekf.step((0.0, 0.0), [(0.5, 0.1), (0.5, 1.0)], landmark_ids=[17, 4])
     assert [a.kind for a in s.associations] == ["new", "new"]
     # same range/bearing as id 17 but labelled 4: known mode trusts the label

@@ -12,12 +12,17 @@ import time
 import numpy as np
 import pytest
 
-from trajslam_bench.estimation import EKFSLAM, EstimationError, KinematicStream, NotPositiveDefiniteError
+from trajslam_bench.estimation import EKFSLAM, EstimationError, KinematicStream, NotPositiveDefiniteError, ekf_slam
+from trajslam_bench.estimation.kernels import HAVE_NUMBA
 
 DT = 0.1
 Q = np.diag([0.01, 0.0017])
 R = np.diag([0.002, 0.00017])
 CX = np.diag([1e-4, 2e-4, 3e-4])
+
+needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not importable")
+#: the fast path's backends; the numba one is skipped where numba is missing
+BACKENDS = ["numpy", pytest.param("numba", marks=needs_numba)]
 
 
 def wrap(a):
@@ -94,12 +99,14 @@ def scripted_run(n_ticks=60, seed=3):
     return ticks
 
 
-@pytest.mark.parametrize("method", ["fast", "filterpy"])
-def test_posterior_matches_independent_dense_ekf(method):
+@pytest.mark.parametrize("method, backend", [("fast", "numpy"), pytest.param("fast", "numba", marks=needs_numba),
+                                             ("filterpy", "numpy")])
+def test_posterior_matches_independent_dense_ekf(method, backend):
     """predict, augmentation and updates equal the textbook full-width EKF to 1e-10."""
     x0 = np.array([0.2, -0.1, 0.3])
     P0 = np.diag([1e-3, 2e-3, 1e-3])
-    ekf = EKFSLAM(x0, P0, noise=None, Q=Q, R=R, Cx=CX, dt=DT, method=method, capacity=2)
+    ekf = EKFSLAM(x0, P0, noise=None, Q=Q, R=R, Cx=CX, dt=DT, method=method, backend=backend, capacity=2)
+    assert ekf.backend == backend
     x, P = x0.copy(), P0.copy()
     for u, obs in scripted_run():
         ekf.predict(u)
@@ -123,12 +130,13 @@ def test_posterior_matches_independent_dense_ekf(method):
     assert ekf.n_landmarks == 8
 
 
-def test_fast_path_equals_filterpy_update_on_a_stream():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_fast_path_equals_filterpy_update_on_a_stream(backend):
     """The sparse path and filterpy's own predict/update agree over a Mahalanobis-associated run."""
     lm = np.array([[1.0, 0.3], [1.3, 1.0], [0.7, 1.7], [-0.2, 1.8], [-0.6, 1.1], [-0.3, 0.2]])
     stream = KinematicStream(lm, noise="thesis", seed=5)
     frame = stream.reset()
-    fast = EKFSLAM(frame.pose_true, noise="calibrated", method="fast")
+    fast = EKFSLAM(frame.pose_true, noise="calibrated", method="fast", backend=backend)
     ref = EKFSLAM(frame.pose_true, noise="calibrated", method="filterpy")
     for t in range(300):
         a, b = fast.step_frame(frame), ref.step_frame(frame)
@@ -161,11 +169,12 @@ def test_known_correspondence_converges_to_true_landmarks():
     assert np.all(np.diagonal(ekf.P)[3:] < 2e-3)
 
 
-def test_covariance_stays_symmetric_pd_over_10000_ticks():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_covariance_stays_symmetric_pd_over_10000_ticks(backend):
     lm = np.array([[np.cos(a) * 1.0, 1.0 + np.sin(a) * 1.0] for a in np.linspace(0, 2 * np.pi, 13)[:-1]]) * 1.2
     stream = KinematicStream(lm, noise="thesis", seed=2)
     frame = stream.reset()
-    ekf = EKFSLAM(frame.pose_true, noise="calibrated", known_correspondence=True)
+    ekf = EKFSLAM(frame.pose_true, noise="calibrated", known_correspondence=True, backend=backend)
     start = time.perf_counter()
     min_eig = np.inf
     for t in range(10_000):
@@ -244,17 +253,47 @@ def test_covariance_that_stops_being_pd_raises_and_filter_refuses_to_continue():
     ekf.step((0.1, 0.0), [])
 
 
-def test_indefinite_covariance_caught_by_cholesky_check_and_by_innovation():
-    ekf = EKFSLAM(noise="calibrated", pd_check="cholesky")
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_indefinite_covariance_caught_by_cholesky_check_and_by_innovation(backend):
+    ekf = EKFSLAM(noise="calibrated", pd_check="cholesky", backend=backend)
     ekf.step((0.1, 0.0), [(0.5, 0.2)])
     ekf.P[0, 3] = ekf.P[3, 0] = 10.0  # positive diagonal, indefinite matrix
     with pytest.raises(NotPositiveDefiniteError, match="Cholesky"):
         ekf.step((0.0, 0.0), [])
-    ekf = EKFSLAM(noise="calibrated")
+    ekf = EKFSLAM(noise="calibrated", backend=backend)
     ekf.step((0.1, 0.0), [(0.5, 0.2)])
     ekf.P[:] = -ekf.P
-    with pytest.raises(NotPositiveDefiniteError, match="innovation"):
+    before = ekf.state, ekf.covariance
+    with pytest.raises(NotPositiveDefiniteError, match="innovation covariance of landmark 0 is not positive definite"):
         ekf.observe((0.5, 0.2), slot=0)
+    np.testing.assert_array_equal(ekf.state, before[0])  # the failed update changed nothing
+    np.testing.assert_array_equal(ekf.covariance, before[1])
+    with pytest.raises(EstimationError, match="failed earlier"):
+        ekf.observe((0.5, 0.2), slot=0)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_landmark_on_the_robot_is_refused_by_the_update(backend):
+    ekf = EKFSLAM(noise="calibrated", backend=backend)
+    ekf.observe((0.5, 0.2), slot=0)
+    x = ekf.state
+    x[3:5] = x[:2]
+    ekf.set_state(x, ekf.covariance)
+    with pytest.raises(EstimationError, match="coincides with the robot"):
+        ekf.observe((0.5, 0.2), slot=0)
+    np.testing.assert_array_equal(ekf.state, x)
+
+
+def test_backend_selection(monkeypatch):
+    assert EKFSLAM(backend="numpy").backend == "numpy"
+    assert EKFSLAM().backend == ("numba" if HAVE_NUMBA else "numpy")
+    with pytest.raises(EstimationError, match="backend"):
+        EKFSLAM(backend="cuda")
+    # without numba, "auto" falls back to numpy and an explicit "numba" is refused
+    monkeypatch.setattr(ekf_slam._load_kernels(), "HAVE_NUMBA", False)
+    assert EKFSLAM(backend="auto").backend == "numpy"
+    with pytest.raises(EstimationError, match="needs numba"):
+        EKFSLAM(backend="numba")
 
 
 def test_set_state_and_constructor_validate():

@@ -8,6 +8,7 @@ import pytest
 from trajslam_bench.estimation import (EKFSLAM, TRACE_KEYS, EstimationError, KinematicStream, TraceRecorder,
                                        chi2_interval, consistency_summary, estimate_control_noise, load_trace,
                                        nees, replay)
+from trajslam_bench.estimation.kernels import HAVE_NUMBA
 from trajslam_bench.metrics import trace_metrics
 from trajslam_bench.noise import calibrated_profile, get_profile
 
@@ -49,18 +50,25 @@ def test_trace_has_exactly_the_documented_arrays_and_layout():
     np.testing.assert_allclose(tr["Q"], get_profile("calibrated").Q)
 
 
-def test_round_trip_and_replay_reproduce_the_estimate(tmp_path):
-    rec = record_run()
+@pytest.mark.parametrize("backend", ["numpy", pytest.param("numba", marks=pytest.mark.skipif(
+    not HAVE_NUMBA, reason="numba is not importable"))])
+def test_round_trip_and_replay_reproduce_the_estimate(tmp_path, backend):
+    rec = record_run(backend=backend)
     path = tmp_path / "run.npz"
     rec.save(path)
     tr = load_trace(path)
     for k, v in rec.to_arrays().items():
         np.testing.assert_array_equal(tr[k], v)
-    again = replay(tr)
+    again = replay(tr, backend=backend)
     np.testing.assert_array_equal(again["x_est"], tr["x_est"])
     np.testing.assert_array_equal(again["p_diag"], tr["p_diag"])
     cross = replay(tr, method="filterpy")
     np.testing.assert_allclose(cross["x_est"], tr["x_est"], rtol=0, atol=1e-10)
+    if HAVE_NUMBA:
+        other = replay(tr, backend="numpy" if backend == "numba" else "numba")
+        # relative to the state's magnitude: a coordinate near zero has no relative accuracy
+        np.testing.assert_allclose(other["x_est"], tr["x_est"], rtol=0, atol=1e-12 * np.nanmax(np.abs(tr["x_est"])))
+        np.testing.assert_allclose(other["p_diag"], tr["p_diag"], rtol=1e-12, atol=0)
     m = trace_metrics(tr, trajectory_length=25)
     assert len(m["trajectories"]) == 10 and m["rmse_landmarks"] < 0.1 and m["rmse_position"] < 0.1
 

@@ -2,13 +2,13 @@
 
 Three implementations, grouped per landmark count:
 
-* ``fast``: the suite's sparse path (robot + one landmark columns per update);
+* ``fast``: the suite's sparse path (robot + one landmark columns per update), default backend;
 * ``dense``: a PythonRobotics-style reference with full-width Jacobians and dense products;
 * ``filterpy``: filterpy's generic ``predict`` and (Joseph-form) ``update``.
 
 Group "closed-loop filter tick": :meth:`EKFSLAM.step_frame` as the closed loop calls it,
 predict + 4 observations associated by Mahalanobis distance + ``end_tick``, at 15/30/100
-landmarks.
+landmarks, with the numpy and the numba backend of the fast path.
 
 Run ``python -m pytest tests/benchmarks/test_speed_ekf.py --benchmark-only``; with
 ``--benchmark-disable`` each body runs once and the results are still checked.
@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 from trajslam_bench.estimation import EKFSLAM
+from trajslam_bench.estimation.kernels import HAVE_NUMBA
 
 DT = 0.1
 U = (0.3, 0.2)
@@ -167,9 +168,12 @@ def make_closed_loop_case(n_landmarks: int, seed: int = 0):
 
 
 @pytest.mark.parametrize("n_landmarks", CLOSED_LOOP_SIZES)
-def test_closed_loop_tick_speed(benchmark, n_landmarks):
+@pytest.mark.parametrize("backend", ["numpy", pytest.param("numba", marks=pytest.mark.skipif(
+    not HAVE_NUMBA, reason="numba is not importable"))])
+def test_closed_loop_tick_speed(benchmark, backend, n_landmarks):
     x, P, frame, slots = make_closed_loop_case(n_landmarks)
-    ekf = EKFSLAM(noise="calibrated", capacity=n_landmarks)
+    ekf = EKFSLAM(noise="calibrated", capacity=n_landmarks, backend=backend)
+    assert ekf.backend == backend
     ekf.set_state(x, P)
     summary = ekf.step_frame(frame)
     assert [(a.kind, a.slot) for a in summary.associations] == [("update", int(j)) for j in slots]
@@ -180,6 +184,7 @@ def test_closed_loop_tick_speed(benchmark, n_landmarks):
     np.testing.assert_allclose(ekf.state, ref.x, rtol=0, atol=1e-10)
     np.testing.assert_allclose(ekf.covariance, 0.5 * (ref.P + ref.P.T), rtol=0, atol=1e-10)
     benchmark.group = "closed-loop filter tick"
-    benchmark.extra_info.update({"landmarks": n_landmarks, "state_dim": x.size, "observations": N_CLOSED_LOOP_OBS})
+    benchmark.extra_info.update({"landmarks": n_landmarks, "state_dim": x.size, "observations": N_CLOSED_LOOP_OBS,
+                                 "backend": backend})
     summary = benchmark(ekf.step_frame, frame)
     assert [(a.kind, a.slot) for a in summary.associations] == [("update", int(j)) for j in slots]

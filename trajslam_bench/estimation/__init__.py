@@ -16,7 +16,9 @@ With the true landmark ids (``known_correspondence=True``) pass ``landmark_ids=`
 :meth:`EKFSLAM.step`. :class:`TraceRecorder` records a run to ``.npz``, :func:`replay`
 re-runs it offline, :mod:`.consistency` scores NEES / NIS. Invalid inputs (non-finite
 odometry or observations, bearings with ``|b| > 2 pi``) and a covariance that stops being
-positive definite raise :class:`EstimationError`.
+positive definite raise :class:`EstimationError`. The per-observation work of the filter runs
+in numba-compiled kernels (:mod:`.kernels`) when numba is importable and in numpy otherwise;
+``EKFSLAM(backend=...)`` chooses.
 """
 
 from .association import CHI2_2DOF_95, CHI2_2DOF_99, CHI2_2DOF_9999, Association, mahalanobis_to_landmarks, nearest_within_gate

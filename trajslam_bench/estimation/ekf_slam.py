@@ -30,6 +30,11 @@ in the same order as its mirror), so no O(n^2) symmetrisation pass is needed. fi
 own ``predict``/``update`` (Joseph form) are available with ``method="filterpy"`` and give the
 same posterior to round-off; that is the cross-check of the fast path.
 
+The fast path has two backends for its per-observation work (the Mahalanobis distances of
+the association and the update above): numba-compiled scalar kernels
+(:mod:`.kernels`, the default when numba is importable) and the numpy code, which is the
+fallback and the reference. They agree to round-off, not bit for bit.
+
 A new landmark is initialised from the observation by the inverse observation model ``g``
 with ``P_ll = J_r P_rr J_r^T + J_z R J_z^T`` and ``P_l* = J_r P_r*``. Unlike Algorithm 2 of
 the thesis, the observation that creates a landmark is not applied again as an update: the
@@ -53,6 +58,19 @@ from .models import (inverse_observation, inverse_observation_jacobians, motion_
 __all__ = ["EKFSLAM", "EstimationError", "NotPositiveDefiniteError", "TickSummary"]
 
 _TWO_PI = 2.0 * math.pi
+_BACKENDS = ("auto", "numba", "numpy")
+_kernels = None
+
+
+def _load_kernels():
+    """:mod:`.kernels`, imported on first use: importing numba and loading the compiled
+    kernels takes about 0.4 s (a few seconds the first time, when they are compiled), which
+    a program that never builds a filter should not pay."""
+    global _kernels
+    if _kernels is None:
+        from . import kernels
+        _kernels = kernels
+    return _kernels
 
 
 class EstimationError(ValueError):
@@ -127,6 +145,10 @@ class EKFSLAM(ExtendedKalmanFilter):
         known_correspondence: associate by the caller's landmark id instead of by distance.
         method: ``"fast"`` (sparse, default) or ``"filterpy"`` (filterpy's dense predict and
             Joseph-form update, for cross-checking).
+        backend: the fast path's per-observation kernels: ``"numba"`` (compiled, raises
+            :class:`EstimationError` if numba is not importable), ``"numpy"`` (the reference
+            code) or ``"auto"`` (numba when importable). Ignored by ``method="filterpy"``; the
+            one chosen is :attr:`backend`.
         capacity: landmarks pre-allocated.
         max_landmarks: hard limit; a new landmark beyond it raises :class:`EstimationError`.
         pd_check: after each tick, ``"diagonal"`` checks every variance is finite and >= 0
@@ -139,8 +161,8 @@ class EKFSLAM(ExtendedKalmanFilter):
                  Q=None, R=None, Cx=None, dt: float = 0.1,
                  association_threshold: float = CHI2_2DOF_95,
                  new_landmark_threshold: float | None = CHI2_2DOF_9999,
-                 known_correspondence: bool = False, method: str = "fast", capacity: int = 32,
-                 max_landmarks: int | None = None, pd_check: str = "diagonal",
+                 known_correspondence: bool = False, method: str = "fast", backend: str = "auto",
+                 capacity: int = 32, max_landmarks: int | None = None, pd_check: str = "diagonal",
                  max_bearing: float = _TWO_PI) -> None:
         super().__init__(dim_x=3, dim_z=2)
         profile = get_profile(noise) if noise is not None else None
@@ -163,6 +185,17 @@ class EKFSLAM(ExtendedKalmanFilter):
         if method not in ("fast", "filterpy"):
             raise EstimationError(f"method must be 'fast' or 'filterpy', got {method!r}")
         self.method = method
+        if backend not in _BACKENDS:
+            raise EstimationError(f"backend must be one of {_BACKENDS}, got {backend!r}")
+        self._kernels = None
+        if backend != "numpy":
+            kernels = _load_kernels()
+            if kernels.HAVE_NUMBA:
+                self._kernels = kernels
+                self._update_info = np.empty(kernels.UPDATE_INFO_SIZE)
+            elif backend == "numba":
+                raise EstimationError("backend='numba' needs numba, which cannot be imported")
+        self.backend = "numpy" if self._kernels is None else "numba"
         if pd_check not in ("diagonal", "cholesky", "none"):
             raise EstimationError(f"pd_check must be 'diagonal', 'cholesky' or 'none', got {pd_check!r}")
         self.pd_check = pd_check
@@ -246,6 +279,17 @@ class EKFSLAM(ExtendedKalmanFilter):
         Pbuf[:n_old, :n_old] = self._Pbuf
         self._xbuf, self._Pbuf, self._capacity = xbuf, Pbuf, cap
         self._bind()
+
+    # ------------------------------------------------------------------ noise
+    @property
+    def R(self) -> np.ndarray:
+        """Observation noise ``2x2`` on ``(range, bearing)`` (filterpy's attribute)."""
+        return self._R
+
+    @R.setter
+    def R(self, value) -> None:
+        # stored as a C-contiguous float array, the only layout the compiled kernels take
+        self._R = np.ascontiguousarray(value, dtype=float)
 
     # ------------------------------------------------------------------ read-only views
     @property
@@ -405,7 +449,10 @@ class EKFSLAM(ExtendedKalmanFilter):
             known = self._id_to_slot.get(int(landmark_id))
             kind, slot, d2 = ("new", n, float("nan")) if known is None else ("update", known, float("nan"))
         else:
-            d2s = mahalanobis_to_landmarks(self._xv[:3], self._xv[3:].reshape(-1, 2), self.P, self.R, z)
+            if self._kernels is not None:
+                d2s = self._kernels.mahalanobis_state(self._xv, self.P, self.R, z[0], z[1])
+            else:
+                d2s = mahalanobis_to_landmarks(self._xv[:3], self._xv[3:].reshape(-1, 2), self.P, self.R, z)
             kind, slot, d2 = nearest_within_gate(d2s, self.association_threshold, self.new_landmark_threshold)
         if kind == "new":
             self._augment(z)
@@ -449,6 +496,20 @@ class EKFSLAM(ExtendedKalmanFilter):
     def _update(self, slot: int, z: np.ndarray) -> tuple[float, float]:
         if self.method == "filterpy":
             return self._update_filterpy(slot, z)
+        kernels = self._kernels
+        if kernels is not None:
+            info = self._update_info
+            out = kernels.sparse_update(self._xv, self.P, self.R, slot, z[0], z[1], info)
+            status, s00, s01, s10, s11, trace_k, nis = info.tolist()
+            if status == kernels.UPDATE_COINCIDENT:
+                raise EstimationError(f"landmark {slot} estimate coincides with the robot position")
+            if status == kernels.UPDATE_NOT_PD:
+                self._fail(f"innovation covariance of landmark {slot} is not positive definite: "
+                           f"{[[s00, s01], [s10, s11]]}")
+            n = self._dim
+            self.K, self.S, self.SI, self.y = out[:n], out[n:n + 2], out[n + 2:n + 4], out[n + 4]
+            self.tick_trace_K += trace_k
+            return trace_k, nis
         xv, P = self._xv, self.P
         i = 3 + 2 * slot
         # scalar maths: at these sizes numpy's per-call overhead would dominate the update

@@ -140,14 +140,15 @@ def load_trace(path: str | os.PathLike) -> dict[str, np.ndarray]:
         return {k: data[k] for k in data.files}
 
 
-def replay(trace: dict[str, np.ndarray], method: str = "fast") -> dict[str, np.ndarray]:
+def replay(trace: dict[str, np.ndarray], method: str = "fast", backend: str = "auto") -> dict[str, np.ndarray]:
     """Re-run the filter offline from a trace with the recorded associations.
 
-    Returns ``{"x_est", "p_diag"}`` in the trace's layout; with the recording's ``method`` it
-    reproduces the recorded arrays (to round-off across methods).
+    Returns ``{"x_est", "p_diag"}`` in the trace's layout; with the recording's ``method`` and
+    ``backend`` (see :class:`EKFSLAM`) it reproduces the recorded arrays exactly, across
+    methods or backends to round-off.
     """
     ekf = EKFSLAM(noise=None, Q=trace["Q"], R=trace["R"], Cx=trace["Cx"], dt=float(trace["dt"]),
-                  association_threshold=float(trace["association_threshold"]), method=method)
+                  association_threshold=float(trace["association_threshold"]), method=method, backend=backend)
     ekf.set_state(trace["x0"], trace["P0"])
     T, width = trace["x_est"].shape
     x_est = np.full((T, width), np.nan)
