@@ -61,3 +61,8 @@ def test_run_writes_json_traces_and_a_picture(tmp_path, capsys):
     again = replay(trace)
     np.testing.assert_allclose(again["x_est"], trace["x_est"], atol=1e-9, equal_nan=True)
     assert cv2.imread(str(picture)) is not None
+
+
+def test_render_format_is_checked_before_any_episode_runs(tmp_path, capsys):
+    assert main(["run", "wall-1", "--seeds", "12", "--render", str(tmp_path / "out.avi"), "--quiet"]) == 2
+    assert "--render must end in .gif, .mp4 or .png" in capsys.readouterr().err

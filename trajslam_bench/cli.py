@@ -90,8 +90,6 @@ def _summary_table(results: list[dict]) -> str:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    import json
-
     from tqdm import tqdm
 
     from trajslam_bench.agents.base import agent_names
@@ -106,6 +104,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise KeyError(f"unknown high-level agent {high!r}; known: {', '.join([FIXED] + agent_names('high'))}")
     if args.low not in agent_names("low"):
         raise KeyError(f"unknown low-level agent {args.low!r}; known: {', '.join(agent_names('low'))}")
+    if args.render is not None:
+        suffix = Path(args.render).suffix.lower()
+        if suffix not in (".gif", ".mp4", ".png"):
+            raise ValueError(f"--render must end in .gif, .mp4 or .png, got {args.render!r}")
+        if suffix == ".mp4":
+            try:
+                import imageio_ffmpeg  # noqa: F401
+            except ImportError:
+                raise ValueError("--render .mp4 needs imageio-ffmpeg (pip install 'trajslam-bench[video]'); "
+                                 "or use .gif") from None
     config = EpisodeConfig(scenario=scenario, noise=args.noise, filter_noise=args.filter_noise,
                            n_trajectories=args.trajectories, trajectory=args.trajectory,
                            known_correspondence=args.known_correspondence)
@@ -133,20 +141,30 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 animator.save(args.render)
             bar.set_postfix(coverage=f"{result['coverage']:.0f}%", rmse=f"{result['rmse_position']:.3f}")
             bar.update(1)
+            if args.json is not None:  # after every episode, so an interrupted run keeps what it did
+                _write_json(args, scenario, high, results)
     bar.close()
     print(_summary_table(results))
     if args.render is not None:
         print(f"wrote {args.render}")
     if args.json is not None:
-        payload = {"scenario": scenario.name, "scenario_version": scenario.version, "high": high, "low": args.low,
-                   "seeds": args.seeds, "episodes_per_seed": args.episodes, "config": {
-                       "noise": args.noise, "filter_noise": args.filter_noise, "n_trajectories": args.trajectories,
-                       "trajectory": args.trajectory, "known_correspondence": args.known_correspondence},
-                   "episodes": results}
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(payload, indent=1, allow_nan=True))
         print(f"wrote {args.json}")
     return 0
+
+
+def _write_json(args: argparse.Namespace, scenario, high: str, results: list[dict]) -> None:
+    import json
+
+    payload = {"scenario": scenario.name, "scenario_version": scenario.version, "high": high, "low": args.low,
+               "seeds": args.seeds, "episodes_per_seed": args.episodes, "config": {
+                   "noise": args.noise, "filter_noise": args.filter_noise, "n_trajectories": args.trajectories,
+                   "trajectory": args.trajectory, "known_correspondence": args.known_correspondence},
+               "episodes": results}
+    path = Path(args.json)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".part")
+    tmp.write_text(json.dumps(payload, indent=1, allow_nan=True))
+    tmp.replace(path)
 
 
 def _cmd_consistency(args: argparse.Namespace) -> int:
@@ -218,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
         build_parser().error("--episodes must be >= 1")
     try:
         return int(args.func(args) or 0)
-    except (ValueError, KeyError, RuntimeError, OSError) as exc:
+    except (ValueError, KeyError, RuntimeError, OSError, ImportError) as exc:
         print(f"trajslam-bench: error: {exc}", file=sys.stderr)
         return 2
 
