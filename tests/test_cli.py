@@ -66,3 +66,16 @@ def test_run_writes_json_traces_and_a_picture(tmp_path, capsys):
 def test_render_format_is_checked_before_any_episode_runs(tmp_path, capsys):
     assert main(["run", "wall-1", "--seeds", "12", "--render", str(tmp_path / "out.avi"), "--quiet"]) == 2
     assert "--render must end in .gif, .mp4 or .png" in capsys.readouterr().err
+
+
+def test_consistency_prints_nees_and_nis_per_profile(tmp_path, capsys):
+    out = tmp_path / "consistency.json"
+    assert main(["consistency", "landmarks-15", "--profiles", "calibrated,thesis", "--seeds", "12",
+                 "--trajectories", "3", "--json", str(out), "--quiet"]) == 0
+    table = capsys.readouterr().out
+    assert "NEES" in table and "calibrated" in table and "thesis" in table
+    rows = json.loads(out.read_text())
+    by_name = {r["profile"]: r for r in rows}
+    # the thesis filter's state noise makes it grossly inconsistent; the calibrated one is not
+    assert by_name["thesis"]["nees"]["mean"] > 10 * by_name["calibrated"]["nees"]["mean"]
+    assert 0.5 < by_name["calibrated"]["nis"]["mean"] < 4.0

@@ -173,7 +173,7 @@ def _cmd_consistency(args: argparse.Namespace) -> int:
     from trajslam_bench.bench.consistency import format_consistency, profile_consistency
 
     rows = profile_consistency(args.scenario, [p for p in args.profiles.split(",") if p], args.seeds,
-                               n_trajectories=args.trajectories)
+                               n_trajectories=args.trajectories, progress=not args.quiet)
     print(format_consistency(rows))
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
@@ -225,6 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=_parse_seeds, default=[12, 1111, 98, 4321, 123])
     p.add_argument("--trajectories", type=int, default=10)
     p.add_argument("--json", help="write the rows here")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_consistency)
     return parser
 

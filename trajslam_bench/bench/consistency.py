@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import Iterable
 
 import numpy as np
+from tqdm import tqdm
 
 from trajslam_bench.envs.episode import Episode, EpisodeConfig
 from trajslam_bench.envs.runner import run_episode
@@ -19,12 +20,12 @@ from trajslam_bench.estimation import consistency_summary, nees
 __all__ = ["profile_consistency", "format_consistency"]
 
 
-def profile_consistency(scenario: str, profiles: Iterable[str], seeds: Iterable[int], high: str = "nearest-landmark",
-                        low: str = "shortest-path", n_trajectories: int = 10) -> list[dict]:
+def profile_consistency(scenario: str, profiles: Iterable[str], seeds: Iterable[int], high: str = "frontier",
+                        low: str = "shortest-path", n_trajectories: int = 10, progress: bool = False) -> list[dict]:
     """One row per profile: NEES / NIS summaries and the mean RMSEs over the seeds' episodes."""
     rows = []
     seeds = list(seeds)
-    for name in profiles:
+    for name in tqdm(list(profiles), desc="profiles", unit="profile", disable=not progress):
         episode = Episode(EpisodeConfig(scenario=scenario, noise=name, filter_noise=name,
                                         n_trajectories=n_trajectories), record_trace=True)
         nees_all, nis_all, rmse = [], [], []
