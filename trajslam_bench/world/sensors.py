@@ -125,10 +125,13 @@ class LandmarkDetector:
         ids = near[clear]
         return ids, dist[ids], np.arctan2(delta[ids, 1], delta[ids, 0])
 
-    def observe(self, data: mujoco.MjData, origin: np.ndarray, heading: float, r_var: tuple[float, float],
+    def observe(self, data: mujoco.MjData, origin: np.ndarray, heading: float, r_std: tuple[float, float],
                 rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Noisy ``(ids, ranges, bearings)``; bearings in the robot frame, wrapped."""
+        """Noisy ``(ids, ranges, bearings)``; bearings in the robot frame, wrapped.
+
+        ``r_std`` holds the standard deviations of range and bearing noise.
+        """
         ids, rng_true, direction = self.visible(data, origin)
-        ranges = rng_true + rng.normal(0.0, np.sqrt(r_var[0]), len(ids))
-        bearings = wrap_angle(direction - heading + rng.normal(0.0, np.sqrt(r_var[1]), len(ids)))
+        ranges = rng_true + rng.normal(0.0, r_std[0], len(ids))
+        bearings = wrap_angle(direction - heading + rng.normal(0.0, r_std[1], len(ids)))
         return ids, np.abs(ranges), bearings

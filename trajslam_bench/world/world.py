@@ -45,6 +45,9 @@ class World:
                  lidar: LidarConfig | None = None, dt: float = CONTROL_DT) -> None:
         self.scenario = scenario if isinstance(scenario, Scenario) else get_scenario(scenario)
         self.noise = get_profile(noise)
+        # standard deviations, derived once rather than every tick
+        self._odometry_std = np.sqrt(self.noise.sim_q)
+        self._landmark_std = np.sqrt(self.noise.sim_r)
         self.lidar_config = lidar or LidarConfig()
         if not dt > 0:
             raise ValueError(f"control tick dt must be > 0, got {dt}")
@@ -129,7 +132,7 @@ class World:
         wheels = self.data.qpos[self._wheel_qpos]
         wheel_speeds = (wheels - self._wheel_angles) / self.dt
         self._wheel_angles = wheels.copy()
-        odometry = self.robot.body_velocity(wheel_speeds) + self._rng.normal(0.0, np.sqrt(self.noise.sim_q))
+        odometry = self.robot.body_velocity(wheel_speeds) + self._rng.normal(0.0, self._odometry_std)
         self.tick += 1
         self.frame = self._sense(odometry, u, collided)
         self.timings["physics"] += t1 - t0
@@ -171,7 +174,7 @@ class World:
         pose = self.pose
         origin = np.array([pose[0], pose[1], self.data.qpos[self._free_qpos + 2] + self._lidar_z])
         ranges = self.lidar.scan(self.data, origin, pose[2], self._rng)
-        ids, lm_range, lm_bearing = self.detector.observe(self.data, origin, pose[2], self.noise.sim_r, self._rng)
+        ids, lm_range, lm_bearing = self.detector.observe(self.data, origin, pose[2], self._landmark_std, self._rng)
         return SensorFrame(tick=self.tick, pose_true=pose, odometry=np.asarray(odometry, float),
                            scan_angles=self.lidar.angles, scan_ranges=ranges, landmark_ids=ids,
                            landmark_ranges=lm_range, landmark_bearings=lm_bearing, collided=collided,
