@@ -94,7 +94,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     from trajslam_bench.agents.base import agent_names
     from trajslam_bench.envs.episode import Episode, EpisodeConfig
-    from trajslam_bench.envs.runner import FIXED, run_episode
+    from trajslam_bench.envs.runner import FIXED, run_protocol
     from trajslam_bench.world.scenarios import get_scenario
 
     scenario = get_scenario(args.scenario)
@@ -118,31 +118,35 @@ def _cmd_run(args: argparse.Namespace) -> int:
                            n_trajectories=args.trajectories, trajectory=args.trajectory,
                            known_correspondence=args.known_correspondence)
     episode = Episode(config, record_trace=args.trace is not None)
-    animator = None
-    results = []
-    total = len(args.seeds) * args.episodes
-    bar = tqdm(total=total, desc=f"{scenario.name} {high}/{args.low}", unit="ep", disable=args.quiet)
-    for seed in args.seeds:
-        for k in range(args.episodes):
-            on_tick = None
-            if args.render is not None and animator is None:
-                from trajslam_bench.render.episode_video import EpisodeVideo
+    video = None
 
-                animator = EpisodeVideo(episode)
-                on_tick = animator.on_tick
-            episode.on_tick = on_tick
-            result = run_episode(episode, high, args.low, seed, k, reset_seed=(k == 0))
-            results.append(result)
-            if args.trace is not None:
-                path = Path(args.trace) / f"{scenario.name}_seed{seed}_ep{k}.npz"
-                path.parent.mkdir(parents=True, exist_ok=True)
-                episode.save_trace(path)
-            if animator is not None and on_tick is not None:
-                animator.save(args.render)
-            bar.set_postfix(coverage=f"{result['coverage']:.0f}%", rmse=f"{result['rmse_position']:.3f}")
-            bar.update(1)
-            if args.json is not None:  # after every episode, so an interrupted run keeps what it did
-                _write_json(args, scenario, high, results)
+    def start(seed: int, k: int):
+        nonlocal video
+        if args.render is None or video is not None:
+            return None  # only the first episode is animated
+        from trajslam_bench.render.episode_video import EpisodeVideo
+
+        video = EpisodeVideo(episode)
+        return video.on_tick
+
+    results: list[dict] = []
+
+    def end(result: dict, ep: Episode) -> None:
+        results.append(result)
+        if args.trace is not None:
+            path = Path(args.trace) / f"{scenario.name}_seed{result['seed']}_ep{result['episode']}.npz"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            ep.save_trace(path)
+        if video is not None and len(results) == 1:
+            video.save(args.render)
+        bar.set_postfix(coverage=f"{result['coverage']:.0f}%", rmse=f"{result['rmse_position']:.3f}")
+        bar.update(1)
+        if args.json is not None:  # after every episode, so an interrupted run keeps what it did
+            _write_json(args, scenario, high, results)
+
+    bar = tqdm(total=len(args.seeds) * args.episodes, desc=f"{scenario.name} {high}/{args.low}", unit="ep",
+               disable=args.quiet)
+    run_protocol(episode, high, args.low, args.seeds, args.episodes, on_episode_start=start, on_episode_end=end)
     bar.close()
     print(_summary_table(results))
     if args.render is not None:

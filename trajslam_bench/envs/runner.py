@@ -120,19 +120,24 @@ def run_episode(config: EpisodeConfig | Episode, high: Agent | str | None, low: 
     }
 
 
-def run_protocol(config: EpisodeConfig, high: str | None, low: str, seeds: Iterable[int], episodes: int,
-                 progress: Callable[[dict], None] | None = None,
-                 on_episode_start: Callable[[int, int], Callable[[TickRecord], None] | None] | None = None) -> list[dict]:
+def run_protocol(config: EpisodeConfig | Episode, high: str | None, low: str, seeds: Iterable[int], episodes: int,
+                 on_episode_start: Callable[[int, int], Callable[[TickRecord], None] | None] | None = None,
+                 on_episode_end: Callable[[dict, Episode], None] | None = None) -> list[dict]:
     """``episodes`` episodes for each seed: episode 0 resets the world with the seed, the
-    next ones follow the sequence that seed starts (thesis protocol: 20 per seed)."""
-    episode = Episode(config)
+    next ones follow the sequence that seed starts (thesis protocol: 20 per seed).
+
+    Args:
+        config: the settings, or an :class:`Episode` to drive (e.g. one recording traces).
+        on_episode_start: ``(seed, k) -> on_tick observer or None`` before each episode.
+        on_episode_end: ``(result, episode)`` after each episode (progress, saving traces).
+    """
+    episode = config if isinstance(config, Episode) else Episode(config)
     results = []
     for seed in seeds:
         for k in range(episodes):
-            on_tick = on_episode_start(seed, k) if on_episode_start is not None else None
-            episode.on_tick = on_tick
+            episode.on_tick = on_episode_start(seed, k) if on_episode_start is not None else None
             result = run_episode(episode, high, low, seed, k, reset_seed=(k == 0))
             results.append(result)
-            if progress is not None:
-                progress(result)
+            if on_episode_end is not None:
+                on_episode_end(result, episode)
     return results
