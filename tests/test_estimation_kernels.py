@@ -15,16 +15,9 @@ import numpy as np
 import pytest
 
 from trajslam_bench.estimation import EKFSLAM, KinematicStream, kernels
+from trajslam_bench.estimation.synthetic import two_rings
 
 pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba is not importable")
-
-
-def two_rings(n=30):
-    a = np.linspace(0, 2 * np.pi, n // 2, endpoint=False)
-    inner = np.stack([0.55 * np.cos(a), 1 + 0.55 * np.sin(a)], axis=1)
-    b = a + np.pi / (n // 2)
-    outer = np.stack([1.45 * np.cos(b), 1 + 1.45 * np.sin(b)], axis=1)
-    return np.vstack([inner, outer])
 
 
 def test_numba_backend_equals_numpy_backend_over_2000_ticks():

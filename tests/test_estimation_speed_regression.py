@@ -14,19 +14,12 @@ import pytest
 
 from trajslam_bench.estimation import EKFSLAM, KinematicStream, ekf_slam, mahalanobis_to_landmarks, nearest_within_gate
 from trajslam_bench.estimation import kernels
+from trajslam_bench.estimation.synthetic import two_rings
 from trajslam_bench.estimation.association import _mahalanobis_batched
 
 CLOSED_FORMS = [pytest.param(mahalanobis_to_landmarks, id="numpy"),
                 pytest.param(kernels.mahalanobis_to_landmarks, id="numba",
                              marks=pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba is not importable"))]
-
-
-def two_rings(n=30):
-    a = np.linspace(0, 2 * np.pi, n // 2, endpoint=False)
-    inner = np.stack([0.55 * np.cos(a), 1 + 0.55 * np.sin(a)], axis=1)
-    b = a + np.pi / (n // 2)
-    outer = np.stack([1.45 * np.cos(b), 1 + 1.45 * np.sin(b)], axis=1)
-    return np.vstack([inner, outer])
 
 
 def test_distances_and_associations_match_batched_form_along_a_stream(monkeypatch):

@@ -18,7 +18,7 @@ import numpy as np
 from ..geometry import wrap_angle
 from ..noise import NoiseProfile, get_profile
 
-__all__ = ["KinematicStream", "KinematicFrame", "arc_step"]
+__all__ = ["KinematicStream", "KinematicFrame", "arc_step", "two_rings"]
 
 
 @dataclass(frozen=True)
@@ -35,6 +35,17 @@ class KinematicFrame:
     @property
     def observations(self) -> np.ndarray:
         return np.stack([self.landmark_ranges, self.landmark_bearings], axis=-1)
+
+
+def two_rings(n: int = 30) -> np.ndarray:
+    """``n`` landmarks on two staggered rings (radii 0.55 m and 1.45 m) around ``(0, 1)``:
+    a robot circling between them sees a handful at a time, densely enough to stress
+    association."""
+    a = np.linspace(0, 2 * np.pi, n // 2, endpoint=False)
+    inner = np.stack([0.55 * np.cos(a), 1 + 0.55 * np.sin(a)], axis=1)
+    b = a + np.pi / (n // 2)
+    outer = np.stack([1.45 * np.cos(b), 1 + 1.45 * np.sin(b)], axis=1)
+    return np.vstack([inner, outer])
 
 
 def arc_step(pose, u, dt: float) -> np.ndarray:
