@@ -8,6 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from trajslam_bench.world.robot import RobotSpec
+
 from trajslam_bench.agents import high_level, low_level
 from trajslam_bench.agents.base import DecisionContext, SensingConfig, Truth, agent_names, make_agent
 from trajslam_bench.agents.frontier import coarsen, find_frontiers
@@ -354,10 +356,11 @@ def test_greedy_rollout_is_the_pd_follower_on_the_base(open_run):
     goals = np.stack([agent.trajectory(ctx, a) for a in agent.candidates()])
     commands, poses = agent.rollout_many(ctx, goals)
     assert np.abs(commands[:, :, 1]).max() == pytest.approx(4.0)  # the episode follower's limit
+    robot = ctx.robot or RobotSpec.default()
     for i, seq in enumerate(goals):
         pose, follower = np.asarray(ctx.pose, float).copy(), PDFollower(dt=ctx.dt, max_v=0.5, max_w=4.0)
         for k, goal in enumerate(seq):
-            u = agent.robot.body_velocity(agent.robot.wheel_speeds(*follower.command(pose, goal)))
+            u = robot.body_velocity(robot.wheel_speeds(*follower.command(pose, goal)))
             pose = motion_model(pose, u, ctx.dt)
             np.testing.assert_allclose(commands[i, k], u, atol=1e-12)
             np.testing.assert_allclose(poses[i, k, :2], pose[:2], atol=1e-12)

@@ -23,6 +23,7 @@ from typing import Any, Callable, Literal
 import numpy as np
 
 from trajslam_bench.geometry import GridSpec
+from trajslam_bench.world.robot import RobotSpec
 
 __all__ = ["Agent", "DecisionContext", "Truth", "SensingConfig", "register_agent", "make_agent", "agent_names",
            "Level"]
@@ -72,6 +73,7 @@ class DecisionContext:
         trajectory_kind: ``"bezier"`` or ``"cubic"``; n_goals: goals per trajectory.
         action_scale: scale of the low-level action (0.5 m by default).
         max_v, max_w: the follower's speed limits (m/s, rad/s); robot_radius: m.
+        robot: the base's wheel geometry and limits (``None``: the suite's default base).
         truth: privileged ground truth (see :class:`Truth`).
     """
 
@@ -94,6 +96,7 @@ class DecisionContext:
     max_v: float = 0.5
     max_w: float = 4.0
     robot_radius: float = 0.05
+    robot: RobotSpec | None = None
     truth: Truth | None = field(default=None, repr=False)
 
     @property

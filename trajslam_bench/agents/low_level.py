@@ -36,9 +36,6 @@ __all__ = ["RandomTrajectory", "ShortestPath", "GreedyUncertainty", "STRAIGHT"]
 STRAIGHT = np.zeros(3)
 """The action of the straight Bezier segment (p2 = p1, p3 = p4)."""
 
-SUITE_ROBOT = RobotSpec(wheel_radius=0.02, track=0.08, max_wheel_speed=25.0)
-"""The suite's differential-drive base (``mjcf/robot.xml``, as ``World.robot`` reads it)."""
-
 
 def _require_target(context: DecisionContext | None, who: str) -> DecisionContext:
     if context is None or context.target is None:
@@ -163,15 +160,16 @@ class GreedyUncertainty(Agent):
             The default 2 halves the cost (about 85 ms instead of 110 to 150 ms per
             decision with 30 landmarks on one core) and picked the same candidate as the
             exact ``1`` in 26 of 28 recorded decisions.
-        robot: the base whose limits and wheel saturation the ``"pd"`` rollout applies.
+        robot: the base whose limits and wheel saturation the ``"pd"`` rollout applies
+            (``None``: ``context.robot``, else the suite's default base).
         slip: ``(base, per_rad_s)`` of the turn-rate dependent yaw-rate noise (step 4);
             ``None`` simulates with the filter's constant ``Q``.
         turn_cost: cost per radian of heading change beyond the straight line's, in units
             of the straight line's score (step 5). 0.2: one extra radian must buy 20 %
             less predicted uncertainty.
         gain_threshold: relative predicted gain a curve must bring over the straight line.
-        max_v, max_w: the follower's limits (``EpisodeConfig`` defaults 0.5 m/s, 4 rad/s:
-            the episode's follower turns at most 4 rad/s, well below the wheels'
+        max_v, max_w: the follower's limits (``None``: ``context.max_v`` / ``context.max_w``,
+            the episode follower's 0.5 m/s and 4 rad/s: it turns well below the wheels'
             12.5 rad/s, and a rollout at the wheel limit predicts tighter arcs than the
             robot drives).
 
@@ -189,9 +187,10 @@ class GreedyUncertainty(Agent):
     name = "greedy-uncertainty"
 
     def __init__(self, n_candidates: int = 16, clearance: float | None = None, motion: str = "pd",
-                 score: str = "sum", update_stride: int = 2, robot: RobotSpec = SUITE_ROBOT,
+                 score: str = "sum", update_stride: int = 2, robot: RobotSpec | None = None,
                  slip: tuple[float, float] | None = (0.55, 0.33), turn_cost: float = 0.2,
-                 gain_threshold: float = 0.02, max_v: float = 0.5, max_w: float = 4.0) -> None:
+                 gain_threshold: float = 0.02, max_v: float | None = None,
+                 max_w: float | None = None) -> None:
         super().__init__()
         if int(n_candidates) != n_candidates or n_candidates < 0:
             raise ValueError(f"n_candidates must be a non-negative integer, got {n_candidates}")
@@ -214,9 +213,10 @@ class GreedyUncertainty(Agent):
             raise ValueError(f"turn_cost and gain_threshold must be finite and >= 0, got {turn_cost}, {gain_threshold}")
         self.turn_cost = float(turn_cost)
         self.gain_threshold = float(gain_threshold)
-        if not (max_v > 0 and max_w > 0):
+        if not all(m is None or m > 0 for m in (max_v, max_w)):
             raise ValueError(f"max_v and max_w must be > 0, got {max_v}, {max_w}")
-        self.max_v, self.max_w = float(max_v), float(max_w)
+        self.max_v = None if max_v is None else float(max_v)
+        self.max_w = None if max_w is None else float(max_w)
         self.last_candidates = np.zeros((0, 3))
         self.last_scores = np.zeros(0)
         self.last_turning = np.zeros(0)
@@ -297,8 +297,10 @@ class GreedyUncertainty(Agent):
         dt = float(context.dt)
         x, y, th = (np.full(k_count, float(c)) for c in np.asarray(context.pose, float)[:3])
         commands, poses = np.empty((k_count, n, 2)), np.empty((k_count, n, 3))
-        robot = self.robot
-        follower = PDFollower(dt=dt, max_v=min(self.max_v, robot.max_v), max_w=min(self.max_w, robot.max_w))
+        robot = self.robot or context.robot or RobotSpec.default()
+        max_v = context.max_v if self.max_v is None else self.max_v
+        max_w = context.max_w if self.max_w is None else self.max_w
+        follower = PDFollower(dt=dt, max_v=min(max_v, robot.max_v), max_w=min(max_w, robot.max_w))
         gains = follower.gains
         prev_e = prev_phi = None
         for k in range(n):

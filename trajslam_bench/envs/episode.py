@@ -233,7 +233,8 @@ class Episode:
             sensing=cfg.sensing, Q=self.ekf.control_noise.copy(), R=self.ekf.R.copy(), Cx=self.ekf.state_noise.copy(),
             dt=self.world.dt, target=None if level == "high" or self.target is None else self.target.copy(),
             trajectory_kind=cfg.trajectory, n_goals=cfg.n_goals, action_scale=cfg.action_scale,
-            max_v=self.follower.max_v, max_w=self.follower.max_w, robot_radius=ROBOT_RADIUS, truth=self.truth())
+            max_v=self.follower.max_v, max_w=self.follower.max_w, robot_radius=ROBOT_RADIUS, robot=self.world.robot,
+            truth=self.truth())
 
     # ------------------------------------------------------------------ decisions
     def set_target(self, action) -> dict:

@@ -7,6 +7,7 @@ the odometry need from the compiled model, so the two cannot drift apart.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import mujoco
 import numpy as np
@@ -40,6 +41,11 @@ class RobotSpec:
         act = model.actuator(f"{prefix}wheel_left")
         return cls(wheel_radius=float(left.size[0]), track=track, max_wheel_speed=float(act.ctrlrange[1]))
 
+    @classmethod
+    def default(cls) -> "RobotSpec":
+        """The suite's base as ``mjcf/robot.xml`` defines it (compiled once, then cached)."""
+        return _default_spec()
+
     @property
     def max_v(self) -> float:
         """Top forward speed (m/s), both wheels at their limit."""
@@ -67,3 +73,10 @@ class RobotSpec:
         """Body velocities ``(v, w)`` of wheel angular speeds ``(left, right)``."""
         left, right = wheel_speeds
         return np.array([self.wheel_radius * (left + right) / 2, self.wheel_radius * (right - left) / self.track])
+
+
+@lru_cache(maxsize=1)
+def _default_spec() -> RobotSpec:
+    from trajslam_bench.world.mjcf_builder import MJCF_DIR
+
+    return RobotSpec.from_model(mujoco.MjModel.from_xml_path(str(MJCF_DIR / "robot.xml")), "")
