@@ -23,7 +23,7 @@ from typing import Any, Callable, Literal
 import numpy as np
 
 from trajslam_bench.geometry import GridSpec
-from trajslam_bench.world.robot import RobotSpec
+from trajslam_bench.world.robot import ROBOT_RADIUS, RobotSpec
 
 __all__ = ["Agent", "DecisionContext", "Truth", "SensingConfig", "register_agent", "make_agent", "agent_names",
            "Level"]
@@ -95,7 +95,7 @@ class DecisionContext:
     action_scale: float = 0.5
     max_v: float = 0.5
     max_w: float = 4.0
-    robot_radius: float = 0.05
+    robot_radius: float = ROBOT_RADIUS
     robot: RobotSpec | None = None
     truth: Truth | None = field(default=None, repr=False)
 

@@ -154,7 +154,7 @@ def draw_scan(canvas: Canvas, pose, angles, ranges, max_range: float,
             cv2.circle(canvas.image, tuple(end), hit_radius, pal["hit"], -1, cv2.LINE_AA)
 
 
-def draw_pose(canvas: Canvas, pose, radius: float = 0.05, color=COLORS["robot"]) -> None:
+def draw_pose(canvas: Canvas, pose, radius: float = ROBOT_RADIUS, color=COLORS["robot"]) -> None:
     """The robot as a disc of ``radius`` with a heading tick."""
     x, y, theta = pose
     c = canvas.px((x, y))
