@@ -307,7 +307,7 @@ def test_greedy_uncertainty_avoids_occupied_cells(wall_run):
     d = (base.target - base.pose[:2]) / np.linalg.norm(base.target - base.pose[:2])
     normal = np.array([-d[1], d[0]])
     for side in (1.0, -1.0):
-        centre = base.grid_spec.to_cell(mid + side * 0.12 * normal)
+        centre = base.grid_spec.to_cell(mid + side * 0.22 * normal)
         grid[centre[1] - 4:centre[1] + 5, centre[0] - 4:centre[0] + 5] = OCCUPIED
     ctx = replace(base, grid=grid)
     for seed in range(3):
@@ -320,13 +320,13 @@ def test_greedy_uncertainty_avoids_occupied_cells(wall_run):
         _, poses = agent.rollout(ctx, goals)
         for path in (agent.path_points(ctx, goals), agent.path_points(ctx, poses)):
             low, _ = agent.path_clearance(ctx, [path])
-            assert low[0] >= agent.clearance
+            assert low[0] >= ctx.safety.margin  # the suite's margin: robot radius + 0.1 m
         # a blocked candidate really passes near an occupied cell
         i = int(np.flatnonzero(blocked)[0])
         low, _ = agent.path_clearance(ctx, [agent.path_points(ctx, agent.trajectory(ctx, agent.last_candidates[i])),
                                             agent.path_points(ctx, agent.rollout(ctx, agent.trajectory(
                                                 ctx, agent.last_candidates[i]))[1])])
-        assert low.min() < agent.clearance
+        assert low.min() < ctx.safety.margin
 
 
 def test_greedy_uncertainty_when_everything_is_blocked(open_run):
@@ -345,26 +345,33 @@ def test_greedy_uncertainty_when_everything_is_blocked(open_run):
         agent.act({}, replace(ctx, target=None))
 
 
-def test_greedy_rollout_is_the_pd_follower_on_the_base(open_run):
-    """The vectorised rollout drives exactly like PDFollower + wheel saturation + motion model."""
-    from trajslam_bench.control import PDFollower
+def test_greedy_rollout_is_the_closed_loop_follower_on_the_base(open_run):
+    """The vectorised rollout drives exactly like the episode's tracker + wheel saturation + motion model."""
+    from trajslam_bench.control import GoalTracker
     from trajslam_bench.estimation.models import motion_model
 
     ctx = open_run.low_context((0.8, 1.0))  # a target well off the heading: saturated turns
+    assert ctx.rotate is not None  # the episode turns on the spot when the path heads away
     agent = GreedyUncertainty(n_candidates=6)
     agent.reset(2)
     goals = np.stack([agent.trajectory(ctx, a) for a in agent.candidates()])
-    commands, poses = agent.rollout_many(ctx, goals)
+    commands, poses, ticks = agent.rollout_many(ctx, goals)
     assert np.abs(commands[:, :, 1]).max() == pytest.approx(4.0)  # the episode follower's limit
+    assert ticks.max() > goals.shape[1]  # some candidates wait for a turn on the spot
     robot = ctx.robot or RobotSpec.default()
     for i, seq in enumerate(goals):
-        pose, follower = np.asarray(ctx.pose, float).copy(), PDFollower(dt=ctx.dt, max_v=0.5, max_w=4.0)
-        for k, goal in enumerate(seq):
-            u = robot.body_velocity(robot.wheel_speeds(*follower.command(pose, goal)))
+        pose = np.asarray(ctx.pose, float).copy()
+        tracker = GoalTracker(seq, dt=ctx.dt, max_v=0.5, max_w=4.0, rotate=ctx.rotate)
+        k = 0
+        while not tracker.done:
+            u = robot.body_velocity(robot.wheel_speeds(*tracker.command(pose)))
+            tracker.advance()
             pose = motion_model(pose, u, ctx.dt)
             np.testing.assert_allclose(commands[i, k], u, atol=1e-12)
             np.testing.assert_allclose(poses[i, k, :2], pose[:2], atol=1e-12)
             assert wrap_angle(poses[i, k, 2] - pose[2]) == pytest.approx(0.0, abs=1e-12)
+            k += 1
+        assert k == ticks[i]
 
 
 def test_greedy_turning_costs_and_slip(open_run):

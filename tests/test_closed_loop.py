@@ -24,15 +24,17 @@ def _ahead(episode, distance):
 ])
 def test_bezier_followed_by_pd_ends_near_its_sensing_location(action, tolerance):
     """In open space the robot ends within ``tolerance`` m of a location 0.3 m ahead after the
-    25 goals (truth, not the estimate). Wilder loops than these outrun the 0.5 m/s base in
-    25 ticks and end further away: a physical limit the agent has to learn."""
+    25 goals (truth, not the estimate), plus the ticks the goals waited while it turned on
+    the spot. Wilder loops than these outrun the 0.5 m/s base and end further away: a
+    physical limit the agent has to learn."""
     episode = Episode(EpisodeConfig(scenario="landmarks-15"))
     errors = []
     for seed in OPEN_SEEDS:
         episode.reset(seed)
         episode.set_target_point(_ahead(episode, 0.3))
         result = episode.run_trajectory(action)
-        assert result.steps == 25 and not result.collided
+        assert result.steps == 25 + result.turn_ticks and not result.collided
+        assert result.turn_ticks <= episode.config.rotate.max_hold
         errors.append(result.target_error)
     assert max(errors) < tolerance, errors
 
@@ -52,7 +54,9 @@ def test_valid_region_keeps_every_sensing_location_clear_of_lidar_hits():
             if episode.done:
                 break
             if len(hits):
-                assert np.min(np.linalg.norm(hits - episode.target, axis=1)) >= 0.1 - 1e-9
+                margin = episode.config.safety.margin  # robot radius + 0.1 m from its edge
+                assert margin == pytest.approx(0.15)
+                assert np.min(np.linalg.norm(hits - episode.target, axis=1)) >= margin - 1e-9
                 checked += 1
             episode.run_trajectory(rng.uniform(-0.3, 0.3, 3))
     assert checked >= 5

@@ -227,14 +227,28 @@ def _clearance(pose, ranges, points) -> np.ndarray:
     return np.linalg.norm(np.asarray(points)[:, None, :] - pts[None, :, :], axis=2).min(axis=1)
 
 
+COS_EXIT = np.cos(np.radians(60.0))
+
+
 def _ray_has_clear_point(pose, ranges, k) -> bool:
-    """Brute force: some sampled point of ray ``k`` within reach is clear of all hits."""
-    hi = min(0.5, ranges[k] - MARGIN)
+    """Brute force: ray ``k`` reaches a point clear of all hits, leaving any margin zone at once.
+
+    From inside the margin zone the clearance must grow at least at ``cos(60 deg)`` per
+    metre until it reaches the margin (the exit rule); from outside any clear point counts.
+    """
+    reading = np.minimum(ranges, MAX_RANGE)
+    diff = np.abs((ANGLES - ANGLES[k] + np.pi) % (2 * np.pi) - np.pi)
+    hi = min(0.5, float(reading[diff < np.deg2rad(3.0) - 1e-9].min()) - MARGIN)
     if hi < 0:
         return False
     u = np.array([np.cos(pose[2] + ANGLES[k]), np.sin(pose[2] + ANGLES[k])])
-    samples = np.array(pose[:2]) + np.linspace(0, hi, 300)[:, None] * u
-    return bool(np.any(_clearance(pose, ranges, samples) >= MARGIN + 1e-6))
+    s = np.linspace(0, hi, 2000)
+    c = _clearance(pose, ranges, np.array(pose[:2]) + s[:, None] * u)
+    clear = c >= MARGIN + 1e-6
+    if not clear.any():
+        return False
+    first = int(np.argmax(clear))
+    return bool(first == 0 or np.all(c[:first] >= c[0] + s[:first] * COS_EXIT - 1e-6))
 
 
 def _check_location(pose, loc, ranges):
@@ -246,11 +260,61 @@ def _check_location(pose, loc, ranges):
     diff = np.abs((ANGLES - loc.angle + np.pi) % (2 * np.pi) - np.pi)
     near = diff < np.deg2rad(3.0) - 1e-9
     assert loc.distance <= np.min(np.minimum(ranges[near], MAX_RANGE)) - MARGIN + 1e-9
-    # Once clear of the start's margin zone, the straight path stays clear.
-    path = start + np.linspace(0, 1, 200)[:, None] * (loc.position - start)
-    clear = _clearance(pose, ranges, path) >= MARGIN - 1e-9
+    # Once clear of the start's margin zone, the straight path stays clear ...
+    k = np.linspace(0, 1, 400)
+    c = _clearance(pose, ranges, start + k[:, None] * (loc.position - start))
+    clear = c >= MARGIN - 1e-9
     first = int(np.argmax(clear))
     assert clear[-1] and np.all(clear[first:])
+    # ... and inside it the robot moves straight away from the hits (the exit rule).
+    assert np.all(c[:first] >= c[0] + k[:first] * loc.distance * COS_EXIT - 1e-6)
+
+
+def test_robot_next_to_a_wall_may_not_slide_along_it():
+    # A thin wall 0.099 m to the left (y = 0.099 .. 0.119), from x = -0.3 to 0.5; the robot
+    # faces along it. The straight-ahead direction keeps the clearance at 0.099: refused.
+    pose = (0.0, 0.0, 0.0)
+    ranges = cast_boxes(pose, [(-0.3, 0.099, 0.5, 0.119)])
+    loc = sensing_location(pose, (0.0, 1.0), ANGLES, ranges)
+    assert loc.angle_snapped and loc.angle <= -np.deg2rad(30.0) + 1e-9  # away from the wall, within 60 deg of its normal
+    _check_location(pose, loc, ranges)
+    # The old rule (start the clear stretch where the robot has backed out) took the wall's
+    # far end: the path ran along its face.
+    assert np.min(_clearance(pose, ranges, [loc.position])) >= MARGIN
+
+
+def test_map_walls_missed_by_the_scan_clip_the_path():
+    # Free scan, but the map knows a wall 0.3 m ahead (seen earlier, between beams now).
+    pose = (0.0, 0.0, 0.0)
+    ranges = np.full(120, MAX_RANGE)
+    wall_x = 0.3
+
+    def clearance(points):
+        return np.abs(np.asarray(points)[:, 0] - wall_x)
+
+    free = sensing_location(pose, (0.0, 1.0), ANGLES, ranges)
+    assert free.distance == pytest.approx(0.5)
+    loc = sensing_location(pose, (0.0, 1.0), ANGLES, ranges, clearance=clearance, map_tolerance=0.0)
+    assert loc.distance_clipped and wall_x - loc.distance >= MARGIN - 1e-9
+    assert wall_x - loc.distance < MARGIN + 0.003  # sampled every 2.5 mm
+    # Inside the zone of a mapped wall only a way straight out of it is valid.
+    near = sensing_location((0.2, 0.0, 0.0), (0.0, 1.0), ANGLES, ranges, clearance=clearance, map_tolerance=0.0)
+    assert near.angle_snapped and abs(abs(near.angle) - np.pi) <= np.radians(60.0) + 1e-9
+
+
+def test_safety_margin_is_measured_from_the_robot_edge():
+    from trajslam_bench.planning.safety import SafetyConfig
+    from trajslam_bench.world import ROBOT_RADIUS, RobotSpec
+
+    safety = SafetyConfig()
+    assert ROBOT_RADIUS == RobotSpec.default().radius == pytest.approx(0.05)  # read from mjcf/robot.xml
+    assert safety.margin == pytest.approx(ROBOT_RADIUS + 0.1)
+    pose = (0.0, 0.0, 0.0)
+    ranges = cast_boxes(pose, [(0.3, -5.0, 5.0, 5.0)])
+    loc = sensing_location(pose, (0.0, 1.0), ANGLES, ranges, margin=safety.margin)
+    assert loc.distance == pytest.approx(0.3 - safety.margin)
+    with pytest.raises(ValueError):
+        SafetyConfig(clearance=-0.1)
 
 
 def _no_location_exists(pose, ranges) -> bool:
@@ -287,7 +351,7 @@ def test_random_rooms_never_within_margin_of_any_hit():
 def test_random_noise_scans_never_within_margin_of_any_hit():
     rng = np.random.default_rng(11)
     for _ in range(150):
-        ranges = rng.uniform(0.0, 0.9, 120)
+        ranges = rng.uniform(0.05, 0.9, 120)  # nothing lies inside the 0.05 m chassis
         ranges[rng.random(120) < 0.3] = MAX_RANGE
         ranges = np.minimum(ranges, MAX_RANGE)
         pose = (*rng.uniform(-1, 1, 2), rng.uniform(-np.pi, np.pi))

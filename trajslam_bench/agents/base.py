@@ -22,7 +22,10 @@ from typing import Any, Callable, Literal
 
 import numpy as np
 
+from trajslam_bench.control import RotateToHeading
 from trajslam_bench.geometry import GridSpec
+from trajslam_bench.planning.collision import ClearanceMap, FootprintSweep, sweep_footprint
+from trajslam_bench.planning.safety import SafetyConfig
 from trajslam_bench.world.robot import ROBOT_RADIUS, RobotSpec
 
 __all__ = ["Agent", "DecisionContext", "Truth", "SensingConfig", "register_agent", "make_agent", "agent_names",
@@ -33,11 +36,18 @@ Level = Literal["high", "low"]
 
 @dataclass(frozen=True)
 class SensingConfig:
-    """How a high-level action becomes a sensing location (thesis 4.3.2)."""
+    """How a high-level action becomes a sensing location (thesis 4.3.2).
+
+    Attributes:
+        d_min, d_max: the distance range (m) the action maps to.
+        max_range: the LIDAR's range (m).
+
+    How far locations keep from obstacles is the suite-wide
+    :class:`~trajslam_bench.planning.safety.SafetyConfig`.
+    """
 
     d_min: float = 0.1
     d_max: float = 0.5
-    margin: float = 0.1
     max_range: float = 0.6
 
 
@@ -74,6 +84,10 @@ class DecisionContext:
         action_scale: scale of the low-level action (0.5 m by default).
         max_v, max_w: the follower's speed limits (m/s, rad/s); robot_radius: m.
         robot: the base's wheel geometry and limits (``None``: the suite's default base).
+        safety: how far the robot keeps from obstacles (clearance from its edge).
+        rotate: the follower's turn-on-the-spot rule (``None``: plain PD tracking).
+        clearance_map: distances to the occupied and unknown cells of ``grid``, for
+            :meth:`predict_collision` (built by the episode once per decision).
         truth: privileged ground truth (see :class:`Truth`).
     """
 
@@ -97,12 +111,33 @@ class DecisionContext:
     max_w: float = 4.0
     robot_radius: float = ROBOT_RADIUS
     robot: RobotSpec | None = None
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    rotate: RotateToHeading | None = field(default_factory=RotateToHeading)
+    clearance_map: ClearanceMap | None = field(default=None, repr=False)
     truth: Truth | None = field(default=None, repr=False)
 
     @property
     def landmarks(self) -> np.ndarray:
         """Estimated landmark positions ``(n, 2)``."""
         return self.state[3:].reshape(-1, 2)
+
+    def predict_collision(self, path, *, unknown_blocks: bool = True, radius: float | None = None) -> FootprintSweep:
+        """Sweep the robot's footprint from its position along ``path`` over the map.
+
+        Args:
+            path: ``(k, 2)`` world points (a trajectory's goals, a predicted driven path);
+                the estimated robot position is put in front of them.
+            unknown_blocks: touching unknown cells counts as a contact.
+            radius: footprint radius (default the robot's).
+
+        Returns:
+            :class:`~trajslam_bench.planning.collision.FootprintSweep`: whether and where
+            the footprint would touch an occupied or unknown cell.
+        """
+        cmap = self.clearance_map if self.clearance_map is not None else ClearanceMap(self.grid, self.grid_spec)
+        points = np.vstack((np.asarray(self.pose, float)[:2], np.asarray(path, float).reshape(-1, 2)))
+        return sweep_footprint(cmap, points, self.robot_radius if radius is None else radius,
+                               unknown_blocks=unknown_blocks)
 
 
 class Agent(abc.ABC):

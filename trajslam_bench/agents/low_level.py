@@ -24,11 +24,11 @@ import cv2
 import numpy as np
 
 from trajslam_bench.agents.base import Agent, DecisionContext, register_agent
-from trajslam_bench.control import PDFollower
+from trajslam_bench.control import GoalTracker
 from trajslam_bench.estimation import EKFSLAM
-from trajslam_bench.estimation.models import motion_model
 from trajslam_bench.geometry import wrap_angle
 from trajslam_bench.planning import make_trajectory
+from trajslam_bench.planning.collision import densify_path
 from trajslam_bench.world.robot import ROBOT_RADIUS, RobotSpec
 
 __all__ = ["RandomTrajectory", "ShortestPath", "GreedyUncertainty", "STRAIGHT"]
@@ -199,7 +199,7 @@ class GreedyUncertainty(Agent):
         if score not in ("sum", "final"):
             raise ValueError(f"score must be 'sum' or 'final', got {score!r}")
         self.n_candidates = int(n_candidates)
-        self.clearance = ROBOT_RADIUS + 0.01 if clearance is None else float(clearance)
+        self.clearance = None if clearance is None else float(clearance)
         self.motion = motion
         self.score = score
         if int(update_stride) != update_stride or update_stride < 1:
@@ -237,100 +237,84 @@ class GreedyUncertainty(Agent):
     def path_points(self, context: DecisionContext, points: np.ndarray) -> np.ndarray:
         """The polyline robot -> ``points`` ``(k, 2)`` sampled at least every grid cell ``(m, 2)``."""
         pts = np.vstack((np.asarray(context.pose, float)[:2], np.asarray(points, float)[:, :2]))
-        seg = np.diff(pts, axis=0)
-        n = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / context.grid_spec.resolution)).astype(int)
-        t = np.concatenate([np.arange(k) / k for k in n])
-        start = np.repeat(pts[:-1], n, axis=0)
-        return np.vstack((start + t[:, None] * np.repeat(seg, n, axis=0), pts[-1:]))
+        return densify_path(pts, context.grid_spec.resolution)
 
     def path_clearance(self, context: DecisionContext, paths: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        """Distance (m) to the nearest occupied cell along each path, and at its start.
+        """Distance (m) from the robot's centre to the nearest occupied cell along each path, and at its start.
+
+        The footprint sweep of :meth:`DecisionContext.predict_collision` over each path
+        (unknown cells passable).
 
         Args:
             paths: ``(m, 2)`` point sequences, each starting at the robot.
 
         Returns:
-            ``(min_clearance, start_clearance)``, each ``(len(paths),)``; ``-inf`` for a path
-            that leaves the grid. Distances beyond ``clearance`` plus a cell are reported
-            as that bound (the search only looks that far).
+            ``(min_clearance, start_clearance)``, each ``(len(paths),)``; a path that
+            leaves the grid reads 0. Distances are capped at the map's horizon.
         """
-        spec, grid = context.grid_spec, np.asarray(context.grid)
-        pad = int(math.ceil(self.clearance / spec.resolution)) + 1
-        horizon = pad * spec.resolution
-        cells = [spec.to_cell(p) for p in paths]
-        inside = np.array([bool(np.all((c[:, 0] >= 0) & (c[:, 0] < spec.width) & (c[:, 1] >= 0)
-                                       & (c[:, 1] < spec.height))) for c in cells])
-        low, first = np.full(len(paths), -np.inf), np.full(len(paths), -np.inf)
-        if not inside.any():
-            return low, first
-        # distance to the nearest occupied pixel, only over the box the paths can reach
-        every = np.vstack([c for c, k in zip(cells, inside) if k])
-        c0, r0 = np.maximum(every.min(axis=0) - pad, 0)
-        c1, r1 = np.minimum(every.max(axis=0) + pad + 1, (spec.width, spec.height))
-        roi = grid[r0:r1, c0:c1]
-        if (roi == 0).any():
-            dist = np.minimum(cv2.distanceTransform((roi != 0).astype(np.uint8), cv2.DIST_L2, 5)
-                              * spec.resolution, horizon)
-        else:
-            dist = np.full(roi.shape, horizon, np.float32)
-        for i, c in enumerate(cells):
-            if inside[i]:
-                d = dist[c[:, 1] - r0, c[:, 0] - c0]
-                low[i], first[i] = float(d.min()), float(d[0])
+        low, first = np.empty(len(paths)), np.empty(len(paths))
+        for i, path in enumerate(paths):
+            sweep = context.predict_collision(path[1:], unknown_blocks=False, radius=0.0)
+            low[i], first[i] = sweep.clearance, sweep.start_clearance
         return low, first
 
     def rollout(self, context: DecisionContext, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Noise-free mean motion along ``goals``: commands ``(n, 2)`` and poses after each tick ``(n, 3)``."""
-        commands, poses = self.rollout_many(context, np.asarray(goals, float)[None])
-        return commands[0], poses[0]
+        """Noise-free mean motion along ``goals``: commands ``(T, 2)`` and poses after each tick ``(T, 3)``."""
+        commands, poses, ticks = self.rollout_many(context, np.asarray(goals, float)[None])
+        return commands[0, : ticks[0]], poses[0, : ticks[0]]
 
-    def rollout_many(self, context: DecisionContext, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`rollout` of ``K`` goal sequences ``(K, n, 2)`` at once: ``(K, n, 2)``, ``(K, n, 3)``.
+    def rollout_many(self, context: DecisionContext,
+                     goals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`rollout` of ``K`` goal sequences ``(K, n, 2)`` at once.
 
-        The same maths as :meth:`PDFollower.command <trajslam_bench.control.PDFollower.command>`,
-        :meth:`RobotSpec.wheel_speeds` and :func:`motion_model`, vectorised over the
-        candidates: one follower call per tick and candidate in Python made the rollout
-        half of a decision.
+        The closed loop's own :class:`~trajslam_bench.control.GoalTracker` (Table 5.1 PD,
+        the context's turn-on-the-spot rule and limits), the base's wheel saturation
+        (:meth:`RobotSpec.saturate`) and :func:`motion_model`, vectorised over the
+        candidates. A candidate whose goals wait for turns takes more ticks.
+
+        Returns:
+            commands ``(K, T, 2)``, poses ``(K, T, 3)`` and ticks ``(K,)``; row ``k`` is valid
+            up to ``ticks[k]`` (later entries repeat its last pose with zero commands).
         """
         goals = np.asarray(goals, float)
-        k_count, n = goals.shape[:2]
+        k_count = len(goals)
         dt = float(context.dt)
-        x, y, th = (np.full(k_count, float(c)) for c in np.asarray(context.pose, float)[:3])
-        commands, poses = np.empty((k_count, n, 2)), np.empty((k_count, n, 3))
         robot = self.robot or context.robot or RobotSpec.default()
         max_v = context.max_v if self.max_v is None else self.max_v
         max_w = context.max_w if self.max_w is None else self.max_w
-        follower = PDFollower(dt=dt, max_v=min(max_v, robot.max_v), max_w=min(max_w, robot.max_w))
-        gains = follower.gains
-        prev_e = prev_phi = None
-        for k in range(n):
-            dx, dy = goals[:, k, 0] - x, goals[:, k, 1] - y
-            e_pos = np.hypot(dx, dy)
-            d_phi = wrap_angle(np.arctan2(dy, dx) - th)
+        pose = np.tile(np.asarray(context.pose, float)[:3], (k_count, 1))
+        if self.motion == "pd":
+            tracker = GoalTracker(goals, dt=dt, max_v=min(max_v, robot.max_v), max_w=min(max_w, robot.max_w),
+                                  rotate=context.rotate)
+        commands, poses, ticks = [], [], np.zeros(k_count, int)
+        active = np.ones(k_count, bool)
+        step = 0
+        while active.any():
             if self.motion == "pd":
-                if prev_e is None:  # no derivative kick on the first goal (PDFollower.reset)
-                    prev_e, prev_phi = e_pos, d_phi
-                v = gains.kp_v * e_pos + gains.kd_v * (e_pos - prev_e) / dt
-                w = gains.kp_w * d_phi + gains.kd_w * wrap_angle(d_phi - prev_phi) / dt
-                prev_e, prev_phi = e_pos, d_phi
-                v = np.clip(v, -follower.max_v, follower.max_v)
-                w = np.clip(w, -follower.max_w, follower.max_w)
+                v, w = tracker.command(pose)
                 # the base scales both wheels down together when one saturates, which is
                 # what the odometry (and so the filter's predict) then reports
-                half = robot.track / 2
-                left, right = (v - w * half) / robot.wheel_radius, (v + w * half) / robot.wheel_radius
-                peak = np.maximum(np.abs(left), np.abs(right))
-                scale = np.where(peak > robot.max_wheel_speed, robot.max_wheel_speed / np.maximum(peak, 1e-300), 1.0)
-                left, right = left * scale, right * scale
-                v = robot.wheel_radius * (left + right) / 2
-                w = robot.wheel_radius * (right - left) / robot.track
+                v, w = robot.saturate(v, w)
             else:
-                v, w = e_pos * np.cos(d_phi) / dt, d_phi / dt
-            x, y = x + dt * v * np.cos(th), y + dt * v * np.sin(th)
-            th = wrap_angle(th + dt * w)
-            commands[:, k, 0], commands[:, k, 1] = v, w
-            poses[:, k, 0], poses[:, k, 1], poses[:, k, 2] = x, y, th
-        return commands, poses
+                g = goals[:, min(step, goals.shape[1] - 1)]
+                dx, dy = g[:, 0] - pose[:, 0], g[:, 1] - pose[:, 1]
+                d_phi = wrap_angle(np.arctan2(dy, dx) - pose[:, 2])
+                v, w = np.hypot(dx, dy) * np.cos(d_phi) / dt, d_phi / dt
+            v, w = np.where(active, v, 0.0), np.where(active, w, 0.0)
+            # the filter's unicycle Euler step (motion_model), vectorised
+            moved = np.column_stack((pose[:, 0] + dt * v * np.cos(pose[:, 2]), pose[:, 1] + dt * v * np.sin(pose[:, 2]),
+                                     wrap_angle(pose[:, 2] + dt * w)))
+            pose = np.where(active[:, None], moved, pose)
+            commands.append(np.column_stack((v, w)))
+            poses.append(pose.copy())
+            ticks += active
+            step += 1
+            if self.motion == "pd":
+                tracker.advance()
+                active = ~tracker.done
+            else:
+                active = np.full(k_count, step < goals.shape[1])
+        return np.stack(commands, axis=1), np.stack(poses, axis=1), ticks
 
     def scratch_filter(self, context: DecisionContext) -> EKFSLAM:
         """A filter with the context's noise model, for :meth:`uncertainty` to overwrite."""
@@ -400,16 +384,17 @@ class GreedyUncertainty(Agent):
         context = _require_target(context, self.name)
         actions = self.candidates()
         all_goals = np.stack([self.trajectory(context, a) for a in actions])
-        all_commands, all_poses = self.rollout_many(context, all_goals)
-        plans = list(zip(all_commands, all_poses))
+        all_commands, all_poses, ticks = self.rollout_many(context, all_goals)
+        plans = [(c[:t], p[:t]) for c, p, t in zip(all_commands, all_poses, ticks)]
         # both the planned curve and where the follower is expected to drive must be clear:
         # a goal behind the robot makes the PD follower sweep a wide arc off the curve
         paths = [np.vstack((self.path_points(context, g), self.path_points(context, p)))
-                 for g, p in zip(all_goals, all_poses)]
+                 for g, (_, p) in zip(all_goals, plans)]
         low, first = self.path_clearance(context, paths)
         # a robot already closer than the clearance may stay that close (it has to leave
         # somehow), but no path may take it closer still
-        ok = low >= np.minimum(self.clearance, first) - 1e-9
+        clearance = context.safety.margin if self.clearance is None else self.clearance
+        ok = low >= np.minimum(clearance, first) - 1e-9
         scores = np.full(len(actions), np.inf)
         ekf = self.scratch_filter(context)
         for i in np.flatnonzero(ok).tolist():

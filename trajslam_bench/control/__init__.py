@@ -1,5 +1,11 @@
-"""Control: the PD path follower that turns short-term goals into ``(v, w)`` (thesis 4.6)."""
+"""Control: the PD path follower that turns short-term goals into ``(v, w)`` (thesis 4.6).
 
-from trajslam_bench.control.pd import PDFollower, PDGains
+:class:`PDFollower` is the thesis's law for one goal; :class:`GoalTracker` follows a whole
+goal sequence with it, turning on the spot first when the path heads far off the robot's
+heading (:class:`RotateToHeading`).
+"""
 
-__all__ = ["PDFollower", "PDGains"]
+from trajslam_bench.control.pd import PDFollower, PDGains, pd_law
+from trajslam_bench.control.tracking import GoalTracker, RotateToHeading
+
+__all__ = ["PDFollower", "PDGains", "pd_law", "GoalTracker", "RotateToHeading"]

@@ -28,7 +28,7 @@ import numpy as np
 
 from trajslam_bench.geometry import wrap_angle
 
-__all__ = ["PDGains", "PDFollower"]
+__all__ = ["PDGains", "PDFollower", "pd_law"]
 
 
 @dataclass(frozen=True)
@@ -39,6 +39,17 @@ class PDGains:
     kd_v: float = 0.15
     kp_w: float = 4.5
     kd_w: float = 0.28
+
+
+def pd_law(gains: PDGains, e_pos, d_phi, prev_e, prev_phi, dt: float, max_v: float, max_w: float):
+    """The two saturated PD loops on current and previous errors (scalars or arrays).
+
+    ``v = Kp_v e + Kd_v (e - e_prev) / dt`` and ``w = Kp_w dPhi + Kd_w wrap(dPhi - dPhi_prev) / dt``,
+    clipped to ``[-max_v, max_v]`` and ``[-max_w, max_w]``.
+    """
+    v = gains.kp_v * e_pos + gains.kd_v * (e_pos - prev_e) / dt
+    w = gains.kp_w * d_phi + gains.kd_w * wrap_angle(d_phi - prev_phi) / dt
+    return np.clip(v, -max_v, max_v), np.clip(w, -max_w, max_w)
 
 
 class PDFollower:
@@ -98,11 +109,7 @@ class PDFollower:
         prev_e, prev_phi = self._prev if self._prev is not None else (e_pos, d_phi)
         self._prev = (e_pos, d_phi)
 
-        k = self.gains
-        v = k.kp_v * e_pos + k.kd_v * (e_pos - prev_e) / self.dt
-        w = k.kp_w * d_phi + k.kd_w * float(wrap_angle(d_phi - prev_phi)) / self.dt
+        v, w = pd_law(self.gains, e_pos, d_phi, prev_e, prev_phi, self.dt, self.max_v, self.max_w)
         if self.heading_scaling:
             v *= max(np.cos(d_phi), 0.0)
-        v = float(np.clip(v, -self.max_v, self.max_v))
-        w = float(np.clip(w, -self.max_w, self.max_w))
-        return v, w
+        return float(v), float(w)

@@ -24,13 +24,15 @@ from typing import Callable
 import numpy as np
 
 from trajslam_bench.agents.base import DecisionContext, SensingConfig, Truth
-from trajslam_bench.control import PDFollower
+from trajslam_bench.control import GoalTracker, PDGains, RotateToHeading
 from trajslam_bench.estimation import EKFSLAM, EstimationError, TraceRecorder
 from trajslam_bench.mapping import OccupancyGridMapper, map_quality
 from trajslam_bench.metrics import coverage, trajectory_rmse
 from trajslam_bench.noise import get_profile
 from trajslam_bench.planning import NoValidSensingLocation, Trajectory, make_trajectory, sensing_location
-from trajslam_bench.world import ROBOT_RADIUS, LidarConfig, PhysicsError, World
+from trajslam_bench.planning.collision import ClearanceMap, sweep_footprint
+from trajslam_bench.planning.safety import SafetyConfig
+from trajslam_bench.world import LidarConfig, PhysicsError, World
 from trajslam_bench.world.scenarios import Scenario
 
 __all__ = ["EpisodeConfig", "Episode", "TrajectoryResult", "TickRecord"]
@@ -53,6 +55,11 @@ class EpisodeConfig:
         action_scale: metres per unit of the low-level Bezier action (0.5).
         lidar: the LIDAR fan.
         sensing: how high-level actions become sensing locations.
+        safety: how far the robot's edge keeps from obstacles (sensing locations, their
+            straight paths, predicted collisions, backing off).
+        rotate: turn on the spot when the path heads far off the robot's heading
+            (:class:`~trajslam_bench.control.RotateToHeading`); ``None`` is the thesis's
+            plain PD tracking.
         known_correspondence: the filter is told the true landmark ids (no association).
         max_landmarks: landmark slots of the padded EKF state in observations.
         grid_resolution: occupancy grid resolution (m/px).
@@ -71,6 +78,8 @@ class EpisodeConfig:
     action_scale: float = 0.5
     lidar: LidarConfig = field(default_factory=LidarConfig)
     sensing: SensingConfig = field(default_factory=SensingConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    rotate: RotateToHeading | None = field(default_factory=RotateToHeading)
     known_correspondence: bool = False
     max_landmarks: int = 48
     grid_resolution: float = 0.005
@@ -112,7 +121,14 @@ class TickRecord:
 
 @dataclass
 class TrajectoryResult:
-    """Metrics of one trajectory (eq. 4.21 averages over its steps), JSON-ready via :meth:`as_dict`."""
+    """Metrics of one trajectory (eq. 4.21 averages over its steps), JSON-ready via :meth:`as_dict`.
+
+    ``steps`` counts every tick of the trajectory: its goals, the ticks the goals waited
+    while the robot turned on the spot (``turn_ticks``) and the ticks of a back-off
+    manoeuvre before it (``backoff_ticks``). ``predicted_collision`` is the footprint
+    sweep of the planned goals over the map at decision time
+    (:meth:`FootprintSweep.as_dict <trajslam_bench.planning.collision.FootprintSweep.as_dict>`).
+    """
 
     index: int
     steps: int
@@ -126,6 +142,9 @@ class TrajectoryResult:
     landmarks_discovered: int
     new_landmarks: int
     aborted: str | None = None
+    turn_ticks: int = 0
+    backoff_ticks: int = 0
+    predicted_collision: dict | None = None
 
     def as_dict(self) -> dict:
         """Plain JSON types."""
@@ -166,8 +185,11 @@ class Episode:
         self.mapper = OccupancyGridMapper(self.spec)
         # the follower's own turn-rate limit (4 rad/s) sits well below the wheels' 12.5 rad/s:
         # spinning at the wheel limit scrubs the tyres and wrecks the odometry
-        self.follower = PDFollower(dt=self.world.dt, max_v=min(cfg.max_v, self.world.robot.max_v),
-                                   max_w=min(cfg.max_w, self.world.robot.max_w))
+        self.max_v = min(cfg.max_v, self.world.robot.max_v)
+        self.max_w = min(cfg.max_w, self.world.robot.max_w)
+        self.tracker: GoalTracker | None = None
+        self._clearance: tuple[int, ClearanceMap] | None = None
+        self._backoff: dict | None = None
         self.discovered = np.zeros(len(arena.landmarks), bool)
         self.frame = frame
         self.tick = 0
@@ -233,22 +255,39 @@ class Episode:
             sensing=cfg.sensing, Q=self.ekf.control_noise.copy(), R=self.ekf.R.copy(), Cx=self.ekf.state_noise.copy(),
             dt=self.world.dt, target=None if level == "high" or self.target is None else self.target.copy(),
             trajectory_kind=cfg.trajectory, n_goals=cfg.n_goals, action_scale=cfg.action_scale,
-            max_v=self.follower.max_v, max_w=self.follower.max_w, robot_radius=ROBOT_RADIUS, robot=self.world.robot,
-            truth=self.truth())
+            max_v=self.max_v, max_w=self.max_w, robot_radius=cfg.safety.robot_radius, robot=self.world.robot,
+            safety=cfg.safety, rotate=cfg.rotate, clearance_map=self.clearance_map(), truth=self.truth())
+
+    def clearance_map(self) -> ClearanceMap:
+        """Distances to the map's occupied and unknown cells now (built once per tick, lazily)."""
+        if self._clearance is None or self._clearance[0] != self.tick:
+            self._clearance = (self.tick, ClearanceMap(self.mapper.grid, self.spec))
+        return self._clearance[1]
 
     # ------------------------------------------------------------------ decisions
     def set_target(self, action) -> dict:
         """Turn a high-level action into the next sensing location (valid region of 4.3.2).
 
-        Returns the sensing-location details (snapped / clipped). When no direction is
-        valid the episode is aborted (``self.aborted`` says why) and ``{}`` is returned.
+        The location and the straight path to it keep ``safety.margin`` from the current
+        scan's hits and from the walls already on the map. A robot inside the margin zone
+        with no direction straight out of it first backs off (:meth:`back_off`) and the
+        location is chosen from where it ends up. Returns the sensing-location details
+        (snapped / clipped, ``backed_off``). When still no direction is valid the episode
+        is aborted (``self.aborted`` says why) and ``{}`` is returned.
         """
-        cfg = self.config
         t0 = time.perf_counter()
         try:
-            loc = sensing_location(self.ekf.pose, action, self.frame.scan_angles, self.frame.scan_ranges,
-                                   max_range=cfg.lidar.max_range, d_min=cfg.sensing.d_min, d_max=cfg.sensing.d_max,
-                                   margin=cfg.sensing.margin)
+            try:
+                loc = self._sensing_location(action)
+                backed_off = False
+            except NoValidSensingLocation:
+                self.timings["planning"] += time.perf_counter() - t0
+                self.back_off()
+                t0 = time.perf_counter()
+                if self.done:  # it touched something while backing off
+                    return {}
+                loc = self._sensing_location(action)
+                backed_off = True
         except NoValidSensingLocation as exc:
             self.aborted = f"no valid sensing location: {exc}"
             return {}
@@ -256,7 +295,60 @@ class Episode:
             self.timings["planning"] += time.perf_counter() - t0
         self.target = np.asarray(loc.position, float)
         return {"distance": loc.distance, "angle": loc.angle, "angle_snapped": loc.angle_snapped,
-                "distance_clipped": loc.distance_clipped}
+                "distance_clipped": loc.distance_clipped, "backed_off": backed_off}
+
+    def _sensing_location(self, action):
+        cfg = self.config
+        return sensing_location(self.ekf.pose, action, self.frame.scan_angles, self.frame.scan_ranges,
+                                max_range=cfg.lidar.max_range, d_min=cfg.sensing.d_min, d_max=cfg.sensing.d_max,
+                                margin=cfg.safety.margin, clearance=self.clearance_map().clearance,
+                                exit_angle=cfg.safety.exit_angle)
+
+    def back_off(self, max_distance: float = 0.1, step: float = 0.02) -> int:
+        """Drive straight to the reachable point within ``max_distance`` that is farthest from obstacles.
+
+        Used when the robot stands inside the margin zone and no direction leads out of it
+        at once (a corner, a narrow gap). Directions are the scan's rays; the clearance is
+        the distance to the nearest hit of the scan and to the nearest occupied cell of the
+        map; the path to the point may not come closer to anything than the robot already
+        is. The robot turns on the spot first (a round base never sweeps beyond its
+        footprint doing so). The ticks are scored with the next trajectory. Returns the
+        number of ticks driven (0: no direction gains clearance).
+        """
+        pose = self.ekf.pose
+        frame = self.frame
+        hit = frame.scan_ranges < self.config.lidar.max_range - 1e-6
+        world_angles = pose[2] + frame.scan_angles
+        hits = pose[:2] + frame.scan_ranges[hit, None] * np.column_stack(
+            (np.cos(world_angles[hit]), np.sin(world_angles[hit])))
+        cmap = self.clearance_map()
+        k = np.linspace(0.0, max_distance, int(np.ceil(max_distance / 0.005)) + 1)
+        u = np.column_stack((np.cos(world_angles), np.sin(world_angles)))
+        pts = pose[:2] + k[None, :, None] * u[:, None, :]  # (rays, samples, 2)
+        c = cmap.clearance(pts.reshape(-1, 2)).reshape(pts.shape[:2])
+        if len(hits):
+            c = np.minimum(c, np.sqrt(((pts[:, :, None, :] - hits[None, None]) ** 2).sum(-1)).min(-1))
+        # the clearance may not drop on the way: keep each ray's prefix that never gets closer
+        ok = np.minimum.accumulate(c >= c[:, :1] - 1e-9, axis=1)
+        gain = np.where(ok, c, -np.inf)
+        ray, sample = np.unravel_index(int(np.argmax(gain)), gain.shape)
+        if not gain[ray, sample] > c[ray, 0] + 1e-6:
+            return 0
+        end = pts[ray, sample]
+        n = max(1, int(np.ceil(k[sample] / step)))
+        goals = pose[:2] + np.linspace(1.0 / n, 1.0, n)[:, None] * (end - pose[:2])
+        self.target = end.copy() if self.target is None else self.target
+        record = self._follow(goals)
+        record["backoff_ticks"] = record["ticks"]
+        self._backoff = record
+        if record["collided"] or record["aborted"]:
+            self.target = end.copy()
+            result = self._score(record, None)
+            self.trajectories.append(result)
+            self.collided |= record["collided"]
+            self.aborted = record["aborted"] or self.aborted
+            self._backoff = None
+        return record["ticks"]
 
     def set_target_point(self, point) -> None:
         """Use a prescribed world-frame sensing location (fixed-location scenarios)."""
@@ -274,8 +366,10 @@ class Episode:
     def run_trajectory(self, action) -> TrajectoryResult:
         """Shape the trajectory to the current target with a low-level action and follow it.
 
-        Stops early on a collision (the trajectory and the episode end there). Physics or
-        filter faults abort the episode and are reported in the result, not raised.
+        Before driving, the planned goals are swept with the robot's footprint over the
+        map (``predicted_collision`` of the result). Stops early on a collision (the
+        trajectory and the episode end there). Physics or filter faults abort the episode
+        and are reported in the result, not raised.
         """
         if self.target is None:
             raise RuntimeError("set a sensing location (set_target) before run_trajectory")
@@ -285,46 +379,66 @@ class Episode:
         t0 = time.perf_counter()
         traj = make_trajectory(cfg.trajectory, self.ekf.pose, self.target, action, n_goals=cfg.n_goals,
                                action_scale=cfg.action_scale)
+        predicted = sweep_footprint(self.clearance_map(), np.vstack((self.ekf.pose[:2], traj.goals)),
+                                    cfg.safety.robot_radius).as_dict()
         self.timings["planning"] += time.perf_counter() - t0
         self.trajectory = traj
-        self.follower.reset()
-        n_before = self.ekf.n_landmarks
-        discovered_before = int(self.discovered.sum())
-        poses_true, poses_est, lm_est = [], [], []
-        sum_k = sum_p = 0.0
-        collided, aborted = False, None
-        for g, goal in enumerate(traj.goals):
-            try:
-                summary = self._tick(goal)
-            except (PhysicsError, EstimationError) as exc:
-                aborted = f"{type(exc).__name__}: {exc}"
-                break
-            sum_k += summary.trace_K
-            sum_p += summary.trace_P
-            poses_true.append(self.frame.pose_true)
-            poses_est.append(self.ekf.pose)
-            lm_est.append(self.ekf.landmarks)
-            if self.on_tick is not None:
-                self.on_tick(TickRecord(self.tick, self.n_done, g, traj.goals, self.target, self.frame.command,
-                                        self.frame.pose_true, self.ekf.state, self.ekf.covariance, self.frame,
-                                        self.frame.collided, summary))
-            if self.frame.collided:
-                collided = True
-                break
-        result = self._score(poses_true, poses_est, lm_est, sum_k, sum_p, collided, aborted,
-                             n_before, discovered_before)
+        backoff, self._backoff = self._backoff, None
+        record = self._follow(traj.goals, before=backoff)
+        result = self._score(record, predicted)
         self.trajectories.append(result)
-        self.collided |= collided
-        if aborted:
-            self.aborted = aborted
+        self.collided |= record["collided"]
+        if record["aborted"]:
+            self.aborted = record["aborted"]
         self.location = self.target.copy()
         self.prev_action = np.asarray(traj.action, float)
         return result
 
-    def _tick(self, goal: np.ndarray):
-        t0 = time.perf_counter()
-        command = self.follower.command(self.ekf.pose, goal)
-        self.timings["planning"] += time.perf_counter() - t0
+    def _follow(self, goals: np.ndarray, before: dict | None = None) -> dict:
+        """Drive the goal sequence tick by tick; what the ticks produced, for scoring.
+
+        ``before`` is the record of a back-off manoeuvre that is scored with these ticks.
+        """
+        cfg = self.config
+        tracker = GoalTracker(goals, PDGains(), dt=self.world.dt, max_v=self.max_v, max_w=self.max_w,
+                              rotate=cfg.rotate)
+        self.tracker = tracker
+        record = before or {"true": [], "est": [], "lm": [], "sum_k": 0.0, "sum_p": 0.0, "ticks": 0,
+                            "backoff_ticks": 0}
+        if before is not None:
+            record["backoff_ticks"] = before["ticks"]
+        record.update(collided=False, aborted=None)
+        n_before, discovered_before = self.ekf.n_landmarks, int(self.discovered.sum())
+        while not tracker.done:
+            g = int(tracker.index[0])
+            t0 = time.perf_counter()
+            command = tracker.command(self.ekf.pose)
+            self.timings["planning"] += time.perf_counter() - t0
+            try:
+                summary = self._tick(command)
+            except (PhysicsError, EstimationError) as exc:
+                record["aborted"] = f"{type(exc).__name__}: {exc}"
+                break
+            tracker.advance()
+            record["ticks"] += 1
+            record["sum_k"] += summary.trace_K
+            record["sum_p"] += summary.trace_P
+            record["true"].append(self.frame.pose_true)
+            record["est"].append(self.ekf.pose)
+            record["lm"].append(self.ekf.landmarks)
+            if self.on_tick is not None:
+                self.on_tick(TickRecord(self.tick, self.n_done, g, goals, self.target, self.frame.command,
+                                        self.frame.pose_true, self.ekf.state, self.ekf.covariance, self.frame,
+                                        self.frame.collided, summary))
+            if self.frame.collided:
+                record["collided"] = True
+                break
+        record["turn_ticks"] = int(tracker.held[0])
+        record.setdefault("n_before", n_before)
+        record.setdefault("discovered_before", discovered_before)
+        return record
+
+    def _tick(self, command):
         frame = self.world.step(command)
         summary = self._filter_and_map(frame)
         self.discovered[frame.landmark_ids] = True
@@ -343,24 +457,26 @@ class Episode:
         self.timings["mapper"] += time.perf_counter() - t1
         return summary
 
-    def _score(self, poses_true, poses_est, lm_est, sum_k, sum_p, collided, aborted, n_before,
-               discovered_before) -> TrajectoryResult:
-        steps = len(poses_true)
+    def _score(self, record: dict, predicted: dict | None) -> TrajectoryResult:
+        steps = len(record["true"])
         if steps:
             m = self.ekf.n_landmarks
             padded = np.full((steps, m, 2), np.nan)
-            for k, lm in enumerate(lm_est):
+            for k, lm in enumerate(record["lm"]):
                 padded[k, : len(lm)] = lm
-            metrics = trajectory_rmse(np.array(poses_true), np.array(poses_est), self.landmark_truth(), padded)
+            metrics = trajectory_rmse(np.array(record["true"]), np.array(record["est"]), self.landmark_truth(),
+                                      padded)
         else:
             metrics = {"rmse_position": float("nan"), "rmse_orientation": float("nan"), "rmse_landmarks": float("nan")}
         return TrajectoryResult(
             index=self.n_done, steps=steps, rmse_position=metrics["rmse_position"],
             rmse_orientation=metrics["rmse_orientation"], rmse_landmarks=metrics["rmse_landmarks"],
-            sum_trace_K=float(sum_k), sum_trace_P=float(sum_p), collided=bool(collided),
+            sum_trace_K=float(record["sum_k"]), sum_trace_P=float(record["sum_p"]), collided=bool(record["collided"]),
             target_error=float(np.linalg.norm(self.world.pose[:2] - self.target)),
-            landmarks_discovered=int(self.discovered.sum()) - discovered_before,
-            new_landmarks=self.ekf.n_landmarks - n_before, aborted=aborted)
+            landmarks_discovered=int(self.discovered.sum()) - record["discovered_before"],
+            new_landmarks=self.ekf.n_landmarks - record["n_before"], aborted=record["aborted"],
+            turn_ticks=record.get("turn_ticks", 0), backoff_ticks=record.get("backoff_ticks", 0),
+            predicted_collision=predicted)
 
     def landmark_truth(self) -> np.ndarray:
         """True position behind each landmark slot of the state ``(n, 2)`` (NaN: no true landmark)."""

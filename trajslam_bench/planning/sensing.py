@@ -6,7 +6,10 @@ The policy's action ``(a0, a1)`` in ``[-1, 1]^2`` is a polar point around the ro
   (0 = straight ahead, +pi/2 = to the left);
 * distance ``d = d_min + (a1 + 1) / 2 * (d_max - d_min)``.
 
-The valid region comes from the current LIDAR scan:
+The valid region comes from the current LIDAR scan and, optionally, the accumulated map.
+``margin`` is measured from the robot's *centre*: the episodes pass
+:attr:`SafetyConfig.margin <trajslam_bench.planning.safety.SafetyConfig.margin>`, the robot's
+radius plus a 0.1 m clearance from its edge.
 
 1. *Along the direction*: the direction's range reading (the minimum over the one or two
    rays that bracket ``phi``) must be at least ``margin``, and ``d <= range - margin``,
@@ -17,14 +20,23 @@ The valid region comes from the current LIDAR scan:
    angle, a post between beams). So ``d`` is clipped against **every** LIDAR hit point.
    For a hit ``h`` (robot frame) and unit direction ``u``, ``|d u - h| < margin`` on the
    open interval ``u.h -/+ sqrt((u.h)^2 - |h|^2 + margin^2)``. Along the ray, the clear
-   stretch ``[s, e]`` starts where the ray leaves the union of these zones (``s = 0``
-   unless the robot already stands within ``margin`` of a hit, then ``s`` is where it has
-   backed out; at least ``min_reach``) and ends where it next enters one, or at
-   ``D = min(d_max, range - margin)``. The distance is the commanded ``d`` clipped to
-   ``[s, e]``, so in cramped places it can fall below ``d_min``. Clipping to the *first* clear
-   stretch, rather than jumping to a clear spot behind an obstacle, keeps the straight
-   path from ``s`` to the location clear of every hit too (4.3.2: an obstacle-free
-   straight path to the next sensing location).
+   stretch ``[s, e]`` starts where the ray leaves the union of these zones and ends where
+   it next enters one, or at ``D = min(d_max, range - margin)``. The distance is the
+   commanded ``d`` clipped to ``[s, e]``. Clipping to the *first* clear stretch, rather
+   than jumping to a clear spot behind an obstacle, keeps the straight path to the
+   location clear of every hit.
+3. *Against the map* (``clearance``, e.g. :meth:`ClearanceMap.clearance
+   <trajslam_bench.planning.collision.ClearanceMap.clearance>`): walls seen earlier but
+   missed by the current scan's rays. The straight path is sampled every
+   ``path_step`` metres and the stretch ends before the first sample closer than
+   ``margin - map_tolerance`` to an occupied cell (the map is a grid: one cell of slack).
+4. *Starting inside the margin zone* (the robot stopped a few centimetres short of, or
+   past, its last location): ``s > 0``. The direction is valid only if it leads out of
+   the zone *at once*: along ``[0, s]`` the clearance ``c(k)`` to the hits (and to the
+   map) must grow at least as ``c(0) + k cos(exit_angle)``. A direction parallel to a
+   wall the robot stands next to keeps ``c`` constant and is refused: it would slide
+   along the wall's face. Without any such direction :class:`NoValidSensingLocation`
+   is raised and the caller backs off first.
 
 A direction is *valid* when it is covered by the scan and its clear stretch is non-empty.
 An invalid commanded angle snaps to the closest valid ray angle. If no ray is valid,
@@ -32,13 +44,15 @@ An invalid commanded angle snaps to the closest valid ray angle. If no ray is va
 
 The guarantee, tested on random scans: the location is never closer than ``margin`` to
 any LIDAR hit point, never farther than ``d_max``, never beyond ``range - margin`` along
-its own direction, and the straight path to it is clear of every hit by ``margin`` once
-the robot has left the margin zone it may start in.
+its own direction, the straight path to it is clear of every hit by ``margin`` once the
+robot has left the margin zone it may start in, and inside that zone it moves away from
+every hit at the rate ``cos(exit_angle)`` or faster.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -120,10 +134,40 @@ def _clear_stretch(u: np.ndarray, lo: float, hi: float, hits: np.ndarray,
     return s, e
 
 
+def _leaves_at_once(k: np.ndarray, c: np.ndarray, cos_exit: float, tol: float) -> bool:
+    """Clearances ``c`` at distances ``k`` (from 0) grow at least as ``c[0] + k cos_exit``."""
+    return bool(np.all(c >= c[0] + k * cos_exit - tol))
+
+
+def _hits_left_at_once(u: np.ndarray, s: float, hits: np.ndarray, cos_exit: float) -> bool:
+    """Exactly: ``min_h |k u - h| >= c0 + k cos_exit`` for every ``k`` in ``[0, s]``.
+
+    Per hit, ``|k u - h|^2 - (c0 + k cos)^2`` is a quadratic in ``k`` with leading
+    coefficient ``sin^2 > 0`` and a non-negative value at 0: it is checked at ``s`` and at
+    its vertex when that lies inside.
+    """
+    hh = np.einsum("ij,ij->i", hits, hits)
+    c0 = float(np.sqrt(hh.min()))
+    a = 1.0 - cos_exit * cos_exit
+    b = hits @ u + c0 * cos_exit  # f(k) = a k^2 - 2 b k + (|h|^2 - c0^2)
+    c = hh - c0 * c0
+    k = np.clip(b / a, 0.0, s)
+    f = np.minimum(a * k * k - 2 * b * k + c, a * s * s - 2 * b * s + c)
+    return bool(np.all(f >= -1e-12))
+
+
+def _samples(lo: float, hi: float, step: float) -> np.ndarray:
+    n = max(2, int(np.ceil((hi - lo) / step)) + 1)
+    return np.linspace(lo, hi, n)
+
+
 def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 0.6,
                      d_min: float = 0.1, d_max: float = 0.5, margin: float = 0.1,
-                     min_reach: float = 0.0, eps: float = 1e-6) -> SensingLocation:
-    """World-frame sensing location for a high-level action, inside the scan's valid region.
+                     min_reach: float = 0.0, eps: float = 1e-6,
+                     clearance: Callable[[np.ndarray], np.ndarray] | None = None,
+                     exit_angle: float = float(np.radians(60.0)), path_step: float = 0.0025,
+                     map_tolerance: float = 0.005) -> SensingLocation:
+    """World-frame sensing location for a high-level action, inside the valid region.
 
     Args:
         pose: robot pose ``(x, y, theta)`` (the estimate, in the closed loop).
@@ -132,11 +176,18 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
         scan_ranges: ``(N,)`` ranges; ``>= max_range - eps`` (or inf) means no hit.
         max_range: LIDAR maximum range (0.6 m in this suite).
         d_min, d_max: distance range the action maps to.
-        margin: safety margin to any LIDAR hit (0.1 m, thesis 4.3.2).
+        margin: distance from the robot's centre to any obstacle (the episodes pass
+            ``SafetyConfig.margin``: robot radius + 0.1 m).
         min_reach: shortest distance a valid direction must offer (0 = thesis rule: any
             direction whose range reading is at least ``margin``). Raise it to forbid
             sensing locations on top of the robot in cramped spots.
         eps: tolerance below ``max_range`` under which a range counts as a hit.
+        clearance: optional ``(m, 2) world points -> (m,) metres`` to the nearest known
+            obstacle of the map (walls seen earlier); ``None`` checks the scan only.
+        exit_angle: a robot inside the margin zone may leave only along directions whose
+            clearance grows at least at ``cos(exit_angle)`` per metre (module docstring, 4).
+        path_step: sampling step (m) of the path checks against the map and of the exit rule.
+        map_tolerance: slack (m) of the map check (one grid cell by default).
 
     Returns:
         :class:`SensingLocation`.
@@ -148,6 +199,8 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
     p = parse_pose(pose)
     if not (0 <= d_min <= d_max) or not margin >= 0 or not max_range > 0 or min_reach < 0:
         raise ValueError("need 0 <= d_min <= d_max, margin >= 0, max_range > 0, min_reach >= 0")
+    if not (0 < exit_angle <= np.pi / 2 and path_step > 0 and map_tolerance >= 0):
+        raise ValueError("need 0 < exit_angle <= pi/2, path_step > 0 and map_tolerance >= 0")
     angles = np.asarray(scan_angles, dtype=float).reshape(-1)
     ranges = np.asarray(scan_ranges, dtype=float).reshape(-1)
     if angles.shape != ranges.shape or angles.size == 0:
@@ -160,6 +213,8 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
     is_hit = ranges < max_range - eps
     reading = np.minimum(ranges, max_range)
     hits = reading[is_hit, None] * np.column_stack((np.cos(angles[is_hit]), np.sin(angles[is_hit])))
+    cos_exit = float(np.cos(exit_angle))
+    map_margin = margin - map_tolerance
 
     if angles.size > 1:
         srt = np.sort(angles)
@@ -167,6 +222,22 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
         spacing = float(np.median(gaps))
     else:
         spacing = 2 * np.pi
+
+    def map_stretch(u_world: np.ndarray, s: float, e: float) -> tuple[float, float] | None:
+        k = _samples(0.0, e, path_step)
+        c = np.asarray(clearance(p[:2] + k[:, None] * u_world), float)
+        if c[0] < map_margin:  # inside the zone of a mapped wall: leave it at once
+            out = np.flatnonzero(c >= map_margin)
+            if not out.size:
+                return None
+            j = int(out[0])
+            if not _leaves_at_once(k[: j + 1], c[: j + 1], cos_exit, map_tolerance):
+                return None
+            s = max(s, float(k[j]))
+        blocked = np.flatnonzero((k > s) & (c < map_margin))
+        if blocked.size:
+            e = min(e, float(k[blocked[0] - 1]))
+        return None if s > e else (s, e)
 
     def allowed(phi: float) -> float | None:
         diff = np.abs(wrap_angle(angles - phi))
@@ -178,8 +249,22 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
             return None
         hi = min(d_max, along - margin)
         u = np.array([np.cos(phi), np.sin(phi)])
-        stretch = _clear_stretch(u, min_reach, hi, hits, margin)
-        return None if stretch is None else min(max(d_cmd, stretch[0]), stretch[1])
+        stretch = _clear_stretch(u, 0.0, hi, hits, margin)
+        if stretch is None:
+            return None
+        s, e = stretch
+        if s > 0 and not _hits_left_at_once(u, s, hits, cos_exit):
+            return None  # inside the margin zone of a hit: only a way straight out
+        if clearance is not None:
+            world = p[2] + phi
+            stretch = map_stretch(np.array([np.cos(world), np.sin(world)]), s, e)
+            if stretch is None:
+                return None
+            s, e = stretch
+        s = max(s, min_reach)
+        if s > e:
+            return None
+        return min(max(d_cmd, s), e)
 
     phi, snapped = phi_cmd, False
     d = allowed(phi_cmd)

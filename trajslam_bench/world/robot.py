@@ -14,8 +14,6 @@ import numpy as np
 
 __all__ = ["RobotSpec", "ROBOT_RADIUS"]
 
-ROBOT_RADIUS = 0.05
-"""Chassis radius (m); the 0.1 m safety margin keeps sensing locations clear of it."""
 
 
 @dataclass(frozen=True)
@@ -26,11 +24,14 @@ class RobotSpec:
         wheel_radius: m.
         track: distance between the wheel contact points, m.
         max_wheel_speed: actuator limit, rad/s.
+        radius: radius of the round footprint (the chassis cylinder), m. The wheels sit
+            inside it, so a turn on the spot never sweeps beyond it.
     """
 
     wheel_radius: float
     track: float
     max_wheel_speed: float
+    radius: float = 0.05
 
     @classmethod
     def from_model(cls, model: mujoco.MjModel, prefix: str) -> "RobotSpec":
@@ -39,7 +40,8 @@ class RobotSpec:
         lb, rb = model.body(f"{prefix}wheel_left"), model.body(f"{prefix}wheel_right")
         track = float(abs(lb.pos[1] - rb.pos[1]))
         act = model.actuator(f"{prefix}wheel_left")
-        return cls(wheel_radius=float(left.size[0]), track=track, max_wheel_speed=float(act.ctrlrange[1]))
+        return cls(wheel_radius=float(left.size[0]), track=track, max_wheel_speed=float(act.ctrlrange[1]),
+                   radius=float(model.geom(f"{prefix}chassis").size[0]))
 
     @classmethod
     def default(cls) -> "RobotSpec":
@@ -69,6 +71,18 @@ class RobotSpec:
             speeds *= self.max_wheel_speed / peak
         return speeds
 
+    def saturate(self, v, w):
+        """The body velocities ``(v, w)`` the base really drives for commands ``(v, w)``.
+
+        Scalars or arrays; the same scaling as :meth:`wheel_speeds` (both wheels down
+        together when one would exceed its limit, keeping the curvature).
+        """
+        v, w = np.asarray(v, float), np.asarray(w, float)
+        half = self.track / 2
+        peak = np.maximum(np.abs(v - w * half), np.abs(v + w * half)) / self.wheel_radius
+        scale = np.where(peak > self.max_wheel_speed, self.max_wheel_speed / np.maximum(peak, 1e-300), 1.0)
+        return v * scale, w * scale
+
     def body_velocity(self, wheel_speeds) -> np.ndarray:
         """Body velocities ``(v, w)`` of wheel angular speeds ``(left, right)``."""
         left, right = wheel_speeds
@@ -80,3 +94,7 @@ def _default_spec() -> RobotSpec:
     from trajslam_bench.world.mjcf_builder import MJCF_DIR
 
     return RobotSpec.from_model(mujoco.MjModel.from_xml_path(str(MJCF_DIR / "robot.xml")), "")
+
+
+ROBOT_RADIUS: float = RobotSpec.default().radius
+"""Chassis radius (m) of the suite's base, read from ``mjcf/robot.xml``."""

@@ -1,0 +1,151 @@
+"""Following a whole goal sequence: one goal per tick, turning on the spot when the path heads away.
+
+The thesis's follower (4.6) chases one short-term goal per tick with two PD loops. A
+differential drive that does so while the path heads far off its heading sweeps a wide
+arc, forward and sideways at once, into the walls the sensing location was chosen to
+avoid. :class:`GoalTracker` adds the rule of Nav2's Regulated Pure Pursuit
+(``use_rotate_to_heading``): when the heading error to the path exceeds ``threshold``
+(0.785 rad, Nav2's default), the robot turns on the spot (``v = 0``, the PD yaw loop on
+that error) and the goal sequence waits for it, at most ``max_hold`` ticks per trajectory.
+Below the threshold the Table 5.1 PD tracking is unchanged. A round base turning on the
+spot never sweeps beyond its footprint, so the turn is always safe.
+
+The path's heading is taken towards the first remaining goal at least ``lookahead``
+metres away, not the current goal: the first goals of a trajectory lie millimetres from
+the robot, and the direction to them is noise (a 1 cm correction of the estimate turns a
+goal 2 mm ahead into one behind, and the thesis's PD spins the robot at full rate). So
+while the current goal is nearer than ``lookahead`` the yaw loop steers along the path
+too; the speed loop always tracks the current goal. Near the end (every remaining goal
+within ``lookahead``) the tracker is the thesis's PD and never turns on the spot.
+
+The tracker is vectorised over ``K`` sequences, so the closed loop (``K = 1``, a real robot
+in between) and a planner that rolls out many candidate trajectories at once run the same
+code.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from trajslam_bench.control.pd import PDGains, pd_law
+from trajslam_bench.geometry import wrap_angle
+
+__all__ = ["RotateToHeading", "GoalTracker"]
+
+
+@dataclass(frozen=True)
+class RotateToHeading:
+    """When and how long the robot turns on the spot before following.
+
+    Attributes:
+        threshold: heading error (rad) to the path above which the robot turns on the spot.
+        lookahead: metres ahead along the goals where the path's heading is read.
+        max_hold: ticks per trajectory the goal sequence may wait for a turn.
+    """
+
+    threshold: float = float(np.pi / 4)
+    lookahead: float = 0.05
+    max_hold: int = 10
+
+    def __post_init__(self) -> None:
+        if not (0 < self.threshold <= np.pi and self.lookahead >= 0 and self.max_hold >= 0):
+            raise ValueError(f"need 0 < threshold <= pi, lookahead >= 0, max_hold >= 0, got {self}")
+
+
+class GoalTracker:
+    """PD tracking of ``K`` goal sequences, one goal per tick, with optional rotate-to-heading.
+
+    Args:
+        goals: ``(n, 2)`` or ``(K, n, 2)`` short-term goals.
+        gains: PD gains (Table 5.1).
+        dt: control period (s).
+        max_v, max_w: saturation of the commands (m/s, rad/s).
+        rotate: :class:`RotateToHeading`, or ``None`` for the thesis's plain PD tracking.
+
+    Call :meth:`command` with the current poses, apply the commands, then :meth:`advance`;
+    :attr:`done` says when each sequence is over. There is no derivative kick: on the
+    first command, and whenever a sequence switches between turning and tracking, the
+    previous errors are taken equal to the current ones.
+
+    Attributes:
+        index: ``(K,)`` current goal of each sequence.
+        held: ``(K,)`` ticks each sequence has waited for a turn.
+        rotating: ``(K,)`` the last command turned on the spot.
+        ticks: commands issued so far.
+    """
+
+    def __init__(self, goals, gains: PDGains = PDGains(), dt: float = 0.1, max_v: float = 0.5,
+                 max_w: float = 4.0, rotate: RotateToHeading | None = None) -> None:
+        g = np.asarray(goals, float)
+        self.single = g.ndim == 2
+        self.goals = g[None] if self.single else g
+        if self.goals.ndim != 3 or self.goals.shape[2] != 2 or self.goals.shape[1] < 1:
+            raise ValueError(f"goals must be (n, 2) or (K, n, 2), got {g.shape}")
+        if not np.all(np.isfinite(self.goals)):
+            raise ValueError("goals contain NaN or inf")
+        if not (dt > 0 and max_v > 0 and max_w > 0):
+            raise ValueError(f"need dt, max_v, max_w > 0, got {dt}, {max_v}, {max_w}")
+        self.gains, self.dt, self.max_v, self.max_w, self.rotate = gains, float(dt), float(max_v), float(max_w), rotate
+        k = len(self.goals)
+        self.index = np.zeros(k, int)
+        self.held = np.zeros(k, int)
+        self.rotating = np.zeros(k, bool)
+        self.ticks = 0
+        self._prev: tuple[np.ndarray, np.ndarray] | None = None
+        self._rows = np.arange(k)
+
+    @property
+    def n_goals(self) -> int:
+        return self.goals.shape[1]
+
+    @property
+    def done(self):
+        """``(K,)`` bools (a bool for a single sequence): every goal has had its tick."""
+        d = self.index >= self.n_goals
+        return bool(d[0]) if self.single else d
+
+    def current_goals(self) -> np.ndarray:
+        """``(K, 2)`` goal each sequence tracks now (the last one once done)."""
+        return self.goals[self._rows, np.minimum(self.index, self.n_goals - 1)]
+
+    def command(self, poses):
+        """Commands ``(v, w)`` for ``poses`` ``(K, 3)`` (or ``(3,)``): floats for one sequence."""
+        p = np.asarray(poses, float).reshape(-1, 3)
+        if len(p) != len(self.goals) or not np.all(np.isfinite(p)):
+            raise ValueError(f"need {len(self.goals)} finite poses (x, y, theta), got {poses!r}")
+        goal = self.current_goals()
+        dx, dy = goal[:, 0] - p[:, 0], goal[:, 1] - p[:, 1]
+        e_pos = np.hypot(dx, dy)
+        d_phi = wrap_angle(np.arctan2(dy, dx) - p[:, 2])
+        rotating = np.zeros(len(p), bool)
+        if self.rotate is not None:
+            dist = np.linalg.norm(self.goals - p[:, None, :2], axis=2)
+            ahead = (np.arange(self.n_goals)[None] >= self.index[:, None]) & (dist >= self.rotate.lookahead)
+            has = ahead.any(axis=1)
+            point = self.goals[self._rows, np.argmax(ahead, axis=1)]
+            heading = wrap_angle(np.arctan2(point[:, 1] - p[:, 1], point[:, 0] - p[:, 0]) - p[:, 2])
+            rotating = has & (np.abs(heading) > self.rotate.threshold)
+            # a goal millimetres away has no meaningful direction: steer along the path
+            d_phi = np.where(rotating | (has & (e_pos < self.rotate.lookahead)), heading, d_phi)
+        if self._prev is None:
+            prev_e, prev_phi = e_pos, d_phi
+        else:
+            prev_e, prev_phi = self._prev
+            switched = rotating != self.rotating
+            prev_e, prev_phi = np.where(switched, e_pos, prev_e), np.where(switched, d_phi, prev_phi)
+        v, w = pd_law(self.gains, e_pos, d_phi, prev_e, prev_phi, self.dt, self.max_v, self.max_w)
+        v = np.where(rotating, 0.0, v)
+        self._prev = (e_pos, d_phi)
+        self.rotating = rotating
+        self.ticks += 1
+        if self.single:
+            return float(v[0]), float(w[0])
+        return v, w
+
+    def advance(self) -> None:
+        """Move every sequence to its next goal, except those waiting for a turn."""
+        wait = self.rotating & (self.held < (self.rotate.max_hold if self.rotate is not None else 0))
+        self.held += wait
+        self.index += ~wait & (self.index < self.n_goals)

@@ -1,0 +1,190 @@
+"""Predicted collisions: the robot's round footprint swept along a path over the occupancy grid.
+
+A :class:`ClearanceMap` answers "how far is this point from the nearest occupied cell, and
+from the nearest unknown one?" for an occupancy grid (uint8: 0 occupied, 127 unknown, 255
+free), from OpenCV distance transforms computed lazily over the part of the grid that is
+asked about. :func:`sweep_footprint` samples a path at least once per grid cell and reports
+the first sample whose disc of radius ``radius`` reaches an occupied cell, an unknown cell
+or leaves the grid.
+
+Distances are conservative: a cell counts from its nearest corner, not its centre, so a
+reported clearance never exceeds the true one by more than round-off.
+
+Free space between LIDAR rays: far from the robot the rays of one scan are a few cells
+apart, and the cells between them stay unknown although the scan saw through them. Before
+looking for unknown cells the free area is closed with a disc of ``gap_px`` cells, which
+fills such slits (never across an occupied cell); without it every long path would
+"touch unknown space".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from trajslam_bench.geometry import GridSpec
+
+__all__ = ["ClearanceMap", "FootprintSweep", "sweep_footprint", "densify_path"]
+
+_OCCUPIED, _FREE = 0, 255
+
+
+def densify_path(points, step: float) -> np.ndarray:
+    """The polyline through ``points`` ``(k, 2)`` sampled at least every ``step`` metres."""
+    pts = np.asarray(points, float).reshape(-1, 2)
+    if len(pts) < 2:
+        return pts.copy()
+    seg = np.diff(pts, axis=0)
+    n = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / step)).astype(int)
+    t = np.concatenate([np.arange(k) / k for k in n])
+    start = np.repeat(pts[:-1], n, axis=0)
+    return np.vstack((start + t[:, None] * np.repeat(seg, n, axis=0), pts[-1:]))
+
+
+class ClearanceMap:
+    """Distances from world points to the nearest occupied and unknown cells of a grid.
+
+    Args:
+        grid: uint8 occupancy grid (0 occupied, 127 unknown, 255 free); it is copied.
+        spec: where the grid lies in the world.
+        horizon: distances are computed up to this many metres; farther ones read as
+            ``horizon`` ("at least"). Keeps the distance transforms to the part of the grid
+            around the queried points.
+        gap_px: closing radius (cells) that fills slits of unknown between LIDAR rays.
+    """
+
+    def __init__(self, grid: np.ndarray, spec: GridSpec, horizon: float = 0.3, gap_px: int = 3) -> None:
+        grid = np.asarray(grid)
+        if grid.dtype != np.uint8 or grid.shape != spec.shape:
+            raise ValueError(f"need a uint8 grid of shape {spec.shape}, got {grid.dtype} {grid.shape}")
+        if not horizon > 0 or gap_px < 0:
+            raise ValueError(f"need horizon > 0 and gap_px >= 0, got {horizon}, {gap_px}")
+        self.grid = grid.copy()
+        self.spec = spec
+        self.horizon = float(horizon)
+        self.gap_px = int(gap_px)
+        self._roi: tuple[int, int, int, int] | None = None  # c0, r0, c1, r1
+        self._occupied: np.ndarray | None = None
+        self._unknown: np.ndarray | None = None
+
+    def _ensure(self, cells: np.ndarray) -> None:
+        """Distance transforms over a box covering ``cells`` plus the horizon."""
+        spec = self.spec
+        pad = int(np.ceil(self.horizon / spec.resolution)) + self.gap_px + 2
+        c0, r0 = np.maximum(cells.min(axis=0) - pad, 0)
+        c1, r1 = np.minimum(cells.max(axis=0) + pad + 1, (spec.width, spec.height))
+        if self._roi is not None:
+            a0, b0, a1, b1 = self._roi
+            if a0 <= c0 and b0 <= r0 and c1 <= a1 and r1 <= b1:
+                return
+            c0, r0, c1, r1 = min(a0, c0), min(b0, r0), max(a1, c1), max(b1, r1)
+        roi = self.grid[r0:r1, c0:c1]
+        cap = self.horizon + spec.resolution
+        corner = spec.resolution * np.sqrt(0.5)  # from a cell's centre to its corner
+
+        def distance(blocked: np.ndarray) -> np.ndarray:
+            if not blocked.any():
+                return np.full(blocked.shape, cap, np.float32)
+            d = cv2.distanceTransform((~blocked).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            return np.minimum(np.maximum(d * spec.resolution - corner, 0.0), cap).astype(np.float32)
+
+        occupied = roi == _OCCUPIED
+        free = roi == _FREE
+        if self.gap_px:
+            kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * self.gap_px + 1,) * 2)
+            free = cv2.morphologyEx(free.astype(np.uint8), cv2.MORPH_CLOSE, kernel).astype(bool)
+        self._occupied = distance(occupied)
+        self._unknown = distance(~free & ~occupied)
+        self._roi = (int(c0), int(r0), int(c1), int(r1))
+
+    def _lookup(self, points, which: str) -> np.ndarray:
+        pts = np.asarray(points, float).reshape(-1, 2)
+        cells = self.spec.to_cell(pts)
+        inside = ((cells[:, 0] >= 0) & (cells[:, 0] < self.spec.width)
+                  & (cells[:, 1] >= 0) & (cells[:, 1] < self.spec.height))
+        out = np.zeros(len(pts))
+        if inside.any():
+            self._ensure(cells[inside])
+            c0, r0 = self._roi[:2]
+            table = self._occupied if which == "occupied" else self._unknown
+            c = cells[inside]
+            out[inside] = table[c[:, 1] - r0, c[:, 0] - c0]
+        return out
+
+    def clearance(self, points) -> np.ndarray:
+        """Metres from each point ``(..., 2)`` to the nearest occupied cell (0 outside the grid)."""
+        return self._lookup(points, "occupied")
+
+    def unknown_clearance(self, points) -> np.ndarray:
+        """Metres from each point to the nearest unknown cell (0 outside the grid)."""
+        return self._lookup(points, "unknown")
+
+
+@dataclass(frozen=True)
+class FootprintSweep:
+    """Where a round footprint swept along a path would touch something.
+
+    Attributes:
+        collides: the footprint reaches an occupied cell, an unknown cell (when those
+            count) or leaves the grid somewhere along the path.
+        index: first sample of :attr:`points` where it does (``None``: it never does).
+        point: that sample, world frame (``None``: it never does).
+        cause: ``"occupied"``, ``"unknown"`` or ``"outside"`` (``None``: no contact).
+        clearance: the smallest gap (m) between the footprint's edge and an occupied cell
+            along the path (negative: overlap; capped at the map's horizon).
+        start_clearance: that gap at the path's first point.
+        points: the sampled path ``(m, 2)``.
+    """
+
+    collides: bool
+    index: int | None
+    point: np.ndarray | None
+    cause: str | None
+    clearance: float
+    start_clearance: float
+    points: np.ndarray = field(repr=False)
+
+    def as_dict(self) -> dict:
+        """Plain JSON types (for ``info`` dictionaries and logs)."""
+        return {"collides": self.collides, "index": self.index,
+                "point": None if self.point is None else [float(v) for v in self.point],
+                "cause": self.cause, "clearance": float(self.clearance)}
+
+
+def sweep_footprint(clearance_map: ClearanceMap, path, radius: float, *, unknown_blocks: bool = True,
+                    step: float | None = None) -> FootprintSweep:
+    """Sweep a disc of ``radius`` along ``path`` over the map and find its first contact.
+
+    Args:
+        clearance_map: the occupancy grid's distances.
+        path: ``(k, 2)`` world points (usually the robot's position, then the trajectory's
+            goals or a predicted driven path); the polyline between them is checked.
+        radius: footprint radius (m).
+        unknown_blocks: unknown cells count as contacts (a path into unmapped space).
+        step: sampling step (m); default one grid cell.
+
+    Returns:
+        :class:`FootprintSweep`.
+    """
+    if not radius >= 0:
+        raise ValueError(f"radius must be >= 0, got {radius}")
+    pts = densify_path(path, step or clearance_map.spec.resolution)
+    if not np.all(np.isfinite(pts)):
+        raise ValueError("path contains NaN or inf")
+    spec = clearance_map.spec
+    cells = spec.to_cell(pts)
+    outside = ~((cells[:, 0] >= 0) & (cells[:, 0] < spec.width) & (cells[:, 1] >= 0) & (cells[:, 1] < spec.height))
+    occ = clearance_map.clearance(pts)
+    hits = {"outside": outside, "occupied": ~outside & (occ < radius)}
+    if unknown_blocks:
+        hits["unknown"] = ~outside & (clearance_map.unknown_clearance(pts) < radius)
+    first = {cause: int(np.argmax(m)) for cause, m in hits.items() if m.any()}
+    gaps = np.where(outside, -radius, occ - radius)
+    gap, start = float(gaps.min()), float(gaps[0])
+    if not first:
+        return FootprintSweep(False, None, None, None, gap, start, pts)
+    cause = min(first, key=lambda c: (first[c], ("outside", "occupied", "unknown").index(c)))
+    i = first[cause]
+    return FootprintSweep(True, i, pts[i].copy(), cause, gap, start, pts)
