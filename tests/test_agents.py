@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -234,17 +233,18 @@ def test_frontier_on_a_real_map_targets_unknown_space_and_blacklists(open_run):
     assert len(agent.blacklist) == 0
 
 
-def test_frontier_is_fast_on_the_full_grid(open_run):
+def test_frontier_decision_on_the_full_grid_is_repeatable(open_run):
+    """After a reset the same context gives the same decision (its speed: tests/benchmarks)."""
     ctx = open_run.context()
     assert ctx.grid.shape == (620, 620)
     agent = FrontierExploration()
-    times = []
-    for _ in range(5):
-        t = time.perf_counter()
+    decisions = []
+    for _ in range(3):
         agent.reset(0)
-        agent.act({}, ctx)
-        times.append(time.perf_counter() - t)
-    assert np.median(times) < 0.05  # about 7 ms on one free core; loose for shared runners
+        decisions.append((np.asarray(agent.act({}, ctx)), agent.last_target))
+    for action, target in decisions[1:]:
+        np.testing.assert_array_equal(action, decisions[0][0])
+        np.testing.assert_array_equal(target, decisions[0][1])
 
 
 # ---------------------------------------------------------------------- low level

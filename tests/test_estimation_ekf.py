@@ -7,7 +7,6 @@ unicycle with the profile's noise), not from the MuJoCo world.
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -175,7 +174,6 @@ def test_covariance_stays_symmetric_pd_over_10000_ticks(backend):
     stream = KinematicStream(lm, noise="thesis", seed=2)
     frame = stream.reset()
     ekf = EKFSLAM(frame.pose_true, noise="calibrated", known_correspondence=True, backend=backend)
-    start = time.perf_counter()
     min_eig = np.inf
     for t in range(10_000):
         ekf.step_frame(frame)
@@ -187,7 +185,6 @@ def test_covariance_stays_symmetric_pd_over_10000_ticks(backend):
             np.linalg.cholesky(P)
     assert min_eig > 0
     assert ekf.n_landmarks == 12
-    assert time.perf_counter() - start < 15
 
 
 def test_capacity_growth_keeps_estimate_and_hides_unused_slots():

@@ -342,11 +342,6 @@ def test_frames_are_rgb(demo):
         assert count(bgr) < count(bgr[::-1]) / 5, key
 
 
-def test_demo_renders_fast(demo):
-    _, _, ms = demo
-    assert ms < 150.0
-
-
 def test_every_and_max_frames_bound_memory():
     world = World("wall-1")
     world.reset(seed=12)

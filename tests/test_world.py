@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import pytest
 
@@ -123,6 +125,15 @@ def test_physics_blow_up_is_reported(open_world):
     open_world.data.qvel[0] = np.nan
     with pytest.raises(PhysicsError):
         open_world.step((0.1, 0.0))
+
+
+def test_mujoco_warnings_are_logged_not_written_to_the_working_directory(open_world, tmp_path, monkeypatch, caplog):
+    monkeypatch.chdir(tmp_path)
+    open_world.data.qvel[0] = np.nan
+    with caplog.at_level(logging.WARNING, logger="trajslam_bench.mujoco"), pytest.raises(PhysicsError):
+        open_world.step((0.1, 0.0))
+    assert "QVEL" in caplog.text
+    assert list(tmp_path.iterdir()) == []  # no MUJOCO_LOG.TXT
 
 
 def test_tipping_over_is_reported(open_world):

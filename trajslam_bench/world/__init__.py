@@ -10,6 +10,7 @@ from trajslam_bench.world.arena import Arena, Box
 from trajslam_bench.world.errors import ArenaError, PhysicsError
 from trajslam_bench.world.frame import SensorFrame
 from trajslam_bench.world.layout import LayoutError
+from trajslam_bench.world.mujoco_log import route_mujoco_warnings
 from trajslam_bench.world.robot import ROBOT_RADIUS, RobotSpec
 from trajslam_bench.world.scenarios import (
     TEST_SEEDS, Scenario, get_scenario, make_arena, register, register_mjcf, scenario_names,
@@ -22,3 +23,5 @@ __all__ = [
     "TEST_SEEDS", "Scenario", "get_scenario", "make_arena", "register", "register_mjcf", "scenario_names",
     "LidarConfig", "World", "CONTROL_DT",
 ]
+
+route_mujoco_warnings()  # MuJoCo's warnings into logging, not MUJOCO_LOG.TXT in the working directory
