@@ -48,8 +48,8 @@ class LowLevelEnv(EpisodeEnv):
             raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
         self.reward_kind = reward
         super().__init__(EpisodeConfig(scenario=scenario, **config), render_mode)
-        fixed = len(self.episode.world.scenario.make(0).sensing_locations) > 0
-        high = high if high is not None else (FIXED if fixed else "nearest-landmark")
+        high = high if high is not None else (FIXED if self.episode.world.scenario.has_fixed_locations
+                                              else "nearest-landmark")
         self.high = None if high == FIXED else make_agent("high", high)
         n_rays = self.config.lidar.n_rays
         self.observation_space = low_level_space(self.config.max_landmarks, n_rays)

@@ -35,15 +35,24 @@ def rectangle(width: float, height: float) -> np.ndarray:
 
 
 def boundary_walls(boundary: np.ndarray, thickness: float = WALL_THICKNESS) -> list[Box]:
-    """Thin walls along each edge of the boundary polygon, their inner faces on the edges."""
+    """Thin walls along each edge of the boundary polygon, their inner faces on the edges.
+
+    At a convex corner each wall runs on by the thickness so the two walls close the corner;
+    at a reflex corner (a non-convex polygon) they already overlap there, and running on
+    would push a wall's end into the room.
+    """
     boxes = []
     pts = np.asarray(boundary, float)
-    for a, b in zip(pts, np.roll(pts, -1, axis=0)):
+    edges = np.roll(pts, -1, axis=0) - pts
+    incoming = np.roll(edges, 1, axis=0)
+    # counter-clockwise polygon: a left turn at vertex i is a convex corner
+    convex = incoming[:, 0] * edges[:, 1] - incoming[:, 1] * edges[:, 0] > 0
+    for i, (a, b) in enumerate(zip(pts, np.roll(pts, -1, axis=0))):
         d = (b - a) / np.linalg.norm(b - a)
         outward = np.array([d[1], -d[0]]) * thickness / 2  # counter-clockwise polygon: right is out
-        # extend by the thickness so neighbouring walls close the corner
-        boxes.append(Box.wall_between(a - d * thickness + outward, b + d * thickness + outward,
-                                      thickness, kind="boundary"))
+        start = a - d * thickness * convex[i]
+        end = b + d * thickness * convex[(i + 1) % len(pts)]
+        boxes.append(Box.wall_between(start + outward, end + outward, thickness, kind="boundary"))
     return boxes
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Callable
 
@@ -56,6 +57,15 @@ class Scenario:
         arena.name, arena.seed, arena.version = self.name, seed if self.randomized else None, self.version
         return arena
 
+    @cached_property
+    def has_fixed_locations(self) -> bool:
+        """Whether the scenario prescribes sensing locations (read once from the arena of seed 0).
+
+        Such scenarios are run with the high level ``fixed``: the robot visits the prescribed
+        locations in order instead of a planner choosing them.
+        """
+        return len(self.make(0).sensing_locations) > 0
+
 
 _REGISTRY: dict[str, Scenario] = {}
 
@@ -83,18 +93,19 @@ def register_mjcf(name: str, path: str | Path, *, version: int = 1, description:
 
 
 def get_scenario(name: str | Path | Scenario) -> Scenario:
-    """A scenario by registry name, or the scenario of an MJCF file path (``*.xml``)."""
+    """A scenario by registry name, or the scenario of an MJCF file path (``*.xml``, ``*.mjcf``)."""
     if isinstance(name, Scenario):
         return name
     _load_builtins()
     key = str(name)
     if key in _REGISTRY:
         return _REGISTRY[key]
-    if key.endswith(".xml"):
-        from trajslam_bench.world.user_arena import mjcf_scenario
+    from trajslam_bench.world.user_arena import MJCF_SUFFIXES, mjcf_scenario
 
+    if Path(key).suffix.lower() in MJCF_SUFFIXES:
         return mjcf_scenario(key)
-    raise ArenaError(f"unknown scenario {key!r}; known: {', '.join(scenario_names())} (or a path to an MJCF .xml file)")
+    raise ArenaError(f"unknown scenario {key!r}; known: {', '.join(scenario_names())} "
+                     f"(or a path to an MJCF {' / '.join(MJCF_SUFFIXES)} file)")
 
 
 def scenario_names() -> list[str]:
