@@ -186,3 +186,17 @@ def test_has_fixed_locations(tmp_path):
     scenario = get_scenario(with_sites)
     assert scenario.has_fixed_locations
     np.testing.assert_allclose(scenario.make(0).sensing_locations, [[0.5, 1.0], [2.5, 0.5]])
+
+
+def test_generated_walls_of_an_l_room_close_it_without_entering_it(tmp_path):
+    """``boundary_walls`` on a non-convex polygon: walls outside the room, closed, and the file reloads."""
+    from trajslam_bench.world import Arena
+    from trajslam_bench.world.layout import boundary_walls
+
+    boundary = np.asarray(L_ROOM.exterior.coords)[:-1]
+    walls = boundary_walls(boundary)
+    assert max(Polygon(b.corners()).intersection(L_ROOM).area for b in walls) < 1e-12
+    arena = Arena("l-room", None, boundary, walls, np.array([[0.5, 0.5]]), (0.5, 1.0, 0.0))
+    path = tmp_path / "l.xml"
+    path.write_text(compile_model(arena)[1].to_xml().replace('<numeric name="boundary"', '<numeric name="unused"'))
+    assert Polygon(load_arena(path).boundary).symmetric_difference(L_ROOM).area < 1e-9
