@@ -79,7 +79,7 @@ def test_fixed_scenarios_visit_every_prescribed_location():
 def test_every_scenario_runs_with_every_baseline_pair(scenario):
     config = EpisodeConfig(scenario=scenario, n_trajectories=2)
     episode = Episode(config)
-    highs = ["fixed"] if len(episode.world.scenario.make(12).sensing_locations) else agent_names("high")
+    highs = ["fixed"] if episode.world.scenario.has_fixed_locations else agent_names("high")
     for high in highs:
         for low in agent_names("low"):
             r = run_episode(episode, high, low, seed=12)
