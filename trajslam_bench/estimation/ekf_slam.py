@@ -252,6 +252,24 @@ class EKFSLAM(ExtendedKalmanFilter):
         self._bind()
         self._failed = None
 
+    # ------------------------------------------------------------------ pickling
+    def __getstate__(self) -> dict:
+        # x, P and _xv are views of the buffers, which pickle and deepcopy would turn into
+        # independent arrays; they are re-bound on unpickling, as is the kernels module
+        state = self.__dict__.copy()
+        for view in ("x", "P", "_xv"):
+            state.pop(view, None)
+        state["_kernels"] = state["_kernels"] is not None
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        kernels = _load_kernels() if state["_kernels"] else None
+        # a process without numba continues on the numpy path (same maths, to round-off)
+        self._kernels = kernels if kernels is not None and kernels.HAVE_NUMBA else None
+        self.backend = "numpy" if self._kernels is None else "numba"
+        self._bind()
+
     def _bind(self) -> None:
         n = self._dim
         self._xv = self._xbuf[:n, 0]

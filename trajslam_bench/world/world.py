@@ -4,6 +4,12 @@
 seed and returns tick 0; ``World.step((v, w))`` runs the physics substeps of one control
 tick and returns the tick's :class:`~trajslam_bench.world.frame.SensorFrame`. Everything
 random (layout, sensor noise) comes from generators seeded by ``reset``.
+
+A world pickles and deep-copies at any point, and the copy continues bit for bit as the
+original would: the ``MjModel`` travels as MuJoCo pickles it, the ``MjData`` as its
+integration state (``mj_getState(mjSTATE_INTEGRATION)``: time, qpos, qvel, act, warm start,
+controls, applied forces, ...) plus the sensor readings and warning counters, and the
+``MjSpec`` (which does not pickle) is rebuilt from the arena the first time it is needed.
 """
 
 from __future__ import annotations
@@ -15,11 +21,11 @@ import numpy as np
 
 from trajslam_bench.noise import NoiseProfile, get_profile
 from trajslam_bench.world.arena import Arena
-from trajslam_bench.world.errors import PhysicsError
+from trajslam_bench.world.errors import ArenaError, PhysicsError
 from trajslam_bench.world.frame import SensorFrame
-from trajslam_bench.world.mjcf_builder import ROBOT_PREFIX, compile_model
+from trajslam_bench.world.mjcf_builder import ROBOT_PREFIX, build_spec, compile_model
 from trajslam_bench.world.robot import RobotSpec
-from trajslam_bench.world.scenarios import Scenario, get_scenario
+from trajslam_bench.world.scenarios import Scenario, get_scenario, scenario_names
 from trajslam_bench.world.sensors import LandmarkDetector, Lidar, LidarConfig
 
 __all__ = ["World", "CONTROL_DT"]
@@ -28,6 +34,7 @@ CONTROL_DT = 0.1
 """Control tick (s): one short-term goal, one filter predict, one scan."""
 
 _TIP_COS = np.cos(np.radians(45))
+_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
 class World:
@@ -57,7 +64,7 @@ class World:
         self.arena: Arena | None = None
         self.model: mujoco.MjModel | None = None
         self.data: mujoco.MjData | None = None
-        self.mjspec: mujoco.MjSpec | None = None
+        self._mjspec: mujoco.MjSpec | None = None
         self.episode_seed: int | None = None
         self.tick = 0
         self.frame: SensorFrame | None = None
@@ -97,7 +104,7 @@ class World:
         ratio = self.dt / model.opt.timestep
         if abs(ratio - round(ratio)) > 1e-6:
             raise ValueError(f"dt={self.dt} is not a whole number of physics timesteps ({model.opt.timestep})")
-        self.arena, self.model, self.mjspec = arena, model, mjspec
+        self.arena, self.model, self._mjspec = arena, model, mjspec
         self.data = mujoco.MjData(model)
         self.n_substeps = int(round(ratio))
         self.robot = RobotSpec.from_model(model, ROBOT_PREFIX)
@@ -180,7 +187,51 @@ class World:
                            landmark_ranges=lm_range, landmark_bearings=lm_bearing, collided=collided,
                            command=np.asarray(command, float))
 
+    # --- pickling -----------------------------------------------------------------------
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_mjspec"] = None  # MjSpec does not pickle; rebuilt from the arena on demand
+        if self.scenario.name in scenario_names() and get_scenario(self.scenario.name) is self.scenario:
+            # a registered scenario travels as its name (its generator may be a closure)
+            state["scenario"] = (self.scenario.name, self.scenario.version)
+        data = state.pop("data")
+        if data is not None:
+            physics = np.empty(mujoco.mj_stateSize(self.model, _STATE))
+            mujoco.mj_getState(self.model, data, physics, _STATE)
+            state["_physics"] = {"state": physics, "sensordata": data.sensordata.copy(),
+                                 "warnings": [(w.number, w.lastinfo) for w in data.warning]}
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        physics = state.pop("_physics", None)
+        if isinstance(state["scenario"], tuple):
+            name, version = state["scenario"]
+            scenario = get_scenario(name)
+            if scenario.version != version:
+                raise ArenaError(f"cannot restore the world: scenario {name!r} is version {scenario.version} "
+                                 f"here, the pickled world ran version {version}")
+            state["scenario"] = scenario
+        self.__dict__.update(state)
+        self.data = None
+        if physics is not None:
+            data = mujoco.MjData(self.model)
+            mujoco.mj_setState(self.model, data, physics["state"], _STATE)
+            # derived quantities (poses, contacts) consistent with the state; the next
+            # mj_step recomputes them from the integration state alone either way
+            mujoco.mj_forward(self.model, data)
+            data.sensordata[:] = physics["sensordata"]
+            for w, (number, lastinfo) in zip(data.warning, physics["warnings"]):
+                w.number, w.lastinfo = number, lastinfo
+            self.data = data
+
     # --- state --------------------------------------------------------------------------
+    @property
+    def mjspec(self) -> mujoco.MjSpec | None:
+        """The editable MuJoCo model of the current arena (``None`` before ``reset``)."""
+        if self._mjspec is None and self.arena is not None:
+            self._mjspec = build_spec(self.arena)
+        return self._mjspec
+
     @property
     def pose(self) -> np.ndarray:
         """True planar pose ``(x, y, theta)`` of the robot."""
