@@ -107,6 +107,17 @@ def test_termination_has_discount_zero_and_truncation_one():
     assert short.step(np.zeros(3, np.float32)).first()  # a step after LAST starts the next episode
 
 
+def test_episode_over_at_reset_ends_with_a_truncation():
+    env = dm.load("low", "landmarks-15", task_kwargs={"random": 12, **FAST})
+    first = env.reset()
+    env.gym_env.episode.aborted = "no valid sensing location: boxed in"  # as choose_target records it
+    last = env.step(np.zeros(3, np.float32))
+    assert last.last() and last.reward == 0.0 and last.discount == 1.0
+    np.testing.assert_equal(last.observation, first.observation)
+    assert env.info["aborted"].startswith("no valid sensing location")
+    assert env.step(np.zeros(3, np.float32)).first()
+
+
 def test_specs_match_the_gym_spaces_for_every_task():
     assert set(dm.ALL_TASKS) == {(lv, s) for lv in ("low", "high") for s in scenario_names()}
     for level, scenario in dm.ALL_TASKS:

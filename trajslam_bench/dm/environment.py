@@ -28,7 +28,9 @@ class Environment(dm_env.Environment):
     Episodes end with a ``LAST`` step whose discount is 0.0 when the Gymnasium environment
     *terminated* (collision; at the high level also every landmark found) and 1.0 when it
     was *truncated* (trajectory budget spent, or the episode aborted), as ``dm_env``
-    defines termination and truncation.
+    defines termination and truncation. An episode that is over at its reset already (no
+    valid sensing location from the start) gives, on the next ``step``, a ``LAST`` step with
+    reward 0.0 and discount 1.0 where the Gymnasium environment would refuse to step.
 
     Seeding follows the Gymnasium environment: the first ``reset()`` is its
     ``reset(seed=seed)``, later ones its ``reset()``, so the sequence of episodes is the one
