@@ -131,6 +131,16 @@ def test_world_copy_continues_frame_for_frame():
     assert world.data.time == clone.data.time
 
 
+def test_world_from_an_arena_file_pickles():
+    from trajslam_bench.world.mjcf_builder import MJCF_DIR
+
+    world = World(str(MJCF_DIR / "maze.xml"))  # a path, not the registered name
+    world.reset(seed=5)
+    world.step((0.2, 0.5))
+    clone = pickle_copy(world)
+    np.testing.assert_equal(vars(world.step((0.1, -0.3))), vars(clone.step((0.1, -0.3))))
+
+
 def test_world_copy_keeps_warning_counters():
     """A restored world must not report MuJoCo warnings that were already counted."""
     world = World("landmarks-15")

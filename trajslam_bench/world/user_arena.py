@@ -33,6 +33,8 @@ naming the file, the element and what is wrong:
 
 from __future__ import annotations
 
+import functools
+
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -343,5 +345,6 @@ def mjcf_scenario(path: str | Path, *, name: str | None = None, version: int = 1
         raise ArenaError(f"arena file {str(path)!r} does not exist")
     f = _read(path)
     _with_start(f, _arena(f, name or path.stem), None)  # validate at registration, not at the first reset
-    return Scenario(name or path.stem, lambda rng: load_arena(path, rng, name or path.stem), version,
+    # a partial, not a lambda, so a world built from a file pickles (process pools, Ray)
+    return Scenario(name or path.stem, functools.partial(load_arena, path, name=name or path.stem), version,
                     randomized=f.start is None, description=description or f"arena file {path}")
