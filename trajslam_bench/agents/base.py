@@ -26,29 +26,13 @@ from trajslam_bench.control import RotateToHeading
 from trajslam_bench.geometry import GridSpec
 from trajslam_bench.planning.collision import ClearanceMap, FootprintSweep, sweep_footprint
 from trajslam_bench.planning.safety import SafetyConfig
+from trajslam_bench.planning.sensing import SensingConfig, SensingLocation, place_sensing_location
 from trajslam_bench.world.robot import ROBOT_RADIUS, RobotSpec
 
 __all__ = ["Agent", "DecisionContext", "Truth", "SensingConfig", "register_agent", "make_agent", "agent_names",
            "Level"]
 
 Level = Literal["high", "low"]
-
-
-@dataclass(frozen=True)
-class SensingConfig:
-    """How a high-level action becomes a sensing location (thesis 4.3.2).
-
-    Attributes:
-        d_min, d_max: the distance range (m) the action maps to.
-        max_range: the LIDAR's range (m).
-
-    How far locations keep from obstacles is the suite-wide
-    :class:`~trajslam_bench.planning.safety.SafetyConfig`.
-    """
-
-    d_min: float = 0.1
-    d_max: float = 0.5
-    max_range: float = 0.6
 
 
 @dataclass(frozen=True)
@@ -120,6 +104,18 @@ class DecisionContext:
     def landmarks(self) -> np.ndarray:
         """Estimated landmark positions ``(n, 2)``."""
         return self.state[3:].reshape(-1, 2)
+
+    def sensing_location(self, action) -> SensingLocation:
+        """Where the episode would put the sensing location of high-level ``action`` now.
+
+        The same function, scan, map and safety setting as the episode's own placement, so
+        a planner can try actions before it commits to one.
+
+        Raises:
+            NoValidSensingLocation: no direction is valid (the episode would back off).
+        """
+        return place_sensing_location(self.pose, action, self.scan_angles, self.scan_ranges, self.sensing,
+                                      self.safety, self.clearance_map)
 
     def predict_collision(self, path, *, unknown_blocks: bool = True, radius: float | None = None) -> FootprintSweep:
         """Sweep the robot's footprint from its position along ``path`` over the map.

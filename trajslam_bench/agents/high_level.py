@@ -19,8 +19,10 @@ from __future__ import annotations
 import numpy as np
 
 from trajslam_bench.agents.base import Agent, DecisionContext, SensingConfig, register_agent
-from trajslam_bench.agents.frontier import Frontier, find_frontiers, frontier_costs
+from trajslam_bench.agents.frontier import Frontier, coarsen, find_frontiers, frontier_costs
 from trajslam_bench.geometry import wrap_angle
+from trajslam_bench.planning import NoValidSensingLocation
+from trajslam_bench.planning.paths import FreeSpacePaths
 
 __all__ = ["polar_to_action", "RandomSensing", "NearestLandmark", "FrontierExploration"]
 
@@ -152,7 +154,8 @@ class FrontierExploration(Agent):
 
     def __init__(self, cell_size: float = 0.02, min_frontier_size: float = 0.1, potential_scale: float = 1e-3,
                  gain_scale: float = 1.0, target: str = "middle", blacklist_radius: float = 0.1,
-                 min_progress: float = 0.05) -> None:
+                 min_progress: float = 0.05, carrot_tolerance: float = 0.03, carrot_stride: int = 2,
+                 view_gain: float = 0.5, view_directions: int = 16) -> None:
         super().__init__()
         if target not in ("middle", "closest"):
             raise ValueError(f"target must be 'middle' or 'closest', got {target!r}")
@@ -165,11 +168,16 @@ class FrontierExploration(Agent):
         self.target = target
         self.blacklist_radius = float(blacklist_radius)
         self.min_progress = float(min_progress)
+        self.carrot_tolerance = float(carrot_tolerance)
+        self.carrot_stride = max(1, int(carrot_stride))
+        self.view_gain = float(view_gain)
+        self.view_directions = int(view_directions)
         self._clear()
 
     def _clear(self) -> None:
         self.last_target: np.ndarray | None = None
         self.last_frontiers: list[Frontier] = []
+        self.last_path = np.zeros((0, 2))
         self._blacklist: list[np.ndarray] = []
         self._last_distance = np.inf
 
@@ -181,10 +189,10 @@ class FrontierExploration(Agent):
         super().reset(seed)
         self._clear()
 
-    def _target_of(self, frontier: Frontier, position: np.ndarray) -> np.ndarray:
+    def _target_of(self, frontier: Frontier, reach: np.ndarray) -> np.ndarray:
         if self.target == "middle":
             return frontier.middle
-        return frontier.points[np.argmin(np.sum((frontier.points - position) ** 2, axis=1))]
+        return frontier.points[int(np.argmin(reach))]
 
     def _blacklisted(self, point: np.ndarray) -> bool:
         if not self._blacklist:
@@ -192,30 +200,111 @@ class FrontierExploration(Agent):
         return bool(np.min(np.linalg.norm(self.blacklist - point, axis=1)) < self.blacklist_radius)
 
     def act(self, observation, context: DecisionContext | None = None) -> np.ndarray:
-        """Head for the best frontier that is not blacklisted; random if there is none."""
+        """Head for the best reachable frontier that is not blacklisted; random if there is none."""
         context = _require(context, self.name)
         position = np.asarray(context.pose, float)[:2]
         frontiers = find_frontiers(context.grid, context.grid_spec, self.cell_size, self.min_frontier_size)
         self.last_frontiers = frontiers
-        costs = frontier_costs(frontiers, position, self.potential_scale, self.gain_scale)
+        paths = FreeSpacePaths(context.grid, context.grid_spec, position, context.safety.margin,
+                               context.safety.robot_radius, cell_size=self.cell_size)
+        reach = [paths.distance_to(f.points) for f in frontiers]
+        distance = np.array([float(r.min()) for r in reach]) if frontiers else np.zeros(0)
+        sizes = np.array([f.size for f in frontiers])
+        costs = np.where(np.isfinite(distance), self.potential_scale * distance - self.gain_scale * sizes, np.inf)
         chosen = None
         for i in np.argsort(costs, kind="stable").tolist():
-            point = self._target_of(frontiers[i], position)
+            if not np.isfinite(costs[i]):
+                break  # the rest cannot be reached through known free space
+            point = self._target_of(frontiers[i], reach[i])
             if self._blacklisted(point):
                 continue
-            distance = float(np.linalg.norm(point - position))
             repeated = (self.last_target is not None
                         and np.linalg.norm(point - self.last_target) < self.blacklist_radius)
-            if repeated and self._last_distance - distance < self.min_progress:
+            if repeated and self._last_distance - distance[i] < self.min_progress:
                 self._blacklist.append(point.copy())
                 continue
-            chosen = point, distance
+            chosen = point, float(distance[i])
             break
         if chosen is None:
             self.last_target, self._last_distance = None, np.inf
             return self.rng.uniform(-1.0, 1.0, 2)
         self.last_target, self._last_distance = chosen[0].copy(), chosen[1]
-        return _aim(context, chosen[0])
+        self.last_path = paths.path_to(chosen[0])
+        carrot = self._carrot(context, self.last_path, chosen[0])
+        if self.view_gain <= 0:
+            return carrot
+        return self._best_view(context, carrot)
+
+    def _best_view(self, context: DecisionContext, carrot: np.ndarray) -> np.ndarray:
+        """The carrot, or a location of the fan that would see much more unknown space.
+
+        Candidates are the carrot's location and ``view_directions`` locations at full
+        distance around the robot, each placed by the episode's own rule
+        (:meth:`DecisionContext.sensing_location`). A candidate's gain is the unknown area
+        its LIDAR would sweep: ``n_rays`` rays cast over the pooled grid up to the range,
+        stopping at occupied cells. A fan location replaces the carrot only when it sees
+        ``1 + view_gain`` times the carrot's unknown area.
+        """
+        actions = [np.asarray(carrot, float)] + [np.array([a0, 1.0]) for a0 in
+                                                 np.linspace(-1, 1, self.view_directions, endpoint=False)]
+        points, kept = [], []
+        for action in actions:
+            try:
+                points.append(context.sensing_location(action).position)
+                kept.append(action)
+            except NoValidSensingLocation:
+                return np.asarray(carrot, float)
+        gains = visible_unknown_area(context.grid, context.grid_spec, np.array(points), context.sensing.max_range,
+                                     self.cell_size)
+        best = int(np.argmax(gains))
+        return kept[best] if gains[best] >= gains[0] * (1 + self.view_gain) else kept[0]
+
+    def _carrot(self, context: DecisionContext, path: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """The action whose sensing location lies farthest along ``path`` (a pure-pursuit carrot).
+
+        Path points within ``d_max`` are tried from the farthest back; the first whose
+        action the episode would place on the point itself (within ``carrot_tolerance``)
+        wins. Without one the action aims straight at ``target`` and the episode snaps it.
+        """
+        position = np.asarray(context.pose, float)[:2]
+        if len(path):
+            near = np.linalg.norm(path - position, axis=1) <= context.sensing.d_max
+            reach = int(np.argmin(near)) if not near.all() else len(path)  # the first point beyond d_max
+            for j in range(reach - 1, 0, -self.carrot_stride):
+                if np.linalg.norm(path[j] - position) < context.sensing.d_min:
+                    break
+                action = _aim(context, path[j])
+                try:
+                    loc = context.sensing_location(action)
+                except NoValidSensingLocation:
+                    break
+                if np.linalg.norm(loc.position - path[j]) <= self.carrot_tolerance:
+                    return action
+        return _aim(context, target)
+
+
+def visible_unknown_area(grid: np.ndarray, spec, points: np.ndarray, max_range: float, cell_size: float = 0.02,
+                         n_rays: int = 72) -> np.ndarray:
+    """Unknown area (m^2) a LIDAR at each of ``points`` ``(k, 2)`` would sweep, walls occluding.
+
+    The grid is pooled to ``cell_size`` cells (:func:`~trajslam_bench.agents.frontier.coarsen`);
+    ``n_rays`` rays per point are sampled every cell up to ``max_range`` and stop at the
+    first occupied cell; each unknown sample counts the area of its ring sector.
+    """
+    f = max(1, int(round(cell_size / spec.resolution)))
+    coarse = coarsen(grid, spec, f)
+    cell = coarse.spec.resolution
+    radii = (np.arange(int(np.ceil(max_range / cell))) + 0.5) * cell
+    theta = np.linspace(-np.pi, np.pi, n_rays, endpoint=False)
+    u = np.stack((np.cos(theta), np.sin(theta)), axis=1)
+    pts = np.asarray(points, float).reshape(-1, 1, 1, 2) + radii[None, None, :, None] * u[None, :, None, :]
+    c = coarse.spec.to_cell(pts)
+    inside = (c[..., 0] >= 0) & (c[..., 0] < coarse.spec.width) & (c[..., 1] >= 0) & (c[..., 1] < coarse.spec.height)
+    cc, rr = np.clip(c[..., 0], 0, coarse.spec.width - 1), np.clip(c[..., 1], 0, coarse.spec.height - 1)
+    blocked = np.cumsum(coarse.occupied[rr, cc] | ~inside, axis=2) > 0
+    unknown = coarse.unknown[rr, cc] & ~blocked
+    sector = radii * cell * (2 * np.pi / n_rays)
+    return (unknown * sector).sum(axis=(1, 2))
 
 
 register_agent("high", "random", RandomSensing)

@@ -43,11 +43,13 @@ class RotateToHeading:
         threshold: heading error (rad) to the path above which the robot turns on the spot.
         lookahead: metres ahead along the goals where the path's heading is read.
         max_hold: ticks per trajectory the goal sequence may wait for a turn.
+        turn_rate: the largest turn rate (rad/s) on the spot (``None``: the follower's).
     """
 
     threshold: float = float(np.pi / 4)
     lookahead: float = 0.05
     max_hold: int = 10
+    turn_rate: float | None = None
 
     def __post_init__(self) -> None:
         if not (0 < self.threshold <= np.pi and self.lookahead >= 0 and self.max_hold >= 0):
@@ -137,6 +139,8 @@ class GoalTracker:
             prev_e, prev_phi = np.where(switched, e_pos, prev_e), np.where(switched, d_phi, prev_phi)
         v, w = pd_law(self.gains, e_pos, d_phi, prev_e, prev_phi, self.dt, self.max_v, self.max_w)
         v = np.where(rotating, 0.0, v)
+        if self.rotate is not None and self.rotate.turn_rate is not None:
+            w = np.where(rotating, np.clip(w, -self.rotate.turn_rate, self.rotate.turn_rate), w)
         self._prev = (e_pos, d_phi)
         self.rotating = rotating
         self.ticks += 1

@@ -29,9 +29,10 @@ from trajslam_bench.estimation import EKFSLAM, EstimationError, TraceRecorder
 from trajslam_bench.mapping import OccupancyGridMapper, map_quality
 from trajslam_bench.metrics import coverage, trajectory_rmse
 from trajslam_bench.noise import get_profile
-from trajslam_bench.planning import NoValidSensingLocation, Trajectory, make_trajectory, sensing_location
+from trajslam_bench.planning import NoValidSensingLocation, Trajectory, make_trajectory
 from trajslam_bench.planning.collision import ClearanceMap, sweep_footprint
 from trajslam_bench.planning.safety import SafetyConfig
+from trajslam_bench.planning.sensing import place_sensing_location
 from trajslam_bench.world import LidarConfig, PhysicsError, World
 from trajslam_bench.world.scenarios import Scenario
 
@@ -299,10 +300,8 @@ class Episode:
 
     def _sensing_location(self, action):
         cfg = self.config
-        return sensing_location(self.ekf.pose, action, self.frame.scan_angles, self.frame.scan_ranges,
-                                max_range=cfg.lidar.max_range, d_min=cfg.sensing.d_min, d_max=cfg.sensing.d_max,
-                                margin=cfg.safety.margin, clearance=self.clearance_map().clearance,
-                                exit_angle=cfg.safety.exit_angle)
+        return place_sensing_location(self.ekf.pose, action, self.frame.scan_angles, self.frame.scan_ranges,
+                                      cfg.sensing, cfg.safety, self.clearance_map())
 
     def back_off(self, max_distance: float = 0.1, step: float = 0.02) -> int:
         """Drive straight to the reachable point within ``max_distance`` that is farthest from obstacles.

@@ -13,8 +13,8 @@ radius plus a 0.1 m clearance from its edge.
 
 1. *Along the direction*: the direction's range reading (the minimum over the one or two
    rays that bracket ``phi``) must be at least ``margin``, and ``d <= range - margin``,
-   ``d <= d_max``. A ray without a hit reads ``max_range``, so sensing locations stay
-   ``margin`` inside the LIDAR range ("well inside the LIDAR range", 4.3.2).
+   ``d <= d_max``. A ray without a hit reads ``max_range``, and sensing locations stay
+   ``range_margin`` inside the LIDAR range ("well inside the LIDAR range", 4.3.2).
 2. *Against every hit point*: a location at distance ``d`` along ``phi`` can be close to
    a hit of a *neighbouring* ray even when its own ray is long (a wall seen at a grazing
    angle, a post between beams). So ``d`` is clipped against **every** LIDAR hit point.
@@ -57,9 +57,11 @@ from typing import Callable
 import numpy as np
 
 from trajslam_bench.geometry import wrap_angle
+from trajslam_bench.planning.safety import SafetyConfig
 from trajslam_bench.planning.trajectory import parse_action, parse_pose
 
-__all__ = ["NoValidSensingLocation", "SensingLocation", "sensing_location", "action_to_polar"]
+__all__ = ["NoValidSensingLocation", "SensingLocation", "SensingConfig", "sensing_location", "action_to_polar",
+           "place_sensing_location"]
 
 # Interval end points are computed with a margin this much larger, so that they pass the
 # check against the true margin despite rounding.
@@ -68,6 +70,23 @@ _MARGIN_PAD = 1e-9
 
 class NoValidSensingLocation(RuntimeError):
     """No direction of the scan admits a sensing location (the robot is boxed in)."""
+
+
+@dataclass(frozen=True)
+class SensingConfig:
+    """How a high-level action becomes a sensing location (thesis 4.3.2).
+
+    Attributes:
+        d_min, d_max: the distance range (m) the action maps to.
+        max_range: the LIDAR's range (m).
+
+    How far locations keep from obstacles is the suite-wide
+    :class:`~trajslam_bench.planning.safety.SafetyConfig`.
+    """
+
+    d_min: float = 0.1
+    d_max: float = 0.5
+    max_range: float = 0.6
 
 
 @dataclass(frozen=True)
@@ -166,7 +185,7 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
                      min_reach: float = 0.0, eps: float = 1e-6,
                      clearance: Callable[[np.ndarray], np.ndarray] | None = None,
                      exit_angle: float = float(np.radians(60.0)), path_step: float = 0.0025,
-                     map_tolerance: float = 0.005) -> SensingLocation:
+                     map_tolerance: float = 0.005, range_margin: float | None = None) -> SensingLocation:
     """World-frame sensing location for a high-level action, inside the valid region.
 
     Args:
@@ -188,6 +207,10 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
             clearance grows at least at ``cos(exit_angle)`` per metre (module docstring, 4).
         path_step: sampling step (m) of the path checks against the map and of the exit rule.
         map_tolerance: slack (m) of the map check (one grid cell by default).
+        range_margin: how far inside the LIDAR's range a location must stay along a
+            direction whose rays hit nothing (``None``: ``margin``). Nothing is known to be
+            there, so the episodes keep only the thesis's 0.1 m (the clearance) rather
+            than the obstacle margin.
 
     Returns:
         :class:`SensingLocation`.
@@ -247,7 +270,8 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
         along = float(reading[near].min())
         if along < margin:
             return None
-        hi = min(d_max, along - margin)
+        free_ray = along >= max_range - eps
+        hi = min(d_max, along - (margin if range_margin is None or not free_ray else range_margin))
         u = np.array([np.cos(phi), np.sin(phi)])
         stretch = _clear_stretch(u, 0.0, hi, hits, margin)
         if stretch is None:
@@ -285,3 +309,19 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
     return SensingLocation(position=position, distance=d, angle=float(wrap_angle(phi)),
                            commanded_distance=d_cmd, commanded_angle=phi_cmd,
                            angle_snapped=snapped, distance_clipped=abs(d - d_cmd) > 1e-12)
+
+
+def place_sensing_location(pose, action, scan_angles, scan_ranges, sensing: SensingConfig, safety: SafetyConfig,
+                           clearance_map=None) -> SensingLocation:
+    """The suite's placement rule: :func:`sensing_location` with the suite-wide settings.
+
+    The margin from obstacles is ``safety.margin`` (robot radius + clearance); along rays
+    that hit nothing the location keeps ``safety.clearance`` inside the LIDAR range; with
+    a :class:`~trajslam_bench.planning.collision.ClearanceMap` the path is also checked
+    against the walls on the map. The episode and :meth:`DecisionContext.sensing_location
+    <trajslam_bench.agents.DecisionContext.sensing_location>` both call this.
+    """
+    return sensing_location(pose, action, scan_angles, scan_ranges, max_range=sensing.max_range,
+                            d_min=sensing.d_min, d_max=sensing.d_max, margin=safety.margin,
+                            clearance=None if clearance_map is None else clearance_map.clearance,
+                            exit_angle=safety.exit_angle, range_margin=safety.clearance)

@@ -1,0 +1,136 @@
+"""Shortest paths through the mapped free space (the global planner of a navigation stack).
+
+A sensing location lies at most half a metre away, in the LIDAR's valid region; a place
+worth exploring (a frontier) may lie behind a wall. :class:`FreeSpacePaths` finds the
+shortest path from the robot to any point through the *known free* cells of the occupancy
+grid, pooled to ``cell_size`` cells (occupied beats free beats unknown, as in
+:func:`~trajslam_bench.agents.frontier.coarsen`), with SciPy's Dijkstra on the 8-connected
+cell graph. Cells closer than the safety margin to an occupied cell stay passable, at
+``zone_cost`` times the length, so that a path squeezes past a wall only where there is no
+other way and never through a gap narrower than the robot (``robot_radius``).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from trajslam_bench.geometry import GridSpec
+
+__all__ = ["FreeSpacePaths"]
+
+_OCCUPIED, _FREE = 0, 255
+_STEPS = [(0, 1, 1.0), (1, 0, 1.0), (1, 1, np.sqrt(2.0)), (1, -1, np.sqrt(2.0))]
+
+
+class FreeSpacePaths:
+    """Shortest paths from ``start`` through the known free space of a grid.
+
+    Args:
+        grid: uint8 occupancy grid (0 occupied, 127 unknown, 255 free).
+        spec: its placement.
+        start: world point the paths start from (the robot).
+        margin: distance (m) from obstacles below which a cell costs ``zone_cost`` times more.
+        robot_radius: cells closer than this to an occupied cell are impassable.
+        cell_size: metres per planning cell (a whole number of grid pixels).
+        zone_cost: cost multiplier inside the margin.
+
+    Attributes:
+        distance: ``(rows, cols)`` path cost (m, weighted) from ``start`` to each cell;
+            ``inf`` where no path exists.
+    """
+
+    def __init__(self, grid: np.ndarray, spec: GridSpec, start, margin: float, robot_radius: float,
+                 cell_size: float = 0.02, zone_cost: float = 5.0) -> None:
+        grid = np.asarray(grid)
+        if grid.dtype != np.uint8 or grid.shape != spec.shape:
+            raise ValueError(f"need a uint8 grid of shape {spec.shape}, got {grid.dtype} {grid.shape}")
+        if not (margin >= robot_radius >= 0 and cell_size > 0 and zone_cost >= 1):
+            raise ValueError("need margin >= robot_radius >= 0, cell_size > 0 and zone_cost >= 1")
+        f = max(1, int(round(cell_size / spec.resolution)))
+        rows, cols = -(-grid.shape[0] // f), -(-grid.shape[1] // f)
+        padded = np.full((rows * f, cols * f), 127, np.uint8)
+        padded[: grid.shape[0], : grid.shape[1]] = grid
+        blocks = padded.reshape(rows, f, cols, f)
+        occupied = blocks.min(axis=(1, 3)) == _OCCUPIED
+        free = (blocks.max(axis=(1, 3)) == _FREE) & ~occupied
+        # fill the slivers of unknown between far LIDAR rays, never across a wall
+        free = cv2.morphologyEx(free.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)
+        free &= ~occupied
+        self.spec = GridSpec(spec.x0, spec.y0, spec.resolution * f, cols, rows)
+        cell = self.spec.resolution
+        if occupied.any():
+            gap = cv2.distanceTransform((~occupied).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * cell
+        else:
+            gap = np.full(occupied.shape, np.inf, np.float32)
+        passable = free & (gap >= robot_radius)
+        self.start_cell = self._cell(start)
+        c, r = self.start_cell
+        passable[r, c] = True  # the robot stands where it stands
+        weight = np.where(gap < margin, float(zone_cost), 1.0)
+        ids = -np.ones(occupied.shape, np.int64)
+        ids[passable] = np.arange(int(passable.sum()))
+        src, dst, w = [], [], []
+        for dr, dc, length in _STEPS:
+            a = ids[max(0, -dr): rows - max(0, dr), max(0, -dc): cols - max(0, dc)]
+            b = ids[max(0, dr): rows - max(0, -dr) or None, max(0, dc): cols - max(0, -dc) or None]
+            wa = weight[max(0, -dr): rows - max(0, dr), max(0, -dc): cols - max(0, dc)]
+            wb = weight[max(0, dr): rows - max(0, -dr) or None, max(0, dc): cols - max(0, -dc) or None]
+            ok = (a >= 0) & (b >= 0)
+            src.append(a[ok])
+            dst.append(b[ok])
+            w.append(length * cell * 0.5 * (wa[ok] + wb[ok]))
+        n = int(passable.sum())
+        graph = coo_matrix((np.concatenate(w), (np.concatenate(src), np.concatenate(dst))), shape=(n, n)).tocsr()
+        dist, pred = dijkstra(graph, directed=False, indices=int(ids[r, c]), return_predecessors=True)
+        self.distance = np.full(occupied.shape, np.inf)
+        self.distance[passable] = dist
+        self._ids, self._pred = ids, pred
+        self._cells = np.argwhere(passable)  # (row, col) per node id
+
+    def _cell(self, point) -> tuple[int, int]:
+        c, r = self.spec.to_cell(np.asarray(point, float)[:2])
+        return int(np.clip(c, 0, self.spec.width - 1)), int(np.clip(r, 0, self.spec.height - 1))
+
+    def distance_to(self, points) -> np.ndarray:
+        """Path cost (m) from the start to the cells of ``points`` ``(k, 2)`` (``inf``: unreachable).
+
+        A point on an unknown cell (a frontier) takes the cost of its best passable
+        8-neighbour plus the step to it.
+        """
+        pts = np.asarray(points, float).reshape(-1, 2)
+        cells = self.spec.to_cell(pts)
+        rows, cols = self.distance.shape
+        padded = np.pad(self.distance, 1, constant_values=np.inf)
+        best = np.full(len(pts), np.inf)
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                r, c = cells[:, 1] + dr + 1, cells[:, 0] + dc + 1
+                ok = (r >= 0) & (r < rows + 2) & (c >= 0) & (c < cols + 2)
+                step = np.hypot(dr, dc) * self.spec.resolution
+                best[ok] = np.minimum(best[ok], padded[r[ok], c[ok]] + step)
+        return best
+
+    def path_to(self, point) -> np.ndarray:
+        """World polyline ``(m, 2)`` of cell centres from the start to ``point`` (empty: unreachable)."""
+        c, r = self._cell(point)
+        node = self._ids[r, c]
+        if node < 0 or not np.isfinite(self.distance[r, c]):
+            # an unknown target: go to its best passable neighbour
+            best, node = np.inf, -1
+            for dr in (-1, 0, 1):
+                for dc in (-1, 0, 1):
+                    rr, cc = r + dr, c + dc
+                    if 0 <= rr < self.distance.shape[0] and 0 <= cc < self.distance.shape[1] \
+                            and self._ids[rr, cc] >= 0 and self.distance[rr, cc] < best:
+                        best, node = self.distance[rr, cc], self._ids[rr, cc]
+            if node < 0:
+                return np.zeros((0, 2))
+        chain = []
+        while node >= 0:
+            chain.append(node)
+            node = self._pred[node]
+        cells = self._cells[np.array(chain[::-1])]
+        return self.spec.to_world(cells[:, ::-1])
