@@ -31,29 +31,13 @@ import cv2
 import numpy as np
 
 from trajslam_bench.geometry import GridSpec
+from trajslam_bench.mapping.coarse import CoarseGrid, coarsen
 
 __all__ = ["Frontier", "CoarseGrid", "coarsen", "frontier_mask", "find_frontiers", "frontier_costs"]
 
 _OCCUPIED, _UNKNOWN, _FREE = 0, 127, 255
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
 _SQUARE = np.ones((3, 3), np.uint8)
-
-
-@dataclass(frozen=True)
-class CoarseGrid:
-    """Boolean class masks of a pooled grid.
-
-    Attributes:
-        occupied, free, unknown: ``(rows, cols)`` masks; exactly one is true per cell.
-        spec: placement of the pooled grid in the world.
-        factor: fine pixels per coarse cell along each axis.
-    """
-
-    occupied: np.ndarray
-    free: np.ndarray
-    unknown: np.ndarray
-    spec: GridSpec
-    factor: int
 
 
 @dataclass(frozen=True)
@@ -71,37 +55,6 @@ class Frontier:
     size: float
     centroid: np.ndarray
     middle: np.ndarray
-
-
-def coarsen(grid: np.ndarray, spec: GridSpec, factor: int) -> CoarseGrid:
-    """Pool ``grid`` into ``factor`` x ``factor`` blocks: occupied > free > unknown.
-
-    Occupied wins so that thin walls survive pooling; free wins over unknown so that a
-    block a ray crossed counts as seen. The grid is padded with unknown to a multiple
-    of ``factor``.
-    """
-    grid = np.asarray(grid)
-    if grid.dtype != np.uint8 or grid.ndim != 2:
-        raise ValueError(f"expected a 2-D uint8 grid, got {grid.dtype} {grid.shape}")
-    if grid.shape != spec.shape:
-        raise ValueError(f"grid shape {grid.shape} does not match its spec {spec.shape}")
-    f = int(factor)
-    if f < 1:
-        raise ValueError(f"factor must be >= 1, got {factor}")
-    rows, cols = -(-grid.shape[0] // f), -(-grid.shape[1] // f)
-    if f > 1:
-        padded = np.full((rows * f, cols * f), _UNKNOWN, np.uint8)
-        padded[:grid.shape[0], :grid.shape[1]] = grid
-        blocks = padded.reshape(rows, f, cols, f)
-        # min/max of 0/127/255 pixels: min == 0 <=> some pixel occupied, max == 255 <=> some free
-        occupied = blocks.min(axis=(1, 3)) == _OCCUPIED
-        free = (blocks.max(axis=(1, 3)) == _FREE) & ~occupied
-    else:
-        occupied = grid == _OCCUPIED
-        free = grid == _FREE
-    unknown = ~(occupied | free)
-    coarse_spec = GridSpec(spec.x0, spec.y0, spec.resolution * f, cols, rows)
-    return CoarseGrid(occupied, free, unknown, coarse_spec, f)
 
 
 def frontier_mask(coarse: CoarseGrid, close_gaps: bool = True, wall_clearance: int = 1) -> np.ndarray:

@@ -53,9 +53,12 @@ class ClearanceMap:
             ``horizon`` ("at least"). Keeps the distance transforms to the part of the grid
             around the queried points.
         gap_px: closing radius (cells) that fills slits of unknown between LIDAR rays.
+        reach: the first query computes the distances this far (m) around the queried
+            points too, so that the queries of one decision share one transform.
     """
 
-    def __init__(self, grid: np.ndarray, spec: GridSpec, horizon: float = 0.3, gap_px: int = 3) -> None:
+    def __init__(self, grid: np.ndarray, spec: GridSpec, horizon: float = 0.3, gap_px: int = 3,
+                 reach: float = 0.8) -> None:
         grid = np.asarray(grid)
         if grid.dtype != np.uint8 or grid.shape != spec.shape:
             raise ValueError(f"need a uint8 grid of shape {spec.shape}, got {grid.dtype} {grid.shape}")
@@ -65,6 +68,7 @@ class ClearanceMap:
         self.spec = spec
         self.horizon = float(horizon)
         self.gap_px = int(gap_px)
+        self.reach = float(reach)
         self._roi: tuple[int, int, int, int] | None = None  # c0, r0, c1, r1
         self._occupied: np.ndarray | None = None
         self._unknown: np.ndarray | None = None
@@ -80,6 +84,10 @@ class ClearanceMap:
             if a0 <= c0 and b0 <= r0 and c1 <= a1 and r1 <= b1:
                 return
             c0, r0, c1, r1 = min(a0, c0), min(b0, r0), max(a1, c1), max(b1, r1)
+        else:
+            extra = int(np.ceil(self.reach / spec.resolution))
+            c0, r0 = max(c0 - extra, 0), max(r0 - extra, 0)
+            c1, r1 = min(c1 + extra, spec.width), min(r1 + extra, spec.height)
         roi = self.grid[r0:r1, c0:c1]
         cap = self.horizon + spec.resolution
         corner = spec.resolution * np.sqrt(0.5)  # from a cell's centre to its corner

@@ -3,8 +3,8 @@
 A sensing location lies at most half a metre away, in the LIDAR's valid region; a place
 worth exploring (a frontier) may lie behind a wall. :class:`FreeSpacePaths` finds the
 shortest path from the robot to any point through the *known free* cells of the occupancy
-grid, pooled to ``cell_size`` cells (occupied beats free beats unknown, as in
-:func:`~trajslam_bench.agents.frontier.coarsen`), with SciPy's Dijkstra on the 8-connected
+grid, pooled to ``cell_size`` cells (occupied beats free beats unknown,
+:func:`~trajslam_bench.mapping.coarse.coarsen`), with SciPy's Dijkstra on the 8-connected
 cell graph. Cells closer than the safety margin to an occupied cell stay passable, at
 ``zone_cost`` times the length, so that a path squeezes past a wall only where there is no
 other way and never through a gap narrower than the robot (``robot_radius``).
@@ -18,10 +18,10 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from trajslam_bench.geometry import GridSpec
+from trajslam_bench.mapping.coarse import coarsen
 
 __all__ = ["FreeSpacePaths"]
 
-_OCCUPIED, _FREE = 0, 255
 _STEPS = [(0, 1, 1.0), (1, 0, 1.0), (1, 1, np.sqrt(2.0)), (1, -1, np.sqrt(2.0))]
 
 
@@ -49,17 +49,13 @@ class FreeSpacePaths:
             raise ValueError(f"need a uint8 grid of shape {spec.shape}, got {grid.dtype} {grid.shape}")
         if not (margin >= robot_radius >= 0 and cell_size > 0 and zone_cost >= 1):
             raise ValueError("need margin >= robot_radius >= 0, cell_size > 0 and zone_cost >= 1")
-        f = max(1, int(round(cell_size / spec.resolution)))
-        rows, cols = -(-grid.shape[0] // f), -(-grid.shape[1] // f)
-        padded = np.full((rows * f, cols * f), 127, np.uint8)
-        padded[: grid.shape[0], : grid.shape[1]] = grid
-        blocks = padded.reshape(rows, f, cols, f)
-        occupied = blocks.min(axis=(1, 3)) == _OCCUPIED
-        free = (blocks.max(axis=(1, 3)) == _FREE) & ~occupied
+        coarse = coarsen(grid, spec, max(1, int(round(cell_size / spec.resolution))))
+        occupied, free = coarse.occupied, coarse.free
+        rows, cols = occupied.shape
         # fill the slivers of unknown between far LIDAR rays, never across a wall
         free = cv2.morphologyEx(free.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)
         free &= ~occupied
-        self.spec = GridSpec(spec.x0, spec.y0, spec.resolution * f, cols, rows)
+        self.spec = coarse.spec
         cell = self.spec.resolution
         if occupied.any():
             gap = cv2.distanceTransform((~occupied).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * cell
