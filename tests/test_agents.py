@@ -10,7 +10,7 @@ import pytest
 from trajslam_bench.world.robot import RobotSpec
 
 from trajslam_bench.agents import high_level, low_level
-from trajslam_bench.agents.base import DecisionContext, SensingConfig, Truth, agent_names, make_agent
+from trajslam_bench.agents import DecisionContext, SensingConfig, Truth, agent_names, make_agent
 from trajslam_bench.agents.frontier import coarsen, find_frontiers
 from trajslam_bench.agents.high_level import FrontierExploration, polar_to_action
 from trajslam_bench.agents.low_level import STRAIGHT, GreedyUncertainty

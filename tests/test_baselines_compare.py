@@ -13,7 +13,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from trajslam_bench.envs import Episode, EpisodeConfig, run_episode
+from trajslam_bench.bench import run_episode
+from trajslam_bench.envs import Episode, EpisodeConfig
 
 TEST_SEEDS = (12, 1111, 98, 4321, 123)
 

@@ -33,13 +33,63 @@ def test_arena_writes_loadable_mjcf_and_picture(tmp_path):
     assert image is not None and image.shape[0] > 300 and image.std() > 10
 
 
-def test_bad_input_is_a_clear_error(capsys):
-    assert main(["arena", "no-such-scenario", "--png", "x.png"]) == 2
+def test_bad_input_is_a_clear_error(capsys, tmp_path):
+    assert main(["arena", "no-such-scenario", "--png", str(tmp_path / "x.png")]) == 2
     assert "unknown scenario 'no-such-scenario'" in capsys.readouterr().err
-    assert main(["arena", "walls-15", "--rays", "0", "--png", "x.png"]) == 2
-    assert "n_rays" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["arena", "walls-15", "--rays", "0", "--png", "x.png"])
+    assert exc.value.code == 2 and "--rays: must be >= 1" in capsys.readouterr().err
     assert main(["run", "wall-1", "--low", "teleport", "--seeds", "12"]) == 2
-    assert "unknown low-level agent 'teleport'" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "unknown low-level agent 'teleport'" in err and "shortest-path" in err  # it lists the known ones
+
+
+@pytest.mark.parametrize("seeds,message", [("12,-5", "seeds must be >= 0, got -5"),
+                                           ("12,98,12", "seed 12 is repeated")])
+def test_bad_seeds_name_the_option_and_value(seeds, message, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "wall-1", "--seeds", seeds])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "--seeds" in err and message in err
+
+
+def test_outputs_are_checked_before_any_episode_runs(tmp_path, capsys):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    cases = [(["--json", str(blocker / "out.json")], "--json"), (["--json", str(tmp_path / "out.txt")], "--json"),
+             (["--trace", str(blocker)], "--trace"), (["--render", str(tmp_path / "out.avi")], "--render")]
+    for extra, option in cases:
+        assert main(["run", "wall-1", "--seeds", "12", "--quiet", *extra]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"trajslam-bench: error: {option}:") and "Errno" not in err, err
+    assert main(["arena", "walls-15", "--png", str(tmp_path / "top.tif")]) == 2
+    err = capsys.readouterr().err
+    assert "--png" in err and ".png" in err and "cv2" not in err
+    assert main(["arena", "walls-15", "-o", str(blocker / "arena.xml")]) == 2
+    assert "-o/--output" in capsys.readouterr().err
+    assert not list(tmp_path.rglob("*.part")) and sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]
+
+
+def test_fixed_needs_sensing_sites_and_is_refused_before_running(capsys):
+    assert main(["run", "landmarks-15", "--high", "fixed", "--seeds", "12", "--quiet"]) == 2
+    assert "--high fixed: scenario 'landmarks-15' has no sensing sites" in capsys.readouterr().err
+
+
+def test_version_help_and_listings(capsys, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "250")  # argparse wraps help at hyphens otherwise
+    with pytest.raises(SystemExit):
+        main(["--version"])
+    assert capsys.readouterr().out.startswith("trajslam-bench ")
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    text = capsys.readouterr().out
+    for name in ("frontier", "nearest-landmark", "greedy-uncertainty", "shortest-path", "fixed"):
+        assert name in text
+    assert main(["agents"]) == 0
+    out = capsys.readouterr().out
+    assert "nearest-landmark" in out and "privileged" in out
+    assert main(["tracks"]) == 0
+    assert "landmarks-30-low" in capsys.readouterr().out
 
 
 def test_run_writes_json_traces_and_a_picture(tmp_path, capsys):
@@ -50,8 +100,10 @@ def test_run_writes_json_traces_and_a_picture(tmp_path, capsys):
     assert code == 0
     table = capsys.readouterr().out
     assert "coverage" in table and "all" in table
-    payload = json.loads(out.read_text())
+    assert "RMSE of the robot position (m)" in table  # the table explains its columns
+    payload = json.loads(out.read_text(), parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))
     assert len(payload["episodes"]) == 2
+    assert payload["config"]["scenario"] == "wall-1" and "safety" in payload["config"]  # the whole config
     for e in payload["episodes"]:
         assert REQUIRED <= set(e)
         assert e["high"] == "random" and e["low"] == "shortest-path"
@@ -63,9 +115,31 @@ def test_run_writes_json_traces_and_a_picture(tmp_path, capsys):
     assert cv2.imread(str(picture)) is not None
 
 
-def test_render_format_is_checked_before_any_episode_runs(tmp_path, capsys):
-    assert main(["run", "wall-1", "--seeds", "12", "--render", str(tmp_path / "out.avi"), "--quiet"]) == 2
-    assert "--render must end in .gif, .mp4 or .png" in capsys.readouterr().err
+def test_ctrl_c_keeps_finished_episodes_and_exits_130(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "run.json"
+    proc = subprocess.Popen([sys.executable, "-m", "trajslam_bench.cli", "run", "landmarks-15", "--seeds", "12",
+                             "--episodes", "20", "--trajectories", "2", "--json", str(out), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                            env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        if out.exists() and len(json.loads(out.read_text())["episodes"]) >= 1:
+            break
+        time.sleep(0.2)
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "interrupted after" in stderr
+    kept = json.loads(out.read_text())["episodes"]
+    assert 1 <= len(kept) < 20 and "coverage" in stdout and "all" in stdout
+    assert not list(tmp_path.glob("*.part"))
 
 
 def test_consistency_prints_nees_and_nis_per_profile(tmp_path, capsys):
@@ -77,5 +151,6 @@ def test_consistency_prints_nees_and_nis_per_profile(tmp_path, capsys):
     rows = json.loads(out.read_text())
     by_name = {r["profile"]: r for r in rows}
     # the thesis filter's state noise makes it grossly inconsistent; the calibrated one is not
-    assert by_name["thesis"]["nees"]["mean"] > 10 * by_name["calibrated"]["nees"]["mean"]
+    assert by_name["thesis"]["nees"]["fraction_within"] < 0.6 < 0.85 < by_name["calibrated"]["nees"]["fraction_within"]
+    assert by_name["thesis"]["rmse_position"] > 5 * by_name["calibrated"]["rmse_position"]
     assert 0.5 < by_name["calibrated"]["nis"]["mean"] < 4.0

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from trajslam_bench.agents.base import agent_names
-from trajslam_bench.envs import Episode, EpisodeConfig, run_episode
+from trajslam_bench.agents import agent_names
+from trajslam_bench.bench import run_episode
+from trajslam_bench.envs import Episode, EpisodeConfig
 from trajslam_bench.world import scenario_names
 
 OPEN_SEEDS = (12, 1111, 98, 4321, 123)
@@ -64,7 +65,7 @@ def test_valid_region_keeps_every_sensing_location_clear_of_lidar_hits():
 
 def test_same_seed_same_episode_metrics_twice():
     def strip(r):
-        return {k: v for k, v in r.items() if k not in ("wall_time_s", "timings_s")}
+        return {k: v for k, v in r.as_dict().items() if k not in ("wall_time_s", "timings_s")}
 
     a = run_episode(EpisodeConfig(scenario="wall-1", n_trajectories=4), "random", "random", seed=4321)
     b = run_episode(EpisodeConfig(scenario="wall-1", n_trajectories=4), "random", "random", seed=4321)
@@ -91,3 +92,38 @@ def test_every_scenario_runs_with_every_baseline_pair(scenario):
             for key in ("rmse_position", "rmse_orientation", "coverage", "collision_free"):
                 assert key in r
             assert 0.0 <= r["coverage"] <= 100.0
+
+
+@pytest.mark.parametrize("level", ["low", "high"])
+def test_an_episode_scores_the_same_through_the_env_and_the_runner(level):
+    """Episode identity: (seed, k) gives one episode whichever entry point drives it."""
+    from trajslam_bench.agents import make_agent
+    from trajslam_bench.envs import HighLevelEnv, LowLevelEnv
+    from trajslam_bench.seeding import agent_seed, episode_seed
+
+    seed, k = 98, 2
+    cfg = dict(scenario="wall-1", n_trajectories=4)
+    if level == "low":
+        env = LowLevelEnv(high="random", **cfg)  # the partner is random: its seeding matters
+    else:
+        env = HighLevelEnv(low="random", **cfg)
+    env.reset(seed=seed)
+    for _ in range(k):
+        env.reset()
+    world_seed = env.unwrapped.episode.world.episode_seed
+    assert world_seed == episode_seed(seed, k)
+    agent = make_agent(level, "random")
+    agent.reset(agent_seed(world_seed, level))
+    per_env, done = [], False
+    obs = None
+    while not done:
+        _, _, terminated, truncated, info = env.step(agent.act(obs))
+        per_env.append(info)
+        done = terminated or truncated
+    pair = ("random", "random")
+    record = run_episode(EpisodeConfig(**cfg), *pair, seed, k)
+    assert record.episode_seed == world_seed
+    assert len(record.per_trajectory) == len(per_env)
+    for a, b in zip(record.per_trajectory, per_env):
+        for key in ("rmse_position", "rmse_landmarks", "sum_trace_P", "collided", "steps"):
+            assert a[key] == b[key] or (a[key] != a[key] and b[key] != b[key]), key

@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from trajslam_bench.envs import Episode, EpisodeConfig, run_episode
+from trajslam_bench.bench import run_episode
+from trajslam_bench.envs import Episode, EpisodeConfig
 from trajslam_bench.world import TEST_SEEDS
 
 

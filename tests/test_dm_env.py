@@ -94,7 +94,7 @@ def test_dm_and_gym_agree_step_for_step_over_episodes(level, scenario, gym_env):
 
 def test_termination_has_discount_zero_and_truncation_one():
     """A collision terminates (discount 0.0, the -2000 penalty); the budget truncates (1.0)."""
-    env = dm.load("low", "walls-15", task_kwargs={"random": 1, "high": "random", "n_trajectories": 4})
+    env = dm.load("low", "walls-15", task_kwargs={"random": 4, "high": "random", "n_trajectories": 4})
     ts = env.reset()
     while not ts.last():
         # the widest loops the action space allows leave the corridors between 15 walls

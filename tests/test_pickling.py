@@ -18,7 +18,8 @@ import pytest
 import trajslam_bench  # noqa: F401  (registers the environments)
 from trajslam_bench.agents import agent_names, make_agent
 from trajslam_bench.envs import Episode, EpisodeConfig, HighLevelEnv, LowLevelEnv
-from trajslam_bench.envs.runner import agent_seed, choose_target, choose_trajectory_action
+from trajslam_bench.envs.decisions import choose_target, choose_trajectory_action
+from trajslam_bench.seeding import agent_seed
 from trajslam_bench.estimation import EKFSLAM
 from trajslam_bench.world import World
 
@@ -174,9 +175,9 @@ def test_agent_and_episode_copy_together(level, name):
     episode = Episode(config)
     episode.reset(1111)
     agent = make_agent(level, name)
-    agent.reset(agent_seed(1111, 0, level))
+    agent.reset(agent_seed(1111, level))
     partner = make_agent("low" if level == "high" else "high", "shortest-path" if level == "high" else "frontier")
-    partner.reset(agent_seed(1111, 0, partner.level))
+    partner.reset(agent_seed(1111, partner.level))
     high, low = (agent, partner) if level == "high" else (partner, agent)
 
     def decide(ep, hi, lo):

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 from shapely.geometry import Point, Polygon
 
-from trajslam_bench.envs import EpisodeConfig, run_episode
+from trajslam_bench.bench import run_episode
+from trajslam_bench.envs import EpisodeConfig
 from trajslam_bench.world import TEST_SEEDS, ArenaError, World, get_scenario, make_arena
 from trajslam_bench.world.mjcf_builder import MJCF_DIR, compile_model
 from trajslam_bench.world.user_arena import load_arena

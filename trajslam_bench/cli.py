@@ -1,24 +1,26 @@
-"""The ``trajslam-bench`` command line.
+"""The ``trajslam-bench`` command line: it parses and dispatches; the work lives in the package.
 
 Sub-commands:
 
-* ``scenarios``: list the registered scenarios;
-* ``arena SCENARIO --seed N [-o arena.xml] [--png top.png]``: write the standalone MJCF of
-  one arena and/or its top-down picture;
-* ``run SCENARIO --high AGENT --low AGENT --seeds 12,1111 --episodes K [--json out.json]
-  [--trace DIR] [--render out.gif]``: run the closed loop and score it;
-* ``consistency SCENARIO --profiles thesis,calibrated``: the filter's NEES / NIS per profile.
+* ``scenarios``, ``tracks``, ``agents``: what there is to run, score and compare;
+* ``arena SCENARIO``: the standalone MJCF of one arena and/or its top-down picture;
+* ``run SCENARIO``: any high-level + any low-level agent, scored over seeds and episodes;
+* ``leaderboard``: every registered agent on every track, written to ``leaderboard/``;
+* ``register NAME --level L --checkpoint PATH``: a trained Stable-Baselines3 model as a baseline;
+* ``consistency SCENARIO``: the filter's NEES / NIS per noise profile.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 __all__ = ["main", "build_parser"]
 
+TEST_SEEDS = "12,1111,98,4321,123"
 
+
+# ---------------------------------------------------------------------------- commands
 def _cmd_scenarios(args: argparse.Namespace) -> int:
     from trajslam_bench.world.scenarios import get_scenario, scenario_names
 
@@ -30,175 +32,166 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_arena(args: argparse.Namespace) -> int:
-    from trajslam_bench.render import arena_picture
-    from trajslam_bench.world import World
-    from trajslam_bench.world.sensors import LidarConfig
+def _cmd_tracks(args: argparse.Namespace) -> int:
+    from trajslam_bench.bench.report import format_tracks
+    from trajslam_bench.bench.tracks import tracks
 
-    if args.output is None and args.png is None:
-        raise SystemExit("trajslam-bench arena: nothing to do; give -o FILE.xml and/or --png FILE.png")
-    import numpy as np
-
-    lidar = LidarConfig(n_rays=args.rays, resolution=float(np.radians(args.resolution)), max_range=args.range)
-    world = World(args.scenario, lidar=lidar)
-    frame = world.reset(seed=args.seed)
-    arena = world.arena
-    if args.output is not None:
-        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.output).write_text(world.xml)
-        print(f"wrote {args.output}")
-    if args.png is not None:
-        arena_picture(world).save(args.png)
-        print(f"wrote {args.png}")
-    print(f"{arena.name} v{arena.version} seed {args.seed}: {len(arena.obstacles)} walls/obstacles, "
-          f"{len(arena.landmarks)} landmarks, start {np.round(arena.start_pose, 3).tolist()}, "
-          f"{len(frame.landmark_ids)} landmarks in view")
+    print(format_tracks(tracks()))
     return 0
 
 
-def _parse_seeds(text: str) -> list[int]:
-    try:
-        seeds = [int(s) for s in text.split(",") if s.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"seeds must be comma-separated integers, got {text!r}") from None
-    if not seeds:
-        raise argparse.ArgumentTypeError("give at least one seed")
-    return seeds
+def _cmd_agents(args: argparse.Namespace) -> int:
+    from trajslam_bench.bench.report import format_agents
+    from trajslam_bench.registry import agent_specs
+
+    print(format_agents(agent_specs(args.level)))
+    return 0
 
 
-def _summary_table(results: list[dict]) -> str:
-    import numpy as np
+def _cmd_arena(args: argparse.Namespace) -> int:
+    from trajslam_bench.render.arena_files import write_arena
 
-    keys = [("coverage", "coverage %", "{:.1f}"), ("rmse_position", "pos m", "{:.4f}"),
-            ("rmse_orientation", "orient rad", "{:.4f}"), ("rmse_landmarks", "lmk m", "{:.4f}"),
-            ("collision_free", "coll-free", "{:.1f}"), ("trajectories", "traj", "{:.1f}")]
-    header = f"{'seed':>6} {'eps':>4} " + " ".join(f"{label:>11}" for _, label, _ in keys) + f" {'collided':>9}"
-    lines = [header, "-" * len(header)]
-    groups: dict = {}
-    for r in results:
-        groups.setdefault(r["seed"], []).append(r)
-    groups["all"] = results
-    for seed, rows in groups.items():
-        cells = []
-        for key, _, fmt in keys:
-            vals = np.array([r[key] for r in rows], float)
-            vals = vals[np.isfinite(vals)]
-            cells.append(f"{fmt.format(vals.mean()) if vals.size else 'nan':>11}")
-        collided = sum(bool(r["collided"]) for r in rows)
-        lines.append(f"{seed!s:>6} {len(rows):>4} " + " ".join(cells) + f" {collided:>9}")
-    return "\n".join(lines)
+    if args.output is None and args.png is None:
+        raise ValueError("nothing to do; give -o FILE.xml and/or --png FILE.png")
+    for line in write_arena(args.scenario, args.seed, args.output, args.png, args.rays, args.resolution, args.range):
+        print(line)
+    return 0
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
+    from trajslam_bench.bench.scenario_run import TABLE_LEGEND, run_scenario, summary_table
+    from trajslam_bench.envs.episode import EpisodeConfig
 
-    from trajslam_bench.agents.base import agent_names
-    from trajslam_bench.envs.episode import Episode, EpisodeConfig
-    from trajslam_bench.envs.runner import FIXED, run_protocol
-    from trajslam_bench.world.scenarios import get_scenario
-
-    scenario = get_scenario(args.scenario)
-    fixed = len(scenario.make(args.seeds[0]).sensing_locations) > 0
-    high = args.high or (FIXED if fixed else "frontier")
-    if high != FIXED and high not in agent_names("high"):
-        raise KeyError(f"unknown high-level agent {high!r}; known: {', '.join([FIXED] + agent_names('high'))}")
-    if args.low not in agent_names("low"):
-        raise KeyError(f"unknown low-level agent {args.low!r}; known: {', '.join(agent_names('low'))}")
-    if args.render is not None:
-        suffix = Path(args.render).suffix.lower()
-        if suffix not in (".gif", ".mp4", ".png"):
-            raise ValueError(f"--render must end in .gif, .mp4 or .png, got {args.render!r}")
-        if suffix == ".mp4":
-            try:
-                import imageio_ffmpeg  # noqa: F401
-            except ImportError:
-                raise ValueError("--render .mp4 needs imageio-ffmpeg (pip install 'trajslam-bench[video]'); "
-                                 "or use .gif") from None
-    config = EpisodeConfig(scenario=scenario, noise=args.noise, filter_noise=args.filter_noise,
+    config = EpisodeConfig(scenario=args.scenario, noise=args.noise, filter_noise=args.filter_noise,
                            n_trajectories=args.trajectories, trajectory=args.trajectory,
                            known_correspondence=args.known_correspondence)
-    episode = Episode(config, record_trace=args.trace is not None)
-    video = None
-
-    def start(seed: int, k: int):
-        nonlocal video
-        if args.render is None or video is not None:
-            return None  # only the first episode is animated
-        from trajslam_bench.render.episode_video import EpisodeVideo
-
-        video = EpisodeVideo(episode)
-        return video.on_tick
-
-    results: list[dict] = []
-
-    def end(result: dict, ep: Episode) -> None:
-        results.append(result)
-        if args.trace is not None:
-            path = Path(args.trace) / f"{scenario.name}_seed{result['seed']}_ep{result['episode']}.npz"
-            path.parent.mkdir(parents=True, exist_ok=True)
-            ep.save_trace(path)
-        if video is not None and len(results) == 1:
-            video.save(args.render)
-        bar.set_postfix(coverage=f"{result['coverage']:.0f}%", rmse=f"{result['rmse_position']:.3f}")
-        bar.update(1)
-        if args.json is not None:  # after every episode, so an interrupted run keeps what it did
-            _write_json(args, scenario, high, results)
-
-    bar = tqdm(total=len(args.seeds) * args.episodes, desc=f"{scenario.name} {high}/{args.low}", unit="ep",
-               disable=args.quiet)
-    run_protocol(episode, high, args.low, args.seeds, args.episodes, on_episode_start=start, on_episode_end=end)
-    bar.close()
-    print(_summary_table(results))
-    if args.render is not None:
-        print(f"wrote {args.render}")
-    if args.json is not None:
-        print(f"wrote {args.json}")
+    try:
+        records, _ = run_scenario(config, args.high, args.low, args.seeds, args.episodes, args.json, args.trace,
+                                  args.render, progress=not args.quiet)
+    except KeyboardInterrupt as exc:
+        records = getattr(exc, "records", [])
+        if records:
+            print(summary_table(records))
+            print(TABLE_LEGEND)
+        kept = f"; {args.json} holds them" if args.json and records else ""
+        print(f"trajslam-bench: interrupted after {len(records)} finished episode(s){kept}", file=sys.stderr)
+        return 130
+    print(summary_table(records))
+    print(TABLE_LEGEND)
+    for option, path in (("render", args.render), ("json", args.json), ("trace", args.trace)):
+        if path is not None:
+            print(f"wrote {path}")
     return 0
 
 
-def _write_json(args: argparse.Namespace, scenario, high: str, results: list[dict]) -> None:
-    import json
+def _cmd_leaderboard(args: argparse.Namespace) -> int:
+    from trajslam_bench.bench.leaderboard import run_leaderboard
+    from trajslam_bench.bench.outputs import check_output_dir
 
-    payload = {"scenario": scenario.name, "scenario_version": scenario.version, "high": high, "low": args.low,
-               "seeds": args.seeds, "episodes_per_seed": args.episodes, "config": {
-                   "noise": args.noise, "filter_noise": args.filter_noise, "n_trajectories": args.trajectories,
-                   "trajectory": args.trajectory, "known_correspondence": args.known_correspondence},
-               "episodes": results}
-    path = Path(args.json)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".part")
-    tmp.write_text(json.dumps(payload, indent=1, allow_nan=True))
-    tmp.replace(path)
+    check_output_dir(args.out, "--out")
+    try:
+        records = run_leaderboard(args.tracks, args.agents, args.episodes, args.out, args.workers,
+                                  resume=not args.fresh, pictures=not args.no_pictures, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"trajslam-bench: interrupted; every finished episode is kept in {args.out}/.cache/ and the next "
+              f"run resumes from there", file=sys.stderr)
+        return 130
+    failed = sum(r.status != "ok" for r in records)
+    print(f"wrote the leaderboard of {len(records)} episodes to {args.out}/" + (f" ({failed} failed)" if failed else ""))
+    return 0
+
+
+def _cmd_register(args: argparse.Namespace) -> int:
+    from trajslam_bench.bench.register import register_checkpoint
+
+    path = register_checkpoint(args.name, args.level, args.checkpoint, algo=args.algo, out=args.out,
+                               description=args.description, overwrite=args.overwrite)
+    print(f"registered {args.level}-level agent {args.name!r}: {path}")
+    return 0
 
 
 def _cmd_consistency(args: argparse.Namespace) -> int:
     import json
 
     from trajslam_bench.bench.consistency import format_consistency, profile_consistency
+    from trajslam_bench.bench.outputs import atomic_write_text, check_output
 
+    if args.json:
+        check_output(args.json, "--json", (".json",))
     rows = profile_consistency(args.scenario, [p for p in args.profiles.split(",") if p], args.seeds,
                                n_trajectories=args.trajectories, progress=not args.quiet)
     print(format_consistency(rows))
     if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=1))
+        atomic_write_text(args.json, json.dumps(rows, indent=1))
         print(f"wrote {args.json}")
     return 0
 
 
+# ---------------------------------------------------------------------------- parsing
+def _seeds(text: str) -> list[int]:
+    try:
+        seeds = [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seeds must be comma-separated integers, got {text!r}") from None
+    if not seeds:
+        raise argparse.ArgumentTypeError("give at least one seed")
+    negative = [s for s in seeds if s < 0]
+    if negative:
+        raise argparse.ArgumentTypeError(f"seeds must be >= 0, got {negative[0]}")
+    repeated = sorted({s for s in seeds if seeds.count(s) > 1})
+    if repeated:
+        raise argparse.ArgumentTypeError(f"seed {repeated[0]} is repeated (each seed defines the same episodes)")
+    return seeds
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _names(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError("give at least one name")
+    return names
+
+
+def _agent_list(level: str) -> str:
+    try:
+        from trajslam_bench.registry import agent_names
+
+        return ", ".join(agent_names(level))
+    except Exception:  # a broken plugin must not break --help
+        return "see `trajslam-bench agents`"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``trajslam-bench``."""
+    from trajslam_bench import __version__
+
     parser = argparse.ArgumentParser(prog="trajslam-bench", description=__doc__.split("\n\n")[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("scenarios", help="list the registered scenarios")
     p.set_defaults(func=_cmd_scenarios)
+    p = sub.add_parser("tracks", help="list the benchmark tracks")
+    p.set_defaults(func=_cmd_tracks)
+    p = sub.add_parser("agents", help="list the registered agents with their metadata")
+    p.add_argument("--level", choices=("high", "low"), help="only agents of this level")
+    p.set_defaults(func=_cmd_agents)
 
     p = sub.add_parser("arena", help="write an arena's MJCF and/or a top-down picture")
-    p.add_argument("scenario", help="scenario name or path to an MJCF arena file")
+    p.add_argument("scenario", help="scenario name or path to an MJCF arena file (.xml or .mjcf)")
     p.add_argument("--seed", type=int, default=12, help="arena seed (default 12)")
-    p.add_argument("-o", "--output", help="write the standalone MJCF here")
-    p.add_argument("--png", help="write a top-down picture here")
-    p.add_argument("--rays", type=int, default=120, help="LIDAR rays (default 120)")
+    p.add_argument("-o", "--output", help="write the standalone MJCF here (.xml or .mjcf)")
+    p.add_argument("--png", help="write a top-down picture here (.png, .jpg or .bmp)")
+    p.add_argument("--rays", type=_positive, default=120, help="LIDAR rays (default 120)")
     p.add_argument("--resolution", type=float, default=3.0, help="LIDAR ray spacing in degrees (default 3)")
     p.add_argument("--range", type=float, default=0.6, help="LIDAR max range in m (default 0.6)")
     p.set_defaults(func=_cmd_arena)
@@ -206,29 +199,54 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run and score the closed loop (any high-level + any low-level agent)")
     p.add_argument("scenario", nargs="?", default="wall-1", help="scenario name or MJCF path (default wall-1)")
     p.add_argument("--high", default=None,
-                   help="high-level agent (default: 'fixed' where the scenario prescribes sensing locations, "
-                        "else frontier)")
-    p.add_argument("--low", default="shortest-path", help="low-level agent (default shortest-path)")
-    p.add_argument("--seeds", type=_parse_seeds, default=[12, 1111, 98, 4321, 123],
-                   help="comma-separated protocol seeds (default: the five test seeds)")
-    p.add_argument("--episodes", type=int, default=1, help="episodes per seed (default 1; the thesis used 20)")
-    p.add_argument("--trajectories", type=int, default=10, help="trajectories per episode (default 10)")
-    p.add_argument("--trajectory", choices=("bezier", "cubic"), default="bezier")
+                   help=f"high-level agent: fixed (the scenario's sensing sites), {_agent_list('high')} "
+                        "(default: fixed where the scenario has sensing sites, else frontier)")
+    p.add_argument("--low", default="shortest-path",
+                   help=f"low-level agent: {_agent_list('low')} (default shortest-path)")
+    p.add_argument("--seeds", type=_seeds, default=_seeds(TEST_SEEDS),
+                   help=f"comma-separated protocol seeds, each >= 0 (default: the five test seeds {TEST_SEEDS})")
+    p.add_argument("--episodes", type=_positive, default=1, help="episodes per seed (default 1; the thesis used 20)")
+    p.add_argument("--trajectories", type=_positive, default=10, help="trajectories per episode (default 10)")
+    p.add_argument("--trajectory", choices=("bezier", "cubic"), default="bezier",
+                   help="trajectory parameterisation (default bezier)")
     p.add_argument("--noise", default="thesis", help="simulated noise profile (default thesis)")
-    p.add_argument("--filter-noise", default="calibrated", help="filter noise profile (default calibrated)")
+    p.add_argument("--filter-noise", default="calibrated", help="noise profile the filter assumes (default calibrated)")
     p.add_argument("--known-correspondence", action="store_true", help="give the filter the true landmark ids")
-    p.add_argument("--json", help="write per-episode metrics here")
+    p.add_argument("--json", help="write per-episode metrics here (.json), after every episode")
     p.add_argument("--trace", help="keep each episode's filter trace (.npz) in this folder")
-    p.add_argument("--render", help="animate the first episode top-down (.gif or .mp4)")
+    p.add_argument("--render", help="animate the first episode top-down (.gif, .mp4, or .png for its last frame)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
 
+    p = sub.add_parser("leaderboard", help="score every registered agent on the tracks and write leaderboard/")
+    p.add_argument("--tracks", type=_names, default=None, help="comma-separated tracks (default: all)")
+    p.add_argument("--agents", type=_names, default=None, help="comma-separated agents (default: all registered)")
+    p.add_argument("--episodes", type=_positive, default=None, help="episodes per seed (default: each track's 20)")
+    p.add_argument("--out", default="leaderboard", help="output folder (default ./leaderboard)")
+    p.add_argument("--workers", type=_positive, default=None, help="worker processes (default: the CPUs available)")
+    p.add_argument("--fresh", action="store_true", help="score every episode again instead of resuming")
+    p.add_argument("--no-pictures", action="store_true", help="skip the picture of one episode per agent")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_leaderboard)
+
+    p = sub.add_parser("register", help="make a trained Stable-Baselines3 model a baseline under baselines/")
+    p.add_argument("name", help="the agent's name (as in --low NAME)")
+    p.add_argument("--level", required=True, choices=("high", "low"), help="the level the model plays")
+    p.add_argument("--checkpoint", required=True, help="the model's .zip (model.save(...))")
+    p.add_argument("--algo", default="td3", choices=("td3", "sac", "ddpg", "ppo", "a2c"),
+                   help="the algorithm that trained it (default td3)")
+    p.add_argument("--description", default="", help="one line for listings and the leaderboard")
+    p.add_argument("--out", default="baselines", help="baselines folder (default ./baselines)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing baseline of that name")
+    p.set_defaults(func=_cmd_register)
+
     p = sub.add_parser("consistency", help="filter consistency (pose NEES, innovation NIS) per noise profile")
-    p.add_argument("scenario", nargs="?", default="landmarks-15")
-    p.add_argument("--profiles", default="thesis,thesis-0.8,thesis-0.6,calibrated")
-    p.add_argument("--seeds", type=_parse_seeds, default=[12, 1111, 98, 4321, 123])
-    p.add_argument("--trajectories", type=int, default=10)
-    p.add_argument("--json", help="write the rows here")
+    p.add_argument("scenario", nargs="?", default="landmarks-15", help="scenario (default landmarks-15)")
+    p.add_argument("--profiles", default="thesis,thesis-0.8,thesis-0.6,calibrated",
+                   help="comma-separated noise profiles (default: all four)")
+    p.add_argument("--seeds", type=_seeds, default=_seeds(TEST_SEEDS), help="protocol seeds (default: the test seeds)")
+    p.add_argument("--trajectories", type=_positive, default=10, help="trajectories per episode (default 10)")
+    p.add_argument("--json", help="write the rows here (.json)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_consistency)
     return parser
@@ -237,12 +255,14 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``trajslam-bench`` console script."""
     args = build_parser().parse_args(argv)
-    if getattr(args, "episodes", 1) < 1:
-        build_parser().error("--episodes must be >= 1")
     try:
         return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("trajslam-bench: interrupted", file=sys.stderr)
+        return 130
     except (ValueError, KeyError, RuntimeError, OSError, ImportError) as exc:
-        print(f"trajslam-bench: error: {exc}", file=sys.stderr)
+        message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"trajslam-bench: error: {message}", file=sys.stderr)
         return 2
 
 

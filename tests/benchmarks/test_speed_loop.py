@@ -19,7 +19,8 @@ from test_speed_mapper import reference_update
 from test_speed_world import shapely_scan
 
 from trajslam_bench.control import PDFollower
-from trajslam_bench.envs import Episode, EpisodeConfig, run_episode
+from trajslam_bench.bench import run_episode
+from trajslam_bench.envs import Episode, EpisodeConfig
 from trajslam_bench.geometry import wrap_angle
 from trajslam_bench.mapping import UNKNOWN
 

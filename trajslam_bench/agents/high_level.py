@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from trajslam_bench.agents.base import Agent, DecisionContext, SensingConfig, register_agent
+from trajslam_bench.contract import Agent, DecisionContext, SensingConfig
 from trajslam_bench.agents.frontier import Frontier, coarsen, find_frontiers, frontier_costs
 from trajslam_bench.geometry import wrap_angle
 from trajslam_bench.planning import NoValidSensingLocation
@@ -305,8 +305,3 @@ def visible_unknown_area(grid: np.ndarray, spec, points: np.ndarray, max_range: 
     unknown = coarse.unknown[rr, cc] & ~blocked
     sector = radii * cell * (2 * np.pi / n_rays)
     return (unknown * sector).sum(axis=(1, 2))
-
-
-register_agent("high", "random", RandomSensing)
-register_agent("high", "nearest-landmark", NearestLandmark)
-register_agent("high", "frontier", FrontierExploration)

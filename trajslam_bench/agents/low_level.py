@@ -23,7 +23,7 @@ import math
 import cv2
 import numpy as np
 
-from trajslam_bench.agents.base import Agent, DecisionContext, register_agent
+from trajslam_bench.contract import Agent, DecisionContext
 from trajslam_bench.control import GoalTracker
 from trajslam_bench.estimation import EKFSLAM
 from trajslam_bench.geometry import wrap_angle
@@ -411,8 +411,3 @@ class GreedyUncertainty(Agent):
         self.last_candidates, self.last_scores, self.last_choice = actions, scores, best
         self.last_turning, self.last_costs, self.last_clearance = turning, costs, low
         return actions[best].copy()
-
-
-register_agent("low", "random", RandomTrajectory)
-register_agent("low", "shortest-path", ShortestPath)
-register_agent("low", "greedy-uncertainty", GreedyUncertainty)

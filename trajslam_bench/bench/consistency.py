@@ -14,7 +14,7 @@ import numpy as np
 from tqdm import tqdm
 
 from trajslam_bench.envs.episode import Episode, EpisodeConfig
-from trajslam_bench.envs.runner import run_episode
+from trajslam_bench.bench.runner import run_episode
 from trajslam_bench.estimation import consistency_summary, nees
 
 __all__ = ["profile_consistency", "format_consistency"]

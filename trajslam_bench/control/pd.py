@@ -1,4 +1,4 @@
-"""PD path follower (thesis 4.6, gains of Table 5.1, with the SPEC corrections).
+"""PD path follower (thesis 4.6, gains of Table 5.1, with two corrections to the text).
 
 Two independent PD loops turn the current short-term goal into ``u = (v, w)``::
 

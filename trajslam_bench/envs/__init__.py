@@ -1,4 +1,4 @@
-"""The closed loop: the episode, the Gymnasium environments of both levels, the runner.
+"""The closed loop: the episode, the decisions it asks agents for, the Gymnasium environments of both levels.
 
 Importing ``trajslam_bench`` registers ``trajslam_bench/LowLevel-v0`` and
 ``trajslam_bench/HighLevel-v0`` with Gymnasium::
@@ -11,8 +11,6 @@ Importing ``trajslam_bench`` registers ``trajslam_bench/LowLevel-v0`` and
 from trajslam_bench.envs.episode import Episode, EpisodeConfig, TickRecord, TrajectoryResult
 from trajslam_bench.envs.high_level import HighLevelEnv
 from trajslam_bench.envs.low_level import LowLevelEnv
-from trajslam_bench.envs.runner import run_episode, run_protocol
 
-__all__ = ["Episode", "EpisodeConfig", "TickRecord", "TrajectoryResult", "LowLevelEnv", "HighLevelEnv",
-           "run_episode", "run_protocol"]
+__all__ = ["Episode", "EpisodeConfig", "TickRecord", "TrajectoryResult", "LowLevelEnv", "HighLevelEnv"]
 

@@ -23,7 +23,7 @@ from typing import Callable
 
 import numpy as np
 
-from trajslam_bench.agents.base import DecisionContext, SensingConfig, Truth
+from trajslam_bench.contract import DecisionContext, SensingConfig, Truth
 from trajslam_bench.control import GoalTracker, PDGains, RotateToHeading
 from trajslam_bench.estimation import EKFSLAM, EstimationError, TraceRecorder
 from trajslam_bench.mapping import OccupancyGridMapper, map_quality

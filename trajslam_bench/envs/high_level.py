@@ -15,11 +15,13 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from trajslam_bench.agents.base import Agent, make_agent
+from trajslam_bench.contract import Agent
 from trajslam_bench.envs.episode import EpisodeConfig
 from trajslam_bench.envs.episode_env import EpisodeEnv
 from trajslam_bench.envs.observations import high_level_observation, high_level_space
-from trajslam_bench.envs.runner import agent_seed, choose_trajectory_action
+from trajslam_bench.envs.decisions import choose_trajectory_action
+from trajslam_bench.registry import make_agent
+from trajslam_bench.seeding import agent_seed
 
 __all__ = ["HighLevelEnv"]
 
@@ -51,7 +53,7 @@ class HighLevelEnv(EpisodeEnv):
         super().reset(seed=seed)
         self._start_episode(seed)
         self.episode.follow_fixed = False
-        self.low.reset(agent_seed(self.episode.world.episode_seed, 0, "low"))
+        self.low.reset(agent_seed(self.episode.world.episode_seed, "low"))
         return self._obs(), {"episode_seed": self.episode.world.episode_seed, "coverage": self.episode.coverage}
 
     def step(self, action):

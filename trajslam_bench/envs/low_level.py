@@ -14,11 +14,13 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from trajslam_bench.agents.base import Agent, make_agent
+from trajslam_bench.contract import Agent
 from trajslam_bench.envs.episode import EpisodeConfig
 from trajslam_bench.envs.episode_env import EpisodeEnv
 from trajslam_bench.envs.observations import low_level_observation, low_level_space
-from trajslam_bench.envs.runner import FIXED, agent_seed, choose_target
+from trajslam_bench.envs.decisions import FIXED, choose_target
+from trajslam_bench.registry import make_agent
+from trajslam_bench.seeding import agent_seed
 
 __all__ = ["LowLevelEnv"]
 
@@ -62,7 +64,7 @@ class LowLevelEnv(EpisodeEnv):
         super().reset(seed=seed)
         self._start_episode(seed)
         if self.high is not None:
-            self.high.reset(agent_seed(self.episode.world.episode_seed, 0, "high"))
+            self.high.reset(agent_seed(self.episode.world.episode_seed, "high"))
         self.episode.follow_fixed = self.high is None
         choose_target(self.episode, self.high)
         return self._obs(), {"episode_seed": self.episode.world.episode_seed, "aborted": self.episode.aborted}

@@ -18,7 +18,8 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-__all__ = ["GRID_SIZE", "low_level_space", "high_level_space", "padded_state"]
+__all__ = ["GRID_SIZE", "low_level_space", "high_level_space", "padded_state", "observation_layout",
+           "observation_fingerprint"]
 
 GRID_SIZE = 72
 _BIG = 1e3  # generous finite bounds: states are metres and radians
@@ -77,3 +78,34 @@ def high_level_observation(episode, max_landmarks: int) -> dict[str, np.ndarray]
 def _lidar(episode) -> np.ndarray:
     r = episode.config.lidar.max_range
     return np.clip(episode.frame.scan_ranges / r, 0.0, 1.0).astype(np.float32)
+
+
+def observation_layout(level: str, config) -> dict:
+    """What an agent of ``level`` observes and how its action is read, for an :class:`EpisodeConfig`.
+
+    The spaces' keys, shapes, dtypes and bounds, plus the settings that change what the
+    numbers mean (LIDAR fan, landmark slots, grid view, trajectory kind and scale, the
+    sensing-location range). Two configurations with the same layout can run each other's
+    trained agents.
+    """
+    if level not in ("high", "low"):
+        raise ValueError(f"level must be 'high' or 'low', got {level!r}")
+    lidar = config.lidar
+    space = (high_level_space if level == "high" else low_level_space)(config.max_landmarks, lidar.n_rays)
+    entries = {k: {"shape": list(b.shape), "dtype": str(b.dtype), "low": float(np.min(b.low)),
+                   "high": float(np.max(b.high))} for k, b in space.spaces.items()}
+    return {"level": level, "observation": entries, "action_dim": 2 if level == "high" else 3,
+            "lidar": {"n_rays": int(lidar.n_rays), "resolution": round(float(lidar.resolution), 9),
+                      "max_range": float(lidar.max_range)},
+            "max_landmarks": int(config.max_landmarks), "grid_view": config.grid_view if level == "high" else None,
+            "trajectory": config.trajectory, "action_scale": float(config.action_scale),
+            "sensing": [float(config.sensing.d_min), float(config.sensing.d_max)]}
+
+
+def observation_fingerprint(level: str, config) -> str:
+    """A short hash of :func:`observation_layout` (16 hex digits)."""
+    import hashlib
+    import json
+
+    text = json.dumps(observation_layout(level, config), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]

@@ -20,8 +20,11 @@ __all__ = ["EpisodeVideo"]
 class EpisodeVideo:
     """Collects one frame per tick of an episode; :meth:`save` writes .gif, .mp4 or .png."""
 
-    def __init__(self, episode, px_per_m: float = 150.0, fps: float = 10.0, every: int = 1) -> None:
+    def __init__(self, episode, px_per_m: float = 150.0, fps: float = 10.0, every: int = 1,
+                 last_only: bool = False) -> None:
         self.episode = episode
+        self.last_only = bool(last_only)  # draw only the final frame, when saving (a .png picture)
+        self._last = None
         self.px_per_m, self.fps, self.every = px_per_m, fps, every
         self.animator: EpisodeAnimator | None = None
         self._arena = None
@@ -37,6 +40,13 @@ class EpisodeVideo:
             self.true_path, self.est_path = [], []
         self.true_path.append(record.pose_true[:2])
         self.est_path.append(record.state[:2])
+        if self.last_only:
+            self._last = record
+            return
+        self._draw(record)
+
+    def _draw(self, record) -> None:
+        ep = self.episode
         frame = record.frame
         params = ep.trajectory.params if ep.trajectory is not None and ep.trajectory.kind == "bezier" else None
         n_traj = ep.config.n_trajectories
@@ -53,6 +63,9 @@ class EpisodeVideo:
 
     def save(self, path: str | Path) -> Path:
         """Write the animation (``.gif``, ``.mp4``) or its last frame (``.png``)."""
+        if self._last is not None:
+            self._draw(self._last)
+            self._last = None
         if self.animator is None:
             raise RuntimeError("no frame was drawn: run an episode with on_tick=video.on_tick first")
         path = Path(path)

@@ -1,4 +1,4 @@
-"""One agent interface for both levels of the hierarchy, and a registry that loads by name.
+"""The agent contract: what the loop hands an agent and what it expects back, for both levels.
 
 An agent maps an observation to a normalised action in ``[-1, 1]^d``:
 
@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass, field
-from typing import Any, Callable, Literal
+from typing import Literal
 
 import numpy as np
 
@@ -29,10 +29,12 @@ from trajslam_bench.planning.safety import SafetyConfig
 from trajslam_bench.planning.sensing import SensingConfig, SensingLocation, place_sensing_location
 from trajslam_bench.world.robot import ROBOT_RADIUS, RobotSpec
 
-__all__ = ["Agent", "DecisionContext", "Truth", "SensingConfig", "register_agent", "make_agent", "agent_names",
-           "Level"]
+__all__ = ["Agent", "DecisionContext", "Truth", "SensingConfig", "Level", "LEVELS", "ACTION_DIMS"]
 
 Level = Literal["high", "low"]
+LEVELS: tuple[str, str] = ("high", "low")
+ACTION_DIMS = {"high": 2, "low": 3}
+"""Action sizes: a polar sensing location (high), the trajectory's free parameters (low)."""
 
 
 @dataclass(frozen=True)
@@ -161,51 +163,4 @@ class Agent(abc.ABC):
     @property
     def action_dim(self) -> int:
         """2 for the high level, 3 for the low level."""
-        return 2 if self.level == "high" else 3
-
-
-_AGENTS: dict[tuple[str, str], Callable[..., Agent]] = {}
-
-
-def register_agent(level: Level, name: str, factory: Callable[..., Agent], *, overwrite: bool = False) -> None:
-    """Make ``factory(**kwargs)`` loadable as ``make_agent(level, name, **kwargs)``."""
-    if level not in ("high", "low"):
-        raise ValueError(f"level must be 'high' or 'low', got {level!r}")
-    if (level, name) in _AGENTS and not overwrite:
-        raise ValueError(f"{level}-level agent {name!r} is already registered")
-    _AGENTS[(level, name)] = factory
-
-
-def agent_names(level: Level) -> list[str]:
-    """Registered agent names of a level."""
-    _load_builtins()
-    return [n for (lv, n) in _AGENTS if lv == level]
-
-
-def make_agent(level: Level, name: str | Agent, **kwargs: Any) -> Agent:
-    """Build a registered agent by name (an :class:`Agent` instance passes through)."""
-    if isinstance(name, Agent):
-        if name.level != level:
-            raise ValueError(f"agent {name.name!r} is a {name.level}-level agent, not {level}-level")
-        return name
-    _load_builtins()
-    try:
-        factory = _AGENTS[(level, name)]
-    except KeyError:
-        raise KeyError(f"unknown {level}-level agent {name!r}; known: {', '.join(agent_names(level))}") from None
-    agent = factory(**kwargs)
-    agent.name = name
-    return agent
-
-
-_loaded = False
-
-
-def _load_builtins() -> None:
-    global _loaded
-    if not _loaded:
-        _loaded = True
-        import importlib
-
-        for module in ("high_level", "low_level"):
-            importlib.import_module(f"trajslam_bench.agents.{module}")
+        return ACTION_DIMS[self.level]

@@ -1,0 +1,262 @@
+"""Scoring agents on tracks: episode tasks, failure isolation, and a process pool.
+
+A scoring run is a list of :class:`EpisodeTask` (track, agent, seed, episode index), each a
+pure function of its identity. :func:`evaluate` skips the ones a
+:class:`~trajslam_bench.bench.store.ResultStore` already holds, runs the rest in batches
+on a pool of worker processes (both cores by default; ``workers=1`` runs in-process) and
+appends each finished episode to the store as it arrives. In a worker, each track's
+:class:`~trajslam_bench.envs.episode.Episode` and each agent are built once and reused for
+every episode of the run.
+
+One failing agent does not stop the run: an agent that raises, or returns NaN or an
+action of the wrong shape, gets a ``"failed"`` record for that episode with the error,
+and every other episode still runs. A worker process that dies costs only its unfinished
+batch, which is retried in a fresh pool.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import sys
+import time
+import traceback
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from typing import Callable, Iterable, Sequence
+
+import numpy as np
+
+from trajslam_bench.bench.records import EpisodeRecord
+from trajslam_bench.bench.runner import run_episode
+from trajslam_bench.bench.store import ResultStore, episode_key
+from trajslam_bench.bench.tracks import Track
+from trajslam_bench.contract import ACTION_DIMS, Agent
+from trajslam_bench.envs.episode import Episode
+from trajslam_bench.registry import AgentSpec, agent_spec
+from trajslam_bench.seeding import episode_seed
+
+__all__ = ["EpisodeTask", "AgentFailure", "plan", "evaluate", "run_batch", "default_workers"]
+
+
+class AgentFailure(RuntimeError):
+    """The agent under test misbehaved (raised, or returned NaN or a wrongly shaped action)."""
+
+
+@dataclass(frozen=True)
+class EpisodeTask:
+    """One episode to score: ``agent`` on ``track``, episode ``episode`` of protocol seed ``seed``."""
+
+    track: Track
+    agent: AgentSpec
+    seed: int
+    episode: int
+
+    @property
+    def key(self) -> str:
+        return episode_key(self.track.name, self.track.version, self.agent.level, self.agent.name,
+                           self.agent.version, self.seed, self.episode)
+
+
+def plan(tracks: Iterable[Track], agents: Iterable[AgentSpec | str], episodes: int | None = None,
+         seeds: Sequence[int] | None = None) -> list[EpisodeTask]:
+    """Every episode of every agent on every track of its level.
+
+    Args:
+        tracks: the tracks.
+        agents: agent specs, or names (looked up at each track's level; a name missing at a
+            level is skipped there).
+        episodes: episodes per seed (default: each track's own, 20).
+        seeds: protocol seeds (default: each track's own, the five test seeds).
+    """
+    out = []
+    agents = list(agents)
+    for track in tracks:
+        for a in agents:
+            if isinstance(a, str):
+                try:
+                    spec = agent_spec(track.level, a)
+                except KeyError:
+                    continue
+            else:
+                spec = a
+            if spec.level != track.level:
+                continue
+            for seed in (seeds if seeds is not None else track.seeds):
+                for k in range(episodes if episodes is not None else track.episodes):
+                    out.append(EpisodeTask(track, spec, int(seed), k))
+    return out
+
+
+class _Guarded(Agent):
+    """The agent under test, with its actions checked before the loop uses them."""
+
+    def __init__(self, inner: Agent) -> None:
+        self.inner, self.level, self.name = inner, inner.level, inner.name
+
+    def reset(self, seed: int | None = None) -> None:
+        try:
+            self.inner.reset(seed)
+        except Exception as exc:
+            raise AgentFailure(f"reset() raised {type(exc).__name__}: {exc}") from exc
+
+    def act(self, observation, context=None) -> np.ndarray:
+        try:
+            action = self.inner.act(observation, context)
+        except Exception as exc:
+            raise AgentFailure(f"act() raised {type(exc).__name__}: {exc}") from exc
+        try:
+            a = np.asarray(action, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise AgentFailure(f"act() returned {type(action).__name__}, not a numeric array") from exc
+        n = ACTION_DIMS[self.level]
+        if a.shape != (n,):
+            raise AgentFailure(f"act() returned an action of shape {a.shape}; a {self.level}-level action is ({n},)")
+        if not np.all(np.isfinite(a)):
+            raise AgentFailure(f"act() returned a non-finite action {a.tolist()}")
+        return a
+
+
+# per worker process: built once per run
+_EPISODES: dict[tuple, Episode] = {}
+_AGENTS: dict[tuple, Agent] = {}
+
+
+def _agent(spec: AgentSpec) -> Agent:
+    key = (spec.level, spec.name, spec.version, spec.source)
+    if key not in _AGENTS:
+        _AGENTS[key] = spec.build()
+    return _AGENTS[key]
+
+
+def _failed(task: EpisodeTask, error: str) -> EpisodeRecord:
+    high, low = task.track.pair(task.agent.name)
+    return EpisodeRecord(track=task.track.name, scenario=task.track.scenario, high=high, low=low, seed=task.seed,
+                         episode=task.episode, episode_seed=episode_seed(task.seed, task.episode), status="failed",
+                         error=error)
+
+
+def run_batch(tasks: Sequence[EpisodeTask]) -> list[tuple[str, EpisodeRecord]]:
+    """Run tasks in this process (what a worker does): ``(key, record)`` per task, in order."""
+    out = []
+    for task in tasks:
+        track = task.track
+        ekey = (track.name, track.version)
+        try:
+            if ekey not in _EPISODES:
+                _EPISODES[ekey] = Episode(track.episode_config())
+            try:
+                agent = _Guarded(_agent(task.agent))
+            except Exception as exc:
+                raise AgentFailure(f"could not be built: {type(exc).__name__}: {exc}") from exc
+            partner = _agent(agent_spec(track.partner_level, track.partner))
+            high, low = (agent, partner) if track.level == "high" else (partner, agent)
+            record = run_episode(_EPISODES[ekey], high, low, task.seed, task.episode, track=track.name)
+        except AgentFailure as exc:
+            record = _failed(task, f"{task.agent.level}-level agent {task.agent.name!r}: {exc}")
+        except Exception as exc:  # the harness keeps going whatever an episode does
+            record = _failed(task, f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}")
+        out.append((task.key, record))
+    return out
+
+
+def default_workers() -> int:
+    """Both cores of this kind of machine: the CPUs this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:
+        return max(1, os.cpu_count() or 1)
+
+
+def _batches(tasks: Sequence[EpisodeTask], size: int) -> list[list[EpisodeTask]]:
+    groups: dict[tuple, list[EpisodeTask]] = {}
+    for t in tasks:
+        groups.setdefault((t.track.name, t.agent.level, t.agent.name), []).append(t)
+    out = []
+    for group in groups.values():
+        out += [group[i:i + size] for i in range(0, len(group), size)]
+    # long batches first keeps both workers busy to the end
+    return out
+
+
+def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, workers: int | None = None,
+             batch_size: int = 5, progress: bool = True, retries: int = 2,
+             on_record: Callable[[str, EpisodeRecord], None] | None = None) -> list[EpisodeRecord]:
+    """Score every task not already in ``store``; the records of all tasks, in task order.
+
+    Args:
+        tasks: from :func:`plan`.
+        store: where finished episodes go (and are read back from); ``None`` keeps them in memory.
+        workers: worker processes (default: the CPUs available; 1 runs in this process).
+        batch_size: episodes a worker runs per task it is sent.
+        progress: a tqdm progress bar on stderr.
+        retries: times a batch lost to a dying worker is retried.
+        on_record: called with ``(key, record)`` as each episode finishes.
+
+    A ``KeyboardInterrupt`` stops the pool and propagates; every episode finished before
+    it is in the store.
+    """
+    from tqdm import tqdm
+
+    store = store if store is not None else _MemoryStore()
+    todo = [t for t in tasks if t.key not in store]
+    workers = default_workers() if workers is None else max(1, int(workers))
+    bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), unit="ep", desc="scoring", disable=not progress,
+               file=sys.stderr, dynamic_ncols=True)
+
+    def finished(pairs):
+        for key, record in pairs:
+            store.add(key, record)
+            if on_record is not None:
+                on_record(key, record)
+        bar.update(len(pairs))
+
+    try:
+        if todo and workers == 1:
+            for batch in _batches(todo, batch_size):
+                finished(run_batch(batch))
+        elif todo:
+            pending = _batches(todo, batch_size)
+            attempts = {id(b): 0 for b in pending}
+            while pending:
+                pending = _run_pool(pending, workers, finished, attempts, retries)
+    finally:
+        bar.close()
+    return store.records([t.key for t in tasks])
+
+
+def _run_pool(batches, workers, finished, attempts, retries):
+    """Run batches on a fresh pool; the batches lost to a broken pool (to retry)."""
+    context = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    lost = []
+    with ProcessPoolExecutor(max_workers=min(workers, len(batches)), mp_context=context) as pool:
+        futures = {pool.submit(run_batch, b): b for b in batches}
+        try:
+            while futures:
+                done, _ = wait(futures, return_when=FIRST_COMPLETED)
+                for f in done:
+                    batch = futures.pop(f)
+                    try:
+                        finished(f.result())
+                    except BrokenProcessPool:
+                        attempts[id(batch)] += 1
+                        if attempts[id(batch)] > retries:
+                            finished([(t.key, _failed(t, "the worker process running it died "
+                                                         f"{attempts[id(batch)]} times")) for t in batch])
+                        else:
+                            lost.append(batch)
+        except KeyboardInterrupt:
+            pool.shutdown(wait=False, cancel_futures=True)
+            for p in getattr(pool, "_processes", {}).values():
+                p.terminate()
+            raise
+    return lost
+
+
+class _MemoryStore(dict):
+    def add(self, key, record):
+        self[key] = record
+
+    def records(self, keys):
+        return [self[k] for k in keys if k in self]

@@ -1,0 +1,310 @@
+"""The leaderboard: every registered agent on every track, scored and written to ``leaderboard/``.
+
+``trajslam-bench leaderboard`` (and ``pytest --benchmark``) runs :func:`run_leaderboard`:
+
+1. plans every episode (track x agent of its level x seed x episode) and scores the ones
+   the result store does not hold yet (:mod:`trajslam_bench.bench.harness`);
+2. writes, per track, a Markdown table (one row per agent, per-seed means as in the
+   thesis's tables, the mean with a 95 % stratified-bootstrap interval, the IQM, the
+   probability of improvement over ``random``, the other metrics, collision rate, failed
+   episodes, a mark on agents that read privileged ground truth), and a plot of the
+   per-seed scores with their intervals; a picture of one episode per agent; the raw
+   records as CSV and JSON; the run manifest; an index ``README.md``.
+
+Everything in the folder is generated: the same code and records give the same files.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+import json
+import os
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from trajslam_bench.bench import stats
+from trajslam_bench.bench.harness import evaluate, plan
+from trajslam_bench.bench.records import EpisodeRecord, RunManifest, git_commit, strict_json
+from trajslam_bench.bench.store import ResultStore
+from trajslam_bench.bench.tracks import Track, get_track, tracks as all_tracks
+from trajslam_bench.registry import AgentSpec, agent_spec, agent_specs
+
+__all__ = ["run_leaderboard", "write_leaderboard", "LEADERBOARD_DIR", "track_rows", "METRIC_LABELS"]
+
+LEADERBOARD_DIR = Path("leaderboard")
+STORE_NAME = ".cache/records.jsonl"
+REFERENCE = "random"
+
+METRIC_LABELS = {
+    "rmse_landmarks": ("landmark RMSE", "m"), "rmse_position": ("position RMSE", "m"),
+    "rmse_orientation": ("orientation RMSE", "rad"), "coverage": ("coverage", "%"),
+    "explored_share": ("explored share", ""),
+}
+_CSV_FIELDS = ["track", "scenario", "high", "low", "seed", "episode", "episode_seed", "status", "coverage",
+               "rmse_position", "rmse_orientation", "rmse_landmarks", "trajectories", "collision_free", "collided",
+               "aborted", "ticks", "landmarks", "landmarks_in_state", "map_accuracy", "explored_area_m2",
+               "explored_share", "sum_trace_P", "wall_time_s", "error"]
+
+
+def _fmt(v: float, metric: str) -> str:
+    if v is None or not np.isfinite(v):
+        return "-"
+    return f"{v:.1f}" if metric == "coverage" else f"{v:.3f}" if metric == "explored_share" else f"{v:.4f}"
+
+
+@dataclass
+class _Row:
+    spec: AgentSpec
+    records: list
+    per_seed: np.ndarray
+    estimate: dict
+    p_improve: float
+    others: dict
+    collision_rate: float
+    failed: int
+    filled: int
+
+
+def track_rows(track: Track, records: Sequence[EpisodeRecord], specs: Sequence[AgentSpec]) -> list[_Row]:
+    """The ranked rows of one track (best first) from its records."""
+    by_agent: dict[str, list] = defaultdict(list)
+    for r in records:
+        by_agent[r.high if track.level == "high" else r.low].append(r)
+    specs = [s for s in specs if s.name in by_agent]
+    matrices, filled = {}, {}
+    for s in specs:
+        matrices[s.name], filled[s.name] = stats.score_matrix(by_agent[s.name], track.metric, track.seeds)
+    estimates = stats.interval_estimates(matrices)
+    ref = matrices.get(REFERENCE)
+    rows = []
+    for s in specs:
+        recs = by_agent[s.name]
+        ok = [r for r in recs if r.status == "ok"]
+        others = {m: float(np.nanmean([getattr(r, m) for r in ok])) if ok else float("nan") for m in track.metrics[1:]}
+        per_seed = np.array([np.nanmean([getattr(r, track.metric) for r in ok if r.seed == sd] or [np.nan])
+                             for sd in track.seeds])
+        p = (float("nan") if ref is None or s.name == REFERENCE
+             else stats.probability_of_improvement(matrices[s.name], ref, track.higher_is_better))
+        rows.append(_Row(s, recs, per_seed, estimates[s.name], p, others,
+                         float(np.mean([r.collided for r in ok])) if ok else float("nan"),
+                         len(recs) - len(ok), filled[s.name]))
+    sign = -1.0 if track.higher_is_better else 1.0
+    rows.sort(key=lambda r: (not np.isfinite(r.estimate["mean"]), sign * r.estimate["mean"]
+                             if np.isfinite(r.estimate["mean"]) else 0.0, r.spec.name))
+    return rows
+
+
+def _table(track: Track, rows: list[_Row]) -> str:
+    label, unit = METRIC_LABELS.get(track.metric, (track.metric, ""))
+    unit_s = f" ({unit})" if unit else ""
+    better = "higher" if track.higher_is_better else "lower"
+    head = (["rank", "agent"] + [str(s) for s in track.seeds]
+            + [f"mean [95% CI]", "IQM", f"P(better than {REFERENCE})"]
+            + [f"{METRIC_LABELS.get(m, (m, ''))[0]}" for m in track.metrics[1:]] + ["collisions", "failed"])
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * 2 + ["---:"] * (len(head) - 2)) + "|"]
+    for i, r in enumerate(rows, 1):
+        e = r.estimate
+        mark = " \u2020" if r.spec.privileged else ""
+        learned = " (learned)" if r.spec.learned else ""
+        ci = (f"{_fmt(e['mean'], track.metric)} [{_fmt(e['mean_ci'][0], track.metric)}, "
+              f"{_fmt(e['mean_ci'][1], track.metric)}]")
+        cells = ([str(i), f"`{r.spec.name}`{mark}{learned}"] + [_fmt(v, track.metric) for v in r.per_seed]
+                 + [ci, _fmt(e["iqm"], track.metric), "-" if not np.isfinite(r.p_improve) else f"{r.p_improve:.2f}"]
+                 + [_fmt(r.others[m], m) for m in track.metrics[1:]]
+                 + [f"{100 * r.collision_rate:.0f} %" if np.isfinite(r.collision_rate) else "-", str(r.failed)])
+        lines.append("| " + " | ".join(cells) + " |")
+    n_eps = max((len(r.records) for r in rows), default=0)
+    notes = [
+        f"Ranked by **{label}**{unit_s}, {better} is better: per-seed columns are the mean over that seed's "
+        f"episodes; *mean* is the mean of the per-seed means with its 95 % stratified-bootstrap interval "
+        f"(episodes resampled within each seed), *IQM* the interquartile mean over all episodes "
+        f"(rliable). *P(better than {REFERENCE})*: the chance an episode beats one of `{REFERENCE}` on the same "
+        f"seed. Other metrics are means over episodes. *collisions*: share of episodes that ended on one.",
+        f"{len(track.seeds)} seeds x {track.episodes} episodes ({n_eps} per agent in these records).",
+    ]
+    if any(r.spec.privileged for r in rows):
+        notes.append("\u2020 reads privileged ground truth (the true landmark positions); no real robot has it.")
+    if any(r.filled for r in rows):
+        notes.append("Undefined values (an episode with no completed tick) count as their seed's median: "
+                     + ", ".join(f"`{r.spec.name}` {r.filled}" for r in rows if r.filled) + ".")
+    return "\n".join(lines) + "\n\n" + "\n".join(f"{n}" if i == 0 else f"\n{n}" for i, n in enumerate(notes)) + "\n"
+
+
+def _plot(track: Track, rows: list[_Row], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    label, unit = METRIC_LABELS.get(track.metric, (track.metric, ""))
+    fig, ax = plt.subplots(figsize=(7.5, 3.6), dpi=110)
+    n = max(len(rows), 1)
+    x = np.arange(len(track.seeds))
+    for i, r in enumerate(rows):
+        m, _ = stats.score_matrix(r.records, track.metric, track.seeds)
+        iv = stats.per_seed_intervals(m)
+        off = (i - (n - 1) / 2) * 0.8 / n
+        err = np.vstack((iv[:, 0] - iv[:, 1], iv[:, 2] - iv[:, 0]))
+        ax.errorbar(x + off, iv[:, 0], yerr=np.nan_to_num(err), fmt="o", capsize=3,
+                    label=r.spec.name + (" \u2020" if r.spec.privileged else ""))
+    ax.set_xticks(x, [str(s) for s in track.seeds])
+    ax.set_xlabel("test seed")
+    ax.set_ylabel(f"{label} ({unit})" if unit else label)
+    ax.set_title(f"{track.name} v{track.version}: mean per seed, 95 % bootstrap interval", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _episode_picture(track: Track, spec: AgentSpec, path: Path) -> None:
+    """The last frame of episode 0 of the track's first seed, with this agent."""
+    from trajslam_bench.bench.runner import run_episode
+    from trajslam_bench.envs.episode import Episode
+    from trajslam_bench.render.episode_video import EpisodeVideo
+
+    episode = Episode(track.episode_config())
+    video = EpisodeVideo(episode, last_only=True)
+    high, low = track.pair(spec.name)
+    run_episode(episode, spec.build() if track.level == "high" else high,
+                spec.build() if track.level == "low" else low, track.seeds[0], 0, on_tick=video.on_tick)
+    video.save(path)
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def write_leaderboard(out: str | Path, tracks: Sequence[Track], records: Sequence[EpisodeRecord],
+                      manifest: RunManifest | None = None, pictures: bool = True,
+                      specs: Sequence[AgentSpec] | None = None) -> list[Path]:
+    """Write the leaderboard files for ``records``; the paths written."""
+    out = Path(out)
+    specs = list(specs if specs is not None else agent_specs())
+    written = []
+    index = ["# Leaderboard", "", "Generated by `trajslam-bench leaderboard` (do not edit by hand). Each track "
+             "scores the agents of one level with a fixed partner at the other level over the test seeds; "
+             "see the track pages for the tables, and `records.csv` / `records.json` for every episode.", ""]
+    index += ["| track | level | scenario | partner | ranked by | best | thesis |", "|---|---|---|---|---|---|---|"]
+    for track in tracks:
+        recs = [r for r in records if r.track == track.name]
+        level_specs = [s for s in specs if s.level == track.level]
+        rows = track_rows(track, recs, level_specs)
+        label, unit = METRIC_LABELS.get(track.metric, (track.metric, ""))
+        page = [f"# {track.name} (v{track.version})", "", f"{track.description}. Scenario `{track.scenario}`; the "
+                f"agent plays the **{track.level}** level, the partner `{track.partner}` the {track.partner_level} "
+                f"level." + (f" Thesis: {track.thesis}." if track.thesis else ""), "",
+                _table(track, rows), f"![per-seed scores](plots/{track.name}.png)", ""]
+        if pictures:
+            page.append("One episode (seed %d, episode 0) of each agent, last frame:" % track.seeds[0])
+            page.append("")
+            for r in rows:
+                pic = out / "episodes" / f"{track.name}_{r.spec.name}.png"
+                try:
+                    _episode_picture(track, r.spec, pic)
+                    written.append(pic)
+                    page.append(f"`{r.spec.name}`: ![{r.spec.name}](episodes/{pic.name})")
+                except Exception as exc:  # a picture is a courtesy; a failing agent shows in the table
+                    page.append(f"`{r.spec.name}`: no picture ({type(exc).__name__}: {exc})")
+                page.append("")
+        _atomic_write(out / f"{track.name}.md", "\n".join(page))
+        written.append(out / f"{track.name}.md")
+        if rows:
+            _plot(track, rows, out / "plots" / f"{track.name}.png")
+            written.append(out / "plots" / f"{track.name}.png")
+        best = f"`{rows[0].spec.name}` {_fmt(rows[0].estimate['mean'], track.metric)}" if rows else "-"
+        index.append(f"| [{track.name}]({track.name}.md) | {track.level} | `{track.scenario}` | `{track.partner}` | "
+                     f"{label}{f' ({unit})' if unit else ''}, {'higher' if track.higher_is_better else 'lower'} "
+                     f"better | {best} | {track.thesis or '-'} |")
+    _atomic_write(out / "README.md", "\n".join(index) + "\n")
+    written.append(out / "README.md")
+    rows_json = [r.as_dict() for r in records]
+    _atomic_write(out / "records.json", json.dumps(rows_json, indent=0, allow_nan=False) + "\n")
+    tmp = out / "records.csv.part"
+    with open(tmp, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=_CSV_FIELDS, extrasaction="ignore")
+        w.writeheader()
+        for r in rows_json:
+            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in _CSV_FIELDS})
+    os.replace(tmp, out / "records.csv")
+    written += [out / "records.json", out / "records.csv"]
+    if manifest is not None:
+        _atomic_write(out / "manifest.json", json.dumps(manifest.as_dict(), indent=1, allow_nan=False) + "\n")
+        written.append(out / "manifest.json")
+    return written
+
+
+def make_manifest(tracks: Sequence[Track], specs: Sequence[AgentSpec]) -> RunManifest:
+    """The run manifest of scoring ``specs`` on ``tracks``."""
+    from dataclasses import asdict
+
+    import trajslam_bench
+    from trajslam_bench.envs.observations import observation_fingerprint
+
+    configs = {t.name: strict_json(asdict(t.episode_config())) for t in tracks}
+    prints = {}
+    for t in tracks:
+        prints[t.level] = observation_fingerprint(t.level, t.episode_config())
+    return RunManifest(tracks=[t.as_dict() for t in tracks], agents=[s.as_dict() for s in specs],
+                       episode_config=configs, observation_fingerprint=prints,
+                       package_version=trajslam_bench.__version__, git_commit=git_commit(),
+                       created=_dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat())
+
+
+def run_leaderboard(track_names: Iterable[str] | None = None, agent_names: Iterable[str] | None = None,
+                    episodes: int | None = None, out: str | Path = LEADERBOARD_DIR, workers: int | None = None,
+                    resume: bool = True, pictures: bool = True, progress: bool = True) -> list[EpisodeRecord]:
+    """Score agents on tracks and write the leaderboard (see the module docstring).
+
+    Args:
+        track_names: tracks (default all).
+        agent_names: agents by name (default every registered agent of each track's level).
+        episodes: episodes per seed (default each track's 20).
+        out: the leaderboard folder.
+        workers: worker processes (default both cores).
+        resume: reuse the episodes already in the folder's store (``.cache/records.jsonl``).
+        pictures: draw one episode per agent and track.
+
+    Raises:
+        KeyError: an unknown track or agent name.
+    """
+    tracks = [get_track(n) for n in (track_names or [t.name for t in all_tracks()])]
+    if episodes is not None:
+        tracks = [t.shortened(episodes) for t in tracks]
+    if agent_names is not None:
+        agent_names = list(agent_names)
+        levels = {t.level for t in tracks}
+        for name in agent_names:
+            if not any(_known(lv, name) for lv in levels):
+                known = sorted({s.name for s in agent_specs() if s.level in levels})
+                raise KeyError(f"unknown agent {name!r} for the tracks' levels; known: {', '.join(known)}")
+        specs = [s for s in agent_specs() if s.name in agent_names and s.level in levels]
+    else:
+        specs = [s for s in agent_specs() if s.level in {t.level for t in tracks}]
+    out = Path(out)
+    store_path = out / STORE_NAME
+    if not resume and store_path.exists():
+        store_path.unlink()
+    store = ResultStore(store_path)
+    tasks = plan(tracks, specs)
+    records = evaluate(tasks, store, workers=workers, progress=progress)
+    write_leaderboard(out, tracks, records, make_manifest(tracks, specs), pictures=pictures, specs=specs)
+    return records
+
+
+def _known(level: str, name: str) -> bool:
+    try:
+        agent_spec(level, name)
+        return True
+    except KeyError:
+        return False

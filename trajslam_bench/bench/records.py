@@ -1,0 +1,188 @@
+"""What a scoring run writes down: one typed record per episode and one manifest per run.
+
+Records are plain data, written as strict JSON (RFC 8259: no ``NaN``). A metric that is
+undefined for an episode is ``null``: an RMSE of an episode with no completed tick (it
+ended at its first decision), or a landmark RMSE before any landmark was observed.
+
+Metrics (the thesis's definitions, :mod:`trajslam_bench.metrics`):
+
+* ``rmse_position`` (m): per tick ``sqrt(((x - x^)^2 + (y - y^)^2) / 2)``;
+  ``rmse_orientation`` (rad): per tick ``|wrap(theta - theta^)|``; ``rmse_landmarks`` (m):
+  per tick ``sqrt(sum_j |l_j - l^_j|^2 / n)`` over the ``n`` landmarks in the map, each
+  matched to the true landmark its first observation came from. Each is averaged over
+  the ticks of a trajectory, then over the episode's trajectories.
+* ``coverage`` (%): share of the arena's landmarks observed at least once.
+* ``collision_free``: trajectories without a collision; ``collided``: the episode ended on
+  one (the robot's chassis touched a wall: MuJoCo contacts).
+* ``explored_share``, ``explored_area_m2``, ``map_accuracy``: the occupancy grid against
+  the arena's ground truth.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from trajslam_bench.metrics import average_metrics, collision_free_trajectories
+
+__all__ = ["EpisodeRecord", "RunManifest", "episode_metrics", "strict_json", "git_commit"]
+
+_NAN = float("nan")
+
+
+def strict_json(value: Any) -> Any:
+    """``value`` with numpy types made plain and non-finite floats made ``None``."""
+    if is_dataclass(value) and not isinstance(value, type):
+        value = asdict(value)
+    if isinstance(value, dict):
+        return {str(k): strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return strict_json(value.tolist())
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
+def episode_metrics(episode) -> dict:
+    """Episode-level metrics of a finished :class:`~trajslam_bench.envs.episode.Episode`."""
+    per = [t.as_dict() for t in episode.trajectories]
+    avg = average_metrics([{k: t[k] for k in ("rmse_position", "rmse_orientation", "rmse_landmarks")} for t in per]) \
+        if per else {"rmse_position": _NAN, "rmse_orientation": _NAN, "rmse_landmarks": _NAN}
+    quality = episode.map_quality()
+    return {
+        **{k: float(v) for k, v in avg.items()},
+        "coverage": float(episode.coverage),
+        "trajectories": len(per),
+        "collision_free": collision_free_trajectories([t["collided"] for t in per]),
+        "collided": bool(episode.collided),
+        "aborted": episode.aborted,
+        "ticks": int(episode.tick),
+        "landmarks": int(len(episode.arena.landmarks)),
+        "landmarks_in_state": int(episode.ekf.n_landmarks),
+        "map_accuracy": float(quality["accuracy"]),
+        "explored_area_m2": float(quality["explored_area_m2"]),
+        "explored_share": float(quality["explored_share"]),
+        "sum_trace_P": float(sum(t["sum_trace_P"] for t in per)),
+    }
+
+
+@dataclass
+class EpisodeRecord:
+    """One scored episode.
+
+    Identity: ``track``, ``high``, ``low``, ``seed`` (protocol seed) and ``episode`` (its
+    index ``k``); ``episode_seed`` is the world seed they define. ``status`` is ``"ok"`` or
+    ``"failed"`` (the agent raised, or returned NaN or a wrongly shaped action; ``error``
+    says what, and the metrics are ``None``). The metric fields are described in the
+    module docstring; ``per_trajectory`` holds each trajectory's own metrics.
+    """
+
+    track: str | None
+    scenario: str
+    high: str
+    low: str
+    seed: int
+    episode: int
+    episode_seed: int
+    rmse_position: float = _NAN
+    rmse_orientation: float = _NAN
+    rmse_landmarks: float = _NAN
+    coverage: float = _NAN
+    trajectories: int = 0
+    collision_free: int = 0
+    collided: bool = False
+    aborted: str | None = None
+    ticks: int = 0
+    landmarks: int = 0
+    landmarks_in_state: int = 0
+    map_accuracy: float = _NAN
+    explored_area_m2: float = _NAN
+    explored_share: float = _NAN
+    sum_trace_P: float = _NAN
+    per_trajectory: list = field(default_factory=list)
+    wall_time_s: float = 0.0
+    timings_s: dict = field(default_factory=dict)
+    status: str = "ok"
+    error: str | None = None
+
+    def __getitem__(self, key: str):  # records read like the dictionaries they replace
+        if not isinstance(key, str) or key not in self.__dataclass_fields__:
+            raise KeyError(key)
+        return getattr(self, key)
+
+    def __contains__(self, key: object) -> bool:
+        return isinstance(key, str) and key in self.__dataclass_fields__
+
+    @property
+    def key(self) -> tuple:
+        """The episode's identity (without agent versions)."""
+        return (self.track, self.high, self.low, self.seed, self.episode)
+
+    def as_dict(self) -> dict:
+        """Strict-JSON dictionary (non-finite metrics become ``None``)."""
+        return strict_json(asdict(self))
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "EpisodeRecord":
+        """The inverse of :meth:`as_dict` (``None`` metrics come back as NaN)."""
+        names = {f.name: f for f in fields(cls)}
+        kwargs = {}
+        for k, v in data.items():
+            if k not in names:
+                continue
+            if v is None and names[k].default is _NAN:
+                v = _NAN
+            kwargs[k] = v
+        return cls(**kwargs)
+
+
+def git_commit(path: str | Path | None = None) -> str | None:
+    """The git commit of the checkout holding ``path`` (the package by default), if any."""
+    where = Path(path) if path is not None else Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(["git", "-C", str(where), "rev-parse", "HEAD"], capture_output=True, text=True,
+                             timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(where), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out + ("-dirty" if dirty else "") if out else None
+
+
+@dataclass
+class RunManifest:
+    """What a scoring run was: enough to reproduce it and to check a trained agent against it.
+
+    Attributes:
+        tracks: the tracks' definitions (name, version, scenario, level, partner, seeds,
+            episodes, metric).
+        agents: each agent's metadata (name, level, version or weights' hash, source,
+            privileged, learned).
+        episode_config: the full episode configuration of each track.
+        observation_fingerprint: per level, the hash of the observation and action spaces
+            the agents were scored with.
+        package_version, git_commit: the code that scored.
+        created: ISO timestamp.
+    """
+
+    tracks: list
+    agents: list
+    episode_config: dict
+    observation_fingerprint: dict
+    package_version: str
+    git_commit: str | None
+    created: str
+
+    def as_dict(self) -> dict:
+        return strict_json(asdict(self))

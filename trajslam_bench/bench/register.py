@@ -1,0 +1,61 @@
+"""``trajslam-bench register``: turn a trained Stable-Baselines3 model into a baseline.
+
+The model is loaded and checked against its level's observation and action spaces, then
+copied with a ``manifest.json`` into ``baselines/NAME-LEVEL/``, where the registry finds it
+(``make_agent(level, NAME)``, ``--high NAME`` / ``--low NAME``, the leaderboard).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import shutil
+from pathlib import Path
+from typing import Any, Mapping
+
+from trajslam_bench.agents.sb3_policy import check_spaces, load_sb3_model
+from trajslam_bench.bench.outputs import atomic_write_text
+from trajslam_bench.bench.records import git_commit, strict_json
+from trajslam_bench.envs.episode import EpisodeConfig
+from trajslam_bench.envs.observations import observation_fingerprint
+
+__all__ = ["register_checkpoint", "DEFAULT_BASELINES"]
+
+DEFAULT_BASELINES = Path("baselines")
+
+
+def register_checkpoint(name: str, level: str, checkpoint: str | Path, *, algo: str = "td3",
+                        out: str | Path = DEFAULT_BASELINES, description: str = "",
+                        extra: Mapping[str, Any] | None = None, overwrite: bool = False) -> Path:
+    """Validate ``checkpoint`` for ``level`` and write it as the baseline ``name``; the manifest's path.
+
+    Raises:
+        CheckpointError: the file is missing or damaged, or its spaces are not the level's.
+        ValueError: bad name or level, or the folder exists (and not ``overwrite``).
+    """
+    if level not in ("high", "low"):
+        raise ValueError(f"--level must be 'high' or 'low', got {level!r}")
+    if not name or any(c.isspace() or c in "/\\" for c in name):
+        raise ValueError(f"NAME must be a non-empty word without spaces or slashes, got {name!r}")
+    checkpoint = Path(checkpoint)
+    model = load_sb3_model(checkpoint, algo)
+    check_spaces(model, level, checkpoint)
+    folder = Path(out) / f"{name}-{level}"
+    if folder.exists() and not overwrite:
+        raise ValueError(f"{folder} exists; pass --overwrite to replace the baseline {name!r}")
+    folder.mkdir(parents=True, exist_ok=True)
+    weights = folder / "model.zip"
+    if checkpoint.resolve() != weights.resolve():
+        shutil.copyfile(checkpoint, weights)
+    sha = hashlib.sha256(weights.read_bytes()).hexdigest()
+    manifest = {
+        "name": name, "level": level, "algo": algo, "weights": weights.name, "sha256": sha,
+        "description": description or f"learned {algo.upper()} policy",
+        "observation_fingerprint": observation_fingerprint(level, EpisodeConfig()),
+        "registered": _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat(),
+        "registered_from": str(checkpoint), "commit": git_commit(),
+        **dict(extra or {}),
+    }
+    path = atomic_write_text(folder / "manifest.json", json.dumps(strict_json(manifest), indent=1) + "\n")
+    return path

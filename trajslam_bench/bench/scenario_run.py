@@ -1,0 +1,145 @@
+"""``trajslam-bench run``: any agent pair on any scenario, with a table, JSON, traces and a video.
+
+:func:`run_scenario` checks every output before the first episode, runs the protocol
+(episode ``k`` of each seed, :mod:`trajslam_bench.seeding`), writes the JSON after every
+episode (so an interrupted run keeps what it did) and returns the records. A
+``KeyboardInterrupt`` propagates after the last finished episode is saved; the records
+so far are on the exception's ``records`` attribute.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from trajslam_bench.bench.outputs import atomic_write_text, check_output, check_output_dir
+from trajslam_bench.bench.records import EpisodeRecord, strict_json
+from trajslam_bench.bench.runner import FIXED, run_protocol
+from trajslam_bench.envs.episode import Episode, EpisodeConfig
+from trajslam_bench.registry import agent_spec
+
+__all__ = ["run_scenario", "summary_table", "TABLE_LEGEND", "RUN_JSON_NOTE"]
+
+TABLE_LEGEND = (
+    "coverage: % of the arena's landmarks observed; pos / orient / lmk: RMSE of the robot position (m), its\n"
+    "orientation (rad) and the mapped landmarks (m), per tick averaged over each trajectory, then over the\n"
+    "trajectories; coll-free / traj: collision-free and total trajectories per episode; collided: episodes\n"
+    "that ended on a collision. Rows: means over each seed's episodes; 'all': over every episode.")
+
+RUN_JSON_NOTE = ("Strict JSON: a metric that is undefined for an episode (an RMSE with no completed tick, a landmark "
+                 "RMSE before any landmark was mapped) is null.")
+
+
+def summary_table(records: Sequence[EpisodeRecord]) -> str:
+    """Per-seed and overall means of the headline metrics, as fixed-width text."""
+    keys = [("coverage", "coverage %", "{:.1f}"), ("rmse_position", "pos m", "{:.4f}"),
+            ("rmse_orientation", "orient rad", "{:.4f}"), ("rmse_landmarks", "lmk m", "{:.4f}"),
+            ("collision_free", "coll-free", "{:.1f}"), ("trajectories", "traj", "{:.1f}")]
+    header = f"{'seed':>6} {'eps':>4} " + " ".join(f"{label:>11}" for _, label, _ in keys) + f" {'collided':>9}"
+    lines = [header, "-" * len(header)]
+    groups: dict = {}
+    for r in records:
+        groups.setdefault(r.seed, []).append(r)
+    groups["all"] = list(records)
+    for seed, rows in groups.items():
+        cells = []
+        for key, _, fmt in keys:
+            vals = np.array([getattr(r, key) for r in rows], float)
+            vals = vals[np.isfinite(vals)]
+            cells.append(f"{fmt.format(vals.mean()) if vals.size else '-':>11}")
+        collided = sum(bool(r.collided) for r in rows)
+        lines.append(f"{seed!s:>6} {len(rows):>4} " + " ".join(cells) + f" {collided:>9}")
+    return "\n".join(lines)
+
+
+def _check_render(path: str) -> None:
+    check_output(path, "--render", (".gif", ".mp4", ".png"))
+    if Path(path).suffix.lower() == ".mp4":
+        try:
+            import imageio_ffmpeg  # noqa: F401
+        except ImportError:
+            raise ValueError("--render .mp4 needs imageio-ffmpeg (pip install 'trajslam-bench[video]'); "
+                             "or use .gif") from None
+
+
+def run_scenario(config: EpisodeConfig, high: str | None, low: str, seeds: Sequence[int], episodes: int,
+                 json_path: str | None = None, trace_dir: str | None = None, render: str | None = None,
+                 progress: bool = True) -> tuple[list[EpisodeRecord], str]:
+    """Run ``episodes`` episodes per seed of the pair ``(high, low)``; the records and the high-level name used.
+
+    Args:
+        config: the episode settings (its scenario is the one run).
+        high: high-level agent name, ``"fixed"``, or ``None`` (``fixed`` where the scenario
+            prescribes sensing locations, else ``frontier``).
+        low: low-level agent name.
+        seeds: protocol seeds (non-negative, distinct).
+        episodes: episodes per seed.
+        json_path, trace_dir, render: optional outputs (checked before anything runs).
+
+    Raises:
+        KeyError: unknown agent; ValueError: bad seeds, ``fixed`` on a scenario without
+        sensing sites, or an output that cannot be written.
+    """
+    from tqdm import tqdm
+
+    from trajslam_bench.world.scenarios import get_scenario
+
+    scenario = config.scenario if not isinstance(config.scenario, str) else get_scenario(config.scenario)
+    high = high or (FIXED if scenario.has_fixed_locations else "frontier")
+    if high == FIXED and not scenario.has_fixed_locations:
+        raise ValueError(f"--high fixed: scenario {scenario.name!r} has no sensing sites; choose a high-level agent")
+    if high != FIXED:
+        agent_spec("high", high)
+    agent_spec("low", low)
+    if json_path is not None:
+        check_output(json_path, "--json", (".json",))
+    if trace_dir is not None:
+        check_output_dir(trace_dir, "--trace")
+    if render is not None:
+        _check_render(render)
+
+    if trace_dir is not None:
+        Path(trace_dir).mkdir(parents=True, exist_ok=True)
+    episode = Episode(config, record_trace=trace_dir is not None)
+    video = None
+    records: list[EpisodeRecord] = []
+    payload = {"scenario": scenario.name, "scenario_version": scenario.version, "high": high, "low": low,
+               "seeds": list(seeds), "episodes_per_seed": episodes, "config": strict_json(asdict(config)),
+               "note": RUN_JSON_NOTE}
+    payload["config"]["scenario"] = scenario.name
+
+    def start(seed: int, k: int):
+        nonlocal video
+        if render is None or video is not None:
+            return None  # only the first episode is animated
+        from trajslam_bench.render.episode_video import EpisodeVideo
+
+        video = EpisodeVideo(episode, last_only=Path(render).suffix.lower() == ".png")
+        return video.on_tick
+
+    def end(record: EpisodeRecord, ep: Episode) -> None:
+        records.append(record)
+        if trace_dir is not None:
+            ep.save_trace(Path(trace_dir) / f"{scenario.name}_seed{record.seed}_ep{record.episode}.npz")
+        if video is not None and len(records) == 1:
+            video.save(render)
+        bar.set_postfix(coverage=f"{record.coverage:.0f}%", rmse=f"{record.rmse_position:.3f}")
+        bar.update(1)
+        if json_path is not None:
+            atomic_write_text(json_path, json.dumps({**payload, "episodes": [r.as_dict() for r in records]},
+                                                    indent=1, allow_nan=False))
+
+    bar = tqdm(total=len(seeds) * episodes, desc=f"{scenario.name} {high}/{low}", unit="ep", disable=not progress)
+    try:
+        run_protocol(episode, None if high == FIXED else high, low, seeds, episodes, on_episode_start=start,
+                     on_episode_end=end)
+    except KeyboardInterrupt as exc:
+        exc.records = records  # type: ignore[attr-defined]
+        raise
+    finally:
+        bar.close()
+    return records, high

@@ -1,0 +1,102 @@
+"""Leaderboard statistics with rliable (Agarwal et al. 2021), the field's reporting practice.
+
+A track's scores form an ``(episodes, seeds)`` matrix per agent: the seeds are rliable's
+*tasks* (strata) and the episodes its *runs*. Reported per agent:
+
+* the mean over seeds of the per-seed means, with a 95 % **stratified bootstrap**
+  confidence interval (episodes resampled within each seed);
+* the **interquartile mean** (IQM) over all episodes, with its interval;
+* the **probability of improvement** over a reference agent (``random``): the chance that
+  an episode of the agent beats one of the reference on the same seed, averaged over seeds
+  (for metrics where lower is better the comparison is flipped).
+
+The bootstrap uses a fixed random state, so the same records give the same intervals.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["score_matrix", "interval_estimates", "probability_of_improvement", "per_seed_intervals"]
+
+BOOTSTRAP_REPS = 2000
+_SEED = 0
+
+
+def _rly():
+    try:
+        from rliable import library, metrics
+    except ImportError as exc:  # pragma: no cover - rliable is a dependency
+        raise ImportError("the leaderboard needs rliable: pip install rliable") from exc
+    return library, metrics
+
+
+def score_matrix(records, metric: str, seeds) -> tuple[np.ndarray, int]:
+    """``(episodes, seeds)`` scores of ``metric`` from records of one agent on one track.
+
+    Undefined values (an episode with no completed tick, failed episodes) are filled with
+    their seed's median so the matrix stays rectangular; the count filled is returned.
+    Seeds with no value at all stay NaN.
+    """
+    seeds = list(seeds)
+    columns = [[float(getattr(r, metric)) for r in records if r.seed == s and r.status == "ok"] for s in seeds]
+    n = max([len(c) for c in columns] + [max(1, sum(r.seed == s for r in records)) for s in seeds])
+    out = np.full((n, len(seeds)), np.nan)
+    filled = 0
+    for j, col in enumerate(columns):
+        col = np.array(col, float)
+        finite = col[np.isfinite(col)]
+        if finite.size == 0:
+            continue
+        med = float(np.median(finite))
+        full = np.full(n, med)
+        full[: col.size] = np.where(np.isfinite(col), col, med)
+        filled += n - finite.size
+        out[:, j] = full
+    return out, filled
+
+
+def interval_estimates(scores: dict[str, np.ndarray]) -> dict[str, dict]:
+    """Per agent: ``mean``, ``mean_ci`` (95 %), ``iqm``, ``iqm_ci``, by stratified bootstrap."""
+    library, metrics = _rly()
+    usable = {k: v for k, v in scores.items() if v.size and np.all(np.isfinite(v))}
+
+    def aggregate(x):
+        return np.array([metrics.aggregate_mean(x), metrics.aggregate_iqm(x)])
+
+    out = {}
+    if usable:
+        point, ci = library.get_interval_estimates(usable, aggregate, reps=BOOTSTRAP_REPS,
+                                                   random_state=np.random.RandomState(_SEED))
+        for k in usable:
+            out[k] = {"mean": float(point[k][0]), "mean_ci": [float(ci[k][0, 0]), float(ci[k][1, 0])],
+                      "iqm": float(point[k][1]), "iqm_ci": [float(ci[k][0, 1]), float(ci[k][1, 1])]}
+    for k in scores:
+        if k not in out:
+            v = scores[k]
+            out[k] = {"mean": float(np.nanmean(np.nanmean(v, axis=0))) if np.isfinite(v).any() else float("nan"),
+                      "mean_ci": [float("nan")] * 2, "iqm": float("nan"), "iqm_ci": [float("nan")] * 2}
+    return out
+
+
+def probability_of_improvement(x: np.ndarray, y: np.ndarray, higher_is_better: bool) -> float:
+    """P(an episode of ``x`` beats one of ``y`` on the same seed), averaged over seeds."""
+    _, metrics = _rly()
+    if x.shape[1] != y.shape[1] or not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        return float("nan")
+    sign = 1.0 if higher_is_better else -1.0
+    return float(metrics.probability_of_improvement(sign * x, sign * y))
+
+
+def per_seed_intervals(scores: np.ndarray) -> np.ndarray:
+    """``(seeds, 3)``: per seed the mean and its 95 % bootstrap interval (rliable, one task each)."""
+    library, metrics = _rly()
+    out = np.full((scores.shape[1], 3), np.nan)
+    for j in range(scores.shape[1]):
+        col = scores[:, j:j + 1]
+        if not np.all(np.isfinite(col)):
+            continue
+        point, ci = library.get_interval_estimates({"x": col}, lambda s: np.array([metrics.aggregate_mean(s)]),
+                                                   reps=BOOTSTRAP_REPS, random_state=np.random.RandomState(_SEED))
+        out[j] = [point["x"][0], ci["x"][0, 0], ci["x"][1, 0]]
+    return out

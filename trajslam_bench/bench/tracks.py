@@ -1,0 +1,150 @@
+"""Named, versioned benchmark tracks: a scenario, the level scored, its partner and its metric.
+
+A track fixes everything but the agent under test: the scenario, which level the agent
+plays, the agent at the other level (the *partner*), the metric that ranks (with the ones
+reported beside it), the protocol (test seeds 12, 1111, 98, 4321, 123 x 20 episodes) and
+any episode settings. Bump a track's ``version`` whenever anything that changes its
+numbers changes; results are stored under it.
+
+The first four are the thesis's experiments (Tables 5.4 to 5.7): low-level RMSE among 30
+landmarks and with one wall, each behind the thesis's nearest-unobserved-landmark
+heuristic; coverage among 15 landmarks and with one wall, each above the straight line.
+The others are harder arenas for both levels; their low-level tracks sit behind frontier
+exploration, which uses no ground truth and does not get stuck behind walls.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any, Mapping
+
+from trajslam_bench.contract import Level
+from trajslam_bench.envs.episode import EpisodeConfig
+
+__all__ = ["Track", "TEST_SEEDS", "get_track", "track_names", "register_track", "tracks"]
+
+TEST_SEEDS: tuple[int, ...] = (12, 1111, 98, 4321, 123)
+"""The thesis's five test seeds (5.2, 5.3)."""
+
+_LOW_METRICS = ("rmse_landmarks", "rmse_position", "rmse_orientation")
+_HIGH_METRICS = ("coverage", "explored_share", "rmse_landmarks")
+
+
+@dataclass(frozen=True)
+class Track:
+    """One benchmark track.
+
+    Attributes:
+        name: how it is selected (``--bench-tracks``, ``trajslam-bench leaderboard --tracks``).
+        version: bumped whenever its numbers would change.
+        scenario: the registered scenario it runs.
+        level: the level the agent under test plays (``"low"`` or ``"high"``).
+        partner: the agent at the other level.
+        metric: the metric that ranks (the first of ``metrics``).
+        metrics: every metric reported.
+        higher_is_better: direction of ``metric``.
+        seeds, episodes: the protocol (episodes per seed).
+        config: further :class:`~trajslam_bench.envs.episode.EpisodeConfig` fields.
+        description: one line; ``thesis``: the thesis table it reproduces (or ``""``).
+    """
+
+    name: str
+    version: int
+    scenario: str
+    level: Level
+    partner: str
+    metrics: tuple[str, ...]
+    higher_is_better: bool
+    seeds: tuple[int, ...] = TEST_SEEDS
+    episodes: int = 20
+    config: Mapping[str, Any] = field(default_factory=dict)
+    description: str = ""
+    thesis: str = ""
+
+    @property
+    def metric(self) -> str:
+        return self.metrics[0]
+
+    @property
+    def partner_level(self) -> Level:
+        return "high" if self.level == "low" else "low"
+
+    def episode_config(self) -> EpisodeConfig:
+        """The episode settings of every episode of the track."""
+        return EpisodeConfig(scenario=self.scenario, **dict(self.config))
+
+    def pair(self, agent: str) -> tuple[str, str]:
+        """``(high, low)`` agent names with ``agent`` at the track's level."""
+        return (agent, self.partner) if self.level == "high" else (self.partner, agent)
+
+    def shortened(self, episodes: int) -> "Track":
+        """The same track with ``episodes`` per seed (smoke runs)."""
+        return replace(self, episodes=int(episodes))
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "version": self.version, "scenario": self.scenario, "level": self.level,
+                "partner": self.partner, "metric": self.metric, "metrics": list(self.metrics),
+                "higher_is_better": self.higher_is_better, "seeds": list(self.seeds), "episodes": self.episodes,
+                "config": dict(self.config), "description": self.description, "thesis": self.thesis}
+
+
+def _low(scenario: str, partner: str, description: str, thesis: str = "") -> Track:
+    return Track(f"{scenario}-low", 1, scenario, "low", partner, _LOW_METRICS, False, description=description,
+                 thesis=thesis)
+
+
+def _high(scenario: str, description: str, thesis: str = "") -> Track:
+    return Track(f"{scenario}-high", 1, scenario, "high", "shortest-path", _HIGH_METRICS, True,
+                 description=description, thesis=thesis)
+
+
+_TRACKS: dict[str, Track] = {}
+
+
+def register_track(track: Track, *, overwrite: bool = False) -> Track:
+    """Add a track (raises ``ValueError`` on a taken name unless ``overwrite``)."""
+    if track.name in _TRACKS and not overwrite:
+        raise ValueError(f"a track named {track.name!r} already exists")
+    if track.level not in ("high", "low"):
+        raise ValueError(f"track {track.name!r}: level must be 'high' or 'low', got {track.level!r}")
+    _TRACKS[track.name] = track
+    return track
+
+
+for _t in (
+    _low("landmarks-30", "nearest-landmark", "trajectory RMSE among 30 random landmarks", "Table 5.4"),
+    _high("landmarks-15", "landmark coverage among 15 random landmarks", "Table 5.5"),
+    _low("wall-1", "nearest-landmark", "trajectory RMSE with one random wall", "Table 5.6"),
+    _high("wall-1", "landmark coverage with one random wall", "Table 5.7"),
+    _low("walls-5", "frontier", "trajectory RMSE among 5 random walls"),
+    _high("walls-5", "landmark coverage among 5 random walls"),
+    _low("walls-15", "frontier", "trajectory RMSE among 15 random walls"),
+    _high("walls-15", "landmark coverage among 15 random walls"),
+    _low("maze", "frontier", "trajectory RMSE in the hand-authored maze"),
+    _high("maze", "landmark coverage in the hand-authored maze"),
+):
+    register_track(_t)
+
+
+def track_names() -> list[str]:
+    """Registered track names, thesis tracks first."""
+    return list(_TRACKS)
+
+
+def tracks() -> list[Track]:
+    """Every registered track."""
+    return list(_TRACKS.values())
+
+
+def get_track(name: str | Track) -> Track:
+    """A track by name (a :class:`Track` passes through).
+
+    Raises:
+        KeyError: unknown name (the message lists the known ones).
+    """
+    if isinstance(name, Track):
+        return name
+    try:
+        return _TRACKS[name]
+    except KeyError:
+        raise KeyError(f"unknown track {name!r}; known: {', '.join(_TRACKS)}") from None

@@ -1,0 +1,40 @@
+"""The two decisions of the hierarchy, as the loop asks agents for them.
+
+Both Gymnasium environments and the benchmark's runner call these, so an agent sees the
+same observation and context whichever of them drives the episode.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from trajslam_bench.contract import Agent
+from trajslam_bench.envs.episode import Episode
+from trajslam_bench.envs.observations import high_level_observation, low_level_observation
+
+__all__ = ["FIXED", "choose_target", "choose_trajectory_action"]
+
+FIXED = "fixed"
+"""High-level agent name meaning: follow the scenario's prescribed sensing locations."""
+
+
+def choose_target(episode: Episode, high: Agent | None) -> dict:
+    """Let ``high`` pick the next sensing location (or take the next prescribed one).
+
+    ``high=None`` follows the scenario's fixed sensing locations. Returns the placement
+    details of :meth:`Episode.set_target` (``{}`` for a prescribed location).
+    """
+    if high is None:
+        if not episode.has_fixed_locations:
+            raise ValueError(f"scenario {episode.arena.name!r} has no fixed sensing locations; choose a high-level agent")
+        episode.set_target_point(episode.next_fixed_location())
+        return {}
+    obs = high_level_observation(episode, episode.config.max_landmarks)
+    action = high.act(obs, episode.context("high"))
+    return episode.set_target(action)
+
+
+def choose_trajectory_action(episode: Episode, low: Agent) -> np.ndarray:
+    """Let ``low`` shape the trajectory to the current sensing location."""
+    obs = low_level_observation(episode, episode.config.max_landmarks)
+    return np.asarray(low.act(obs, episode.context("low")), float)

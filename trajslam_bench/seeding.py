@@ -1,0 +1,45 @@
+"""Episode identity: every episode is a pure function of (protocol seed, episode index).
+
+The thesis's protocol runs 20 episodes per seed. Episode ``k`` of seed ``s`` is the world
+episode :func:`episode_seed` ``(s, k)`` defines (arena and sensor noise); the agents of both
+levels are seeded with :func:`agent_seed` of that episode seed. The Gymnasium environments
+(``reset(seed=s)`` then ``reset()`` ...), the benchmark's runner, a process pool and a Ray
+worker all use these two functions, so the same episode scores the same everywhere.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["episode_seed", "agent_seed", "MAX_SEED"]
+
+MAX_SEED = 2**31 - 1
+"""Episode seeds are drawn from ``[0, MAX_SEED)``."""
+
+
+def episode_seed(seed: int, k: int) -> int:
+    """The world seed of episode ``k`` (0-based) of protocol seed ``seed``.
+
+    Episode 0 is ``seed`` itself; episode ``k > 0`` is the ``k``-th draw of
+    ``numpy.random.default_rng(seed).integers(0, MAX_SEED)``, the sequence a world reset
+    with ``seed`` follows on later resets without a seed.
+    """
+    seed, k = int(seed), int(k)
+    if seed < 0 or k < 0:
+        raise ValueError(f"seed and episode index must be >= 0, got {seed}, {k}")
+    if k == 0:
+        return seed
+    rng = np.random.default_rng(seed)
+    for _ in range(k - 1):
+        rng.integers(0, MAX_SEED)
+    return int(rng.integers(0, MAX_SEED))
+
+
+def agent_seed(world_seed: int, level: str) -> int:
+    """The seed an agent of ``level`` gets for the episode of ``world_seed``.
+
+    Independent of the world's own streams, and different for the two levels.
+    """
+    if level not in ("high", "low"):
+        raise ValueError(f"level must be 'high' or 'low', got {level!r}")
+    return int(np.random.SeedSequence([int(world_seed), 1 if level == "high" else 2]).generate_state(1)[0])
