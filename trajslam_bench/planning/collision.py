@@ -98,14 +98,21 @@ class ClearanceMap:
             d = cv2.distanceTransform((~blocked).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
             return np.minimum(np.maximum(d * spec.resolution - corner, 0.0), cap).astype(np.float32)
 
-        occupied = roi == _OCCUPIED
-        free = roi == _FREE
-        if self.gap_px:
-            kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * self.gap_px + 1,) * 2)
-            free = cv2.morphologyEx(free.astype(np.uint8), cv2.MORPH_CLOSE, kernel).astype(bool)
-        self._occupied = distance(occupied)
-        self._unknown = distance(~free & ~occupied)
+        self._occupied = distance(roi == _OCCUPIED)
+        self._unknown = None  # computed on the first unknown query: most queries ask for walls only
+        self._distance = distance
         self._roi = (int(c0), int(r0), int(c1), int(r1))
+
+    def _unknown_table(self) -> np.ndarray:
+        if self._unknown is None:
+            c0, r0, c1, r1 = self._roi
+            roi = self.grid[r0:r1, c0:c1]
+            occupied, free = roi == _OCCUPIED, roi == _FREE
+            if self.gap_px:
+                kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * self.gap_px + 1,) * 2)
+                free = cv2.morphologyEx(free.astype(np.uint8), cv2.MORPH_CLOSE, kernel).astype(bool)
+            self._unknown = self._distance(~free & ~occupied)
+        return self._unknown
 
     def _lookup(self, points, which: str) -> np.ndarray:
         pts = np.asarray(points, float).reshape(-1, 2)
@@ -116,7 +123,7 @@ class ClearanceMap:
         if inside.any():
             self._ensure(cells[inside])
             c0, r0 = self._roi[:2]
-            table = self._occupied if which == "occupied" else self._unknown
+            table = self._occupied if which == "occupied" else self._unknown_table()
             c = cells[inside]
             out[inside] = table[c[:, 1] - r0, c[:, 0] - c0]
         return out
