@@ -30,20 +30,37 @@ def wrap(a):
 
 
 # ---------------------------------------------------------------- textbook dense EKF-SLAM
-def dense_predict(x, P, u, dt, Qu, Cx):
+def dense_predict(x, P, u, dt, Qu, Cx, motion="euler"):
+    """Euler (thesis eq. 2.15, 2.17) or the velocity motion model of Probabilistic Robotics
+    (Table 5.3, 7.? Jacobians G_t and V_t) written as there, in the ``v / w`` form."""
     n = x.size
     v, w = u
     th = x[2]
     x = x.copy()
-    x[0] += dt * v * np.cos(th)
-    x[1] += dt * v * np.sin(th)
-    x[2] = wrap(th + dt * w)
     G = np.eye(n)
-    G[0, 2] = -dt * v * np.sin(th)
-    G[1, 2] = dt * v * np.cos(th)
+    if motion == "euler" or abs(w) < 1e-9:
+        x[0] += dt * v * np.cos(th)
+        x[1] += dt * v * np.sin(th)
+        G[0, 2] = -dt * v * np.sin(th)
+        G[1, 2] = dt * v * np.cos(th)
+        Vr = np.array([[dt * np.cos(th), 0.0], [dt * np.sin(th), 0.0], [0.0, dt]])
+        if motion != "euler":  # the arc's w-derivative at w = 0
+            Vr[0, 1], Vr[1, 1] = -v * dt * dt * np.sin(th) / 2, v * dt * dt * np.cos(th) / 2
+    else:
+        th2 = th + w * dt
+        x[0] += -v / w * np.sin(th) + v / w * np.sin(th2)
+        x[1] += v / w * np.cos(th) - v / w * np.cos(th2)
+        G[0, 2] = -v / w * np.cos(th) + v / w * np.cos(th2)
+        G[1, 2] = -v / w * np.sin(th) + v / w * np.sin(th2)
+        Vr = np.array([[(-np.sin(th) + np.sin(th2)) / w,
+                        v * (np.sin(th) - np.sin(th2)) / w ** 2 + v * np.cos(th2) * dt / w],
+                       [(np.cos(th) - np.cos(th2)) / w,
+                        -v * (np.cos(th) - np.cos(th2)) / w ** 2 + v * np.sin(th2) * dt / w],
+                       [0.0, dt]])
+    x[2] = wrap(th + dt * w)
     Fx = np.zeros((3, n))
     Fx[:, :3] = np.eye(3)
-    V = Fx.T @ np.array([[dt * np.cos(th), 0.0], [dt * np.sin(th), 0.0], [0.0, dt]])
+    V = Fx.T @ Vr
     return x, G @ P @ G.T + V @ Qu @ V.T + Fx.T @ Cx @ Fx
 
 
@@ -99,18 +116,20 @@ def scripted_run(n_ticks=60, seed=3):
     return ticks
 
 
+@pytest.mark.parametrize("motion", ["euler", "arc"])
 @pytest.mark.parametrize("method, backend", [("fast", "numpy"), pytest.param("fast", "numba", marks=needs_numba),
                                              ("filterpy", "numpy")])
-def test_posterior_matches_independent_dense_ekf(method, backend):
+def test_posterior_matches_independent_dense_ekf(method, backend, motion):
     """predict, augmentation and updates equal the textbook full-width EKF to 1e-10."""
     x0 = np.array([0.2, -0.1, 0.3])
     P0 = np.diag([1e-3, 2e-3, 1e-3])
-    ekf = EKFSLAM(x0, P0, noise=None, Q=Q, R=R, Cx=CX, dt=DT, method=method, backend=backend, capacity=2)
-    assert ekf.backend == backend
+    ekf = EKFSLAM(x0, P0, noise=None, Q=Q, R=R, Cx=CX, dt=DT, motion=motion, method=method, backend=backend,
+                  capacity=2)
+    assert ekf.backend == backend and ekf.motion == motion
     x, P = x0.copy(), P0.copy()
     for u, obs in scripted_run():
         ekf.predict(u)
-        x, P = dense_predict(x, P, u, DT, Q, CX)
+        x, P = dense_predict(x, P, u, DT, Q, CX, motion)
         np.testing.assert_allclose(ekf.state, x, rtol=0, atol=1e-10)
         np.testing.assert_allclose(ekf.covariance, P, rtol=0, atol=1e-10)
         for z, slot in obs:
@@ -285,28 +304,40 @@ def test_landmark_on_the_robot_is_refused_by_the_update(backend):
 
 
 def test_backend_selection(monkeypatch):
-    assert EKFSLAM(backend="numpy").backend == "numpy"
-    assert EKFSLAM().backend == ("numba" if HAVE_NUMBA else "numpy")
+    assert EKFSLAM(noise="calibrated", backend="numpy").backend == "numpy"
+    assert EKFSLAM(noise="calibrated").backend == ("numba" if HAVE_NUMBA else "numpy")
     with pytest.raises(EstimationError, match="backend"):
-        EKFSLAM(backend="cuda")
+        EKFSLAM(noise="calibrated", backend="cuda")
+    # first-estimates Jacobians run on the numpy path
+    assert EKFSLAM(noise="calibrated", linearization="fej").backend == "numpy"
+    with pytest.raises(EstimationError, match="numpy backend"):
+        EKFSLAM(noise="calibrated", linearization="fej", backend="numba")
     # without numba, "auto" falls back to numpy and an explicit "numba" is refused
     monkeypatch.setattr(ekf_slam._load_kernels(), "HAVE_NUMBA", False)
-    assert EKFSLAM(backend="auto").backend == "numpy"
+    assert EKFSLAM(noise="calibrated", backend="auto").backend == "numpy"
     with pytest.raises(EstimationError, match="needs numba"):
-        EKFSLAM(backend="numba")
+        EKFSLAM(noise="calibrated", backend="numba")
 
 
 def test_set_state_and_constructor_validate():
-    with pytest.raises(EstimationError):
-        EKFSLAM(noise=None, Q=Q, R=R)  # Cx missing
-    with pytest.raises(EstimationError):
+    with pytest.raises(EstimationError, match="Q .or Q_density. and R must be given"):
+        EKFSLAM(Q=Q)  # no profile and no R
+    with pytest.raises(EstimationError, match="Q .or Q_density. and R must be given"):
+        EKFSLAM()
+    with pytest.raises(EstimationError, match="positive semi-definite"):
         EKFSLAM(noise=None, Q=Q, R=-R, Cx=CX)
-    with pytest.raises(EstimationError):
-        EKFSLAM(dt=0.0)
-    ekf = EKFSLAM()
+    with pytest.raises(EstimationError, match="dt"):
+        EKFSLAM(noise="calibrated", dt=0.0)
+    with pytest.raises(EstimationError, match="unknown noise profile"):
+        EKFSLAM(noise="no-such-profile")
+    with pytest.raises(EstimationError, match="not both"):
+        EKFSLAM(Q=Q, Q_density=Q, R=R)
+    with pytest.raises(EstimationError, match="motion"):
+        EKFSLAM(noise="calibrated", motion="rk4")
+    ekf = EKFSLAM(noise="calibrated")
     with pytest.raises(EstimationError):
         ekf.set_state(np.zeros(4), np.eye(4))
     with pytest.raises(EstimationError):
         ekf.set_state(np.zeros(5), -np.eye(5))
     with pytest.raises(EstimationError):
-        EKFSLAM(known_correspondence=True).step((0, 0), [(0.5, 0.1)])
+        EKFSLAM(noise="calibrated", known_correspondence=True).step((0, 0), [(0.5, 0.1)])

@@ -2,8 +2,14 @@
 
 A profile holds two sets of the same quantities: what the *simulator* injects into the
 odometry and the landmark observations, and what the *filter* assumes (Q, R, and the
-initial landmark / state noise Cx). The ``thesis`` profile uses thesis Table 5.2 for both;
+additive state noise Cx). The ``thesis`` profile uses thesis Table 5.2 for both;
 ``thesis-0.6`` and ``thesis-0.8`` scale every variance as in thesis Appendix A.6.
+
+Units: the odometry variances are those of the mean ``(v, w)`` over one step of
+:attr:`NoiseProfile.dt` seconds ((m/s)^2, (rad/s)^2, m rad / s^2 for the covariance), the
+observation variances m^2 and rad^2, the state noise m^2, m^2, rad^2 added per step of
+``dt``. A filter running at another interval converts them through their densities (see
+:class:`~trajslam_bench.estimation.EKFSLAM`).
 """
 
 from __future__ import annotations
@@ -24,9 +30,18 @@ class NoiseProfile:
         sim_q: simulated odometry noise variances ``(sigma_v^2, sigma_w^2)``, added to the
             wheel-encoder velocities every control tick.
         sim_r: simulated landmark noise variances ``(sigma_range^2, sigma_bearing^2)``.
-        q: filter process-noise variances on ``(v, w)``.
+        q: filter process-noise variances on ``(v, w)``, per step of ``dt``.
         r: filter measurement-noise variances on ``(range, bearing)``.
-        cx: filter state-noise variances ``(x, y, theta)`` (thesis ``Cx``).
+        cx: filter state-noise variances ``(x, y, theta)`` (thesis ``Cx``), per step of ``dt``.
+        description: one line for listings.
+        q_cov: filter covariance of the ``v`` and ``w`` noise, per step of ``dt``.
+        slip: filter odometry noise that grows with the motion (wheel slip), the
+            coefficients ``(a_vv, a_vw, a_wv, a_ww)`` of ``var v += a_vv |v| + a_vw |w|`` and
+            ``var w += a_wv |v| + a_ww |w|`` (variance per metre and per radian travelled,
+            the odometry error model of Chong and Kleeman 1997), per step of ``dt``.
+        dt: the step (s) the per-step variances refer to: the world's control tick.
+        motion: the unicycle integration the filter assumes (``"euler"``, ``"midpoint"``,
+            ``"arc"``; see :data:`trajslam_bench.estimation.models.MOTION_MODELS`).
     """
 
     name: str
@@ -36,17 +51,33 @@ class NoiseProfile:
     r: tuple[float, float]
     cx: tuple[float, float, float]
     description: str = ""
+    q_cov: float = 0.0
+    slip: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    dt: float = 0.1
+    motion: str = "euler"
 
     def __post_init__(self) -> None:
-        for key in ("sim_q", "sim_r", "q", "r", "cx"):
+        for key in ("sim_q", "sim_r", "q", "r", "cx", "slip"):
             values = np.asarray(getattr(self, key), dtype=float)
             if not np.all(np.isfinite(values)) or np.any(values < 0):
                 raise ValueError(f"noise profile {self.name!r}: {key} must be finite and >= 0, got {values}")
+        if not (np.isfinite(self.q_cov) and self.q_cov ** 2 <= self.q[0] * self.q[1]):
+            raise ValueError(f"noise profile {self.name!r}: q_cov must satisfy q_cov^2 <= q_v q_w, got {self.q_cov}")
+        if not (np.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"noise profile {self.name!r}: dt must be finite and > 0, got {self.dt}")
+        if self.motion not in ("euler", "midpoint", "arc"):
+            raise ValueError(f"noise profile {self.name!r}: motion must be 'euler', 'midpoint' or 'arc', "
+                             f"got {self.motion!r}")
 
     @property
     def Q(self) -> np.ndarray:
-        """Filter process noise as a 2x2 matrix."""
-        return np.diag(self.q).astype(float)
+        """Filter process noise as a 2x2 matrix (per step of :attr:`dt`)."""
+        return np.array([[self.q[0], self.q_cov], [self.q_cov, self.q[1]]], dtype=float)
+
+    @property
+    def slip_matrix(self) -> np.ndarray:
+        """:attr:`slip` as the 2x2 matrix ``A`` of ``diag(Q) += A @ (|v|, |w|)``."""
+        return np.asarray(self.slip, dtype=float).reshape(2, 2)
 
     @property
     def R(self) -> np.ndarray:
@@ -55,14 +86,14 @@ class NoiseProfile:
 
     @property
     def Cx(self) -> np.ndarray:
-        """Filter state noise as a 3x3 matrix."""
+        """Filter state noise as a 3x3 matrix (per step of :attr:`dt`)."""
         return np.diag(self.cx).astype(float)
 
     def scaled(self, factor: float, name: str) -> "NoiseProfile":
         """Every variance (simulated and assumed) multiplied by ``factor``."""
         s = lambda v: tuple(float(factor) * np.asarray(v, dtype=float))  # noqa: E731
         return replace(self, name=name, sim_q=s(self.sim_q), sim_r=s(self.sim_r), q=s(self.q),
-                       r=s(self.r), cx=s(self.cx))
+                       r=s(self.r), cx=s(self.cx), q_cov=float(factor) * self.q_cov, slip=s(self.slip))
 
 
 _THESIS = NoiseProfile(
@@ -72,7 +103,7 @@ _THESIS = NoiseProfile(
     q=(0.01, 0.0017),
     r=(0.002, 0.00017),
     cx=(0.25, 0.25, 0.27),
-    description="thesis Table 5.2 for the simulated sensors and the filter alike",
+    description="thesis Table 5.2 for the simulated sensors and the filter alike, Euler motion (eq. 2.15)",
 )
 
 _PROFILES: dict[str, NoiseProfile] = {}
@@ -109,30 +140,37 @@ register_profile(NoiseProfile(name="noiseless", sim_q=(0.0, 0.0), sim_r=(0.0, 0.
                               description="no simulated noise; tiny filter noise (for tests)"))
 
 
-def calibrated_profile(base: str | NoiseProfile = "thesis", *, q=None, name: str | None = None,
-                       cx_floor: float = 1e-6) -> NoiseProfile:
+def calibrated_profile(base: str | NoiseProfile = "thesis", *, q=None, slip=None, q_cov: float = 0.0,
+                       motion: str = "arc", name: str | None = None, cx_floor: float = 1e-6) -> NoiseProfile:
     """A profile whose filter noise matches what the simulator injects.
 
     The filter's ``q`` and ``r`` are set to ``base``'s ``sim_q`` and ``sim_r`` (or ``q``, e.g.
-    an estimate from a log of true against odometry motion), and its additive state noise
-    ``cx`` to a small floor: the simulator adds no noise to the pose itself, and the floor only
-    keeps the pose covariance positive definite (and absorbs the unicycle model's
-    discretisation error).
+    an estimate from a log of true against odometry motion, with ``slip`` and ``q_cov``), its
+    additive state noise ``cx`` to a small floor (the simulator adds no noise to the pose
+    itself; the floor keeps the pose covariance positive definite), and its motion model to
+    ``motion``, by default the exact arc.
     """
     base = get_profile(base)
     q = base.sim_q if q is None else tuple(float(v) for v in q)
+    slip = (0.0, 0.0, 0.0, 0.0) if slip is None else tuple(float(v) for v in np.asarray(slip, float).reshape(4))
     return replace(base, name=name or f"{base.name}-calibrated", q=tuple(q), r=tuple(base.sim_r),
-                   cx=(float(cx_floor),) * 3,
-                   description=f"filter noise = simulated noise of {base.name!r}, state noise floor {cx_floor}")
+                   cx=(float(cx_floor),) * 3, q_cov=float(q_cov), slip=slip, motion=motion,
+                   description=f"filter noise = simulated noise of {base.name!r} plus the measured wheel slip, "
+                               f"{motion} motion, state noise floor {cx_floor}")
 
 
 __all__.append("calibrated_profile")
 
-#: Odometry noise of the MuJoCo base under the ``thesis`` profile, measured with
-#: ``estimation.estimate_control_noise`` (true motion against odometry) over landmarks-30
-#: seeds 1..6: (0.0101, 0.0030) driving straight to sensing locations, (0.0100, 0.0063)
-#: on random Bezier loops. The wheels' slip on turns adds to the injected sigma_w^2 = 0.0017;
-#: the filter assumes a value between the two.
-MEASURED_THESIS_Q = (0.0101, 0.004)
+#: Odometry noise of the MuJoCo base under the ``thesis`` profile, per 0.1 s tick, measured with
+#: ``estimation.fit_odometry_noise`` (true motion against odometry, exact-arc inversion) over
+#: landmarks-30 seeds 1..6 with frontier sensing locations, shortest-path and random Bezier
+#: trajectories (2759 ticks; ``trajslam_bench.bench.consistency.calibrate_odometry_noise``):
+#: ``var e_v`` 0.00987 +- 0.0003 with no significant dependence on speed or turn rate, so the
+#: injected 0.01 is kept; ``var e_w = 0.00245 + 0.00119 |w|``: the wheels slip on turns, and
+#: the odometry over-reads the turn rate by 1.9 % (a scale error the fit absorbs as noise). The
+#: v-w correlation is 0.04, left out.
+MEASURED_THESIS_Q = (0.01, 0.00245)
+#: ``slip`` of the ``calibrated`` profile: variance of ``w`` per rad/s of turn rate (see above).
+MEASURED_THESIS_SLIP = (0.0, 0.0, 0.0, 0.00119)
 
-register_profile(calibrated_profile("thesis", q=MEASURED_THESIS_Q, name="calibrated"))
+register_profile(calibrated_profile("thesis", q=MEASURED_THESIS_Q, slip=MEASURED_THESIS_SLIP, name="calibrated"))

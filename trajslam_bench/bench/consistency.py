@@ -1,23 +1,78 @@
 """Filter consistency under each noise profile: pose NEES and innovation NIS in the closed loop.
 
 The thesis never measured it. Here each profile drives both the simulated sensors (its
-``sim_q`` / ``sim_r``) and the filter (its ``q`` / ``r`` / ``cx``), the robot explores with
-the given agents, and the filter's trace gives NEES (3 dof, expected mean 3) per tick and
-NIS (2 dof, expected mean 2) per landmark update.
+``sim_q`` / ``sim_r``) and the filter (its ``q`` / ``r`` / ``cx`` / ``slip`` and motion
+model), the robot explores with the given agents, and the filter's trace gives NEES (3 dof,
+expected mean 3) per tick and NIS (2 dof, expected mean 2).
+
+NIS comes two ways (see :mod:`trajslam_bench.estimation.consistency`): ``nis`` over every
+re-observation of a mapped landmark against the landmark it truly is (chi2(2) for a
+consistent filter), and ``nis_gated`` over the updates the filter applied, which the
+association gate truncates (expected 1.69 at the 95 % gate, not 2).
+
+:func:`variant_consistency` is the ablation: the recorded data of the closed-loop runs go
+through other filters (motion model, noise, linearization) offline, so every variant sees
+the same odometry and observations. :func:`calibrate_odometry_noise` measures the odometry
+noise the ``calibrated`` profile assumes. ``python -m trajslam_bench.bench.consistency``
+prints the ablation table of the default filter's variants.
 """
 
 from __future__ import annotations
 
-from typing import Iterable
+import argparse
+from typing import Iterable, Mapping
 
 import numpy as np
 from tqdm import tqdm
 
 from trajslam_bench.envs.episode import Episode, EpisodeConfig
 from trajslam_bench.envs.runner import run_episode
-from trajslam_bench.estimation import consistency_summary, nees
+from trajslam_bench.estimation import fit_odometry_noise, rerun, trace_consistency
+from trajslam_bench.metrics import trace_metrics
 
-__all__ = ["profile_consistency", "format_consistency"]
+__all__ = ["profile_consistency", "format_consistency", "record_traces", "variant_consistency",
+           "calibrate_odometry_noise", "DEFAULT_VARIANTS"]
+
+TEST_SEEDS = (12, 1111, 98, 4321, 123)
+
+
+def record_traces(scenario: str, profile: str, seeds: Iterable[int], high: str = "frontier",
+                  low: str = "shortest-path", n_trajectories: int = 10, noise: str = "thesis",
+                  progress: bool = False) -> list[tuple[dict, np.ndarray, dict]]:
+    """Closed-loop episodes with the filter assuming ``profile``: ``(trace, true landmarks,
+    episode metrics)`` per seed."""
+    out = []
+    episode = Episode(EpisodeConfig(scenario=scenario, noise=noise, filter_noise=profile,
+                                    n_trajectories=n_trajectories), record_trace=True)
+    for seed in tqdm(list(seeds), desc=profile, unit="episode", disable=not progress, leave=False):
+        result = run_episode(episode, high, low, seed)
+        out.append((episode.recorder.to_arrays(), episode.arena.landmarks.copy(), result))
+    return out
+
+
+def _pooled(traces: list[dict]) -> dict:
+    """One consistency summary over several traces (samples pooled)."""
+    from trajslam_bench.estimation import consistency_summary, nees
+    from trajslam_bench.estimation.consistency import _replayed_nis, gated_nis_mean
+
+    nees_all, nis_all, gated_all = [], [], []
+    for tr in traces:
+        nees_all.append(nees(tr["x_true"], tr["x_est"][:, :3], tr["P_pose"]))
+        true_values, applied = _replayed_nis(tr)
+        nis_all.append(true_values)
+        gated_all.append(applied)
+    out = consistency_summary(np.concatenate(nees_all), np.concatenate(nis_all))
+    out["nis_gated"] = {**consistency_summary(nis_values=np.concatenate(gated_all))["nis"],
+                        "expected_mean": gated_nis_mean(float(traces[0]["association_threshold"]))}
+    return out
+
+
+def _duplicates(traces: list[dict]) -> int:
+    dup = 0
+    for tr in traces:
+        ids = [int(i) for i in tr["slot_ids"] if i >= 0]
+        dup += len(ids) - len(set(ids))
+    return dup
 
 
 def profile_consistency(scenario: str, profiles: Iterable[str], seeds: Iterable[int], high: str = "frontier",
@@ -26,31 +81,103 @@ def profile_consistency(scenario: str, profiles: Iterable[str], seeds: Iterable[
     rows = []
     seeds = list(seeds)
     for name in tqdm(list(profiles), desc="profiles", unit="profile", disable=not progress):
-        episode = Episode(EpisodeConfig(scenario=scenario, noise=name, filter_noise=name,
-                                        n_trajectories=n_trajectories), record_trace=True)
-        nees_all, nis_all, rmse = [], [], []
-        for seed in seeds:
-            result = run_episode(episode, high, low, seed)
-            rec = episode.recorder
-            arrays = rec.to_arrays()
-            nees_all.append(nees(arrays["x_true"], arrays["x_est"][:, :3], np.array(rec.pose_covariances)))
-            nis_all.extend(rec.nis)
-            rmse.append([result["rmse_position"], result["rmse_orientation"], result["rmse_landmarks"]])
-        summary = consistency_summary(np.concatenate(nees_all), np.array(nis_all))
-        mean_rmse = np.nanmean(np.array(rmse, float), axis=0)
-        rows.append({"profile": name, **summary, "rmse_position": float(mean_rmse[0]),
-                     "rmse_orientation": float(mean_rmse[1]), "rmse_landmarks": float(mean_rmse[2])})
+        runs = record_traces(scenario, name, seeds, high, low, n_trajectories, noise=name)
+        summary = _pooled([tr for tr, _, _ in runs])
+        rmse = np.array([[r["rmse_position"], r["rmse_orientation"], r["rmse_landmarks"]] for _, _, r in runs], float)
+        mean_rmse = np.nanmean(rmse, axis=0)
+        rows.append({"profile": name, **summary, "duplicates": _duplicates([tr for tr, _, _ in runs]),
+                     "rmse_position": float(mean_rmse[0]), "rmse_orientation": float(mean_rmse[1]),
+                     "rmse_landmarks": float(mean_rmse[2])})
     return rows
 
 
+#: the ablation of :func:`variant_consistency`: filter options on top of the recorded filter's
+DEFAULT_VARIANTS: dict[str, dict] = {
+    "euler, constant Q (before)": dict(motion="euler", Q=np.diag([0.0101, 0.004]), slip=np.zeros((2, 2))),
+    "midpoint, constant Q": dict(motion="midpoint", Q=np.diag([0.0101, 0.004]), slip=np.zeros((2, 2))),
+    "arc, constant Q": dict(motion="arc", Q=np.diag([0.0101, 0.004]), slip=np.zeros((2, 2))),
+    "euler, slip Q": dict(motion="euler"),
+    "arc, slip Q (default)": dict(),
+    "arc, slip Q + v-w covariance": dict(Q=np.array([[0.01, 0.00018], [0.00018, 0.00245]])),
+    "euler, constant Q, FEJ": dict(motion="euler", Q=np.diag([0.0101, 0.004]), slip=np.zeros((2, 2)),
+                                   linearization="fej"),
+    "arc, slip Q, FEJ": dict(linearization="fej"),
+}
+
+
+def variant_consistency(runs: list[tuple[dict, np.ndarray, dict]], variants: Mapping[str, dict] | None = None,
+                        known_correspondence: bool = False, progress: bool = False) -> list[dict]:
+    """Re-filter recorded runs (from :func:`record_traces`) with each variant's
+    :class:`~trajslam_bench.estimation.EKFSLAM` options; one row per variant with the pooled
+    NEES / NIS, duplicates and the RMSEs of the re-filtered traces."""
+    rows = []
+    for name, options in tqdm(list((variants or DEFAULT_VARIANTS).items()), desc="variants", unit="variant",
+                              disable=not progress):
+        traces = [rerun(tr, lm, known_correspondence=known_correspondence, **options).to_arrays()
+                  for tr, lm, _ in runs]
+        metrics = [trace_metrics(tr, trajectory_length=25) for tr in traces]
+        rmse = np.nanmean([[m["rmse_position"], m["rmse_orientation"], m["rmse_landmarks"]] for m in metrics], axis=0)
+        rows.append({"profile": name, **_pooled(traces), "duplicates": _duplicates(traces),
+                     "rmse_position": float(rmse[0]), "rmse_orientation": float(rmse[1]),
+                     "rmse_landmarks": float(rmse[2])})
+    return rows
+
+
+def calibrate_odometry_noise(scenario: str = "landmarks-30", seeds: Iterable[int] = range(1, 7),
+                             lows: Iterable[str] = ("shortest-path", "random"), motion: str = "arc",
+                             noise: str = "thesis", progress: bool = False) -> dict:
+    """Measure the odometry noise of the simulated base: closed-loop episodes (frontier
+    sensing locations, each low-level agent of ``lows``) and :func:`fit_odometry_noise` of
+    their true poses against their odometry. How ``MEASURED_THESIS_Q`` was obtained."""
+    poses, odometry = [], []
+    for low in lows:
+        for tr, _, _ in record_traces(scenario, "calibrated", seeds, low=low, noise=noise, progress=progress):
+            poses.append(tr["x_true"])
+            odometry.append(tr["odometry"])
+    return fit_odometry_noise(poses, odometry, 0.1, motion)
+
+
 def format_consistency(rows: list[dict]) -> str:
-    """A plain-text table of :func:`profile_consistency` rows."""
-    head = (f"{'profile':<12} {'NEES mean':>10} {'in 95%':>7} {'NIS mean':>9} {'in 95%':>7} "
-            f"{'pos m':>8} {'orient':>8} {'lmk m':>8}")
-    lines = [head, "-" * len(head), f"{'(expected)':<12} {3.0:>10.2f} {0.95:>7.2f} {2.0:>9.2f} {0.95:>7.2f}"]
+    """A plain-text table of :func:`profile_consistency` (or :func:`variant_consistency`) rows."""
+    width = max([12] + [len(r["profile"]) for r in rows])
+    head = (f"{'profile':<{width}} {'NEES mean':>10} {'in 95%':>7} {'NIS mean':>9} {'in 95%':>7} {'gated':>6} "
+            f"{'dups':>5} {'pos m':>8} {'orient':>8} {'lmk m':>8}")
+    gate_expected = rows[0]["nis_gated"]["expected_mean"] if rows else float("nan")
+    lines = [head, "-" * len(head),
+             f"{'(expected)':<{width}} {3.0:>10.2f} {0.95:>7.2f} {2.0:>9.2f} {0.95:>7.2f} {gate_expected:>6.2f}"]
     for r in rows:
-        ne, ni = r["nees"], r["nis"]
-        lines.append(f"{r['profile']:<12} {ne['mean']:>10.2f} {ne.get('fraction_within', float('nan')):>7.2f} "
-                     f"{ni['mean']:>9.2f} {ni.get('fraction_within', float('nan')):>7.2f} "
-                     f"{r['rmse_position']:>8.4f} {r['rmse_orientation']:>8.4f} {r['rmse_landmarks']:>8.4f}")
+        ne, ni, ng = r["nees"], r["nis"], r["nis_gated"]
+        lines.append(f"{r['profile']:<{width}} {ne['mean']:>10.2f} {ne.get('fraction_within', float('nan')):>7.2f} "
+                     f"{ni['mean']:>9.2f} {ni.get('fraction_within', float('nan')):>7.2f} {ng['mean']:>6.2f} "
+                     f"{r['duplicates']:>5d} {r['rmse_position']:>8.4f} {r['rmse_orientation']:>8.4f} "
+                     f"{r['rmse_landmarks']:>8.4f}")
+    lines.append("NIS: every re-observation of a mapped landmark against its true landmark; gated: the applied "
+                 "updates only (truncated by the association gate); dups: landmarks mapped twice")
     return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the ablation table: the default filter's closed-loop runs, re-filtered by each variant."""
+    parser = argparse.ArgumentParser(prog="python -m trajslam_bench.bench.consistency",
+                                     description=main.__doc__)
+    parser.add_argument("scenario", nargs="?", default="landmarks-15", help="scenario (default landmarks-15)")
+    parser.add_argument("--seeds", default=",".join(map(str, TEST_SEEDS)),
+                        help="comma-separated seeds (default: the five test seeds)")
+    parser.add_argument("--profile", default="calibrated", help="filter profile of the recorded runs")
+    parser.add_argument("--known-correspondence", action="store_true",
+                        help="re-filter with the true landmark ids instead of Mahalanobis association")
+    parser.add_argument("--calibrate", action="store_true",
+                        help="instead, measure the odometry noise (landmarks-30 seeds 1..6)")
+    args = parser.parse_args(argv)
+    if args.calibrate:
+        print(calibrate_odometry_noise(progress=True))
+        return 0
+    seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    runs = record_traces(args.scenario, args.profile, seeds, progress=True)
+    print(format_consistency(variant_consistency(runs, known_correspondence=args.known_correspondence,
+                                                 progress=True)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -21,13 +21,20 @@ in numba-compiled kernels (:mod:`.kernels`) when numba is importable and in nump
 ``EKFSLAM(backend=...)`` chooses.
 """
 
-from .association import CHI2_2DOF_95, CHI2_2DOF_99, CHI2_2DOF_9999, Association, mahalanobis_to_landmarks, nearest_within_gate
-from .consistency import chi2_interval, consistency_summary, estimate_control_noise, nees
+from .association import (CHI2_2DOF_95, CHI2_2DOF_99, CHI2_2DOF_9999, Association, mahalanobis_linearized,
+                          mahalanobis_to_landmarks, nearest_within_gate)
+from .consistency import (chi2_interval, consistency_summary, estimate_control_noise, fit_odometry_noise,
+                          gated_nis_mean, nees, odometry_residuals, trace_consistency, true_nis)
 from .ekf_slam import EKFSLAM, EstimationError, NotPositiveDefiniteError, TickSummary
+from .models import MOTION_MODELS
+from .stamped import StampedFilter
 from .synthetic import KinematicFrame, KinematicStream
-from .trace import TRACE_KEYS, TraceRecorder, load_trace, replay
+from .trace import TRACE_KEYS, TraceRecorder, filter_from_trace, load_trace, replay, rerun
 
-__all__ = ["EKFSLAM", "EstimationError", "NotPositiveDefiniteError", "TickSummary", "Association",
-           "CHI2_2DOF_95", "CHI2_2DOF_99", "CHI2_2DOF_9999", "mahalanobis_to_landmarks", "nearest_within_gate",
-           "nees", "chi2_interval", "consistency_summary", "estimate_control_noise",
-           "KinematicStream", "KinematicFrame", "TraceRecorder", "load_trace", "replay", "TRACE_KEYS"]
+__all__ = ["EKFSLAM", "EstimationError", "NotPositiveDefiniteError", "TickSummary", "Association", "StampedFilter",
+           "MOTION_MODELS", "CHI2_2DOF_95", "CHI2_2DOF_99", "CHI2_2DOF_9999", "mahalanobis_to_landmarks",
+           "mahalanobis_linearized", "nearest_within_gate",
+           "nees", "chi2_interval", "consistency_summary", "estimate_control_noise", "odometry_residuals",
+           "fit_odometry_noise", "gated_nis_mean", "true_nis", "trace_consistency",
+           "KinematicStream", "KinematicFrame", "TraceRecorder", "load_trace", "replay", "rerun", "filter_from_trace",
+           "TRACE_KEYS"]

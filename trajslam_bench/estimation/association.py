@@ -21,7 +21,8 @@ import numpy as np
 from ..geometry import wrap_angle
 
 
-__all__ = ["CHI2_2DOF_95", "CHI2_2DOF_99", "CHI2_2DOF_9999", "Association", "mahalanobis_to_landmarks", "nearest_within_gate"]
+__all__ = ["CHI2_2DOF_95", "CHI2_2DOF_99", "CHI2_2DOF_9999", "Association", "mahalanobis_to_landmarks",
+           "mahalanobis_linearized", "nearest_within_gate"]
 
 #: chi-square quantiles for 2 degrees of freedom
 CHI2_2DOF_95 = 5.991464547107979
@@ -57,6 +58,7 @@ class Association:
             ``nan`` in known-correspondence mode).
         trace_K: ``np.trace(K)`` of the update's gain (0 for "new" and "rejected").
         nis: normalised innovation squared of the update (``nan`` unless ``"update"``).
+        landmark_id: the caller's id of the observed landmark (-1: none given).
     """
 
     slot: int
@@ -64,6 +66,7 @@ class Association:
     d2: float
     trace_K: float = 0.0
     nis: float = float("nan")
+    landmark_id: int = -1
 
 
 def mahalanobis_to_landmarks(pose: np.ndarray, landmarks: np.ndarray, P: np.ndarray, R: np.ndarray,
@@ -171,12 +174,35 @@ def _gather_index(m: int) -> tuple[np.ndarray, np.ndarray]:
     return _GATHER_ROWS[:m], _GATHER_COLS[:m]
 
 
-def _mahalanobis_batched(pose, landmarks, P, R, z) -> np.ndarray:
+def mahalanobis_linearized(pose: np.ndarray, landmarks: np.ndarray, P: np.ndarray, R: np.ndarray, z,
+                           lin_position: np.ndarray, lin_landmarks: np.ndarray) -> np.ndarray:
+    """:func:`mahalanobis_to_landmarks` with the Jacobians ``H_j`` evaluated at other points.
+
+    The innovation ``z - h(pose, l_j)`` uses the estimates; ``S_j = H_j P H_j^T + R`` uses
+    ``H_j`` at the robot position ``lin_position`` ``(2,)`` and the landmark positions
+    ``lin_landmarks`` ``(m, 2)`` (the first-estimates Jacobian EKF: the predicted robot
+    position and each landmark's first estimate).
+    """
+    if landmarks.shape[0] == 0:
+        return np.empty(0)
+    return _mahalanobis_batched(pose, landmarks, P, R, z, lin_position, lin_landmarks)
+
+
+def _mahalanobis_batched(pose, landmarks, P, R, z, lin_position=None, lin_landmarks=None) -> np.ndarray:
     """:func:`mahalanobis_to_landmarks` as batched ``H P H^T`` products; also defined where a
-    landmark coincides with the robot (there ``q`` is floored at the smallest normal float)."""
+    landmark coincides with the robot (there ``q`` is floored at the smallest normal float).
+    With ``lin_*`` the Jacobians are taken there (:func:`mahalanobis_linearized`)."""
     m = landmarks.shape[0]
     dx = landmarks[:, 0] - pose[0]
     dy = landmarks[:, 1] - pose[1]
+    y0, y1 = None, None
+    if lin_position is not None:
+        r_est = np.sqrt(dx * dx + dy * dy)
+        y0 = z[0] - r_est
+        y1 = wrap_angle(z[1] - (np.arctan2(dy, dx) - pose[2]))
+        lin_landmarks = np.asarray(lin_landmarks, float).reshape(-1, 2)
+        dx = lin_landmarks[:, 0] - lin_position[0]
+        dy = lin_landmarks[:, 1] - lin_position[1]
     q = dx * dx + dy * dy
     q = np.where(q > 0.0, q, _TINY)
     r = np.sqrt(q)
@@ -204,8 +230,9 @@ def _mahalanobis_batched(pose, landmarks, P, R, z) -> np.ndarray:
     HrPrl_Hl = Hr @ Prl @ Hl.transpose(0, 2, 1)
     S = (Hr @ Prr @ Hr.transpose(0, 2, 1) + HrPrl_Hl + HrPrl_Hl.transpose(0, 2, 1)
          + Hl @ Pll @ Hl.transpose(0, 2, 1) + R)
-    y0 = z[0] - r
-    y1 = wrap_angle(z[1] - (np.arctan2(dy, dx) - pose[2]))
+    if y0 is None:
+        y0 = z[0] - r
+        y1 = wrap_angle(z[1] - (np.arctan2(dy, dx) - pose[2]))
     a, b, d = S[:, 0, 0], 0.5 * (S[:, 0, 1] + S[:, 1, 0]), S[:, 1, 1]
     det = a * d - b * b
     with np.errstate(divide="ignore", invalid="ignore"):

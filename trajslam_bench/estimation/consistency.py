@@ -4,6 +4,12 @@ A consistent filter has NEES ~ chi2(3) per step and NIS ~ chi2(2) per update. Th
 the *mean* of N values assume independent samples; consecutive ticks of one run are
 correlated, so read the mean's bounds as a screening test, the per-sample fraction inside
 the 95 % interval as the more robust figure.
+
+The NIS of the updates a gated filter applied is a truncated sample: an observation
+associated only when its squared distance is below the gate ``g`` has, for a consistent
+filter, the mean ``2 - g exp(-g/2) / (1 - exp(-g/2))`` (1.69 at the 95 % gate), not 2
+(:func:`gated_nis_mean`). :func:`true_nis` gives the untruncated figure: every re-observation
+of a mapped landmark against the landmark it truly is, gated or not.
 """
 
 from __future__ import annotations
@@ -12,19 +18,32 @@ import numpy as np
 from scipy.stats import chi2
 
 from ..geometry import wrap_angle
+from .models import MOTION_MODELS
 
-__all__ = ["nees", "chi2_interval", "consistency_summary", "estimate_control_noise"]
+__all__ = ["nees", "chi2_interval", "consistency_summary", "estimate_control_noise", "odometry_residuals",
+           "fit_odometry_noise", "gated_nis_mean", "true_nis", "trace_consistency"]
 
 
 def nees(pose_true: np.ndarray, pose_est: np.ndarray, pose_cov: np.ndarray) -> np.ndarray:
-    """Normalised estimation error squared ``e^T P^-1 e`` per step (heading error wrapped).
+    """Normalised estimation error squared ``e^T P^-1 e`` per step (heading error wrapped;
+    NaN where the covariance is singular).
 
     Args:
         pose_true: ``(T, 3)``; pose_est: ``(T, 3)``; pose_cov: ``(T, 3, 3)``.
     """
     e = np.asarray(pose_true, float)[:, :3] - np.asarray(pose_est, float)[:, :3]
     e[:, 2] = wrap_angle(e[:, 2])
-    sol = np.linalg.solve(np.asarray(pose_cov, float), e[..., None])[..., 0]
+    cov = np.asarray(pose_cov, float)
+    try:
+        sol = np.linalg.solve(cov, e[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        # a singular covariance (the start pose, with no prior noise) has no NEES: NaN there
+        sol = np.full_like(e, np.nan)
+        for t in range(e.shape[0]):
+            try:
+                sol[t] = np.linalg.solve(cov[t], e[t])
+            except np.linalg.LinAlgError:
+                pass
     return np.einsum("ti,ti->t", e, sol)
 
 
@@ -61,21 +80,138 @@ def consistency_summary(nees_values=None, nis_values=None, alpha: float = 0.05) 
     return out
 
 
-def estimate_control_noise(pose_true: np.ndarray, odometry: np.ndarray, dt: float) -> np.ndarray:
-    """Estimate the odometry noise covariance ``Q`` from true motion against odometry.
+def gated_nis_mean(gate: float) -> float:
+    """Mean NIS of a consistent filter's updates when only ``d^2 < gate`` is applied (2 dof)."""
+    e = np.exp(-0.5 * gate)
+    return float(2.0 - gate * e / (1.0 - e))
 
-    Inverts the filter's motion model per tick: ``v = (delta p . heading) / dt``,
-    ``w = wrap(delta theta) / dt`` with the heading at the start of the tick, and returns
-    ``E[e e^T]`` of ``e = odometry - (v, w)`` (a bias counts as noise, as it does for the
-    filter). ``odometry[t]`` is the motion from ``pose_true[t - 1]`` to ``pose_true[t]``.
+
+def odometry_residuals(pose_true: np.ndarray, odometry: np.ndarray, dt, motion: str = "arc") -> np.ndarray:
+    """``odometry - (v, w)`` per interval, with ``(v, w)`` the constant velocity that moves
+    ``pose_true[t - 1]`` to ``pose_true[t]`` under the motion model ``motion``.
+
+    ``w = wrap(delta theta) / dt``; ``v`` is the displacement along the model's heading (the
+    start heading for ``"euler"``, the midpoint heading otherwise) over ``dt``, divided by
+    the arc's chord factor for ``"arc"``. ``odometry[t]`` is the motion from
+    ``pose_true[t - 1]`` to ``pose_true[t]``; ``dt`` a scalar or one interval per row.
+
+    Returns:
+        ``(T - 1, 4)``: the residuals ``(e_v, e_w)`` and the true ``(v, w)``.
     """
+    if motion not in MOTION_MODELS:
+        raise ValueError(f"motion must be one of {MOTION_MODELS}, got {motion!r}")
     p = np.asarray(pose_true, float)
     u = np.asarray(odometry, float)
     if p.shape[0] != u.shape[0] or p.shape[0] < 3:
         raise ValueError("pose_true and odometry need the same length (>= 3)")
+    dt = np.broadcast_to(np.asarray(dt, float), (p.shape[0],))[1:]
     d = np.diff(p, axis=0)
-    th = p[:-1, 2]
-    v = (d[:, 0] * np.cos(th) + d[:, 1] * np.sin(th)) / dt
-    w = wrap_angle(d[:, 2]) / dt
-    e = u[1:] - np.stack([v, w], axis=-1)
+    dth = wrap_angle(d[:, 2])
+    heading = p[:-1, 2] + (0.0 if motion == "euler" else 0.5 * dth)
+    along = d[:, 0] * np.cos(heading) + d[:, 1] * np.sin(heading)
+    if motion == "arc":
+        along = along / np.sinc(0.5 * dth / np.pi)
+    v, w = along / dt, dth / dt
+    return np.stack([u[1:, 0] - v, u[1:, 1] - w, v, w], axis=-1)
+
+
+def estimate_control_noise(pose_true: np.ndarray, odometry: np.ndarray, dt: float, motion: str = "euler") -> np.ndarray:
+    """Estimate the odometry noise covariance ``Q`` from true motion against odometry.
+
+    Inverts the filter's motion model per tick (:func:`odometry_residuals`) and returns
+    ``E[e e^T]`` of ``e = odometry - (v, w)`` (a bias counts as noise, as it does for the
+    filter). ``odometry[t]`` is the motion from ``pose_true[t - 1]`` to ``pose_true[t]``.
+    """
+    e = odometry_residuals(pose_true, odometry, dt, motion)[:, :2]
     return e.T @ e / e.shape[0]
+
+
+def fit_odometry_noise(pose_true, odometry, dt: float, motion: str = "arc") -> dict:
+    """Fit ``Q`` and the slip coefficients of :class:`~trajslam_bench.estimation.EKFSLAM` to
+    runs: least squares of ``e_v^2`` and ``e_w^2`` on ``(1, |v|, |w|)`` (true velocities),
+    negative coefficients dropped and the fit repeated without them.
+
+    ``pose_true`` and ``odometry`` are one run's ``(T, 3)`` and ``(T, 2)`` arrays or lists of
+    several runs' (residuals are taken within each run).
+
+    Returns:
+        ``{"q": (var_v, var_w), "q_cov": cov_vw, "slip": (a_vv, a_vw, a_wv, a_ww),
+        "bias": (b_v, b_w)}`` per step of ``dt``; ``bias`` holds the slopes of ``e_v`` on
+        ``v`` and ``e_w`` on ``w`` (a scale error of the odometry, part of the fitted noise).
+    """
+    if isinstance(pose_true, (list, tuple)):
+        r = np.concatenate([odometry_residuals(p, u, dt, motion) for p, u in zip(pose_true, odometry)])
+    else:
+        r = odometry_residuals(pose_true, odometry, dt, motion)
+    ev, ew, v, w = r.T
+    X = np.stack([np.ones_like(v), np.abs(v), np.abs(w)], axis=-1)
+    coef = []
+    for e in (ev, ew):
+        keep = [0, 1, 2]
+        while True:
+            c = np.linalg.lstsq(X[:, keep], e * e, rcond=None)[0]
+            if np.all(c[1:] >= 0) or len(keep) == 1:
+                break
+            keep = [k for k, ck in zip(keep, c) if k == 0 or ck >= 0]
+        full = np.zeros(3)
+        full[keep] = c
+        full[0] = max(full[0], 0.0)
+        coef.append(full)
+    (qv, avv, avw), (qw, awv, aww) = coef
+    cov = float(np.mean(ev * ew))
+    cov = float(np.clip(cov, -0.99 * np.sqrt(qv * qw), 0.99 * np.sqrt(qv * qw)))
+    return {"q": (float(qv), float(qw)), "q_cov": cov, "slip": (float(avv), float(avw), float(awv), float(aww)),
+            "bias": (float(np.polyfit(v, ev, 1)[0]), float(np.polyfit(w, ew, 1)[0])), "n": int(ev.size)}
+
+
+def true_nis(trace: dict) -> np.ndarray:
+    """NIS of every re-observation of a mapped landmark against the landmark it truly is.
+
+    Replays the trace (its associations, exactly) and, before each observation with a known
+    id (``obs_id >= 0``) whose landmark is already in the state (the slot that id created,
+    ``slot_ids``), computes ``y^T S^-1 y`` of the observation against that slot, whether the
+    filter applied it there, rejected it, or made a duplicate of it. Untruncated by the gate:
+    chi2(2) for a consistent filter.
+    """
+    return _replayed_nis(trace)[0]
+
+
+def _replayed_nis(trace: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(:func:`true_nis`, NIS of the updates the filter applied), from one replay."""
+    from .trace import replay  # the trace module builds on this one
+
+    slot_of: dict[int, int] = {}
+    for slot, lid in enumerate(np.asarray(trace["slot_ids"]).tolist()):
+        if lid >= 0:
+            slot_of.setdefault(int(lid), slot)
+    ids = np.asarray(trace["obs_id"])
+    applied_slots = np.asarray(trace["obs_landmark"])
+    true_values: list[float] = []
+    applied: list[float] = []
+
+    def nis_against(ekf, k: int, slot: int) -> float:
+        y, S = ekf.innovation((trace["obs_range"][k], trace["obs_bearing"][k]), slot)
+        return float(y @ np.linalg.solve(S, y))
+
+    def on_observation(ekf, k: int) -> None:
+        n = ekf.n_landmarks
+        slot = slot_of.get(int(ids[k]), -1)
+        if 0 <= slot < n:
+            true_values.append(nis_against(ekf, k, slot))
+        if 0 <= applied_slots[k] < n:
+            applied.append(nis_against(ekf, k, int(applied_slots[k])))
+
+    replay(trace, on_observation=on_observation)
+    return np.asarray(true_values, float), np.asarray(applied, float)
+
+
+def trace_consistency(trace: dict, alpha: float = 0.05) -> dict:
+    """:func:`consistency_summary` of a trace: pose NEES from ``P_pose``, the untruncated
+    :func:`true_nis` as ``nis`` and the applied updates' NIS as ``nis_gated`` (with the
+    mean a consistent filter has under the trace's gate as ``expected_mean``)."""
+    e = nees(trace["x_true"], trace["x_est"][:, :3], trace["P_pose"])
+    true_values, applied = _replayed_nis(trace)
+    out = consistency_summary(e, true_values, alpha)
+    out["nis_gated"] = {**consistency_summary(nis_values=applied, alpha=alpha)["nis"],
+                        "expected_mean": gated_nis_mean(float(trace["association_threshold"]))}
+    return out

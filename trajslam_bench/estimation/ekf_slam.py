@@ -1,19 +1,27 @@
 """EKF-SLAM on filterpy: unicycle predict, range-bearing correct, Mahalanobis association.
 
 State ``X = [x, y, theta, l1x, l1y, ..., lnx, lny]`` and covariance ``P`` (thesis eq. 2.10,
-2.11). One control tick is :meth:`EKFSLAM.predict` with the tick's odometry, then
-:meth:`EKFSLAM.observe` for each observation in order, then :meth:`EKFSLAM.end_tick`;
-:meth:`EKFSLAM.step` does the three.
+2.11). One tick is :meth:`EKFSLAM.predict` with the tick's odometry over the tick's interval,
+then :meth:`EKFSLAM.observe` for each observation in order, then :meth:`EKFSLAM.end_tick`;
+:meth:`EKFSLAM.step` does the three. An interval of zero applies observations at the time
+of the previous ones (no prediction); :class:`~trajslam_bench.estimation.StampedFilter`
+feeds a log with its own timestamps.
 
-Predict (textbook form of thesis eq. 2.15 to 2.19; the thesis prints ``G^T P G``)::
+Predict over an interval ``dt`` (textbook form of thesis eq. 2.15 to 2.19; the thesis prints
+``G^T P G``)::
 
-    pose'  = f(pose, u)                                   unicycle, heading of the tick start
-    P_rr'  = G P_rr G^T + V Q V^T + Cx                    G = df/dpose, V = df/du
+    pose'  = f(pose, u, dt)                               unicycle: Euler, midpoint or exact arc
+    P_rr'  = G P_rr G^T + V Q(u, dt) V^T + Cx(dt)         G = df/dpose, V = df/du
     P_rm'  = G P_rm                                       robot-map cross covariance
 
 ``Q`` is the odometry noise on ``(v, w)``, mapped into pose space by the control Jacobian
-``V``; ``Cx`` is the thesis's additive state noise, added every predict (eq. 2.16). Either can
-be zero. The map block ``P_mm`` does not change (landmarks are static), so predict is O(n).
+``V``; ``Cx`` is the thesis's additive state noise (eq. 2.16). Both are given per step of the
+filter's nominal ``dt`` (or as densities per second) and scale with the interval as white
+noise does: ``Q(dt) = Q dt_nominal / dt`` (the variance of a velocity averaged over ``dt``),
+``Cx(dt) = Cx dt / dt_nominal``, so the pose covariance grows by the same amount whether an
+interval is predicted in one step or in several. ``Q`` may grow with the motion (``slip``).
+Either can be zero. The map block ``P_mm`` does not change (landmarks are static), so predict
+is O(n).
 
 Correct (eq. 2.22 to 2.31, with ``S^-1``): the observation Jacobian is non-zero only in the
 robot columns and the observed landmark's two columns, so with ``idx`` those five columns::
@@ -35,6 +43,12 @@ the association and the update above): numba-compiled scalar kernels
 (:mod:`.kernels`, the default when numba is importable) and the numpy code, which is the
 fallback and the reference. They agree to round-off, not bit for bit.
 
+``linearization="fej"`` is the first-estimates Jacobian EKF of Huang, Mourikis and
+Roumeliotis (2008): the Jacobians are evaluated at each landmark's first estimate and at the
+robot's predicted (not corrected) positions, which keeps the filter from gaining information
+along the unobservable directions (global translation and rotation) and so from becoming
+over-confident; the innovations still use the current estimate. It runs on the numpy path.
+
 A new landmark is initialised from the observation by the inverse observation model ``g``
 with ``P_ll = J_r P_rr J_r^T + J_z R J_z^T`` and ``P_l* = J_r P_r*``. Unlike Algorithm 2 of
 the thesis, the observation that creates a landmark is not applied again as an update: the
@@ -51,14 +65,16 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
 from ..noise import NoiseProfile, get_profile
-from .association import CHI2_2DOF_95, CHI2_2DOF_9999, Association, mahalanobis_to_landmarks, nearest_within_gate
-from .models import (inverse_observation, inverse_observation_jacobians, motion_jacobians, motion_model,
-                     observation_jacobians, observation_model, observation_residual)
+from .association import (CHI2_2DOF_95, CHI2_2DOF_9999, Association, mahalanobis_linearized,
+                          mahalanobis_to_landmarks, nearest_within_gate)
+from .models import (MOTION_MODELS, inverse_observation, inverse_observation_jacobians, motion_jacobians,
+                     motion_model, observation_jacobians, observation_model, observation_residual)
 
 __all__ = ["EKFSLAM", "EstimationError", "NotPositiveDefiniteError", "TickSummary"]
 
 _TWO_PI = 2.0 * math.pi
 _BACKENDS = ("auto", "numba", "numpy")
+_LINEARIZATIONS = ("standard", "fej")
 _kernels = None
 
 
@@ -90,12 +106,17 @@ class TickSummary:
         trace_K: sum of ``np.trace(K)`` over the tick's updates (``R_c1 = -sum trace_K``).
         trace_P: ``trace(P)`` after the tick (``R_c2 = -sum trace_P``).
         n_landmarks: landmarks in the state after the tick.
+        dt: seconds predicted in the tick (0: the observations were applied without a
+            prediction).
+        predictions: number of predicts in the tick (a recorded tick has at most one).
     """
 
     associations: tuple[Association, ...]
     trace_K: float
     trace_P: float
     n_landmarks: int
+    dt: float = 0.0
+    predictions: int = 0
 
     @property
     def n_updates(self) -> int:
@@ -121,6 +142,59 @@ def _as_matrix(value, shape: tuple[int, int], name: str) -> np.ndarray:
     return 0.5 * (m + m.T)
 
 
+def _noise_matrix(value, n: int, name: str) -> np.ndarray:
+    """A validated, read-only ``n x n`` noise matrix (a length-``n`` vector is its diagonal).
+
+    Pure-Python checks: the setters run once per predict in a planner's simulated rollouts.
+    """
+    m = np.array(value, dtype=float)
+    if m.ndim == 1 and m.shape[0] == n:
+        m = np.diag(m)
+    if m.shape != (n, n):
+        raise EstimationError(f"{name} must have shape {(n, n)} (or be its diagonal), got {m.shape}")
+    rows = m.tolist()
+    flat = [v for row in rows for v in row]
+    if not all(math.isfinite(v) for v in flat):
+        raise EstimationError(f"{name} must be finite, got {rows}")
+    if any(abs(rows[i][j] - rows[j][i]) > 1e-12 for i in range(n) for j in range(i)):
+        raise EstimationError(f"{name} must be symmetric, got {rows}")
+    if n == 2:
+        (a, b), (_, d) = rows
+        psd = a >= 0.0 and d >= 0.0 and a * d - b * b >= -1e-24
+    else:
+        psd = bool(np.linalg.eigvalsh(m).min() >= -1e-12)
+    if not psd:
+        raise EstimationError(f"{name} must be positive semi-definite, got {rows}")
+    m = 0.5 * (m + m.T)
+    m.setflags(write=False)
+    return m
+
+
+def _slip_matrix(value) -> np.ndarray:
+    m = np.array(value, dtype=float)
+    if m.shape == (4,):
+        m = m.reshape(2, 2)
+    if m.shape != (2, 2):
+        raise EstimationError(f"slip must be 2x2 (or 4 numbers a_vv, a_vw, a_wv, a_ww), got shape {m.shape}")
+    if not (np.all(np.isfinite(m)) and np.all(m >= 0)):
+        raise EstimationError(f"slip coefficients must be finite and >= 0, got {m.tolist()}")
+    m.setflags(write=False)
+    return m
+
+
+class _FilterpyPredict:
+    """What filterpy's ``ExtendedKalmanFilter.predict`` reads and writes: ``x``, ``P``, ``F``,
+    ``Q`` (full-state) and the ``predict_x`` hook, here the unicycle over one interval."""
+
+    def __init__(self, x, P, F, Q, move) -> None:
+        self.x, self.P, self.F, self.Q, self._move = x, P, F, Q, move
+
+    def predict_x(self, u) -> None:
+        x = np.array(self.x, dtype=float)
+        x[:3, 0] = self._move(x[:3, 0], u)
+        self.x = x
+
+
 class EKFSLAM(ExtendedKalmanFilter):
     """EKF-SLAM with a growing landmark map, on top of filterpy's ``ExtendedKalmanFilter``.
 
@@ -129,15 +203,46 @@ class EKFSLAM(ExtendedKalmanFilter):
     are never read. Use :attr:`state`, :attr:`covariance`, :attr:`pose` and :attr:`landmarks`
     for copies, :meth:`set_state` to replace the estimate.
 
+    Units: metres, radians, seconds; poses ``(x, y, theta)``, odometry ``(v, w)`` in m/s
+    and rad/s, observations ``(range, bearing)`` in m and rad (bearing in the robot frame).
+
+    Noise: a profile (``noise=``) gives every matrix, each of which an explicit argument
+    overrides. Without a profile ``Q`` (or ``Q_density``) and ``R`` are required and ``Cx``
+    and ``slip`` default to zero: no noise is ever taken from a profile the caller did not
+    name. ``Q`` and ``Cx`` are per step of ``dt`` (what the constructor and the attributes of
+    the same name take); ``Q_density`` and ``Cx_density`` are the same noise per second, and
+    a prediction over an interval ``t`` uses ``Q_density / t`` and ``Cx_density t`` (see the
+    module docstring). A profile's per-step values refer to its own ``dt`` and are converted.
+
+    Every noise attribute (``Q``, ``control_noise``, ``Q_density``, ``R``, ``Cx``,
+    ``state_noise``, ``Cx_density``, ``slip``) can be assigned, is validated, and is read by
+    the next predict or update; the arrays they return are read-only, so changing one in
+    place raises instead of doing nothing.
+
     Args:
         x0: initial robot pose ``(x, y, theta)``.
         P0: initial ``3x3`` pose covariance (default zeros: the start pose defines the map frame).
         noise: a :class:`~trajslam_bench.noise.NoiseProfile` or its registry name providing
-            ``Q``, ``R`` and ``Cx``; ``None`` requires all three explicitly.
-        Q: odometry noise ``2x2`` on ``(v, w)`` (overrides the profile).
-        R: observation noise ``2x2`` on ``(range, bearing)`` (overrides the profile).
-        Cx: additive pose noise ``3x3`` per predict (overrides the profile).
-        dt: control period in seconds.
+            ``Q``, ``R``, ``Cx`` and ``slip``; ``None`` (default): give them explicitly.
+        Q: odometry noise ``2x2`` on ``(v, w)``, per step of ``dt``: the covariance of the
+            odometry's mean velocity over one step, in (m/s)^2, (rad/s)^2 and m rad/s^2.
+        Q_density: the same noise per second ((m/s)^2 s = m^2/s, rad^2/s); not with ``Q``.
+        R: observation noise ``2x2`` on ``(range, bearing)``, in m^2, rad^2 (and m rad).
+        Cx: additive pose noise ``3x3`` per step of ``dt``, in m^2, m^2, rad^2.
+        Cx_density: the same per second (m^2/s, rad^2/s); not with ``Cx``.
+        slip: odometry noise that grows with the motion (wheel slip), per step of ``dt``: a
+            2x2 ``A`` (or its four entries row by row) adding ``A @ (|v|, |w|)`` to the
+            diagonal of ``Q``: variance per metre and per radian travelled, the odometry error
+            model of Chong and Kleeman (1997). Units (m/s)^2 per m/s and per rad/s in the
+            first row, (rad/s)^2 per m/s and per rad/s in the second.
+        dt: nominal interval in seconds: the default of :meth:`predict` and :meth:`step`, and
+            the step ``Q`` and ``Cx`` refer to.
+        motion: unicycle integration, ``"euler"`` (thesis eq. 2.15), ``"midpoint"`` or
+            ``"arc"`` (exact for constant ``(v, w)``, so splitting an interval does not change
+            the mean); see :data:`~trajslam_bench.estimation.models.MOTION_MODELS`. Default:
+            the profile's (``thesis``: Euler, ``calibrated``: arc), ``"arc"`` without one.
+        linearization: ``"standard"`` (the textbook EKF) or ``"fej"`` (first-estimates
+            Jacobians, see the module docstring; numpy backend, ``method="fast"`` only).
         association_threshold: chi-square gate on the squared Mahalanobis distance.
         new_landmark_threshold: squared distance from which an unmatched observation becomes a
             new landmark; between the two thresholds it is rejected. ``None`` (or the gate's
@@ -155,26 +260,66 @@ class EKFSLAM(ExtendedKalmanFilter):
             (O(n)), ``"cholesky"`` factorises ``P`` (O(n^3)), ``"none"`` skips. Every update
             always checks its innovation covariance.
         max_bearing: bearings with ``|b|`` above this raise; smaller ones are wrapped.
+
+    Landmark ids: :attr:`slot_ids` lists, per state slot, the caller's id of the observation
+    that created the landmark (-1 when none was given); the landmark of slot ``k`` is
+    ``landmarks[k]``, i.e. ``x[3 + 2k : 5 + 2k]``.
     """
 
-    def __init__(self, x0=(0.0, 0.0, 0.0), P0=None, *, noise: str | NoiseProfile | None = "thesis",
-                 Q=None, R=None, Cx=None, dt: float = 0.1,
+    def __init__(self, x0=(0.0, 0.0, 0.0), P0=None, *, noise: str | NoiseProfile | None = None,
+                 Q=None, R=None, Cx=None, Q_density=None, Cx_density=None, slip=None, dt: float = 0.1,
+                 motion: str | None = None, linearization: str = "standard",
                  association_threshold: float = CHI2_2DOF_95,
                  new_landmark_threshold: float | None = CHI2_2DOF_9999,
                  known_correspondence: bool = False, method: str = "fast", backend: str = "auto",
                  capacity: int = 32, max_landmarks: int | None = None, pd_check: str = "diagonal",
                  max_bearing: float = _TWO_PI) -> None:
         super().__init__(dim_x=3, dim_z=2)
-        profile = get_profile(noise) if noise is not None else None
-        if profile is None and (Q is None or R is None or Cx is None):
-            raise EstimationError("without a noise profile, Q, R and Cx must all be given")
-        self.profile_name = profile.name if profile is not None else None
-        self.control_noise = _as_matrix(profile.Q if Q is None else Q, (2, 2), "Q")
-        self.R = _as_matrix(profile.R if R is None else R, (2, 2), "R")
-        self.state_noise = _as_matrix(profile.Cx if Cx is None else Cx, (3, 3), "Cx")
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            raise EstimationError(f"dt must be a number of seconds, got {dt!r}") from None
         if not (math.isfinite(dt) and dt > 0):
             raise EstimationError(f"dt must be finite and > 0, got {dt}")
-        self.dt = float(dt)
+        self._dt = dt
+        try:
+            profile = get_profile(noise) if noise is not None else None
+        except KeyError as exc:
+            raise EstimationError(str(exc.args[0])) from None
+        if Q is not None and Q_density is not None:
+            raise EstimationError("give Q (per step of dt) or Q_density (per second), not both")
+        if Cx is not None and Cx_density is not None:
+            raise EstimationError("give Cx (per step of dt) or Cx_density (per second), not both")
+        if profile is None and ((Q is None and Q_density is None) or R is None):
+            raise EstimationError("without a noise profile (noise=...), Q (or Q_density) and R must be given; "
+                                  "Cx and slip then default to zero")
+        self.profile_name = profile.name if profile is not None else None
+        # a profile's per-step values refer to its own step; the ratio is exactly 1.0 when the
+        # steps agree, so the common case is bit-for-bit the profile's numbers
+        to_step = 1.0 if profile is None else profile.dt / dt
+        if Q_density is not None:
+            self.Q_density = Q_density
+        else:
+            self.Q = Q if Q is not None else profile.Q * to_step
+        self.R = profile.R if R is None else R
+        if Cx_density is not None:
+            self.Cx_density = Cx_density
+        elif Cx is not None:
+            self.Cx = Cx
+        else:
+            self.Cx = np.zeros((3, 3)) if profile is None else profile.Cx / to_step
+        if slip is not None:
+            self.slip = slip
+        else:
+            self.slip = np.zeros((2, 2)) if profile is None else profile.slip_matrix * to_step
+        if motion is None:
+            motion = "arc" if profile is None else profile.motion
+        if motion not in MOTION_MODELS:
+            raise EstimationError(f"motion must be one of {MOTION_MODELS}, got {motion!r}")
+        self.motion = motion
+        if linearization not in _LINEARIZATIONS:
+            raise EstimationError(f"linearization must be one of {_LINEARIZATIONS}, got {linearization!r}")
+        self.linearization = linearization
         if not association_threshold > 0:
             raise EstimationError("association_threshold must be > 0")
         self.association_threshold = float(association_threshold)
@@ -184,11 +329,15 @@ class EKFSLAM(ExtendedKalmanFilter):
         self.known_correspondence = bool(known_correspondence)
         if method not in ("fast", "filterpy"):
             raise EstimationError(f"method must be 'fast' or 'filterpy', got {method!r}")
+        if method == "filterpy" and linearization != "standard":
+            raise EstimationError("method='filterpy' implements the standard linearization only")
         self.method = method
         if backend not in _BACKENDS:
             raise EstimationError(f"backend must be one of {_BACKENDS}, got {backend!r}")
+        if linearization == "fej" and backend == "numba":
+            raise EstimationError("linearization='fej' runs on the numpy backend")
         self._kernels = None
-        if backend != "numpy":
+        if backend != "numpy" and linearization == "standard":
             kernels = _load_kernels()
             if kernels.HAVE_NUMBA:
                 self._kernels = kernels
@@ -224,17 +373,24 @@ class EKFSLAM(ExtendedKalmanFilter):
         self._id_to_slot: dict[int, int] = {}
         self.slot_ids: list[int] = []
         self._failed: str | None = None
-        self.tick_trace_K = 0.0
-        self._tick_associations: list[Association] = []
+        self._start_tick()
+        self._tick_open = False
+        # first estimates (linearization="fej"): the robot position predicted for the current
+        # time and each landmark's position when it was added
+        self._fej_position = self._xbuf[:2, 0].copy()
+        self._fej_landmarks: list[tuple[float, float]] = []
         self.F = np.eye(3)
-        self.Q = np.zeros((3, 3))
         self._I = np.eye(3)
         self.K = np.zeros((3, 2))
         self._idx = np.array([0, 1, 2, 3, 4])
         self._downdate = np.empty(0)
 
     def set_state(self, x, P) -> None:
-        """Replace state and covariance (``3 + 2n`` entries); validates shape, symmetry, PSD."""
+        """Replace state and covariance (``3 + 2n`` entries); validates shape, symmetry, PSD.
+
+        The slots keep their :attr:`slot_ids` where there are as many; with
+        ``linearization="fej"`` the new estimate becomes the first estimate of every entry.
+        """
         x = np.asarray(x, dtype=float).reshape(-1)
         n = x.shape[0]
         if n < 3 or (n - 3) % 2:
@@ -251,6 +407,9 @@ class EKFSLAM(ExtendedKalmanFilter):
         self._dim = n
         self._bind()
         self._failed = None
+        # a replaced estimate is the first estimate of everything in it
+        self._fej_position = x[:2].copy()
+        self._fej_landmarks = [tuple(p) for p in x[3:].reshape(-1, 2).tolist()]
 
     def _bind(self) -> None:
         n = self._dim
@@ -282,14 +441,106 @@ class EKFSLAM(ExtendedKalmanFilter):
 
     # ------------------------------------------------------------------ noise
     @property
+    def dt(self) -> float:
+        """Nominal interval (s): the default of :meth:`predict` / :meth:`step` and the step
+        :attr:`Q` and :attr:`Cx` refer to. Assigning it keeps the noise densities."""
+        return self._dt
+
+    @dt.setter
+    def dt(self, value) -> None:
+        value = float(value)
+        if not (math.isfinite(value) and value > 0):
+            raise EstimationError(f"dt must be finite and > 0, got {value}")
+        q_density, cx_density, slip_density = self.Q_density, self.Cx_density, self._slip * self._dt
+        self._dt = value
+        self.Q_density, self.Cx_density, self.slip = q_density, cx_density, slip_density / value
+
+    @property
+    def Q(self) -> np.ndarray:
+        """Odometry noise ``2x2`` on ``(v, w)`` per step of :attr:`dt` (read-only array; assign
+        a new one). The filter's own, not filterpy's full-state ``Q``."""
+        return self._q
+
+    @Q.setter
+    def Q(self, value) -> None:
+        if "_dt" not in self.__dict__:
+            return  # filterpy's constructor assigns its full-state default; this class has none
+        self._q = _noise_matrix(value, 2, "Q")
+
+    control_noise = Q
+
+    @property
+    def Q_density(self) -> np.ndarray:
+        """:attr:`Q` per second, ``Q dt`` (read-only array; assign a new one)."""
+        m = self._q * self._dt
+        m.setflags(write=False)
+        return m
+
+    @Q_density.setter
+    def Q_density(self, value) -> None:
+        self._q = _noise_matrix(_noise_matrix(value, 2, "Q_density") / self._dt, 2, "Q")
+
+    @property
+    def Cx(self) -> np.ndarray:
+        """Additive pose noise ``3x3`` per step of :attr:`dt` (read-only array; assign a new one)."""
+        return self._cx
+
+    @Cx.setter
+    def Cx(self, value) -> None:
+        self._cx = _noise_matrix(value, 3, "Cx")
+
+    state_noise = Cx
+
+    @property
+    def Cx_density(self) -> np.ndarray:
+        """:attr:`Cx` per second, ``Cx / dt`` (read-only array; assign a new one)."""
+        m = self._cx / self._dt
+        m.setflags(write=False)
+        return m
+
+    @Cx_density.setter
+    def Cx_density(self, value) -> None:
+        self._cx = _noise_matrix(_noise_matrix(value, 3, "Cx_density") * self._dt, 3, "Cx")
+
+    @property
+    def slip(self) -> np.ndarray:
+        """2x2 ``A``: a predict with odometry ``(v, w)`` adds ``A @ (|v|, |w|)`` to the
+        diagonal of :attr:`Q` (per step of :attr:`dt`; read-only array, assign a new one)."""
+        return self._slip
+
+    @slip.setter
+    def slip(self, value) -> None:
+        self._slip = _slip_matrix(value)
+        self._has_slip = bool(np.any(self._slip))
+
+    @property
     def R(self) -> np.ndarray:
-        """Observation noise ``2x2`` on ``(range, bearing)`` (filterpy's attribute)."""
-        return self._R
+        """Observation noise ``2x2`` on ``(range, bearing)`` (filterpy's attribute; read-only
+        array, assign a new one)."""
+        view = self._R.view()
+        view.setflags(write=False)
+        return view
 
     @R.setter
     def R(self, value) -> None:
-        # stored as a C-contiguous float array, the only layout the compiled kernels take
-        self._R = np.ascontiguousarray(value, dtype=float)
+        # stored as a writable C-contiguous float array, the only kind the compiled kernels take
+        self._R = np.array(_noise_matrix(value, 2, "R"), order="C")
+
+    def step_noise(self, u, dt: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(Q, Cx)`` a predict with odometry ``u`` over ``dt`` (default :attr:`dt`) uses."""
+        u, dt = self._check_control(u, dt)
+        return self._step_noise(u, dt)
+
+    def _step_noise(self, u: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        q, cx = self._q, self._cx
+        if self._has_slip:
+            v, w = abs(float(u[0])), abs(float(u[1]))
+            (a, b), (c, d) = self._slip.tolist()
+            q = q + np.diag([a * v + b * w, c * v + d * w])
+        if dt != self._dt:
+            ratio = dt / self._dt
+            q, cx = q / ratio, cx * ratio
+        return q, cx
 
     # ------------------------------------------------------------------ read-only views
     @property
@@ -347,9 +598,16 @@ class EKFSLAM(ExtendedKalmanFilter):
         v, w = u.tolist()
         if not (math.isfinite(v) and math.isfinite(w)):
             raise EstimationError(f"odometry must be finite, got {u}")
-        dt = self.dt if dt is None else float(dt)
-        if not (math.isfinite(dt) and dt > 0):
-            raise EstimationError(f"dt must be finite and > 0, got {dt}")
+        if dt is None:
+            return u, self._dt
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            raise EstimationError(f"the interval dt must be a number of seconds, got {dt!r}") from None
+        if not math.isfinite(dt):
+            raise EstimationError(f"the interval dt must be finite, got {dt}")
+        if dt < 0:
+            raise EstimationError(f"the interval dt must be >= 0 (a negative interval: time going backwards), got {dt}")
         return u, dt
 
     def _check_observation(self, z) -> tuple[float, float]:
@@ -376,31 +634,52 @@ class EKFSLAM(ExtendedKalmanFilter):
         return checked
 
     # ------------------------------------------------------------------ predict
+    def _start_tick(self) -> None:
+        self.tick_trace_K = 0.0
+        self._tick_associations: list[Association] = []
+        self._tick_dt = 0.0
+        self._tick_predictions = 0
+        self._tick_open = True
+
     def predict(self, u=(0.0, 0.0), dt: float | None = None) -> None:
-        """Propagate the pose with odometry ``u = (v, w)`` over ``dt`` (default ``self.dt``).
+        """Propagate the pose with odometry ``u = (v, w)`` over ``dt`` seconds (default
+        :attr:`dt`); ``dt = 0`` leaves the estimate as it is, a negative ``dt`` raises.
 
         Starts a new tick: the per-tick gain accumulator :attr:`tick_trace_K` is reset.
         """
         self._ensure_ok()
         u, dt = self._check_control(u, dt)
+        self._start_tick()
         self._predict(u, dt)
 
     def _predict(self, u: np.ndarray, dt: float) -> None:
-        self.tick_trace_K = 0.0
-        self._tick_associations = []
+        if dt == 0.0:
+            return
+        self._tick_dt += dt
+        self._tick_predictions += 1
         pose = self._xv[:3]
-        G, V = motion_jacobians(pose, u, dt)
-        noise = V @ self.control_noise @ V.T + self.state_noise
+        model = self.motion
+        G, V = motion_jacobians(pose, u, dt, model)
+        q, cx = self._step_noise(u, dt)
+        noise = V @ q @ V.T + cx
         if self.method == "filterpy":
             n = self._dim
             F = np.eye(n)
             F[:3, :3] = G
             Qf = np.zeros((n, n))
             Qf[:3, :3] = noise
-            self.F, self.Q, self._u_dt = F, Qf, dt
-            ExtendedKalmanFilter.predict(self, u)
-            self._store(self.x, self.P)
+            proxy = _FilterpyPredict(self.x, self.P, F, Qf, lambda pose_, u_: motion_model(pose_, u_, dt, model))
+            ExtendedKalmanFilter.predict(proxy, u)
+            self.F = F
+            self._store(proxy.x, proxy.P)
             return
+        new_pose = motion_model(pose, u, dt, model)
+        if self.linearization == "fej":
+            # d pose' / d theta from the predicted positions of both ends (Huang et al. 2008)
+            G = G.copy()
+            G[0, 2] = -(new_pose[1] - self._fej_position[1])
+            G[1, 2] = new_pose[0] - self._fej_position[0]
+            self._fej_position = new_pose[:2].copy()
         P = self.P
         Prr = G @ P[:3, :3] @ G.T
         Prr += noise
@@ -408,13 +687,7 @@ class EKFSLAM(ExtendedKalmanFilter):
         if self._dim > 3:
             P[:3, 3:] = G @ P[:3, 3:]
             P[3:, :3] = P[:3, 3:].T
-        pose[:] = motion_model(pose, u, dt)
-
-    def predict_x(self, u=0) -> None:
-        """filterpy hook: the unicycle motion of the robot entries (landmarks are static)."""
-        x = np.array(self.x, dtype=float)
-        x[:3, 0] = motion_model(x[:3, 0], u, self._u_dt)
-        self.x = x
+        pose[:] = new_pose
 
     # ------------------------------------------------------------------ correct
     def observe(self, z, landmark_id: int | None = None, slot: int | None = None) -> Association:
@@ -430,12 +703,45 @@ class EKFSLAM(ExtendedKalmanFilter):
 
         Returns:
             The :class:`Association` (slot, kind, squared distance, ``np.trace(K)``, NIS).
+
+        Observations applied without a :meth:`predict` since the last :meth:`end_tick` are a
+        tick of their own, at the time of the previous one.
         """
         self._ensure_ok()
         z = self._check_observation(z)
         if self.known_correspondence and slot is None and landmark_id is None:
             raise EstimationError("known-correspondence mode needs the landmark id of every observation")
+        if not self._tick_open:
+            self._start_tick()
         return self._observe(z, landmark_id, slot)
+
+    def innovation(self, z, slot: int) -> tuple[np.ndarray, np.ndarray]:
+        """Innovation ``y = z - h(x)`` (bearing wrapped) and its covariance ``S`` (2x2) of the
+        observation ``z`` against landmark ``slot``, as the update would use them; the
+        estimate is not changed. ``y^T S^-1 y`` is the observation's NIS."""
+        self._ensure_ok()
+        z = self._check_observation(z)
+        n = self.n_landmarks
+        if not 0 <= int(slot) < n:
+            raise EstimationError(f"slot {slot} out of range for {n} landmarks")
+        i, z_hat, _, _ = self._jacobian_parts(int(slot), self._xv)
+        Hr, Hl = self._linearized_jacobians(int(slot))
+        H = np.hstack([Hr, Hl])
+        idx = np.array([0, 1, 2, i, i + 1])
+        S = H @ self.P[np.ix_(idx, idx)] @ H.T + self.R
+        return observation_residual(np.asarray(z, float), z_hat), 0.5 * (S + S.T)
+
+    def _linearized_jacobians(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
+        """``H_r``, ``H_l`` of landmark ``slot`` at the point the filter linearises at."""
+        i = 3 + 2 * slot
+        if self.linearization == "fej":
+            pose = (self._fej_position[0], self._fej_position[1], 0.0)
+            lm = self._fej_landmarks[slot]
+        else:
+            pose, lm = self._xv[:3], self._xv[i:i + 2]
+        if (lm[0] - pose[0]) ** 2 + (lm[1] - pose[1]) ** 2 <= 1e-18:
+            raise EstimationError(f"landmark {slot} linearization point coincides with the robot position")
+        return observation_jacobians(pose, lm)
 
     def _observe(self, z: tuple[float, float], landmark_id, slot) -> Association:
         n = self.n_landmarks
@@ -450,21 +756,25 @@ class EKFSLAM(ExtendedKalmanFilter):
             kind, slot, d2 = ("new", n, float("nan")) if known is None else ("update", known, float("nan"))
         else:
             if self._kernels is not None:
-                d2s = self._kernels.mahalanobis_state(self._xv, self.P, self.R, z[0], z[1])
+                d2s = self._kernels.mahalanobis_state(self._xv, self.P, self._R, z[0], z[1])
+            elif self.linearization == "fej":
+                d2s = mahalanobis_linearized(self._xv[:3], self._xv[3:].reshape(-1, 2), self.P, self.R, z,
+                                             self._fej_position, np.array(self._fej_landmarks).reshape(-1, 2))
             else:
                 d2s = mahalanobis_to_landmarks(self._xv[:3], self._xv[3:].reshape(-1, 2), self.P, self.R, z)
             kind, slot, d2 = nearest_within_gate(d2s, self.association_threshold, self.new_landmark_threshold)
+        lid = -1 if landmark_id is None else int(landmark_id)
         if kind == "new":
             self._augment(z)
             if landmark_id is not None:
-                self._id_to_slot.setdefault(int(landmark_id), slot)
-            self.slot_ids.append(-1 if landmark_id is None else int(landmark_id))
-            result = Association(slot, "new", d2)
+                self._id_to_slot.setdefault(lid, slot)
+            self.slot_ids.append(lid)
+            result = Association(slot, "new", d2, landmark_id=lid)
         elif kind == "update":
             trace_k, nis = self._update(slot, z)
-            result = Association(slot, "update", nis if math.isnan(d2) else d2, trace_k, nis)
+            result = Association(slot, "update", nis if math.isnan(d2) else d2, trace_k, nis, lid)
         else:
-            result = Association(-1, "rejected", d2)
+            result = Association(-1, "rejected", d2, landmark_id=lid)
         self._tick_associations.append(result)
         return result
 
@@ -484,6 +794,7 @@ class EKFSLAM(ExtendedKalmanFilter):
         self._Pbuf[n:n + 2, n:n + 2] = 0.5 * (Pll + Pll.T)
         self._dim = n + 2
         self._bind()
+        self._fej_landmarks.append((float(self._xbuf[n, 0]), float(self._xbuf[n + 1, 0])))
 
     def _jacobian_parts(self, slot: int, x: np.ndarray):
         i = 3 + 2 * slot
@@ -499,7 +810,7 @@ class EKFSLAM(ExtendedKalmanFilter):
         kernels = self._kernels
         if kernels is not None:
             info = self._update_info
-            out = kernels.sparse_update(self._xv, self.P, self.R, slot, z[0], z[1], info)
+            out = kernels.sparse_update(self._xv, self.P, self._R, slot, z[0], z[1], info)
             status, s00, s01, s10, s11, trace_k, nis = info.tolist()
             if status == kernels.UPDATE_COINCIDENT:
                 raise EstimationError(f"landmark {slot} estimate coincides with the robot position")
@@ -520,8 +831,17 @@ class EKFSLAM(ExtendedKalmanFilter):
         if q <= 1e-18:
             raise EstimationError(f"landmark {slot} estimate coincides with the robot position")
         r = math.sqrt(q)
-        Hs = np.array([[-dx / r, -dy / r, 0.0, dx / r, dy / r],
-                       [dy / q, -dx / q, -1.0, -dy / q, dx / q]])
+        if self.linearization == "fej":
+            (hx, hy), (hlx, hly) = self._fej_position.tolist(), self._fej_landmarks[slot]
+            hdx, hdy = hlx - hx, hly - hy
+            hq = hdx * hdx + hdy * hdy
+            if hq <= 1e-18:
+                raise EstimationError(f"landmark {slot} linearization point coincides with the robot position")
+            hr = math.sqrt(hq)
+        else:
+            hdx, hdy, hq, hr = dx, dy, q, r
+        Hs = np.array([[-hdx / hr, -hdy / hr, 0.0, hdx / hr, hdy / hr],
+                       [hdy / hq, -hdx / hq, -1.0, -hdy / hq, hdx / hq]])
         idx = self._idx
         idx[3] = i
         idx[4] = i + 1
@@ -624,35 +944,58 @@ class EKFSLAM(ExtendedKalmanFilter):
                     np.linalg.cholesky(P)
                 except np.linalg.LinAlgError:
                     self._fail("covariance is not positive definite (Cholesky failed)")
-        return TickSummary(tuple(self._tick_associations), float(self.tick_trace_K), trace_p, self.n_landmarks)
+        self._tick_open = False
+        return TickSummary(tuple(self._tick_associations), float(self.tick_trace_K), trace_p, self.n_landmarks,
+                           float(self._tick_dt), self._tick_predictions)
 
     def step(self, u, observations=(), landmark_ids=None, dt: float | None = None) -> TickSummary:
-        """One control tick: predict with odometry ``u``, apply every observation, close the tick.
+        """One tick: predict with odometry ``u`` over ``dt``, apply every observation, close the tick.
 
         Every input is validated before the estimate is touched, so a bad tick raises
         :class:`EstimationError` and leaves the filter as it was.
 
         Args:
-            u: odometry ``(v, w)``.
-            observations: ``(k, 2)`` ``(range, bearing)`` rows, applied in order.
+            u: odometry ``(v, w)`` in m/s and rad/s.
+            observations: ``(k, 2)`` ``(range, bearing)`` rows, applied in order (``[]`` or a
+                ``(0, 2)`` array: none).
             landmark_ids: ``(k,)`` caller ids (needed in known-correspondence mode).
-            dt: tick length (default ``self.dt``).
+            dt: seconds since the previous tick (default :attr:`dt`); ``0`` applies the
+                observations without a prediction (measurements sharing a timestamp).
         """
         self._ensure_ok()
         u, dt = self._check_control(u, dt)
-        zs = np.asarray(observations, dtype=float).reshape(-1, 2) if len(observations) else np.empty((0, 2))
-        zs = self._check_observations(zs)
+        zs = self._observation_rows(observations)
         if landmark_ids is not None:
-            landmark_ids = np.asarray(landmark_ids).reshape(-1)
-            if landmark_ids.shape[0] != len(zs):
-                raise EstimationError("landmark_ids must have one id per observation")
+            ids_arr = np.asarray(landmark_ids)
+            if ids_arr.shape != (len(zs),):
+                raise EstimationError(f"landmark_ids must have shape ({len(zs)},), one id per observation, "
+                                      f"got {ids_arr.shape}")
+            try:
+                ids = [int(i) for i in ids_arr.tolist()]
+            except (TypeError, ValueError):
+                raise EstimationError(f"landmark_ids must be integers, got {ids_arr.tolist()}") from None
         elif self.known_correspondence and zs:
             raise EstimationError("known-correspondence mode needs the landmark id of every observation")
-        ids = [None] * len(zs) if landmark_ids is None else [int(i) for i in landmark_ids.tolist()]
+        else:
+            ids = [None] * len(zs)
+        self._start_tick()
         self._predict(u, dt)
         for z, landmark_id in zip(zs, ids):
             self._observe(z, landmark_id, None)
         return self.end_tick()
+
+    def _observation_rows(self, observations) -> list[tuple[float, float]]:
+        """Validated, wrapped ``(range, bearing)`` rows of a ``(k, 2)`` input."""
+        try:
+            zs = np.asarray(observations, dtype=float)
+        except (TypeError, ValueError):
+            raise EstimationError("observations must be a (k, 2) array of (range, bearing) rows") from None
+        if zs.size == 0:
+            return []
+        if zs.ndim != 2 or zs.shape[1] != 2:
+            raise EstimationError(f"observations must have shape (k, 2), one (range, bearing) row each, "
+                                  f"got shape {zs.shape}")
+        return self._check_observations(zs)
 
     def step_frame(self, frame, dt: float | None = None) -> TickSummary:
         """:meth:`step` on anything with ``odometry``, ``landmark_ranges``, ``landmark_bearings``

@@ -14,6 +14,7 @@ import numpy as np
 from ..geometry import wrap_angle
 
 __all__ = [
+    "MOTION_MODELS",
     "motion_model",
     "motion_jacobians",
     "observation_model",
@@ -29,17 +30,45 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def motion_model(pose, u, dt: float) -> np.ndarray:
-    """Unicycle Euler step (thesis eq. 2.15): the heading of the *start* of the tick moves the robot.
+MOTION_MODELS = ("euler", "midpoint", "arc")
+"""Integrations of the unicycle over one interval at constant ``(v, w)``:
 
-    ``x' = x + dt v cos(theta)``, ``y' = y + dt v sin(theta)``, ``theta' = wrap(theta + dt w)``.
+* ``"euler"``: the heading of the start of the interval moves the robot (thesis eq. 2.15);
+* ``"midpoint"``: the heading half-way through the interval, ``theta + w dt / 2``;
+* ``"arc"``: the exact motion on the circular arc (Thrun, Burgard and Fox, *Probabilistic
+  Robotics*, the velocity motion model): the chord ``2 v / w sin(w dt / 2)`` along the
+  midpoint heading, which is the straight line ``v dt`` when ``w = 0``.
+"""
+
+
+def _chord(phi: float) -> tuple[float, float]:
+    """``s = sin(phi / 2) / (phi / 2)`` and ``ds / dphi``, with their series near zero."""
+    h = 0.5 * phi
+    if abs(h) < 1e-4:
+        h2 = h * h
+        return 1.0 - h2 / 6.0 + h2 * h2 / 120.0, -h / 6.0 + h * h2 / 60.0
+    sh, ch = math.sin(h), math.cos(h)
+    return sh / h, (h * ch - sh) / (2.0 * h * h)
+
+
+def motion_model(pose, u, dt: float, model: str = "euler") -> np.ndarray:
+    """The pose after driving ``u = (v, w)`` for ``dt`` seconds from ``pose`` (see :data:`MOTION_MODELS`).
+
+    ``"euler"`` (thesis eq. 2.15): ``x' = x + dt v cos(theta)``, ``y' = y + dt v sin(theta)``,
+    ``theta' = wrap(theta + dt w)``; ``"midpoint"`` and ``"arc"`` move along
+    ``theta + dt w / 2``, ``"arc"`` by the chord ``v dt sin(dt w / 2) / (dt w / 2)``.
     """
     x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
     v, w = float(u[0]), float(u[1])
-    return np.array([x + dt * v * math.cos(th), y + dt * v * math.sin(th), _wrap(th + dt * w)])
+    if model == "euler":
+        return np.array([x + dt * v * math.cos(th), y + dt * v * math.sin(th), _wrap(th + dt * w)])
+    phi = dt * w
+    heading = th + 0.5 * phi
+    step = dt * v * (_chord(phi)[0] if model == "arc" else 1.0)
+    return np.array([x + step * math.cos(heading), y + step * math.sin(heading), _wrap(th + phi)])
 
 
-def motion_jacobians(pose, u, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def motion_jacobians(pose, u, dt: float, model: str = "euler") -> tuple[np.ndarray, np.ndarray]:
     """Jacobians of :func:`motion_model` at the prior pose.
 
     Returns:
@@ -48,12 +77,26 @@ def motion_jacobians(pose, u, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """
     th = float(pose[2])
     v = float(u[0])
-    c, s = math.cos(th), math.sin(th)
-    G = np.array([[1.0, 0.0, -dt * v * s],
-                  [0.0, 1.0, dt * v * c],
+    if model == "euler":
+        c, s = math.cos(th), math.sin(th)
+        G = np.array([[1.0, 0.0, -dt * v * s],
+                      [0.0, 1.0, dt * v * c],
+                      [0.0, 0.0, 1.0]])
+        V = np.array([[dt * c, 0.0],
+                      [dt * s, 0.0],
+                      [0.0, dt]])
+        return G, V
+    phi = dt * float(u[1])
+    c, s = math.cos(th + 0.5 * phi), math.sin(th + 0.5 * phi)
+    k, dk = _chord(phi) if model == "arc" else (1.0, 0.0)
+    step = dt * v * k
+    # d/dw of the translation: the chord's length changes by dk dphi/dw, its direction by dt / 2
+    lw, aw = dt * v * dk * dt, 0.5 * dt * step
+    G = np.array([[1.0, 0.0, -step * s],
+                  [0.0, 1.0, step * c],
                   [0.0, 0.0, 1.0]])
-    V = np.array([[dt * c, 0.0],
-                  [dt * s, 0.0],
+    V = np.array([[dt * k * c, lw * c - aw * s],
+                  [dt * k * s, lw * s + aw * c],
                   [0.0, dt]])
     return G, V
 
