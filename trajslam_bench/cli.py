@@ -7,7 +7,9 @@ Sub-commands:
   one arena and/or its top-down picture;
 * ``run SCENARIO --high AGENT --low AGENT --seeds 12,1111 --episodes K [--json out.json]
   [--trace DIR] [--render out.gif]``: run the closed loop and score it;
-* ``consistency SCENARIO --profiles thesis,calibrated``: the filter's NEES / NIS per profile.
+* ``consistency SCENARIO --profiles thesis,calibrated``: the filter's NEES / NIS per profile;
+* ``filter LOG [--noise PROFILE | --q-density ... --r ...] [--png map.png] [--json out.json]``:
+  the filter (and the mapper) on a recorded log.
 """
 
 from __future__ import annotations
@@ -185,6 +187,53 @@ def _cmd_consistency(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_filter(args: argparse.Namespace) -> int:
+    import json
+
+    import numpy as np
+
+    from trajslam_bench.logs import log_picture, read_log, run_log
+
+    def numbers(text, name, sizes):
+        if text is None:
+            return None
+        try:
+            values = [float(v) for v in text.split(",")]
+        except ValueError:
+            raise ValueError(f"--{name} must be comma-separated numbers, got {text!r}") from None
+        if len(values) not in sizes:
+            raise ValueError(f"--{name} takes {' or '.join(map(str, sizes))} numbers, got {len(values)}")
+        return values
+
+    def noise_matrix(text, name):
+        v = numbers(text, name, (2, 3))
+        return None if v is None else np.array([[v[0], v[2] if len(v) == 3 else 0.0],
+                                                [v[2] if len(v) == 3 else 0.0, v[1]]])
+
+    options = {"noise": args.noise, "Q": noise_matrix(args.q, "q"), "Q_density": noise_matrix(args.q_density, "q-density"),
+               "R": noise_matrix(args.r, "r"), "Cx": numbers(args.cx, "cx", (3,)), "slip": numbers(args.slip, "slip", (4,)),
+               "dt": args.dt, "motion": args.motion, "linearization": args.linearization,
+               "known_correspondence": args.known_correspondence}
+    options = {k: v for k, v in options.items() if v is not None}
+    run = run_log(read_log(args.log), x0=numbers(args.x0, "x0", (3,)), max_range=args.max_range,
+                  resolution=args.resolution, **options)
+    print(run.summary())
+    if args.png is not None:
+        print(f"wrote {log_picture(run).save(args.png)}")
+    if args.trace is not None:
+        Path(args.trace).parent.mkdir(parents=True, exist_ok=True)
+        run.recorder.save(args.trace)
+        print(f"wrote {args.trace}")
+    if args.json is not None:
+        payload = {"log": str(args.log), "options": {k: np.asarray(v).tolist() for k, v in options.items()},
+                   "metrics": run.metrics, "pose": run.ekf.pose.tolist(), "landmarks": run.ekf.landmarks.tolist(),
+                   "slot_ids": list(run.ekf.slot_ids), "pose_covariance": run.ekf.pose_covariance.tolist()}
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(payload, indent=1, allow_nan=True))
+        print(f"wrote {args.json}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``trajslam-bench``."""
     parser = argparse.ArgumentParser(prog="trajslam-bench", description=__doc__.split("\n\n")[0])
@@ -231,6 +280,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", help="write the rows here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_consistency)
+
+    p = sub.add_parser("filter", help="run the filter (and the mapper, if the log has scans) on a recorded log",
+                       description="Run EKF-SLAM on a log (a folder of odometry.csv, measurements.csv, scans.csv, "
+                                   "truth.csv, landmarks.csv, or an .npz; see trajslam_bench.logs) and print the "
+                                   "pose and landmark RMSE against the log's truth. Noise: --noise PROFILE, or "
+                                   "--q / --q-density and --r (then --cx and --slip default to zero).")
+    p.add_argument("log", help="the log: a folder of CSV files or an .npz file")
+    p.add_argument("--noise", help="noise profile of the filter (e.g. calibrated; see trajslam_bench.noise)")
+    p.add_argument("--q", help="odometry noise per step of --dt: var_v,var_w[,cov_vw] in (m/s)^2, (rad/s)^2")
+    p.add_argument("--q-density", help="odometry noise per second: var_v,var_w[,cov_vw] in m^2/s, rad^2/s")
+    p.add_argument("--r", help="measurement noise: var_range,var_bearing[,cov] in m^2, rad^2")
+    p.add_argument("--cx", help="additive pose noise per step of --dt: var_x,var_y,var_theta in m^2, m^2, rad^2")
+    p.add_argument("--slip", help="odometry noise growing with the motion, per step of --dt: a_vv,a_vw,a_wv,a_ww "
+                                  "(var_v += a_vv |v| + a_vw |w|, var_w += a_wv |v| + a_ww |w|)")
+    p.add_argument("--dt", type=float, default=0.1, help="the step --q, --cx and --slip refer to, in s (default 0.1)")
+    p.add_argument("--motion", choices=("euler", "midpoint", "arc"),
+                   help="unicycle integration (default: the profile's, arc without one)")
+    p.add_argument("--linearization", choices=("standard", "fej"), default="standard",
+                   help="standard EKF or first-estimates Jacobians (default standard)")
+    p.add_argument("--known-correspondence", action="store_true",
+                   help="associate by the measurements' id column instead of by Mahalanobis distance")
+    p.add_argument("--x0", help="start pose x,y,theta (default: the truth at the first odometry stamp, else 0,0,0)")
+    p.add_argument("--max-range", type=float, help="LIDAR range in m (default: the longest ray in the log)")
+    p.add_argument("--resolution", type=float, default=0.005, help="occupancy grid cell size in m (default 0.005)")
+    p.add_argument("--png", help="draw the map, paths and landmarks with 95%% covariance ellipses here")
+    p.add_argument("--json", help="write the metrics, final pose, landmarks and slot_ids here")
+    p.add_argument("--trace", help="write the filter's trace (.npz) here (trajslam_bench.estimation.replay reads it)")
+    p.set_defaults(func=_cmd_filter)
     return parser
 
 
