@@ -44,8 +44,10 @@ def test_numba_backend_equals_numpy_backend_over_2000_ticks():
         if t % 250 == 0:
             assert np.array_equal(fast.P, fast.P.T)
         frame = stream.step((0.3, 0.3))
-    assert fast.n_landmarks == ref.n_landmarks == 30
-    assert kinds["update"] > 7000 and kinds["rejected"] > 100 and kinds["new"] == 30
+    # 30 landmarks; at 1e-4 per observation beyond the new-landmark threshold, ~9000
+    # observations may make a duplicate or two (the same in both backends)
+    assert fast.n_landmarks == ref.n_landmarks and 30 <= fast.n_landmarks <= 32
+    assert kinds["update"] > 7000 and kinds["rejected"] > 100 and kinds["new"] == fast.n_landmarks
     np.testing.assert_array_equal(fast.slot_ids, ref.slot_ids)
 
 

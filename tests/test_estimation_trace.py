@@ -32,10 +32,16 @@ def test_trace_has_exactly_the_documented_arrays_and_layout():
     assert set(tr) == set(TRACE_KEYS)
     T, n = tr["x_est"].shape[0], rec.ekf.n_landmarks
     assert tr["x_true"].shape == (T, 3) and tr["odometry"].shape == (T, 2)
+    np.testing.assert_array_equal(tr["dt"], np.full(T, 0.1))
+    np.testing.assert_allclose(tr["t"], 0.1 * np.arange(1, T + 1))
+    assert tr["P_pose"].shape == (T, 3, 3) and tr["slot_ids"].tolist() == rec.ekf.slot_ids
+    assert str(tr["motion"]) == "arc" and str(tr["linearization"]) == "standard"
+    np.testing.assert_array_equal(tr["slip"], get_profile("calibrated").slip_matrix)
     assert tr["x_est"].shape == tr["p_diag"].shape == (T, 3 + 2 * n)
     assert tr["landmarks_true"].shape == (n, 2)
     K = tr["obs_tick"].size
-    assert K == tr["obs_range"].size == tr["obs_bearing"].size == tr["obs_landmark"].size > 0
+    assert K == tr["obs_range"].size == tr["obs_bearing"].size == tr["obs_landmark"].size == tr["obs_id"].size > 0
+    assert np.all(tr["obs_id"] >= 0)  # step_frame passes the stream's landmark ids
     assert np.all(np.diff(tr["obs_tick"]) >= 0)
     # NaN exactly where a landmark was not yet in the state
     first = {}
@@ -117,3 +123,4 @@ def test_estimate_control_noise_recovers_simulated_q():
     calibrated = get_profile("calibrated")
     assert calibrated.q[0] >= get_profile("thesis").sim_q[0] and calibrated.q[1] > get_profile("thesis").sim_q[1]
     assert calibrated.r == get_profile("thesis").sim_r
+    assert calibrated.slip[3] > 0 and calibrated.motion == "arc"

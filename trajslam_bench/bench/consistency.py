@@ -8,7 +8,7 @@ expected mean 3) per tick and NIS (2 dof, expected mean 2).
 NIS comes two ways (see :mod:`trajslam_bench.estimation.consistency`): ``nis`` over every
 re-observation of a mapped landmark against the landmark it truly is (chi2(2) for a
 consistent filter), and ``nis_gated`` over the updates the filter applied, which the
-association gate truncates (expected 1.69 at the 95 % gate, not 2).
+association gate truncates (expected 1.68 at the 95 % gate, not 2).
 
 :func:`variant_consistency` is the ablation: the recorded data of the closed-loop runs go
 through other filters (motion model, noise, linearization) offline, so every variant sees

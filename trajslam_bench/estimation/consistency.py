@@ -7,7 +7,7 @@ the 95 % interval as the more robust figure.
 
 The NIS of the updates a gated filter applied is a truncated sample: an observation
 associated only when its squared distance is below the gate ``g`` has, for a consistent
-filter, the mean ``2 - g exp(-g/2) / (1 - exp(-g/2))`` (1.69 at the 95 % gate), not 2
+filter, the mean ``2 - g exp(-g/2) / (1 - exp(-g/2))`` (1.68 at the 95 % gate), not 2
 (:func:`gated_nis_mean`). :func:`true_nis` gives the untruncated figure: every re-observation
 of a mapped landmark against the landmark it truly is, gated or not.
 """
@@ -168,10 +168,12 @@ def true_nis(trace: dict) -> np.ndarray:
     """NIS of every re-observation of a mapped landmark against the landmark it truly is.
 
     Replays the trace (its associations, exactly) and, before each observation with a known
-    id (``obs_id >= 0``) whose landmark is already in the state (the slot that id created,
-    ``slot_ids``), computes ``y^T S^-1 y`` of the observation against that slot, whether the
-    filter applied it there, rejected it, or made a duplicate of it. Untruncated by the gate:
-    chi2(2) for a consistent filter.
+    id (``obs_id >= 0``) whose landmark is already in the state, computes ``y^T S^-1 y`` of
+    the observation against that landmark's slot, whether the filter applied it there,
+    rejected it, or made a duplicate of it: untruncated by the gate, chi2(2) for a consistent
+    filter. The slot of a landmark is the one the filter applied it to last (its first slot
+    until a duplicate takes over); an observation applied to a slot of its own id is scored
+    there.
     """
     return _replayed_nis(trace)[0]
 
@@ -180,12 +182,10 @@ def _replayed_nis(trace: dict) -> tuple[np.ndarray, np.ndarray]:
     """(:func:`true_nis`, NIS of the updates the filter applied), from one replay."""
     from .trace import replay  # the trace module builds on this one
 
-    slot_of: dict[int, int] = {}
-    for slot, lid in enumerate(np.asarray(trace["slot_ids"]).tolist()):
-        if lid >= 0:
-            slot_of.setdefault(int(lid), slot)
-    ids = np.asarray(trace["obs_id"])
-    applied_slots = np.asarray(trace["obs_landmark"])
+    slot_ids = np.asarray(trace["slot_ids"]).tolist()
+    ids = np.asarray(trace["obs_id"]).tolist()
+    applied_slots = np.asarray(trace["obs_landmark"]).tolist()
+    tracked: dict[int, int] = {}
     true_values: list[float] = []
     applied: list[float] = []
 
@@ -195,11 +195,16 @@ def _replayed_nis(trace: dict) -> tuple[np.ndarray, np.ndarray]:
 
     def on_observation(ekf, k: int) -> None:
         n = ekf.n_landmarks
-        slot = slot_of.get(int(ids[k]), -1)
+        lid, slot = int(ids[k]), int(applied_slots[k])
         if 0 <= slot < n:
-            true_values.append(nis_against(ekf, k, slot))
-        if 0 <= applied_slots[k] < n:
-            applied.append(nis_against(ekf, k, int(applied_slots[k])))
+            applied.append(nis_against(ekf, k, slot))
+        if lid >= 0:
+            own = 0 <= slot < len(slot_ids) and slot_ids[slot] == lid
+            target = slot if own and slot < n else tracked.get(lid, -1)
+            if 0 <= target < n:
+                true_values.append(applied[-1] if target == slot else nis_against(ekf, k, target))
+            if own:
+                tracked[lid] = slot
 
     replay(trace, on_observation=on_observation)
     return np.asarray(true_values, float), np.asarray(applied, float)

@@ -44,8 +44,9 @@ the association and the update above): numba-compiled scalar kernels
 fallback and the reference. They agree to round-off, not bit for bit.
 
 ``linearization="fej"`` is the first-estimates Jacobian EKF of Huang, Mourikis and
-Roumeliotis (2008): the Jacobians are evaluated at each landmark's first estimate and at the
-robot's predicted (not corrected) positions, which keeps the filter from gaining information
+Roumeliotis (2008): the Jacobians (of the motion, of the observations and of a new landmark's
+initialisation) are evaluated at each landmark's first estimate and at the robot's predicted
+(not corrected) positions, which keeps the filter from gaining information
 along the unobservable directions (global translation and rotation) and so from becoming
 over-confident; the innovations still use the current estimate. It runs on the numpy path.
 
@@ -786,9 +787,16 @@ class EKFSLAM(ExtendedKalmanFilter):
         n = self._dim
         pose = self._xv[:3]
         Jr, Jz = inverse_observation_jacobians(pose, z)
+        landmark = inverse_observation(pose, z)
+        if self.linearization == "fej":
+            # d landmark / d theta at the same points as the landmark's later measurement
+            # Jacobians: the robot's predicted position and this first estimate
+            Jr = Jr.copy()
+            Jr[0, 2] = -(landmark[1] - self._fej_position[1])
+            Jr[1, 2] = landmark[0] - self._fej_position[0]
         cross = Jr @ self.P[:3, :n]
         Pll = Jr @ self.P[:3, :3] @ Jr.T + Jz @ self.R @ Jz.T
-        self._xbuf[n:n + 2, 0] = inverse_observation(pose, z)
+        self._xbuf[n:n + 2, 0] = landmark
         self._Pbuf[n:n + 2, :n] = cross
         self._Pbuf[:n, n:n + 2] = cross.T
         self._Pbuf[n:n + 2, n:n + 2] = 0.5 * (Pll + Pll.T)

@@ -184,12 +184,12 @@ def _validate(tables: dict[str, _Table]) -> None:
             bad = np.flatnonzero(~np.isfinite(values))
             if bad.size:
                 i = int(bad[0])
-                raise LogError(f"{table.where(i, column)}: {values[i]} is not a finite number")
+                raise LogError(f"{table.where(i, column)}: {float(values[i])} is not a finite number")
             if (table.name, column) in _INTEGER_COLUMNS:
                 bad = np.flatnonzero((values != np.round(values)) | (values < -1))
                 if bad.size:
                     i = int(bad[0])
-                    raise LogError(f"{table.where(i, column)}: {values[i]} is not a landmark id "
+                    raise LogError(f"{table.where(i, column)}: {float(values[i])} is not a landmark id "
                                    f"(an integer >= 0, or -1 for unknown)")
     odo = tables["odometry"]
     _increasing(odo, strict=True)
@@ -201,8 +201,8 @@ def _validate(tables: dict[str, _Table]) -> None:
             early = np.flatnonzero(table.columns["t"] < t0)
             if early.size:
                 i = int(early[0])
-                raise LogError(f"{table.where(i, 't')}: {name[:-1]} at t={table.columns['t'][i]!r} comes before "
-                               f"the first odometry (t={t0!r})")
+                raise LogError(f"{table.where(i, 't')}: {name[:-1]} at t={float(table.columns['t'][i])!r} comes "
+                               f"before the first odometry (t={t0!r})")
     if "measurements" in tables:
         m = tables["measurements"]
         _check(m, "range", m.columns["range"] > 0, "must be > 0")
@@ -227,11 +227,11 @@ def _check(table: _Table, column: str, ok: np.ndarray, message: str) -> None:
     bad = np.flatnonzero(~ok)
     if bad.size:
         i = int(bad[0])
-        raise LogError(f"{table.where(i, column)}: {table.columns[column][i]!r} {message}")
+        raise LogError(f"{table.where(i, column)}: {float(table.columns[column][i])!r} {message}")
 
 
 def _increasing(table: _Table, strict: bool) -> None:
-    t = table.columns["t"]
+    t = table.columns["t"].tolist()
     d = np.diff(t)
     bad = np.flatnonzero(d <= 0 if strict else d < 0)
     if bad.size:
