@@ -336,7 +336,7 @@ class GreedyUncertainty(Agent):
         """A filter with the context's noise model, for :meth:`uncertainty` to overwrite."""
         # pd_check="none": every simulated update still checks its innovation covariance
         return EKFSLAM(np.asarray(context.pose, float), noise=None, Q=context.Q, R=context.R, Cx=context.Cx,
-                       dt=context.dt, pd_check="none")
+                       dt=context.dt, motion="euler", pd_check="none")  # the rollout's own integration
 
     def uncertainty(self, context: DecisionContext, commands: np.ndarray, poses: np.ndarray,
                     ekf: EKFSLAM | None = None) -> float:
