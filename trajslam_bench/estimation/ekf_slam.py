@@ -68,8 +68,8 @@ from filterpy.kalman import ExtendedKalmanFilter
 from ..noise import NoiseProfile, get_profile
 from .association import (CHI2_2DOF_95, CHI2_2DOF_9999, Association, mahalanobis_linearized,
                           mahalanobis_to_landmarks, nearest_within_gate)
-from .models import (MOTION_MODELS, inverse_observation, inverse_observation_jacobians, motion_jacobians,
-                     motion_model, observation_jacobians, observation_model, observation_residual)
+from .models import (MOTION_MODELS, inverse_observation, inverse_observation_jacobians, motion_model, motion_step,
+                     observation_jacobians, observation_model, observation_residual)
 
 __all__ = ["EKFSLAM", "EstimationError", "NotPositiveDefiniteError", "TickSummary"]
 
@@ -467,6 +467,7 @@ class EKFSLAM(ExtendedKalmanFilter):
         if "_dt" not in self.__dict__:
             return  # filterpy's constructor assigns its full-state default; this class has none
         self._q = _noise_matrix(value, 2, "Q")
+        self._q_entries = self._q.tolist()  # for the slip noise's per-predict Q, in plain floats
 
     control_noise = Q
 
@@ -479,7 +480,7 @@ class EKFSLAM(ExtendedKalmanFilter):
 
     @Q_density.setter
     def Q_density(self, value) -> None:
-        self._q = _noise_matrix(_noise_matrix(value, 2, "Q_density") / self._dt, 2, "Q")
+        self.Q = _noise_matrix(value, 2, "Q_density") / self._dt
 
     @property
     def Cx(self) -> np.ndarray:
@@ -512,6 +513,7 @@ class EKFSLAM(ExtendedKalmanFilter):
     @slip.setter
     def slip(self, value) -> None:
         self._slip = _slip_matrix(value)
+        self._slip_coefficients = self._slip.tolist()
         self._has_slip = bool(np.any(self._slip))
 
     @property
@@ -535,9 +537,11 @@ class EKFSLAM(ExtendedKalmanFilter):
     def _step_noise(self, u: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         q, cx = self._q, self._cx
         if self._has_slip:
-            v, w = abs(float(u[0])), abs(float(u[1]))
-            (a, b), (c, d) = self._slip.tolist()
-            q = q + np.diag([a * v + b * w, c * v + d * w])
+            v, w = u.tolist()
+            v, w = abs(v), abs(w)
+            (a, b), (c, d) = self._slip_coefficients
+            (q00, q01), (q10, q11) = self._q_entries
+            q = np.array([[q00 + a * v + b * w, q01], [q10, q11 + c * v + d * w]])
         if dt != self._dt:
             ratio = dt / self._dt
             q, cx = q / ratio, cx * ratio
@@ -660,7 +664,7 @@ class EKFSLAM(ExtendedKalmanFilter):
         self._tick_predictions += 1
         pose = self._xv[:3]
         model = self.motion
-        G, V = motion_jacobians(pose, u, dt, model)
+        new_pose, G, V = motion_step(pose, u, dt, model)
         q, cx = self._step_noise(u, dt)
         noise = V @ q @ V.T + cx
         if self.method == "filterpy":
@@ -674,7 +678,6 @@ class EKFSLAM(ExtendedKalmanFilter):
             self.F = F
             self._store(proxy.x, proxy.P)
             return
-        new_pose = motion_model(pose, u, dt, model)
         if self.linearization == "fej":
             # d pose' / d theta from the predicted positions of both ends (Huang et al. 2008)
             G = G.copy()

@@ -17,6 +17,7 @@ __all__ = [
     "MOTION_MODELS",
     "motion_model",
     "motion_jacobians",
+    "motion_step",
     "observation_model",
     "observation_jacobians",
     "inverse_observation",
@@ -99,6 +100,37 @@ def motion_jacobians(pose, u, dt: float, model: str = "euler") -> tuple[np.ndarr
                   [dt * k * s, lw * s + aw * c],
                   [0.0, dt]])
     return G, V
+
+
+def motion_step(pose, u, dt: float, model: str = "euler") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`motion_model` and :func:`motion_jacobians` in one pass (the filter's predict):
+    ``(pose', G, V)``, the same numbers as the two functions give."""
+    x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
+    v, w = float(u[0]), float(u[1])
+    if model == "euler":
+        c, s = math.cos(th), math.sin(th)
+        new = np.array([x + dt * v * c, y + dt * v * s, _wrap(th + dt * w)])
+        G = np.array([[1.0, 0.0, -dt * v * s],
+                      [0.0, 1.0, dt * v * c],
+                      [0.0, 0.0, 1.0]])
+        V = np.array([[dt * c, 0.0],
+                      [dt * s, 0.0],
+                      [0.0, dt]])
+        return new, G, V
+    phi = dt * w
+    heading = th + 0.5 * phi
+    c, s = math.cos(heading), math.sin(heading)
+    k, dk = _chord(phi) if model == "arc" else (1.0, 0.0)
+    step = dt * v * k
+    lw, aw = dt * v * dk * dt, 0.5 * dt * step
+    new = np.array([x + step * c, y + step * s, _wrap(th + phi)])
+    G = np.array([[1.0, 0.0, -step * s],
+                  [0.0, 1.0, step * c],
+                  [0.0, 0.0, 1.0]])
+    V = np.array([[dt * k * c, lw * c - aw * s],
+                  [dt * k * s, lw * s + aw * c],
+                  [0.0, dt]])
+    return new, G, V
 
 
 def observation_model(pose, landmark) -> np.ndarray:
