@@ -57,8 +57,8 @@ class DenseFEJ:
     """FEJ-EKF-SLAM (Huang, Mourikis, Roumeliotis 2008) with full-width matrices, Euler motion.
 
     Propagation Jacobian from the predicted positions of both ends of the interval; the
-    measurement Jacobian at the robot's predicted position and the landmark's first estimate;
-    innovations from the current estimate.
+    measurement and initialisation Jacobians at the robot's predicted position and the
+    landmark's first estimate; innovations from the current estimate.
     """
 
     def __init__(self, x0, P0):
@@ -90,7 +90,8 @@ class DenseFEJ:
         lm = self.x[:2] + r * np.array([np.cos(a), np.sin(a)])
         Gx = np.zeros((n + 2, n))
         Gx[:n] = np.eye(n)
-        Gx[n:, :3] = [[1.0, 0.0, -r * np.sin(a)], [0.0, 1.0, r * np.cos(a)]]
+        # d landmark / d theta about the robot's predicted position, like its later updates
+        Gx[n:, :3] = [[1.0, 0.0, -(lm[1] - self.prior[1])], [0.0, 1.0, lm[0] - self.prior[0]]]
         Gz = np.zeros((n + 2, 2))
         Gz[n:] = [[np.cos(a), -r * np.sin(a)], [np.sin(a), r * np.cos(a)]]
         self.x, self.P = np.concatenate([self.x, lm]), Gx @ self.P @ Gx.T + Gz @ R @ Gz.T
@@ -122,9 +123,11 @@ def test_fej_matches_an_independent_dense_fej_ekf():
     P0 = np.diag([1e-3, 2e-3, 1e-3])
     ekf = EKFSLAM(x0, P0, Q=Q, R=R, Cx=CX, dt=DT, motion="euler", linearization="fej", capacity=2)
     ref = DenseFEJ(x0, P0)
-    for u, obs in scripted_run():
+    for t, (u, obs) in enumerate(scripted_run()):
         ekf.predict(u)
         ref.predict(u, DT)
+        if t % 4 == 2:
+            obs = obs[::-1]  # a new landmark after the tick's updates (the pose has moved)
         for z, slot in obs:
             if slot == len(ref.first):
                 ekf.observe(z, slot=slot)

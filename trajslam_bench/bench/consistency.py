@@ -29,6 +29,7 @@ from trajslam_bench.envs.episode import Episode, EpisodeConfig
 from trajslam_bench.envs.runner import run_episode
 from trajslam_bench.estimation import fit_odometry_noise, rerun, trace_consistency
 from trajslam_bench.metrics import trace_metrics
+from trajslam_bench.noise import MEASURED_THESIS_Q, MEASURED_THESIS_SLIP
 
 __all__ = ["profile_consistency", "format_consistency", "record_traces", "variant_consistency",
            "calibrate_odometry_noise", "DEFAULT_VARIANTS"]
@@ -91,17 +92,23 @@ def profile_consistency(scenario: str, profiles: Iterable[str], seeds: Iterable[
     return rows
 
 
-#: the ablation of :func:`variant_consistency`: filter options on top of the recorded filter's
+_BEFORE_Q = np.diag([0.0101, 0.004])  # the calibrated profile's constant Q before the slip was measured
+_SLIP_Q = np.diag(MEASURED_THESIS_Q)
+_SLIP = np.asarray(MEASURED_THESIS_SLIP, float).reshape(2, 2)
+_NO_SLIP = np.zeros((2, 2))
+
+#: the ablation of :func:`variant_consistency`: each a complete choice of motion model,
+#: odometry noise and linearization (``R`` and ``Cx`` come from the recorded filter)
 DEFAULT_VARIANTS: dict[str, dict] = {
-    "euler, constant Q (before)": dict(motion="euler", Q=np.diag([0.0101, 0.004]), slip=np.zeros((2, 2))),
-    "midpoint, constant Q": dict(motion="midpoint", Q=np.diag([0.0101, 0.004]), slip=np.zeros((2, 2))),
-    "arc, constant Q": dict(motion="arc", Q=np.diag([0.0101, 0.004]), slip=np.zeros((2, 2))),
-    "euler, slip Q": dict(motion="euler"),
-    "arc, slip Q (default)": dict(),
-    "arc, slip Q + v-w covariance": dict(Q=np.array([[0.01, 0.00018], [0.00018, 0.00245]])),
-    "euler, constant Q, FEJ": dict(motion="euler", Q=np.diag([0.0101, 0.004]), slip=np.zeros((2, 2)),
-                                   linearization="fej"),
-    "arc, slip Q, FEJ": dict(linearization="fej"),
+    "euler, constant Q (before)": dict(motion="euler", Q=_BEFORE_Q, slip=_NO_SLIP, linearization="standard"),
+    "midpoint, constant Q": dict(motion="midpoint", Q=_BEFORE_Q, slip=_NO_SLIP, linearization="standard"),
+    "arc, constant Q": dict(motion="arc", Q=_BEFORE_Q, slip=_NO_SLIP, linearization="standard"),
+    "euler, slip Q": dict(motion="euler", Q=_SLIP_Q, slip=_SLIP, linearization="standard"),
+    "arc, slip Q (default)": dict(motion="arc", Q=_SLIP_Q, slip=_SLIP, linearization="standard"),
+    "arc, slip Q + v-w covariance": dict(motion="arc", Q=_SLIP_Q + np.array([[0.0, 0.00018], [0.00018, 0.0]]),
+                                         slip=_SLIP, linearization="standard"),
+    "euler, constant Q, FEJ": dict(motion="euler", Q=_BEFORE_Q, slip=_NO_SLIP, linearization="fej"),
+    "arc, slip Q, FEJ": dict(motion="arc", Q=_SLIP_Q, slip=_SLIP, linearization="fej"),
 }
 
 
