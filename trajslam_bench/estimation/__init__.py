@@ -5,18 +5,22 @@ The filter works on any odometry + range-bearing stream; nothing here needs the 
     import numpy as np
     from trajslam_bench.estimation import EKFSLAM
 
-    ekf = EKFSLAM(x0=(0.0, 0.0, 0.0), noise="calibrated", dt=0.1)   # or Q=, R=, Cx= arrays
+    ekf = EKFSLAM(x0=(0.0, 0.0, 0.0), noise="calibrated", dt=0.1)   # or Q= (or Q_density=), R= arrays
     for odometry, observations in stream:          # (v, w) and (k, 2) rows of (range, bearing)
         tick = ekf.step(odometry, observations)    # predict + associate/update each + checks
         reward_c1 = -tick.trace_K                  # sum of trace(K) over the tick's updates
         reward_c2 = -tick.trace_P                  # trace(P) after the tick
     pose, landmarks, P = ekf.pose, ekf.landmarks, ekf.covariance
 
-With the true landmark ids (``known_correspondence=True``) pass ``landmark_ids=`` to
-:meth:`EKFSLAM.step`. :class:`TraceRecorder` records a run to ``.npz``, :func:`replay`
-re-runs it offline, :mod:`.consistency` scores NEES / NIS. Invalid inputs (non-finite
-odometry or observations, bearings with ``|b| > 2 pi``) and a covariance that stops being
-positive definite raise :class:`EstimationError`. The per-observation work of the filter runs
+``step(u, z, dt=...)`` predicts over any interval (``dt=0``: no prediction, for measurements
+sharing a stamp); :class:`StampedFilter` feeds a log with its own timestamps. With the true
+landmark ids (``known_correspondence=True``) pass ``landmark_ids=`` to :meth:`EKFSLAM.step`;
+``ekf.slot_ids`` maps state slots back to ids. :class:`TraceRecorder` records a run to
+``.npz``, :func:`replay` re-runs it offline exactly, :func:`rerun` runs another filter on its
+data, :mod:`.consistency` scores NEES / NIS and fits the odometry noise. Invalid inputs
+(non-finite odometry or observations, bearings with ``|b| > 2 pi``, observations not shaped
+``(k, 2)``, negative intervals) and a covariance that stops being positive definite raise
+:class:`EstimationError`. The per-observation work of the filter runs
 in numba-compiled kernels (:mod:`.kernels`) when numba is importable and in numpy otherwise;
 ``EKFSLAM(backend=...)`` chooses.
 """
