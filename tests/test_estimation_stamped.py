@@ -122,7 +122,7 @@ def test_user_noise_gets_no_hidden_profile_values():
     np.testing.assert_array_equal(ekf.R, 2 * R)
     np.testing.assert_array_equal(ekf.Cx, prof.Cx)
     np.testing.assert_array_equal(ekf.slip, prof.slip_matrix)
-    assert ekf.motion == prof.motion == "arc" and EKFSLAM(noise="thesis").motion == "euler"
+    assert ekf.motion == prof.motion == "euler" and EKFSLAM(noise="calibrated", motion="arc").motion == "arc"
 
 
 def test_densities_and_profiles_convert_between_intervals():
@@ -216,11 +216,12 @@ def feed(stamped: StampedFilter, frames, odometry, dt=0.1):
 
 
 def test_stamped_filter_follows_the_fixed_rate_run():
+    """Exact-arc motion: splitting a tick at the odometry stamps leaves the mean as it is."""
     frames, odometry = irregular_stream()
-    ekf = EKFSLAM(frames[0].pose_true, noise="calibrated")
+    ekf = EKFSLAM(frames[0].pose_true, noise="calibrated", motion="arc")
     stamped = StampedFilter(ekf, t0=0.0)
     feed(stamped, frames, odometry)
-    ref = EKFSLAM(frames[0].pose_true, noise="calibrated")
+    ref = EKFSLAM(frames[0].pose_true, noise="calibrated", motion="arc")
     ref.step_frame(frames[0], dt=0.0)
     for f in frames[1:]:
         ref.step_frame(f)

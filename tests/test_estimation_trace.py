@@ -35,7 +35,7 @@ def test_trace_has_exactly_the_documented_arrays_and_layout():
     np.testing.assert_array_equal(tr["dt"], np.full(T, 0.1))
     np.testing.assert_allclose(tr["t"], 0.1 * np.arange(1, T + 1))
     assert tr["P_pose"].shape == (T, 3, 3) and tr["slot_ids"].tolist() == rec.ekf.slot_ids
-    assert str(tr["motion"]) == "arc" and str(tr["linearization"]) == "standard"
+    assert str(tr["motion"]) == "euler" and str(tr["linearization"]) == "standard"
     np.testing.assert_array_equal(tr["slip"], get_profile("calibrated").slip_matrix)
     assert tr["x_est"].shape == tr["p_diag"].shape == (T, 3 + 2 * n)
     assert tr["landmarks_true"].shape == (n, 2)
@@ -123,4 +123,4 @@ def test_estimate_control_noise_recovers_simulated_q():
     calibrated = get_profile("calibrated")
     assert calibrated.q[0] >= get_profile("thesis").sim_q[0] and calibrated.q[1] > get_profile("thesis").sim_q[1]
     assert calibrated.r == get_profile("thesis").sim_r
-    assert calibrated.slip[3] > 0 and calibrated.motion == "arc"
+    assert calibrated.slip[3] > 0 and calibrated.motion == "euler"

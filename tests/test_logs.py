@@ -52,7 +52,7 @@ def log_from_frames(frames, landmarks, seed=0) -> RobotLog:
 
 
 def fixed_rate(frames) -> EKFSLAM:
-    ekf = EKFSLAM(frames[0].pose_true, noise="calibrated")
+    ekf = EKFSLAM(frames[0].pose_true, noise="calibrated", motion="arc")
     ekf.step_frame(frames[0], dt=0.0)  # the log starts at tick 0's stamp: no prediction before it
     for f in frames[1:]:
         ekf.step_frame(f)
@@ -69,7 +69,8 @@ def test_irregular_log_gives_the_fixed_rate_estimate(world_run, tmp_path):
         again = read_log(path)
         for name in ("odometry", "measurements", "measurement_ids", "scans", "truth", "landmarks"):
             np.testing.assert_array_equal(getattr(again, name), getattr(log, name))
-    run = run_log(read_log(tmp_path / "csv"), noise="calibrated")
+    # exact-arc motion: splitting a tick at the odometry stamps leaves the mean as it is
+    run = run_log(read_log(tmp_path / "csv"), noise="calibrated", motion="arc")
     ref = fixed_rate(frames)
     assert run.ekf.slot_ids == ref.slot_ids and run.ekf.n_landmarks >= 4
     # the same data at other stamps: the estimate agrees to a tenth of a millimetre, the

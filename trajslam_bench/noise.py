@@ -141,14 +141,14 @@ register_profile(NoiseProfile(name="noiseless", sim_q=(0.0, 0.0), sim_r=(0.0, 0.
 
 
 def calibrated_profile(base: str | NoiseProfile = "thesis", *, q=None, slip=None, q_cov: float = 0.0,
-                       motion: str = "arc", name: str | None = None, cx_floor: float = 1e-6) -> NoiseProfile:
+                       motion: str = "euler", name: str | None = None, cx_floor: float = 1e-6) -> NoiseProfile:
     """A profile whose filter noise matches what the simulator injects.
 
     The filter's ``q`` and ``r`` are set to ``base``'s ``sim_q`` and ``sim_r`` (or ``q``, e.g.
     an estimate from a log of true against odometry motion, with ``slip`` and ``q_cov``), its
     additive state noise ``cx`` to a small floor (the simulator adds no noise to the pose
     itself; the floor keeps the pose covariance positive definite), and its motion model to
-    ``motion``, by default the exact arc.
+    ``motion`` (by default the thesis's Euler step).
     """
     base = get_profile(base)
     q = base.sim_q if q is None else tuple(float(v) for v in q)
@@ -162,7 +162,8 @@ def calibrated_profile(base: str | NoiseProfile = "thesis", *, q=None, slip=None
 __all__.append("calibrated_profile")
 
 #: Odometry noise of the MuJoCo base under the ``thesis`` profile, per 0.1 s tick, measured with
-#: ``estimation.fit_odometry_noise`` (true motion against odometry, exact-arc inversion) over
+#: ``estimation.fit_odometry_noise`` (true motion against odometry; the w residuals do not depend
+#: on the motion model, the v residuals of the Euler and exact-arc inversions agree to 1 %) over
 #: landmarks-30 seeds 1..6 with frontier sensing locations, shortest-path and random Bezier
 #: trajectories (2759 ticks; ``trajslam_bench.bench.consistency.calibrate_odometry_noise``):
 #: ``var e_v`` 0.00987 +- 0.0003 with no significant dependence on speed or turn rate, so the

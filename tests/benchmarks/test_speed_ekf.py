@@ -6,9 +6,9 @@ Three implementations, grouped per landmark count:
 * ``dense``: a PythonRobotics-style reference with full-width Jacobians and dense products;
 * ``filterpy``: filterpy's generic ``predict`` and (Joseph-form) ``update``.
 
-Group "ekf tick, 100 landmarks, motion models": the fast path with the Euler (thesis) and the
-exact-arc (``calibrated`` profile) motion model and the turn-rate slip noise, checked against
-filterpy's predict/update with the same models.
+Group "ekf tick, 100 landmarks, motion models": the fast path of the ``calibrated`` profile
+(turn-rate slip noise) with the Euler (its default) and the exact-arc motion model, checked
+against filterpy's predict/update with the same models.
 
 Group "closed-loop filter tick": :meth:`EKFSLAM.step_frame` as the closed loop calls it,
 predict + 4 observations associated by Mahalanobis distance + ``end_tick``, at 15/30/100
@@ -144,24 +144,24 @@ def test_tick_speed(benchmark, impl, n_landmarks):
     np.testing.assert_allclose(got_P, expected.P, rtol=0, atol=1e-10)
 
 
-@pytest.mark.parametrize("profile", ["thesis", "calibrated"])
-def test_tick_speed_motion_models(benchmark, profile):
+@pytest.mark.parametrize("motion", ["euler", "arc"])
+def test_tick_speed_motion_models(benchmark, motion):
     x, P, zs, slots = make_case(100)
     cap = (x.size - 3) // 2
 
     def new(method):
-        ekf = EKFSLAM(noise=profile, method=method, capacity=cap)
+        ekf = EKFSLAM(noise="calibrated", motion=motion, method=method, capacity=cap)
         ekf.set_state(x, P)
         return ekf
 
     once, ref = new("fast"), new("filterpy")
     ekf_tick(once, zs, slots)
     ekf_tick(ref, zs, slots)
-    assert once.motion == ("euler" if profile == "thesis" else "arc")
+    assert once.motion == motion and np.any(once.slip)
     np.testing.assert_allclose(once.state, ref.state, rtol=0, atol=1e-10)
     np.testing.assert_allclose(once.covariance, ref.covariance, rtol=0, atol=1e-10)
     benchmark.group = "ekf tick, 100 landmarks, motion models"
-    benchmark.extra_info.update({"landmarks": 100, "observations": N_OBS, "motion": once.motion, "profile": profile})
+    benchmark.extra_info.update({"landmarks": 100, "observations": N_OBS, "motion": motion, "profile": "calibrated"})
     ekf = new("fast")
     benchmark(ekf_tick, ekf, zs, slots)
 

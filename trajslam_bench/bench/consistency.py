@@ -103,11 +103,12 @@ DEFAULT_VARIANTS: dict[str, dict] = {
     "euler, constant Q (before)": dict(motion="euler", Q=_BEFORE_Q, slip=_NO_SLIP, linearization="standard"),
     "midpoint, constant Q": dict(motion="midpoint", Q=_BEFORE_Q, slip=_NO_SLIP, linearization="standard"),
     "arc, constant Q": dict(motion="arc", Q=_BEFORE_Q, slip=_NO_SLIP, linearization="standard"),
-    "euler, slip Q": dict(motion="euler", Q=_SLIP_Q, slip=_SLIP, linearization="standard"),
-    "arc, slip Q (default)": dict(motion="arc", Q=_SLIP_Q, slip=_SLIP, linearization="standard"),
-    "arc, slip Q + v-w covariance": dict(motion="arc", Q=_SLIP_Q + np.array([[0.0, 0.00018], [0.00018, 0.0]]),
-                                         slip=_SLIP, linearization="standard"),
+    "euler, slip Q (default)": dict(motion="euler", Q=_SLIP_Q, slip=_SLIP, linearization="standard"),
+    "arc, slip Q": dict(motion="arc", Q=_SLIP_Q, slip=_SLIP, linearization="standard"),
+    "euler, slip Q + v-w covariance": dict(motion="euler", Q=_SLIP_Q + np.array([[0.0, 0.00018], [0.00018, 0.0]]),
+                                           slip=_SLIP, linearization="standard"),
     "euler, constant Q, FEJ": dict(motion="euler", Q=_BEFORE_Q, slip=_NO_SLIP, linearization="fej"),
+    "euler, slip Q, FEJ": dict(motion="euler", Q=_SLIP_Q, slip=_SLIP, linearization="fej"),
     "arc, slip Q, FEJ": dict(motion="arc", Q=_SLIP_Q, slip=_SLIP, linearization="fej"),
 }
 

@@ -241,7 +241,7 @@ class EKFSLAM(ExtendedKalmanFilter):
         motion: unicycle integration, ``"euler"`` (thesis eq. 2.15), ``"midpoint"`` or
             ``"arc"`` (exact for constant ``(v, w)``, so splitting an interval does not change
             the mean); see :data:`~trajslam_bench.estimation.models.MOTION_MODELS`. Default:
-            the profile's (``thesis``: Euler, ``calibrated``: arc), ``"arc"`` without one.
+            the profile's (Euler for the registered ones), ``"arc"`` without one.
         linearization: ``"standard"`` (the textbook EKF) or ``"fej"`` (first-estimates
             Jacobians, see the module docstring; numpy backend, ``method="fast"`` only).
         association_threshold: chi-square gate on the squared Mahalanobis distance.
