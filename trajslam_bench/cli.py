@@ -7,7 +7,8 @@ Sub-commands:
 * ``run SCENARIO``: any high-level + any low-level agent, scored over seeds and episodes;
 * ``leaderboard``: every registered agent on every track, written to ``leaderboard/``;
 * ``register NAME --level L --checkpoint PATH``: a trained Stable-Baselines3 model as a baseline;
-* ``consistency SCENARIO``: the filter's NEES / NIS per noise profile.
+* ``consistency SCENARIO``: the filter's NEES / NIS per noise profile;
+* ``filter LOG``: the filter (and the mapper) on a recorded log.
 """
 
 from __future__ import annotations
@@ -127,6 +128,35 @@ def _cmd_consistency(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_filter(args: argparse.Namespace) -> int:
+    import json
+
+    from trajslam_bench.bench.outputs import IMAGE_SUFFIXES, atomic_write_text, check_output
+    from trajslam_bench.logs import log_picture, read_log, run_log
+
+    for option, path, suffixes in (("--png", args.png, IMAGE_SUFFIXES), ("--json", args.json, (".json",)),
+                                   ("--trace", args.trace, (".npz",))):
+        if path is not None:
+            check_output(path, option, suffixes)
+    options = {k: v for k, v in {"noise": args.noise, "Q": args.q, "Q_density": args.q_density, "R": args.r,
+                                 "Cx": args.cx, "slip": args.slip, "dt": args.dt, "motion": args.motion,
+                                 "linearization": args.linearization,
+                                 "known_correspondence": args.known_correspondence}.items() if v is not None}
+    run = run_log(read_log(args.log), x0=args.x0, max_range=args.max_range, resolution=args.resolution, **options)
+    print(run.summary())
+    if args.png is not None:
+        print(f"wrote {log_picture(run).save(args.png)}")
+    if args.trace is not None:
+        run.recorder.save(args.trace)
+        print(f"wrote {args.trace}")
+    if args.json is not None:
+        payload = {"log": str(args.log), "options": {k: getattr(v, "tolist", lambda: v)() for k, v in options.items()},
+                   **run.as_dict()}
+        atomic_write_text(args.json, json.dumps(payload, indent=1, allow_nan=False))
+        print(f"wrote {args.json}")
+    return 0
+
+
 # ---------------------------------------------------------------------------- parsing
 def _seeds(text: str) -> list[int]:
     try:
@@ -142,6 +172,28 @@ def _seeds(text: str) -> list[int]:
     if repeated:
         raise argparse.ArgumentTypeError(f"seed {repeated[0]} is repeated (each seed defines the same episodes)")
     return seeds
+
+
+def _floats(*sizes: int):
+    """An argparse type: comma-separated numbers, as many as one of ``sizes``."""
+    def parse(text: str) -> list[float]:
+        try:
+            values = [float(v) for v in text.split(",")]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+        if len(values) not in sizes:
+            raise argparse.ArgumentTypeError(f"takes {' or '.join(map(str, sizes))} numbers, got {len(values)}")
+        return values
+    return parse
+
+
+def _noise_matrix(text: str):
+    """``var_a,var_b[,cov]`` as a 2 x 2 covariance."""
+    import numpy as np
+
+    v = _floats(2, 3)(text)
+    c = v[2] if len(v) == 3 else 0.0
+    return np.array([[v[0], c], [c, v[1]]])
 
 
 def _positive(text: str) -> int:
@@ -249,6 +301,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", help="write the rows here (.json)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_consistency)
+
+    p = sub.add_parser("filter", help="run the filter (and the mapper, if the log has scans) on a recorded log",
+                       description="Run EKF-SLAM on a log (a folder of odometry.csv, measurements.csv, scans.csv, "
+                                   "truth.csv, landmarks.csv, or an .npz; see trajslam_bench.logs) and print the "
+                                   "pose and landmark RMSE against the log's truth. Noise: --noise PROFILE, or "
+                                   "--q / --q-density and --r (then --cx and --slip default to zero).")
+    p.add_argument("log", help="the log: a folder of CSV files or an .npz file")
+    p.add_argument("--noise", help="noise profile of the filter (e.g. calibrated; see trajslam_bench.noise)")
+    p.add_argument("--q", type=_noise_matrix, help="odometry noise per step of --dt: var_v,var_w[,cov_vw] in (m/s)^2, (rad/s)^2")
+    p.add_argument("--q-density", type=_noise_matrix, help="odometry noise per second: var_v,var_w[,cov_vw] in m^2/s, rad^2/s")
+    p.add_argument("--r", type=_noise_matrix, help="measurement noise: var_range,var_bearing[,cov] in m^2, rad^2")
+    p.add_argument("--cx", type=_floats(3), help="additive pose noise per step of --dt: var_x,var_y,var_theta in m^2, m^2, rad^2")
+    p.add_argument("--slip", type=_floats(4), help="odometry noise growing with the motion, per step of --dt: a_vv,a_vw,a_wv,a_ww "
+                                  "(var_v += a_vv |v| + a_vw |w|, var_w += a_wv |v| + a_ww |w|)")
+    p.add_argument("--dt", type=float, default=0.1, help="the step --q, --cx and --slip refer to, in s (default 0.1)")
+    p.add_argument("--motion", choices=("euler", "midpoint", "arc"),
+                   help="unicycle integration (default: the profile's, arc without one)")
+    p.add_argument("--linearization", choices=("standard", "fej"), default="standard",
+                   help="standard EKF or first-estimates Jacobians (default standard)")
+    p.add_argument("--known-correspondence", action="store_true",
+                   help="associate by the measurements' id column instead of by Mahalanobis distance")
+    p.add_argument("--x0", type=_floats(3), help="start pose x,y,theta (default: the truth at the first odometry stamp, else 0,0,0)")
+    p.add_argument("--max-range", type=float, help="LIDAR range in m (default: the longest ray in the log)")
+    p.add_argument("--resolution", type=float, default=0.005, help="occupancy grid cell size in m (default 0.005)")
+    p.add_argument("--png", help="draw the map, paths and landmarks with 95%% covariance ellipses here")
+    p.add_argument("--json", help="write the metrics, final pose, landmarks and slot_ids here")
+    p.add_argument("--trace", help="write the filter's trace (.npz) here (trajslam_bench.estimation.replay reads it)")
+    p.set_defaults(func=_cmd_filter)
     return parser
 
 
