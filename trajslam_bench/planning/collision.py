@@ -89,19 +89,19 @@ class ClearanceMap:
             c0, r0 = max(c0 - extra, 0), max(r0 - extra, 0)
             c1, r1 = min(c1 + extra, spec.width), min(r1 + extra, spec.height)
         roi = self.grid[r0:r1, c0:c1]
-        cap = self.horizon + spec.resolution
-        corner = spec.resolution * np.sqrt(0.5)  # from a cell's centre to its corner
-
-        def distance(blocked: np.ndarray) -> np.ndarray:
-            if not blocked.any():
-                return np.full(blocked.shape, cap, np.float32)
-            d = cv2.distanceTransform((~blocked).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-            return np.minimum(np.maximum(d * spec.resolution - corner, 0.0), cap).astype(np.float32)
-
-        self._occupied = distance(roi == _OCCUPIED)
+        self._occupied = self._distance(roi == _OCCUPIED)
         self._unknown = None  # computed on the first unknown query: most queries ask for walls only
-        self._distance = distance
         self._roi = (int(c0), int(r0), int(c1), int(r1))
+
+    def _distance(self, blocked: np.ndarray) -> np.ndarray:
+        """Conservative metres from each cell to the nearest ``blocked`` cell, capped past the horizon."""
+        cell = self.spec.resolution
+        cap = self.horizon + cell
+        if not blocked.any():
+            return np.full(blocked.shape, cap, np.float32)
+        d = cv2.distanceTransform((~blocked).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        # from a cell's centre to its corner, so a point anywhere in the cell is not closer
+        return np.minimum(np.maximum(d * cell - cell * np.sqrt(0.5), 0.0), cap).astype(np.float32)
 
     def _unknown_table(self) -> np.ndarray:
         if self._unknown is None:
