@@ -191,7 +191,8 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
         workers: worker processes (default: the CPUs available; 1 runs in this process).
         batch_size: episodes a worker runs per task it is sent.
         progress: a tqdm progress bar on stderr.
-        retries: times a batch lost to a dying worker is retried.
+        retries: times a batch whose worker dies is run again on its own before its
+            episodes are recorded as failed.
         on_record: called with ``(key, record)`` as each episode finishes.
 
     A ``KeyboardInterrupt`` stops the pool and propagates; every episode finished before
@@ -217,17 +218,26 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
             for batch in _batches(todo, batch_size):
                 finished(run_batch(batch))
         elif todo:
-            pending = _batches(todo, batch_size)
-            attempts = {id(b): 0 for b in pending}
-            while pending:
-                pending = _run_pool(pending, workers, finished, attempts, retries)
+            # a dying worker breaks the whole pool: its unfinished batches run again in a fresh
+            # one; after a second break each runs in a pool of its own, so the culprit is found
+            # and marked failed after ``retries`` deaths while the others finish
+            pending = _run_pool(_batches(todo, batch_size), workers, finished)
+            if pending:
+                pending = _run_pool(pending, workers, finished)
+            for batch in pending:
+                for attempt in range(retries + 1):
+                    if not _run_pool([batch], 1, finished):
+                        break
+                else:
+                    finished([(t.key, _failed(t, f"the worker process running it died {retries + 1} times"))
+                              for t in batch])
     finally:
         bar.close()
     return store.records([t.key for t in tasks])
 
 
-def _run_pool(batches, workers, finished, attempts, retries):
-    """Run batches on a fresh pool; the batches lost to a broken pool (to retry)."""
+def _run_pool(batches, workers, finished):
+    """Run batches on a fresh pool; the batches lost to a broken pool (to run again)."""
     context = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
     lost = []
     with ProcessPoolExecutor(max_workers=min(workers, len(batches)), mp_context=context) as pool:
@@ -240,12 +250,7 @@ def _run_pool(batches, workers, finished, attempts, retries):
                     try:
                         finished(f.result())
                     except BrokenProcessPool:
-                        attempts[id(batch)] += 1
-                        if attempts[id(batch)] > retries:
-                            finished([(t.key, _failed(t, "the worker process running it died "
-                                                         f"{attempts[id(batch)]} times")) for t in batch])
-                        else:
-                            lost.append(batch)
+                        lost.append(batch)
         except KeyboardInterrupt:
             pool.shutdown(wait=False, cancel_futures=True)
             for p in getattr(pool, "_processes", {}).values():

@@ -31,6 +31,19 @@ def _rly():
     return library, metrics
 
 
+def _quiet(fn):
+    """Call rliable without arch's FutureWarning about its RandomState argument (it still works)."""
+    import functools
+    import warnings
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", category=FutureWarning, module=r"arch\.")
+            return fn(*args, **kwargs)
+    return wrapper
+
+
 def score_matrix(records, metric: str, seeds) -> tuple[np.ndarray, int]:
     """``(episodes, seeds)`` scores of ``metric`` from records of one agent on one track.
 
@@ -56,6 +69,7 @@ def score_matrix(records, metric: str, seeds) -> tuple[np.ndarray, int]:
     return out, filled
 
 
+@_quiet
 def interval_estimates(scores: dict[str, np.ndarray]) -> dict[str, dict]:
     """Per agent: ``mean``, ``mean_ci`` (95 %), ``iqm``, ``iqm_ci``, by stratified bootstrap."""
     library, metrics = _rly()
@@ -88,6 +102,7 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray, higher_is_better: b
     return float(metrics.probability_of_improvement(sign * x, sign * y))
 
 
+@_quiet
 def per_seed_intervals(scores: np.ndarray) -> np.ndarray:
     """``(seeds, 3)``: per seed the mean and its 95 % bootstrap interval (rliable, one task each)."""
     library, metrics = _rly()

@@ -1,0 +1,226 @@
+"""The benchmark: registry, tracks, harness (failure isolation, pool, resume), leaderboard, plugins."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from trajslam_bench.agents import Agent, make_agent
+from trajslam_bench.bench import ResultStore, Track, evaluate, get_track, plan, run_episode, write_leaderboard
+from trajslam_bench.bench.leaderboard import make_manifest
+from trajslam_bench.registry import AgentSpec, RegistryError, agent_spec, agent_specs, register_agent
+
+TINY = Track("tiny-low", 1, "wall-1", "low", "nearest-landmark", ("rmse_landmarks", "rmse_position"), False,
+             seeds=(12, 98), episodes=2, config={"n_trajectories": 2}, description="two short episodes per seed")
+
+
+def _env() -> dict:
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path), "COLUMNS": "250"}
+
+
+class Flaky(Agent):
+    """A low-level agent that misbehaves on purpose: ``mode`` says how, ``when`` on which call."""
+
+    level = "low"
+
+    def __init__(self, mode: str = "raise", when: int = 1) -> None:
+        super().__init__()
+        self.mode, self.when, self.calls = mode, when, 0
+
+    def act(self, observation, context=None):
+        self.calls += 1
+        if self.calls >= self.when:
+            if self.mode == "raise":
+                raise RuntimeError("boom")
+            if self.mode == "nan":
+                return np.array([np.nan, 0.0, 0.0])
+            if self.mode == "shape":
+                return np.zeros(2)
+            if self.mode == "die":
+                os._exit(3)
+        return np.zeros(3)
+
+
+def test_builtins_have_metadata_and_errors_name_the_agent():
+    names = {(s.level, s.name) for s in agent_specs()}
+    assert {("high", "random"), ("high", "nearest-landmark"), ("high", "frontier"), ("low", "random"),
+            ("low", "shortest-path"), ("low", "greedy-uncertainty")} <= names
+    assert agent_spec("high", "nearest-landmark").privileged and not agent_spec("high", "frontier").privileged
+    with pytest.raises(RegistryError, match="unknown low-level agent 'teleport'.*shortest-path"):
+        make_agent("low", "teleport")
+    with pytest.raises(RegistryError, match="two low-level agents named 'shortest-path'"):
+        register_agent("low", "shortest-path", Flaky)
+    with pytest.raises(RegistryError, match="level must be"):
+        register_agent("middle", "x", Flaky)
+
+
+def test_decorator_registers_user_agents():
+    @register_agent("low", "test-straight", description="straight, registered by a test")
+    class Straight(Agent):
+        level = "low"
+
+        def act(self, observation, context=None):
+            return np.zeros(3)
+
+    spec = agent_spec("low", "test-straight")
+    assert spec.source == "user" and spec.description.startswith("straight")
+    agent = make_agent("low", "test-straight")
+    assert isinstance(agent, Straight) and agent.name == "test-straight"
+    register_agent("high", "wrong-level", Straight)
+    with pytest.raises(RegistryError, match="registered at the high level but builds a low-level agent"):
+        make_agent("high", "wrong-level")
+
+
+def test_tracks_cover_the_thesis_and_harder_arenas():
+    for name, thesis in (("landmarks-30-low", "Table 5.4"), ("landmarks-15-high", "Table 5.5"),
+                         ("wall-1-low", "Table 5.6"), ("wall-1-high", "Table 5.7")):
+        assert get_track(name).thesis == thesis
+    for scenario in ("walls-5", "walls-15", "maze"):
+        assert get_track(f"{scenario}-low").level == "low" and get_track(f"{scenario}-high").level == "high"
+    t = get_track("wall-1-low")
+    assert t.seeds == (12, 1111, 98, 4321, 123) and t.episodes == 20 and t.partner == "nearest-landmark"
+    with pytest.raises(KeyError, match="unknown track 'nope'"):
+        get_track("nope")
+
+
+def test_failing_agents_are_recorded_and_the_others_still_run(tmp_path):
+    specs = [AgentSpec(f"flaky-{m}", "low", Flaky, kwargs={"mode": m, "when": 2}) for m in ("raise", "nan", "shape")]
+    specs.append(agent_spec("low", "shortest-path"))
+    store = ResultStore(tmp_path / "records.jsonl")
+    records = evaluate(plan([TINY], specs), store, workers=1, progress=False)
+    by = {}
+    for r in records:
+        by.setdefault(r.low, []).append(r)
+    assert all(r.status == "ok" for r in by["shortest-path"]) and len(by["shortest-path"]) == 4
+    messages = {"flaky-raise": "act() raised RuntimeError: boom", "flaky-nan": "non-finite action",
+                "flaky-shape": "shape (2,); a low-level action is (3,)"}
+    for name, message in messages.items():
+        assert len(by[name]) == 4 and all(r.status == "failed" for r in by[name])
+        assert all(message in r.error and repr(name) in r.error for r in by[name]), by[name][0].error
+    # the failures are stored too, so a resumed run does not redo them
+    assert len(ResultStore(tmp_path / "records.jsonl")) == 16
+
+
+def test_pool_equals_one_process_and_resume_reruns_nothing(tmp_path):
+    tasks = plan([TINY], ["random", "shortest-path"])
+    solo = evaluate(tasks, None, workers=1, progress=False)
+    store_path = tmp_path / "records.jsonl"
+    first = evaluate(tasks[:3], ResultStore(store_path), workers=2, progress=False)  # "interrupted" after 3
+    assert len(first) == 3
+    seen = []
+    pooled = evaluate(tasks, ResultStore(store_path), workers=2, progress=False, on_record=lambda k, r: seen.append(k))
+    assert len(seen) == len(tasks) - 3  # only the unfinished ones ran
+    strip = lambda r: {k: v for k, v in r.as_dict().items() if k not in ("wall_time_s", "timings_s")}  # noqa: E731
+    assert [strip(r) for r in pooled] == [strip(r) for r in solo]
+    # a record is the same as running that episode by hand
+    t = tasks[5]
+    again = run_episode(TINY.episode_config(), *TINY.pair(t.agent.name), t.seed, t.episode, track=TINY.name)
+    assert strip(again) == strip(pooled[5])
+
+
+def test_a_dying_worker_costs_only_its_batch(tmp_path):
+    dying = AgentSpec("dies", "low", Flaky, kwargs={"mode": "die", "when": 1})
+    tasks = plan([TINY.shortened(1)], [dying, agent_spec("low", "shortest-path")])
+    records = evaluate(tasks, ResultStore(tmp_path / "r.jsonl"), workers=2, batch_size=1, progress=False, retries=1)
+    assert len(records) == len(tasks)
+    by = {r.low: [] for r in records}
+    for r in records:
+        by[r.low].append(r)
+    assert all(r.status == "failed" and "worker process" in r.error for r in by["dies"])
+    assert all(r.status == "ok" for r in by["shortest-path"])
+
+
+def test_leaderboard_is_generated_and_regenerates_identically(tmp_path):
+    specs = [agent_spec("low", "random"), agent_spec("low", "shortest-path")]
+    records = evaluate(plan([TINY], specs), None, workers=1, progress=False)
+    manifest = make_manifest([TINY], specs)
+    assert manifest.observation_fingerprint["low"] and manifest.episode_config["tiny-low"]["n_trajectories"] == 2
+    out_a, out_b = tmp_path / "a", tmp_path / "b"
+    write_leaderboard(out_a, [TINY], records, manifest, pictures=False, specs=specs)
+    write_leaderboard(out_b, [TINY], records, manifest, pictures=False, specs=specs)
+    for name in ("tiny-low.md", "README.md", "records.csv", "records.json"):
+        assert (out_a / name).read_text() == (out_b / name).read_text(), name
+    page = (out_a / "tiny-low.md").read_text()
+    assert "`random`" in page and "`shortest-path`" in page and "| 12 | 98 |" in page and "95% CI" in page
+    assert (out_a / "plots" / "tiny-low.png").stat().st_size > 1000
+    rows = json.loads((out_a / "records.json").read_text())
+    assert len(rows) == 8 and {r["low"] for r in rows} == {"random", "shortest-path"}
+
+
+PLUGIN = '''
+import numpy as np
+from trajslam_bench.agents import Agent
+
+
+class Straighter(Agent):
+    """Goes straight, from a separately installed package."""
+
+    level = "low"
+    name = "plugin-straight"
+
+    def act(self, observation, context=None):
+        return np.zeros(3)
+'''
+
+
+def _fake_install(site: Path, dist: str, module: str, code: str, entry: str) -> None:
+    """What pip leaves behind: the module and a dist-info with an entry point."""
+    (site / f"{module}.py").write_text(textwrap.dedent(code))
+    info = site / f"{dist}-0.1.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(f"[trajslam_bench.agents]\n{entry}\n")
+
+
+def test_a_plugin_package_is_listed_scored_and_ranked(tmp_path):
+    site = tmp_path / "site"
+    site.mkdir()
+    _fake_install(site, "my-agents", "my_agents", PLUGIN, "straighter = my_agents:Straighter")
+    _fake_install(site, "broken-agents", "broken_agents", "raise ImportError('no such thing')",
+                  "broken = broken_agents:Nothing")
+    env = _env()
+    env["PYTHONPATH"] = os.pathsep.join([str(site), env["PYTHONPATH"]])
+    listing = subprocess.run([sys.executable, "-m", "trajslam_bench.cli", "agents", "--level", "low"], env=env,
+                             capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert listing.returncode == 0, listing.stderr
+    assert "plugin-straight" in listing.stdout and "plugin my-agents" in listing.stdout
+    assert "broken-agents" in listing.stderr  # a warning naming the distribution; the others still load
+    assert "greedy-uncertainty" in listing.stdout
+    out = tmp_path / "lb"
+    run = subprocess.run([sys.executable, "-m", "trajslam_bench.cli", "leaderboard", "--tracks", "wall-1-low",
+                          "--agents", "plugin-straight,random", "--episodes", "1", "--no-pictures", "--quiet",
+                          "--out", str(out)], env=env, capture_output=True, text=True, cwd=tmp_path, timeout=900)
+    assert run.returncode == 0, run.stderr
+    page = (out / "wall-1-low.md").read_text()
+    ranks = [line for line in page.splitlines() if line.startswith("| 1 |") or line.startswith("| 2 |")]
+    assert len(ranks) == 2 and any("`plugin-straight`" in r for r in ranks)
+    # its straight line is the same agent as the built-in shortest path: same scores
+    records = json.loads((out / "records.json").read_text())
+    assert sum(r["low"] == "plugin-straight" and r["status"] == "ok" for r in records) == 5
+
+
+def test_pytest_benchmark_writes_a_leaderboard(tmp_path):
+    out = tmp_path / "lb"
+    run = subprocess.run([sys.executable, "-m", "pytest", "--benchmark", "--bench-tracks", "wall-1-low",
+                          "--bench-agents", "random,shortest-path", "--bench-episodes", "1", "--bench-out", str(out),
+                          "-p", "no:cacheprovider", "-q"], env=_env(), capture_output=True, text=True, cwd=tmp_path,
+                         timeout=900)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "2 passed" in run.stdout
+    assert (out / "wall-1-low.md").exists() and (out / "records.csv").exists()
+    bench = json.loads((out / "pytest-benchmark.json").read_text())
+    infos = {b["extra_info"]["agent"]: b["extra_info"] for b in bench["benchmarks"]}
+    assert set(infos) == {"random", "shortest-path"} and all(i["episodes"] == 5 for i in infos.values())
+    # -k selects as usual
+    run = subprocess.run([sys.executable, "-m", "pytest", "--benchmark", "--bench-tracks", "wall-1-low",
+                          "--bench-episodes", "1", "--bench-out", str(out), "-k", "shortest", "-q",
+                          "-p", "no:cacheprovider"], env=_env(), capture_output=True, text=True, cwd=tmp_path,
+                         timeout=900)
+    assert run.returncode == 0 and "1 passed" in run.stdout and "deselected" in run.stdout, run.stdout
