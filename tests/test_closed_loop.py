@@ -127,3 +127,33 @@ def test_an_episode_scores_the_same_through_the_env_and_the_runner(level):
     for a, b in zip(record.per_trajectory, per_env):
         for key in ("rmse_position", "rmse_landmarks", "sum_trace_P", "collided", "steps"):
             assert a[key] == b[key] or (a[key] != a[key] and b[key] != b[key]), key
+
+
+def test_classic_pairs_do_not_crash_on_walls_15():
+    """The tracks a scorer can trust: the classic pairs over the five test seeds on 15 random walls.
+
+    Before the footprint-aware safety (margin from the robot's edge, map-checked straight
+    paths, the exit rule) and the turn-on-the-spot follower, nearest-landmark +
+    shortest-path crashed in 19 of 20 such episodes and frontier + shortest-path in 9.
+    """
+    episode = Episode(EpisodeConfig(scenario="walls-15"))
+    crashes = {}
+    for high in ("frontier", "nearest-landmark"):
+        records = [run_episode(episode, high, "shortest-path", seed) for seed in (12, 1111, 98, 4321, 123)]
+        crashes[high] = sum(r.collided for r in records)
+        assert all(r.aborted is None for r in records), [r.aborted for r in records]
+    assert sum(crashes.values()) <= 1, crashes
+
+
+def test_low_level_info_reports_the_predicted_collision():
+    from trajslam_bench.envs import LowLevelEnv
+
+    env = LowLevelEnv(scenario="walls-15", n_trajectories=3)
+    env.reset(seed=12)
+    _, _, _, _, straight = env.step(np.zeros(3))  # the straight line the valid region keeps clear
+    predicted = straight["predicted_collision"]
+    assert set(predicted) == {"collides", "index", "point", "cause", "clearance"}
+    assert isinstance(predicted["collides"], bool) and isinstance(predicted["clearance"], float)
+    assert predicted["cause"] != "occupied"
+    _, _, _, _, loop = env.step(np.array([1.0, 1.0, -1.0]))  # a wide loop into space the map does not know
+    assert loop["predicted_collision"]["collides"] and loop["predicted_collision"]["cause"] in ("unknown", "occupied")
