@@ -155,7 +155,8 @@ class FrontierExploration(Agent):
     def __init__(self, cell_size: float = 0.02, min_frontier_size: float = 0.1, potential_scale: float = 1e-3,
                  gain_scale: float = 1.0, target: str = "middle", blacklist_radius: float = 0.1,
                  min_progress: float = 0.05, carrot_tolerance: float = 0.03, carrot_stride: int = 2,
-                 view_gain: float = 0.5, view_directions: int = 16) -> None:
+                 view_gain: float = 0.5, view_directions: int = 16, relocalize: float | None = None,
+                 relocalize_landmarks: int = 2) -> None:
         super().__init__()
         if target not in ("middle", "closest"):
             raise ValueError(f"target must be 'middle' or 'closest', got {target!r}")
@@ -172,6 +173,8 @@ class FrontierExploration(Agent):
         self.carrot_stride = max(1, int(carrot_stride))
         self.view_gain = float(view_gain)
         self.view_directions = int(view_directions)
+        self.relocalize = None if relocalize is None else float(relocalize)
+        self.relocalize_landmarks = int(relocalize_landmarks)
         self._clear()
 
     def _clear(self) -> None:
@@ -231,9 +234,47 @@ class FrontierExploration(Agent):
         self.last_target, self._last_distance = chosen[0].copy(), chosen[1]
         self.last_path = paths.path_to(chosen[0])
         carrot = self._carrot(context, self.last_path, chosen[0])
+        if self.relocalize is not None and self._lost(context):
+            return self._relocalize(context, carrot)
         if self.view_gain <= 0:
             return carrot
         return self._best_view(context, carrot)
+
+    def _lost(self, context: DecisionContext) -> bool:
+        cov = np.asarray(context.covariance, float)[:2, :2]
+        return bool(np.sqrt(max(np.trace(cov), 0.0)) > self.relocalize)
+
+    def _candidates(self, context: DecisionContext, carrot: np.ndarray) -> tuple[list, np.ndarray]:
+        """The carrot and the fan of full-distance actions, with the locations the episode gives them."""
+        actions = [np.asarray(carrot, float)] + [np.array([a0, 1.0]) for a0 in
+                                                 np.linspace(-1, 1, self.view_directions, endpoint=False)]
+        kept, points = [], []
+        for action in actions:
+            try:
+                points.append(context.sensing_location(action).position)
+                kept.append(action)
+            except NoValidSensingLocation:
+                break
+        return kept, np.array(points).reshape(-1, 2)
+
+    def _relocalize(self, context: DecisionContext, carrot: np.ndarray) -> np.ndarray:
+        """Among the candidates that keep mapped landmarks in view, the one that sees most unknown space.
+
+        Re-observing known landmarks is what shrinks a grown pose uncertainty; exploring
+        where none is in view lets it grow until the map breaks. Candidates that see at
+        least ``min(2, the most any sees)`` mapped landmarks (within 90 % of the range)
+        compete on the unknown area they would sweep; the carrot wins ties.
+        """
+        kept, points = self._candidates(context, carrot)
+        landmarks = np.asarray(context.landmarks, float).reshape(-1, 2)
+        if not len(kept) or not len(landmarks):
+            return np.asarray(carrot, float)
+        reach = context.sensing.max_range * 0.9
+        seen = (np.linalg.norm(points[:, None, :] - landmarks[None], axis=2) < reach).sum(axis=1)
+        ok = seen >= min(self.relocalize_landmarks, int(seen.max()))
+        gains = visible_unknown_area(context.grid, context.grid_spec, points, context.sensing.max_range,
+                                     self.cell_size)
+        return kept[int(np.argmax(np.where(ok, gains, -np.inf)))]
 
     def _best_view(self, context: DecisionContext, carrot: np.ndarray) -> np.ndarray:
         """The carrot, or a location of the fan that would see much more unknown space.
@@ -245,16 +286,10 @@ class FrontierExploration(Agent):
         stopping at occupied cells. A fan location replaces the carrot only when it sees
         ``1 + view_gain`` times the carrot's unknown area.
         """
-        actions = [np.asarray(carrot, float)] + [np.array([a0, 1.0]) for a0 in
-                                                 np.linspace(-1, 1, self.view_directions, endpoint=False)]
-        points, kept = [], []
-        for action in actions:
-            try:
-                points.append(context.sensing_location(action).position)
-                kept.append(action)
-            except NoValidSensingLocation:
-                return np.asarray(carrot, float)
-        gains = visible_unknown_area(context.grid, context.grid_spec, np.array(points), context.sensing.max_range,
+        kept, points = self._candidates(context, carrot)
+        if len(kept) < 2:
+            return np.asarray(carrot, float)
+        gains = visible_unknown_area(context.grid, context.grid_spec, points, context.sensing.max_range,
                                      self.cell_size)
         best = int(np.argmax(gains))
         return kept[best] if gains[best] >= gains[0] * (1 + self.view_gain) else kept[0]
