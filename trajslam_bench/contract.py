@@ -74,6 +74,8 @@ class DecisionContext:
         rotate: the follower's turn-on-the-spot rule (``None``: plain PD tracking).
         clearance_map: distances to the occupied and unknown cells of ``grid``, for
             :meth:`predict_collision` (built by the episode once per decision).
+        placement_cache: each direction's clear stretch, shared by every placement of this
+            decision (the episode's own included), so trying many actions is cheap.
         truth: privileged ground truth (see :class:`Truth`).
     """
 
@@ -100,6 +102,7 @@ class DecisionContext:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     rotate: RotateToHeading | None = field(default_factory=RotateToHeading)
     clearance_map: ClearanceMap | None = field(default=None, repr=False)
+    placement_cache: dict = field(default_factory=dict, repr=False, compare=False)
     truth: Truth | None = field(default=None, repr=False)
 
     @property
@@ -117,7 +120,7 @@ class DecisionContext:
             NoValidSensingLocation: no direction is valid (the episode would back off).
         """
         return place_sensing_location(self.pose, action, self.scan_angles, self.scan_ranges, self.sensing,
-                                      self.safety, self.clearance_map)
+                                      self.safety, self.clearance_map, self.placement_cache)
 
     def predict_collision(self, path, *, unknown_blocks: bool = True, radius: float | None = None) -> FootprintSweep:
         """Sweep the robot's footprint from its position along ``path`` over the map.

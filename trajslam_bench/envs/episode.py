@@ -190,6 +190,7 @@ class Episode:
         self.max_w = min(cfg.max_w, self.world.robot.max_w)
         self.tracker: GoalTracker | None = None
         self._clearance: tuple[int, ClearanceMap] | None = None
+        self._placements: tuple[int, dict] | None = None
         self._backoff: dict | None = None
         self.discovered = np.zeros(len(arena.landmarks), bool)
         self.frame = frame
@@ -257,7 +258,14 @@ class Episode:
             dt=self.world.dt, target=None if level == "high" or self.target is None else self.target.copy(),
             trajectory_kind=cfg.trajectory, n_goals=cfg.n_goals, action_scale=cfg.action_scale,
             max_v=self.max_v, max_w=self.max_w, robot_radius=cfg.safety.robot_radius, robot=self.world.robot,
-            safety=cfg.safety, rotate=cfg.rotate, clearance_map=self.clearance_map(), truth=self.truth())
+            safety=cfg.safety, rotate=cfg.rotate, clearance_map=self.clearance_map(),
+            placement_cache=self._placement_cache(), truth=self.truth())
+
+    def _placement_cache(self) -> dict:
+        """Clear stretches of this tick's scan and map, shared by the agent's tries and the placement."""
+        if self._placements is None or self._placements[0] != self.tick:
+            self._placements = (self.tick, {})
+        return self._placements[1]
 
     def clearance_map(self) -> ClearanceMap:
         """Distances to the map's occupied and unknown cells now (built once per tick, lazily)."""
@@ -301,7 +309,7 @@ class Episode:
     def _sensing_location(self, action):
         cfg = self.config
         return place_sensing_location(self.ekf.pose, action, self.frame.scan_angles, self.frame.scan_ranges,
-                                      cfg.sensing, cfg.safety, self.clearance_map())
+                                      cfg.sensing, cfg.safety, self.clearance_map(), self._placement_cache())
 
     def back_off(self, max_distance: float = 0.1, step: float = 0.02) -> int:
         """Drive straight to the reachable point within ``max_distance`` that is farthest from obstacles.

@@ -185,7 +185,8 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
                      min_reach: float = 0.0, eps: float = 1e-6,
                      clearance: Callable[[np.ndarray], np.ndarray] | None = None,
                      exit_angle: float = float(np.radians(60.0)), path_step: float = 0.0025,
-                     map_tolerance: float = 0.005, range_margin: float | None = None) -> SensingLocation:
+                     map_tolerance: float = 0.005, range_margin: float | None = None,
+                     cache: dict | None = None) -> SensingLocation:
     """World-frame sensing location for a high-level action, inside the valid region.
 
     Args:
@@ -211,6 +212,8 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
             direction whose rays hit nothing (``None``: ``margin``). Nothing is known to be
             there, so the episodes keep only the thesis's 0.1 m (the clearance) rather
             than the obstacle margin.
+        cache: a dict to keep each direction's clear stretch in, shared by calls with the
+            same pose, scan, map and settings (a planner trying many actions in one decision).
 
     Returns:
         :class:`SensingLocation`.
@@ -263,6 +266,17 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
         return None if s > e else (s, e)
 
     def allowed(phi: float) -> float | None:
+        if cache is None:
+            stretch = clear(phi)
+        else:
+            key = float(phi)
+            if key not in cache:
+                cache[key] = clear(phi)
+            stretch = cache[key]
+        return None if stretch is None else min(max(d_cmd, stretch[0]), stretch[1])
+
+    def clear(phi: float) -> tuple[float, float] | None:
+        """The clear stretch ``[s, e]`` of direction ``phi`` (None: the direction is invalid)."""
         diff = np.abs(wrap_angle(angles - phi))
         if diff.min() > 0.5 * spacing * (1 + 1e-6):
             return None  # outside the scan's field of view: unobserved, not free
@@ -286,9 +300,7 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
                 return None
             s, e = stretch
         s = max(s, min_reach)
-        if s > e:
-            return None
-        return min(max(d_cmd, s), e)
+        return None if s > e else (s, e)
 
     phi, snapped = phi_cmd, False
     d = allowed(phi_cmd)
@@ -312,7 +324,7 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
 
 
 def place_sensing_location(pose, action, scan_angles, scan_ranges, sensing: SensingConfig, safety: SafetyConfig,
-                           clearance_map=None) -> SensingLocation:
+                           clearance_map=None, cache: dict | None = None) -> SensingLocation:
     """The suite's placement rule: :func:`sensing_location` with the suite-wide settings.
 
     The margin from obstacles is ``safety.margin`` (robot radius + clearance); along rays
@@ -324,4 +336,4 @@ def place_sensing_location(pose, action, scan_angles, scan_ranges, sensing: Sens
     return sensing_location(pose, action, scan_angles, scan_ranges, max_range=sensing.max_range,
                             d_min=sensing.d_min, d_max=sensing.d_max, margin=safety.margin,
                             clearance=None if clearance_map is None else clearance_map.clearance,
-                            exit_angle=safety.exit_angle, range_margin=safety.clearance)
+                            exit_angle=safety.exit_angle, range_margin=safety.clearance, cache=cache)
