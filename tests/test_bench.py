@@ -224,3 +224,42 @@ def test_pytest_benchmark_writes_a_leaderboard(tmp_path):
                           "-p", "no:cacheprovider"], env=_env(), capture_output=True, text=True, cwd=tmp_path,
                          timeout=900)
     assert run.returncode == 0 and "1 passed" in run.stdout and "deselected" in run.stdout, run.stdout
+
+
+def test_register_checks_the_model_and_the_registry_finds_it(tmp_path):
+    from stable_baselines3 import TD3
+
+    from trajslam_bench.agents.sb3_policy import CheckpointError
+    from trajslam_bench.bench.register import register_checkpoint
+    from trajslam_bench.envs import HighLevelEnv, LowLevelEnv
+
+    env = LowLevelEnv(scenario="landmarks-15", n_trajectories=2)
+    model = TD3("MultiInputPolicy", env, learning_starts=0, buffer_size=100, policy_kwargs={"net_arch": [16]},
+                seed=0, device="cpu")
+    model.save(tmp_path / "low.zip")
+    with pytest.raises(CheckpointError, match="it is a low-level model"):
+        register_checkpoint("mine", "high", tmp_path / "low.zip", out=tmp_path / "baselines")
+    (tmp_path / "cut.zip").write_bytes((tmp_path / "low.zip").read_bytes()[:300])
+    with pytest.raises(CheckpointError, match="cut.zip: not a Stable-Baselines3 checkpoint"):
+        register_checkpoint("mine", "low", tmp_path / "cut.zip", out=tmp_path / "baselines")
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        register_checkpoint("mine", "low", tmp_path / "missing.zip", out=tmp_path / "baselines")
+    manifest = register_checkpoint("mine", "low", tmp_path / "low.zip", out=tmp_path / "baselines")
+    data = json.loads(manifest.read_text())
+    assert data["level"] == "low" and data["weights"] == "model.zip" and len(data["observation_fingerprint"]) == 16
+    with pytest.raises(ValueError, match="exists"):
+        register_checkpoint("mine", "low", tmp_path / "low.zip", out=tmp_path / "baselines")
+    # a fresh process sees it as a learned baseline and runs an episode with it
+    env_vars = {**_env(), "TRAJSLAM_BENCH_BASELINES": str(tmp_path / "baselines")}
+    code = ("from trajslam_bench.registry import agent_spec; from trajslam_bench.bench import run_episode;"
+            "from trajslam_bench.envs import EpisodeConfig; s = agent_spec('low', 'mine');"
+            "assert s.learned and len(s.version) == 12, s;"
+            "r = run_episode(EpisodeConfig(scenario='landmarks-15', n_trajectories=2), 'random', 'mine', 12);"
+            "print(r.status, r.trajectories)")
+    out = subprocess.run([sys.executable, "-c", code], env=env_vars, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and out.stdout.split() == ["ok", "2"], out.stderr
+    high = TD3("MultiInputPolicy", HighLevelEnv(scenario="landmarks-15", n_trajectories=2), buffer_size=10,
+               policy_kwargs={"net_arch": [8]}, device="cpu")
+    high.save(tmp_path / "high.zip")
+    with pytest.raises(CheckpointError, match="high-level model"):
+        register_checkpoint("mine2", "low", tmp_path / "high.zip", out=tmp_path / "baselines")
