@@ -76,29 +76,7 @@ def motion_jacobians(pose, u, dt: float, model: str = "euler") -> tuple[np.ndarr
         ``G`` (3x3), d pose' / d pose (thesis eq. 2.17, robot block), and ``V`` (3x2),
         d pose' / d u, which maps the control noise Q into pose space.
     """
-    th = float(pose[2])
-    v = float(u[0])
-    if model == "euler":
-        c, s = math.cos(th), math.sin(th)
-        G = np.array([[1.0, 0.0, -dt * v * s],
-                      [0.0, 1.0, dt * v * c],
-                      [0.0, 0.0, 1.0]])
-        V = np.array([[dt * c, 0.0],
-                      [dt * s, 0.0],
-                      [0.0, dt]])
-        return G, V
-    phi = dt * float(u[1])
-    c, s = math.cos(th + 0.5 * phi), math.sin(th + 0.5 * phi)
-    k, dk = _chord(phi) if model == "arc" else (1.0, 0.0)
-    step = dt * v * k
-    # d/dw of the translation: the chord's length changes by dk dphi/dw, its direction by dt / 2
-    lw, aw = dt * v * dk * dt, 0.5 * dt * step
-    G = np.array([[1.0, 0.0, -step * s],
-                  [0.0, 1.0, step * c],
-                  [0.0, 0.0, 1.0]])
-    V = np.array([[dt * k * c, lw * c - aw * s],
-                  [dt * k * s, lw * s + aw * c],
-                  [0.0, dt]])
+    _, G, V = motion_step(pose, u, dt, model)
     return G, V
 
 
