@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import csv
 import datetime as _dt
+import io
 import json
-import os
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +29,7 @@ import numpy as np
 
 from trajslam_bench.bench import stats
 from trajslam_bench.bench.harness import evaluate, plan
+from trajslam_bench.bench.outputs import atomic_write_text
 from trajslam_bench.bench.records import EpisodeRecord, RunManifest, git_commit, strict_json
 from trajslam_bench.bench.store import ResultStore
 from trajslam_bench.bench.tracks import Track, get_track, tracks as all_tracks
@@ -178,13 +179,6 @@ def _episode_picture(track: Track, spec: AgentSpec, path: Path) -> None:
     video.save(path)
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-
-
 def write_leaderboard(out: str | Path, tracks: Sequence[Track], records: Sequence[EpisodeRecord],
                       manifest: RunManifest | None = None, pictures: bool = True,
                       specs: Sequence[AgentSpec] | None = None) -> list[Path]:
@@ -217,7 +211,7 @@ def write_leaderboard(out: str | Path, tracks: Sequence[Track], records: Sequenc
                 except Exception as exc:  # a picture is a courtesy; a failing agent shows in the table
                     page.append(f"`{r.spec.name}`: no picture ({type(exc).__name__}: {exc})")
                 page.append("")
-        _atomic_write(out / f"{track.name}.md", "\n".join(page))
+        atomic_write_text(out / f"{track.name}.md", "\n".join(page))
         written.append(out / f"{track.name}.md")
         if rows:
             _plot(track, rows, out / "plots" / f"{track.name}.png")
@@ -226,20 +220,19 @@ def write_leaderboard(out: str | Path, tracks: Sequence[Track], records: Sequenc
         index.append(f"| [{track.name}]({track.name}.md) | {track.level} | `{track.scenario}` | `{track.partner}` | "
                      f"{label}{f' ({unit})' if unit else ''}, {'higher' if track.higher_is_better else 'lower'} "
                      f"better | {best} | {track.thesis or '-'} |")
-    _atomic_write(out / "README.md", "\n".join(index) + "\n")
+    atomic_write_text(out / "README.md", "\n".join(index) + "\n")
     written.append(out / "README.md")
     rows_json = [r.as_dict() for r in records]
-    _atomic_write(out / "records.json", json.dumps(rows_json, indent=0, allow_nan=False) + "\n")
-    tmp = out / "records.csv.part"
-    with open(tmp, "w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, fieldnames=_CSV_FIELDS, extrasaction="ignore")
-        w.writeheader()
-        for r in rows_json:
-            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in _CSV_FIELDS})
-    os.replace(tmp, out / "records.csv")
+    atomic_write_text(out / "records.json", json.dumps(rows_json, indent=0, allow_nan=False) + "\n")
+    table = io.StringIO(newline="")
+    w = csv.DictWriter(table, fieldnames=_CSV_FIELDS, extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for r in rows_json:
+        w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in _CSV_FIELDS})
+    atomic_write_text(out / "records.csv", table.getvalue())
     written += [out / "records.json", out / "records.csv"]
     if manifest is not None:
-        _atomic_write(out / "manifest.json", json.dumps(manifest.as_dict(), indent=1, allow_nan=False) + "\n")
+        atomic_write_text(out / "manifest.json", json.dumps(manifest.as_dict(), indent=1, allow_nan=False) + "\n")
         written.append(out / "manifest.json")
     return written
 
