@@ -4,7 +4,18 @@ from __future__ import annotations
 
 import pytest
 
+from trajslam_bench import registry
 from trajslam_bench.world import World
+
+
+@pytest.fixture(autouse=True)
+def _isolated_registry():
+    """Agents a test registers stay in that test (the registry is process-wide)."""
+    registry.agent_specs()
+    saved = dict(registry._SPECS)
+    yield
+    registry._SPECS.clear()
+    registry._SPECS.update(saved)
 
 
 @pytest.fixture
