@@ -59,16 +59,23 @@ def _cmd_arena(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_backend(args: argparse.Namespace) -> None:
+    if args.ray_address is not None and args.backend != "ray":
+        raise ValueError("--ray-address needs --backend ray")
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from trajslam_bench.bench.scenario_run import TABLE_LEGEND, run_scenario, summary_table
     from trajslam_bench.envs.episode import EpisodeConfig
 
+    _check_backend(args)
     config = EpisodeConfig(scenario=args.scenario, noise=args.noise, filter_noise=args.filter_noise,
                            n_trajectories=args.trajectories, trajectory=args.trajectory,
                            known_correspondence=args.known_correspondence)
     try:
         records, _ = run_scenario(config, args.high, args.low, args.seeds, args.episodes, args.json, args.trace,
-                                  args.render, progress=not args.quiet)
+                                  args.render, progress=not args.quiet, backend=args.backend,
+                                  ray_address=args.ray_address)
     except KeyboardInterrupt as exc:
         records = getattr(exc, "records", [])
         if records:
@@ -79,6 +86,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return 130
     print(summary_table(records))
     print(TABLE_LEGEND)
+    failed = [r for r in records if r.status != "ok"]
+    if failed:
+        print(f"{len(failed)} episode(s) failed; first: seed {failed[0].seed} episode {failed[0].episode}: "
+              f"{failed[0].error}", file=sys.stderr)
     for option, path in (("render", args.render), ("json", args.json), ("trace", args.trace)):
         if path is not None:
             print(f"wrote {path}")
@@ -90,9 +101,11 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
     from trajslam_bench.bench.outputs import check_output_dir
 
     check_output_dir(args.out, "--out")
+    _check_backend(args)
     try:
         records = run_leaderboard(args.tracks, args.agents, args.episodes, args.out, args.workers,
-                                  resume=not args.fresh, pictures=not args.no_pictures, progress=not args.quiet)
+                                  resume=not args.fresh, pictures=not args.no_pictures, progress=not args.quiet,
+                                  backend=args.backend, ray_address=args.ray_address)
     except KeyboardInterrupt:
         print(f"trajslam-bench: interrupted; every finished episode is kept in {args.out}/.cache/ and the next "
               f"run resumes from there", file=sys.stderr)
@@ -222,6 +235,15 @@ def _agent_list(level: str) -> str:
         return "see `trajslam-bench agents`"
 
 
+def _backend_options(p: argparse.ArgumentParser, local: str) -> None:
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help=f"where episodes run: local ({local}; the default) or ray (Ray tasks on a local Ray "
+                        "instance, or on the cluster of --ray-address; pip install \"trajslam-bench[ray]\")")
+    p.add_argument("--ray-address", default=None, metavar="ADDRESS",
+                   help="the Ray cluster for --backend ray (default: $RAY_ADDRESS; without either, a local Ray "
+                        "instance is started for the run)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``trajslam-bench``."""
     from trajslam_bench import __version__
@@ -268,6 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trace", help="keep each episode's filter trace (.npz) in this folder")
     p.add_argument("--render", help="animate the first episode top-down (.gif, .mp4, or .png for its last frame)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _backend_options(p, "this process, with --trace and --render")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("leaderboard", help="score every registered agent on the tracks and write leaderboard/")
@@ -275,10 +298,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agents", type=_names, default=None, help="comma-separated agents (default: all registered)")
     p.add_argument("--episodes", type=_positive, default=None, help="episodes per seed (default: each track's 20)")
     p.add_argument("--out", default="leaderboard", help="output folder (default ./leaderboard)")
-    p.add_argument("--workers", type=_positive, default=None, help="worker processes (default: the CPUs available)")
+    p.add_argument("--workers", type=_positive, default=None,
+                   help="worker processes (default: the CPUs available); with --backend ray, the CPUs of the local "
+                        "Ray instance")
     p.add_argument("--fresh", action="store_true", help="score every episode again instead of resuming")
     p.add_argument("--no-pictures", action="store_true", help="skip the picture of one episode per agent")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _backend_options(p, "a process pool of --workers")
     p.set_defaults(func=_cmd_leaderboard)
 
     p = sub.add_parser("register", help="make a trained Stable-Baselines3 model a baseline under baselines/")

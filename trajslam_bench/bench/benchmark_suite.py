@@ -56,12 +56,25 @@ def bench_store(pytestconfig: pytest.Config) -> ResultStore:
     return state["store"]
 
 
-def test_track(benchmark, bench_case, bench_store, pytestconfig: pytest.Config) -> None:
+@pytest.fixture(scope="session")
+def bench_backend(pytestconfig: pytest.Config):
+    """The backend's keyword arguments of :func:`evaluate`; Ray, when asked for, runs for the whole session."""
+    backend = pytestconfig.getoption("bench_backend")
+    if backend != "ray":
+        yield {"backend": backend}
+        return
+    from trajslam_bench.bench.ray_backend import ray_session
+
+    with ray_session(pytestconfig.getoption("bench_ray_address"), pytestconfig.getoption("bench_workers")):
+        yield {"backend": backend}
+
+
+def test_track(benchmark, bench_case, bench_store, bench_backend, pytestconfig: pytest.Config) -> None:
     """Score one agent on one track; fails if any of its episodes failed."""
     track, spec = bench_case
     tasks = plan([track], [spec])
     workers = pytestconfig.getoption("bench_workers")
-    records = benchmark.pedantic(evaluate, args=(tasks, bench_store), kwargs={"workers": workers},
+    records = benchmark.pedantic(evaluate, args=(tasks, bench_store), kwargs={"workers": workers, **bench_backend},
                                  rounds=1, iterations=1)
     pytestconfig._trajslam_bench["ran"].append((track, spec))
     matrix, _ = score_matrix(records, track.metric, track.seeds)

@@ -6,7 +6,9 @@ pure function of its identity. :func:`evaluate` skips the ones a
 on a pool of worker processes (both cores by default; ``workers=1`` runs in-process) and
 appends each finished episode to the store as it arrives. In a worker, each track's
 :class:`~trajslam_bench.envs.episode.Episode` and each agent are built once and reused for
-every episode of the run.
+every episode of the run. ``backend="ray"`` runs the same batches as Ray tasks instead
+(:mod:`trajslam_bench.bench.ray_backend`: a local Ray instance, or a cluster), with the same
+records, store and failure isolation.
 
 One failing agent does not stop the run: an agent that raises, or returns NaN or an
 action of the wrong shape, gets a ``"failed"`` record for that episode with the error,
@@ -24,12 +26,12 @@ import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from typing import Callable, Iterable, Sequence
+from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
 from trajslam_bench.bench.records import EpisodeRecord
-from trajslam_bench.bench.runner import run_episode
+from trajslam_bench.bench.runner import FIXED, run_episode
 from trajslam_bench.bench.store import ResultStore, episode_key
 from trajslam_bench.bench.tracks import Track
 from trajslam_bench.contract import ACTION_DIMS, Agent
@@ -37,7 +39,10 @@ from trajslam_bench.envs.episode import Episode
 from trajslam_bench.registry import AgentSpec, agent_spec
 from trajslam_bench.seeding import episode_seed
 
-__all__ = ["EpisodeTask", "AgentFailure", "plan", "evaluate", "run_batch", "default_workers"]
+__all__ = ["EpisodeTask", "AgentFailure", "plan", "evaluate", "run_batch", "default_workers", "BACKENDS"]
+
+BACKENDS = ("local", "ray")
+"""Where :func:`evaluate` runs episodes: a local process pool, or Ray tasks."""
 
 
 class AgentFailure(RuntimeError):
@@ -123,8 +128,15 @@ _EPISODES: dict[tuple, Episode] = {}
 _AGENTS: dict[tuple, Agent] = {}
 
 
+def _spec_key(spec: AgentSpec) -> tuple:
+    # two specs under one name (a test's variants, a re-registered agent) must not share a build
+    f = spec.factory
+    factory = f if isinstance(f, str) else f"{getattr(f, '__module__', '?')}:{getattr(f, '__qualname__', repr(f))}"
+    return (spec.level, spec.name, spec.version, spec.source, factory, repr(sorted(spec.kwargs.items())))
+
+
 def _agent(spec: AgentSpec) -> Agent:
-    key = (spec.level, spec.name, spec.version, spec.source)
+    key = _spec_key(spec)
     if key not in _AGENTS:
         _AGENTS[key] = spec.build()
     return _AGENTS[key]
@@ -137,12 +149,20 @@ def _failed(task: EpisodeTask, error: str) -> EpisodeRecord:
                          error=error)
 
 
-def run_batch(tasks: Sequence[EpisodeTask]) -> list[tuple[str, EpisodeRecord]]:
-    """Run tasks in this process (what a worker does): ``(key, record)`` per task, in order."""
+def run_batch(tasks: Sequence[EpisodeTask],
+              partners: Mapping[tuple[str, str], AgentSpec] | None = None) -> list[tuple[str, EpisodeRecord]]:
+    """Run tasks in this process (what a worker does): ``(key, record)`` per task, in order.
+
+    Args:
+        tasks: the episodes.
+        partners: the specs of the tracks' partner agents by ``(level, name)``; a partner
+            not given is looked up in this process's registry. ``"fixed"`` as a high-level
+            partner follows the scenario's prescribed sensing locations.
+    """
     out = []
     for task in tasks:
         track = task.track
-        ekey = (track.name, track.version)
+        ekey = (track.name, track.version, str(track.scenario), repr(sorted(track.config.items())))
         try:
             if ekey not in _EPISODES:
                 _EPISODES[ekey] = Episode(track.episode_config())
@@ -150,7 +170,11 @@ def run_batch(tasks: Sequence[EpisodeTask]) -> list[tuple[str, EpisodeRecord]]:
                 agent = _Guarded(_agent(task.agent))
             except Exception as exc:
                 raise AgentFailure(f"could not be built: {type(exc).__name__}: {exc}") from exc
-            partner = _agent(agent_spec(track.partner_level, track.partner))
+            pkey = (track.partner_level, track.partner)
+            if pkey == ("high", FIXED):
+                partner = None
+            else:
+                partner = _agent(partners[pkey] if partners and pkey in partners else agent_spec(*pkey))
             high, low = (agent, partner) if track.level == "high" else (partner, agent)
             record = run_episode(_EPISODES[ekey], high, low, task.seed, task.episode, track=track.name)
         except AgentFailure as exc:
@@ -182,26 +206,44 @@ def _batches(tasks: Sequence[EpisodeTask], size: int) -> list[list[EpisodeTask]]
 
 def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, workers: int | None = None,
              batch_size: int = 5, progress: bool = True, retries: int = 2,
-             on_record: Callable[[str, EpisodeRecord], None] | None = None) -> list[EpisodeRecord]:
+             on_record: Callable[[str, EpisodeRecord], None] | None = None, backend: str = "local",
+             ray_address: str | None = None) -> list[EpisodeRecord]:
     """Score every task not already in ``store``; the records of all tasks, in task order.
 
     Args:
         tasks: from :func:`plan`.
         store: where finished episodes go (and are read back from); ``None`` keeps them in memory.
         workers: worker processes (default: the CPUs available; 1 runs in this process).
+            Under Ray: the CPUs of the local Ray instance it starts (a cluster has its own).
         batch_size: episodes a worker runs per task it is sent.
         progress: a tqdm progress bar on stderr.
-        retries: times a batch whose worker dies is run again on its own before its
-            episodes are recorded as failed.
+        retries: times a batch whose worker dies is run again before its episodes are
+            recorded as failed.
         on_record: called with ``(key, record)`` as each episode finishes.
+        backend: ``"local"`` (a process pool on this machine) or ``"ray"`` (Ray tasks; see
+            :mod:`trajslam_bench.bench.ray_backend`). The records are the same.
+        ray_address: the Ray cluster to use (default ``$RAY_ADDRESS``; without either, a
+            local Ray instance is started and shut down after the run).
 
-    A ``KeyboardInterrupt`` stops the pool and propagates; every episode finished before
+    Raises:
+        ValueError: an unknown backend.
+        ImportError: ``backend="ray"`` without Ray installed (the message says how to
+            install it), before any episode runs.
+
+    A ``KeyboardInterrupt`` stops the workers and propagates; every episode finished before
     it is in the store.
     """
     from tqdm import tqdm
 
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; one of {', '.join(BACKENDS)}")
+    if backend == "ray":
+        from trajslam_bench.bench import ray_backend
+
+        ray_backend.import_ray()  # the install hint before anything runs
     store = store if store is not None else _MemoryStore()
     todo = [t for t in tasks if t.key not in store]
+    ray_cpus = None if workers is None else max(1, int(workers))
     workers = default_workers() if workers is None else max(1, int(workers))
     bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), unit="ep", desc="scoring", disable=not progress,
                file=sys.stderr, dynamic_ncols=True)
@@ -214,7 +256,10 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
         bar.update(len(pairs))
 
     try:
-        if todo and workers == 1:
+        if todo and backend == "ray":
+            ray_backend.run_batches(_batches(todo, batch_size), finished, address=ray_address,
+                                    num_cpus=ray_cpus, retries=retries)
+        elif todo and workers == 1:
             for batch in _batches(todo, batch_size):
                 finished(run_batch(batch))
         elif todo:

@@ -28,7 +28,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from trajslam_bench.bench import stats
-from trajslam_bench.bench.harness import evaluate, plan
+from trajslam_bench.bench.harness import BACKENDS, evaluate, plan
 from trajslam_bench.bench.records import EpisodeRecord, RunManifest, git_commit, strict_json
 from trajslam_bench.bench.store import ResultStore
 from trajslam_bench.bench.tracks import Track, get_track, tracks as all_tracks
@@ -263,7 +263,8 @@ def make_manifest(tracks: Sequence[Track], specs: Sequence[AgentSpec]) -> RunMan
 
 def run_leaderboard(track_names: Iterable[str] | None = None, agent_names: Iterable[str] | None = None,
                     episodes: int | None = None, out: str | Path = LEADERBOARD_DIR, workers: int | None = None,
-                    resume: bool = True, pictures: bool = True, progress: bool = True) -> list[EpisodeRecord]:
+                    resume: bool = True, pictures: bool = True, progress: bool = True, backend: str = "local",
+                    ray_address: str | None = None) -> list[EpisodeRecord]:
     """Score agents on tracks and write the leaderboard (see the module docstring).
 
     Args:
@@ -274,10 +275,19 @@ def run_leaderboard(track_names: Iterable[str] | None = None, agent_names: Itera
         workers: worker processes (default both cores).
         resume: reuse the episodes already in the folder's store (``.cache/records.jsonl``).
         pictures: draw one episode per agent and track.
+        backend: ``"local"`` (a process pool) or ``"ray"`` (Ray tasks, on a local Ray
+            instance or the cluster at ``ray_address`` / ``$RAY_ADDRESS``); the same records.
 
     Raises:
         KeyError: an unknown track or agent name.
+        ImportError: ``backend="ray"`` without Ray installed (before any episode runs).
     """
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; one of {', '.join(BACKENDS)}")
+    if backend == "ray":
+        from trajslam_bench.bench.ray_backend import import_ray
+
+        import_ray()
     tracks = [get_track(n) for n in (track_names or [t.name for t in all_tracks()])]
     if episodes is not None:
         tracks = [t.shortened(episodes) for t in tracks]
@@ -297,7 +307,7 @@ def run_leaderboard(track_names: Iterable[str] | None = None, agent_names: Itera
         store_path.unlink()
     store = ResultStore(store_path)
     tasks = plan(tracks, specs)
-    records = evaluate(tasks, store, workers=workers, progress=progress)
+    records = evaluate(tasks, store, workers=workers, progress=progress, backend=backend, ray_address=ray_address)
     write_leaderboard(out, tracks, records, make_manifest(tracks, specs), pictures=pictures, specs=specs)
     return records
 

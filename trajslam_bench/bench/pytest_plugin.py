@@ -5,6 +5,8 @@ is installed. With ``--benchmark`` pytest collects one test per (track, agent) i
 the test suite (``-k``, ``-x``, ``--lf`` and reports work as usual); each test scores the
 agent on the track through the benchmark harness (both cores, a progress bar, the
 resumable store of the output folder) and fails when any of its episodes failed.
+``--bench-backend ray`` runs the episodes as Ray tasks (one local Ray instance for the
+whole session, or the cluster of ``--bench-ray-address`` / ``$RAY_ADDRESS``).
 pytest-benchmark times each (track, agent) run; its JSON is written next to the scores
 (``--benchmark-json`` overrides where). At the end the leaderboard of everything that ran
 is written to ``--bench-out`` (``leaderboard/``).
@@ -38,6 +40,11 @@ def pytest_addoption(parser: pytest.Parser) -> None:
                     help="worker processes (default: the CPUs available)")
     group.addoption("--bench-fresh", dest="bench_fresh", action="store_true",
                     help="ignore the stored results and score every episode again")
+    group.addoption("--bench-backend", dest="bench_backend", choices=("local", "ray"), default="local",
+                    help="where episodes run: local (a process pool; the default) or ray (Ray tasks on a local Ray "
+                         "instance started once for the session, or on the cluster of --bench-ray-address)")
+    group.addoption("--bench-ray-address", dest="bench_ray_address", default=None, metavar="ADDRESS",
+                    help="the Ray cluster for --bench-backend ray (default: $RAY_ADDRESS)")
 
 
 @pytest.hookimpl(tryfirst=True)
@@ -47,6 +54,16 @@ def pytest_configure(config: pytest.Config) -> None:
     episodes = config.getoption("bench_episodes")
     if episodes is not None and episodes < 1:
         raise pytest.UsageError(f"--bench-episodes must be >= 1, got {episodes}")
+    backend = config.getoption("bench_backend")
+    if config.getoption("bench_ray_address") is not None and backend != "ray":
+        raise pytest.UsageError("--bench-ray-address needs --bench-backend ray")
+    if backend == "ray":
+        from trajslam_bench.bench.ray_backend import import_ray
+
+        try:
+            import_ray()
+        except ImportError as exc:
+            raise pytest.UsageError(f"--bench-backend ray: {exc}") from None
     config.args[:] = [str(SUITE)]  # the benchmark instead of the test suite
     # time the runs with pytest-benchmark even where addopts disable it
     config.option.benchmark_enable = True

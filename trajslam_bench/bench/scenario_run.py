@@ -5,20 +5,27 @@
 episode (so an interrupted run keeps what it did) and returns the records. A
 ``KeyboardInterrupt`` propagates after the last finished episode is saved; the records
 so far are on the exception's ``records`` attribute.
+
+By default the episodes run one after the other in this process (traces and renders need
+that). ``backend="ray"`` scores them through the benchmark harness as Ray tasks instead
+(:mod:`trajslam_bench.bench.ray_backend`), with the same records; an agent that raises
+there is a ``"failed"`` episode instead of an error.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import asdict
+from dataclasses import asdict, fields, replace
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
+from trajslam_bench.bench.harness import BACKENDS, EpisodeTask, evaluate
 from trajslam_bench.bench.outputs import atomic_write_text, check_output, check_output_dir
 from trajslam_bench.bench.records import EpisodeRecord, strict_json
 from trajslam_bench.bench.runner import FIXED, run_protocol
+from trajslam_bench.bench.tracks import Track
 from trajslam_bench.envs.episode import Episode, EpisodeConfig
 from trajslam_bench.registry import agent_spec
 
@@ -68,7 +75,8 @@ def _check_render(path: str) -> None:
 
 def run_scenario(config: EpisodeConfig, high: str | None, low: str, seeds: Sequence[int], episodes: int,
                  json_path: str | None = None, trace_dir: str | None = None, render: str | None = None,
-                 progress: bool = True) -> tuple[list[EpisodeRecord], str]:
+                 progress: bool = True, backend: str = "local",
+                 ray_address: str | None = None) -> tuple[list[EpisodeRecord], str]:
     """Run ``episodes`` episodes per seed of the pair ``(high, low)``; the records and the high-level name used.
 
     Args:
@@ -79,10 +87,14 @@ def run_scenario(config: EpisodeConfig, high: str | None, low: str, seeds: Seque
         seeds: protocol seeds (non-negative, distinct).
         episodes: episodes per seed.
         json_path, trace_dir, render: optional outputs (checked before anything runs).
+        backend: ``"local"`` (this process) or ``"ray"`` (Ray tasks through the harness;
+            no traces or renders).
+        ray_address: the Ray cluster (default ``$RAY_ADDRESS``, else a local Ray instance).
 
     Raises:
         KeyError: unknown agent; ValueError: bad seeds, ``fixed`` on a scenario without
-        sensing sites, or an output that cannot be written.
+        sensing sites, an output that cannot be written, or traces or a render asked of
+        the Ray backend; ImportError: ``backend="ray"`` without Ray installed.
     """
     from tqdm import tqdm
 
@@ -101,16 +113,34 @@ def run_scenario(config: EpisodeConfig, high: str | None, low: str, seeds: Seque
         check_output_dir(trace_dir, "--trace")
     if render is not None:
         _check_render(render)
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; one of {', '.join(BACKENDS)}")
+    if backend != "local":
+        for option, value in (("--trace", trace_dir), ("--render", render)):
+            if value is not None:
+                raise ValueError(f"{option} needs the local backend (the episode runs in this process)")
+        from trajslam_bench.bench.ray_backend import import_ray
+
+        import_ray()
+
+    payload = {"scenario": scenario.name, "scenario_version": scenario.version, "high": high, "low": low,
+               "seeds": list(seeds), "episodes_per_seed": episodes, "config": strict_json(asdict(config)),
+               "note": RUN_JSON_NOTE}
+    payload["config"]["scenario"] = scenario.name
+
+    def save(done: Sequence[EpisodeRecord]) -> None:
+        if json_path is not None:
+            atomic_write_text(json_path, json.dumps({**payload, "episodes": [r.as_dict() for r in done]},
+                                                    indent=1, allow_nan=False))
+
+    if backend != "local":
+        return _run_harness(config, scenario, high, low, seeds, episodes, save, progress, backend, ray_address), high
 
     if trace_dir is not None:
         Path(trace_dir).mkdir(parents=True, exist_ok=True)
     episode = Episode(config, record_trace=trace_dir is not None)
     video = None
     records: list[EpisodeRecord] = []
-    payload = {"scenario": scenario.name, "scenario_version": scenario.version, "high": high, "low": low,
-               "seeds": list(seeds), "episodes_per_seed": episodes, "config": strict_json(asdict(config)),
-               "note": RUN_JSON_NOTE}
-    payload["config"]["scenario"] = scenario.name
 
     def start(seed: int, k: int):
         nonlocal video
@@ -129,9 +159,7 @@ def run_scenario(config: EpisodeConfig, high: str | None, low: str, seeds: Seque
             video.save(render)
         bar.set_postfix(coverage=f"{record.coverage:.0f}%", rmse=f"{record.rmse_position:.3f}")
         bar.update(1)
-        if json_path is not None:
-            atomic_write_text(json_path, json.dumps({**payload, "episodes": [r.as_dict() for r in records]},
-                                                    indent=1, allow_nan=False))
+        save(records)
 
     bar = tqdm(total=len(seeds) * episodes, desc=f"{scenario.name} {high}/{low}", unit="ep", disable=not progress)
     try:
@@ -143,3 +171,33 @@ def run_scenario(config: EpisodeConfig, high: str | None, low: str, seeds: Seque
     finally:
         bar.close()
     return records, high
+
+
+def _run_harness(config: EpisodeConfig, scenario, high: str, low: str, seeds: Sequence[int], episodes: int, save,
+                 progress: bool, backend: str, ray_address: str | None) -> list[EpisodeRecord]:
+    """The pair's episodes through the harness: the low-level agent on a one-off track behind ``high``."""
+    settings = {f.name: getattr(config, f.name) for f in fields(config) if f.name != "scenario"}
+    track = Track(f"run-{scenario.name}", 0, config.scenario, "low", high, ("rmse_position",), False,
+                  seeds=tuple(int(s) for s in seeds), episodes=int(episodes), config=settings)
+    spec = agent_spec("low", low)
+    tasks = [EpisodeTask(track, spec, int(s), k) for s in seeds for k in range(episodes)]
+    done: list[EpisodeRecord] = []
+
+    def arrived(key: str, record: EpisodeRecord) -> None:
+        done.append(_as_run_record(record, scenario.name))
+        save(done)
+
+    try:
+        records = evaluate(tasks, None, progress=progress, on_record=arrived, backend=backend,
+                           ray_address=ray_address)
+    except KeyboardInterrupt as exc:
+        exc.records = done  # type: ignore[attr-defined]
+        raise
+    records = [_as_run_record(r, scenario.name) for r in records]
+    save(records)  # in the protocol's order
+    return records
+
+
+def _as_run_record(record: EpisodeRecord, scenario: str) -> EpisodeRecord:
+    # a run scores a pair, not a track: its records are the ones the local loop writes
+    return replace(record, track=None, scenario=record.scenario if record.status == "ok" else scenario)

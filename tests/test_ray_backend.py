@@ -1,0 +1,239 @@
+"""The Ray backend: the same records as the local pool, workers that die, weights shipped once, the install hint.
+
+The tests that need Ray share one local Ray instance with two CPUs, started by the
+``ray_cluster`` fixture (and skipped where Ray is not installed); the install-hint test
+runs without Ray: it hides Ray from a subprocess.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from trajslam_bench.agents import Agent
+from trajslam_bench.bench import ResultStore, Track, evaluate, plan, run_leaderboard
+from trajslam_bench.bench.scenario_run import run_scenario
+from trajslam_bench.envs.episode import EpisodeConfig
+from trajslam_bench.registry import AgentSpec, agent_spec
+
+TINY = Track("tiny-low", 1, "wall-1", "low", "nearest-landmark", ("rmse_landmarks", "rmse_position"), False,
+             seeds=(12, 98), episodes=2, config={"n_trajectories": 2}, description="two short episodes per seed")
+TIMING = ("wall_time_s", "timings_s")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _strip(record) -> dict:
+    return {k: v for k, v in (record if isinstance(record, dict) else record.as_dict()).items() if k not in TIMING}
+
+
+def _env() -> dict:
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path), "COLUMNS": "250"}
+
+
+class DiesOnce(Agent):
+    """Goes straight; the process running its second episode dies, once (the marker file says it did)."""
+
+    level = "low"
+
+    def __init__(self, marker: str) -> None:
+        super().__init__()
+        self.marker, self.resets = marker, 0
+
+    def reset(self, seed=None) -> None:
+        super().reset(seed)
+        self.resets += 1
+        if self.resets == 2:
+            try:
+                os.close(os.open(self.marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+            except FileExistsError:
+                return
+            os._exit(3)  # mid-batch: its first episode finished, unreported
+
+    def act(self, observation, context=None):
+        return np.zeros(3)
+
+
+class AlwaysDies(Agent):
+    level = "low"
+
+    def act(self, observation, context=None):
+        os._exit(3)
+
+
+class Raises(Agent):
+    """Raises at its first action; every call is counted in a file (shared by the processes)."""
+
+    level = "low"
+
+    def __init__(self, calls: str) -> None:
+        super().__init__()
+        self.calls = calls
+
+    def act(self, observation, context=None):
+        with open(self.calls, "a") as fh:
+            fh.write("act\n")
+        raise RuntimeError("boom")
+
+
+@pytest.fixture(scope="module")
+def ray_cluster():
+    """A local Ray instance with two CPUs for the module; its address."""
+    ray = pytest.importorskip("ray")
+    if ray.is_initialized():
+        ray.shutdown()
+    info = ray.init(num_cpus=2, include_dashboard=False, logging_level="WARNING")
+    # the workers cannot import this test module: its agents travel by value, as a script's would
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    yield info.address_info["address"]
+    ray.shutdown()
+
+
+def test_without_ray_the_backend_says_how_to_install_it(tmp_path):
+    script = f"""
+import sys
+sys.modules["ray"] = None  # what an environment without Ray gives: import ray raises ImportError
+from trajslam_bench.cli import main
+from trajslam_bench.bench import evaluate, plan, get_track
+out = {str(tmp_path / "lb")!r}
+print("leaderboard", main(["leaderboard", "--tracks", "wall-1-low", "--agents", "random", "--episodes", "1",
+                            "--backend", "ray", "--out", out, "--quiet"]))
+print("run", main(["run", "wall-1", "--backend", "ray", "--json", {str(tmp_path / "run.json")!r}, "--quiet"]))
+try:
+    evaluate(plan([get_track("wall-1-low")], ["random"]), backend="ray", progress=False)
+except ImportError as exc:
+    print("evaluate", exc)
+import pytest
+print("pytest", int(pytest.main(["--benchmark", "--bench-backend", "ray", "--bench-tracks", "wall-1-low",
+                                 "--bench-agents", "random", "--bench-episodes", "1", "--bench-out", out,
+                                 "-p", "no:cacheprovider", "-q"])))
+"""
+    run = subprocess.run([sys.executable, "-c", script], env=_env(), capture_output=True, text=True, cwd=tmp_path,
+                         timeout=300)
+    hint = 'pip install "trajslam-bench[ray]"'
+    assert "leaderboard 2" in run.stdout and "run 2" in run.stdout, run.stdout + run.stderr
+    assert run.stderr.count(f"trajslam-bench: error: the Ray backend needs Ray; install it with: {hint}") == 2
+    assert f"evaluate the Ray backend needs Ray; install it with: {hint}" in run.stdout
+    assert "pytest 4" in run.stdout and f"--bench-backend ray: the Ray backend needs Ray; install it with: {hint}" \
+        in run.stderr, run.stderr  # a usage error
+    # before any episode ran: nothing scored, nothing written
+    assert not (tmp_path / "lb" / ".cache").exists() and not (tmp_path / "run.json").exists()
+
+
+def test_a_shortened_leaderboard_is_the_same_on_ray(tmp_path, ray_cluster):
+    local = run_leaderboard(["wall-1-low"], ["random", "shortest-path"], episodes=1, out=tmp_path / "local",
+                            workers=2, pictures=False, progress=False)
+    # another driver (the command line) on the same cluster, found through the standard variable; its
+    # workers import the package the way the driver's folder does (Ray puts that folder on their path)
+    env = {**_env(), "RAY_ADDRESS": ray_cluster}
+    run = subprocess.run([sys.executable, "-m", "trajslam_bench.cli", "leaderboard", "--tracks", "wall-1-low",
+                          "--agents", "random,shortest-path", "--episodes", "1", "--no-pictures", "--quiet",
+                          "--backend", "ray", "--out", str(tmp_path / "ray")], env=env, capture_output=True,
+                         text=True, cwd=ROOT, timeout=600)
+    assert run.returncode == 0, run.stderr
+    assert "wrote the leaderboard of 10 episodes" in run.stdout
+    on_ray = json.loads((tmp_path / "ray" / "records.json").read_text())
+    assert len(local) == 10 and all(r.status == "ok" for r in local)
+    assert [_strip(r) for r in on_ray] == [_strip(r) for r in local]
+    # and so is every number on the track's page
+    assert (tmp_path / "ray" / "wall-1-low.md").read_text() == (tmp_path / "local" / "wall-1-low.md").read_text()
+
+
+def test_a_killed_worker_is_retried_and_nothing_is_lost_or_counted_twice(tmp_path, ray_cluster):
+    marker, calls = tmp_path / "died", tmp_path / "calls.txt"
+    dies_once = AgentSpec("dies-once", "low", DiesOnce, kwargs={"marker": str(marker)})
+    raises = AgentSpec("raises", "low", Raises, kwargs={"calls": str(calls)})
+    tasks = plan([TINY], [dies_once, raises])
+    store_path = tmp_path / "records.jsonl"
+    records = evaluate(tasks, ResultStore(store_path), batch_size=2, progress=False, backend="ray", retries=2)
+    assert marker.exists()  # a worker did die, mid-batch
+    assert [r.key for r in records] == [(TINY.name, r.high, r.low, t.seed, t.episode) for r, t in zip(records, tasks)]
+    lines = [json.loads(line) for line in store_path.read_text().splitlines()]
+    assert len(lines) == len(tasks) and len({row["key"] for row in lines}) == len(tasks)  # each episode once
+    by = {}
+    for r in records:
+        by.setdefault(r.low, []).append(r)
+    assert len(by["dies-once"]) == 4 and all(r.status == "ok" for r in by["dies-once"])
+    # an agent that raises is a failed record, not a retry: one call per episode
+    assert all(r.status == "failed" and "act() raised RuntimeError: boom" in r.error for r in by["raises"])
+    assert calls.read_text().count("act") == 4
+    # what the retry scored is what one process scores (the marker is there: nobody dies now)
+    alone = evaluate(plan([TINY], [dies_once]), None, workers=1, progress=False)
+    assert [_strip(r) for r in by["dies-once"]] == [_strip(r) for r in alone]
+    # resuming runs nothing
+    seen = []
+    evaluate(tasks, ResultStore(store_path), progress=False, backend="ray", on_record=lambda k, r: seen.append(k))
+    assert seen == []
+
+
+def test_a_worker_that_always_dies_costs_only_its_own_episode(tmp_path, ray_cluster):
+    tasks = plan([TINY.shortened(1)], [AgentSpec("always-dies", "low", AlwaysDies), agent_spec("low", "shortest-path")])
+    records = evaluate(tasks, ResultStore(tmp_path / "r.jsonl"), batch_size=2, progress=False, backend="ray",
+                       retries=0)
+    assert len(records) == len(tasks) == 4
+    dead = [r for r in records if r.low == "always-dies"]
+    assert all(r.status == "failed" and "worker process running it died 1 times" in r.error for r in dead)
+    assert all(r.status == "ok" for r in records if r.low == "shortest-path")
+
+
+def _learned_agent(tmp_path: Path) -> AgentSpec:
+    """An (untrained) TD3 policy registered as a baseline: a learned agent with weights and a manifest."""
+    from stable_baselines3 import TD3
+
+    from trajslam_bench.bench.register import register_checkpoint
+    from trajslam_bench.envs import LowLevelEnv
+    from trajslam_bench.registry import load_baseline_manifest
+
+    model = TD3("MultiInputPolicy", LowLevelEnv(n_trajectories=2), buffer_size=10, seed=3, device="cpu")
+    model.save(tmp_path / "td3.zip")
+    manifest_path = register_checkpoint("tiny-td3", "low", tmp_path / "td3.zip", out=tmp_path / "baselines")
+    m = load_baseline_manifest(manifest_path)
+    return AgentSpec("tiny-td3", "low", "trajslam_bench.agents.sb3_policy:SB3Policy", learned=True,
+                     weights=m["_weights_path"], manifest=m, version=m["sha256"][:12], source="baseline test",
+                     kwargs={"weights": m["_weights_path"], "manifest": str(manifest_path)})
+
+
+def test_learned_weights_are_shipped_once_and_score_the_same(tmp_path, ray_cluster, monkeypatch):
+    import ray
+
+    from trajslam_bench.bench import ray_backend
+
+    spec = _learned_agent(tmp_path)
+    track = TINY.shortened(1)
+    # the workers build the agent from the shipped bytes: its folder is gone while they do
+    ref = ray_backend.ship_agent(ray, spec)
+    folder = Path(spec.weights).parent
+    folder.rename(tmp_path / "away")
+    try:
+        shipped = ray.get(ray.remote(ray_backend._score).remote(
+            track, spec, [(12, 0)], agent_spec("high", track.partner), ref, None, ray_backend.code_fingerprint()))
+    finally:
+        (tmp_path / "away").rename(folder)
+    assert shipped[0].status == "ok", shipped[0].error
+    puts = []
+    real_put = ray.put
+    monkeypatch.setattr(ray, "put", lambda value, **kw: puts.append(value) or real_put(value, **kw))
+    on_ray = evaluate(plan([track], [spec]), None, batch_size=1, progress=False, backend="ray")
+    assert len(puts) == 1 and set(puts[0]["files"]) == {spec.weights, spec.kwargs["manifest"]}  # once for 2 tasks
+    local = evaluate(plan([track], [spec]), None, workers=1, progress=False)
+    assert all(r.status == "ok" for r in on_ray)
+    assert [_strip(r) for r in on_ray] == [_strip(r) for r in local]
+    assert _strip(shipped[0]) == _strip(local[0])
+
+
+def test_run_scores_through_the_harness_on_ray(tmp_path, ray_cluster):
+    config = EpisodeConfig(scenario="wall-1", n_trajectories=2)
+    local, high = run_scenario(config, None, "random", [12, 98], 2, progress=False)
+    on_ray, _ = run_scenario(config, None, "random", [12, 98], 2, json_path=str(tmp_path / "run.json"),
+                             progress=False, backend="ray")
+    assert high == "frontier" and [_strip(r) for r in on_ray] == [_strip(r) for r in local]
+    saved = json.loads((tmp_path / "run.json").read_text())
+    assert [_strip(r) for r in saved["episodes"]] == [_strip(r) for r in local] and saved["high"] == "frontier"
+    with pytest.raises(ValueError, match="--trace needs the local backend"):
+        run_scenario(config, None, "random", [12], 1, trace_dir=str(tmp_path / "t"), backend="ray")
