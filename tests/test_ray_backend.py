@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -126,23 +125,44 @@ print("pytest", int(pytest.main(["--benchmark", "--bench-backend", "ray", "--ben
     assert not (tmp_path / "lb" / ".cache").exists() and not (tmp_path / "run.json").exists()
 
 
+def test_ray_address_needs_the_ray_backend(tmp_path, capsys):
+    from trajslam_bench.cli import main
+
+    assert main(["leaderboard", "--ray-address", "127.0.0.1:6379", "--out", str(tmp_path / "lb")]) == 2
+    assert main(["run", "wall-1", "--ray-address", "127.0.0.1:6379"]) == 2
+    assert capsys.readouterr().err.count("--ray-address needs --backend ray") == 2
+    with pytest.raises(ValueError, match="unknown backend 'dask'; one of local, ray"):
+        evaluate(plan([TINY], ["random"]), backend="dask")
+
+
 def test_a_shortened_leaderboard_is_the_same_on_ray(tmp_path, ray_cluster):
+    # two other drivers on the same cluster at once: the command line, which finds it through the standard
+    # variable, and pytest --benchmark, told its address. Their workers import the package the way the
+    # driver's folder does (Ray puts that folder on their path), hence the repository root as cwd
+    cli = subprocess.Popen([sys.executable, "-m", "trajslam_bench.cli", "leaderboard", "--tracks", "wall-1-low",
+                            "--agents", "random,shortest-path", "--episodes", "1", "--no-pictures", "--quiet",
+                            "--backend", "ray", "--out", str(tmp_path / "ray")], env={**_env(), "RAY_ADDRESS":
+                           ray_cluster}, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    plugin = subprocess.Popen([sys.executable, "-m", "pytest", "--benchmark", "--bench-backend", "ray",
+                               "--bench-ray-address", ray_cluster, "--bench-tracks", "wall-1-low", "--bench-agents",
+                               "shortest-path", "--bench-episodes", "1", "--bench-out", str(tmp_path / "plugin"),
+                               "-p", "no:cacheprovider", "-q"], env=_env(), stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    # while they start, the same episodes on the local pool
     local = run_leaderboard(["wall-1-low"], ["random", "shortest-path"], episodes=1, out=tmp_path / "local",
                             workers=2, pictures=False, progress=False)
-    # another driver (the command line) on the same cluster, found through the standard variable; its
-    # workers import the package the way the driver's folder does (Ray puts that folder on their path)
-    env = {**_env(), "RAY_ADDRESS": ray_cluster}
-    run = subprocess.run([sys.executable, "-m", "trajslam_bench.cli", "leaderboard", "--tracks", "wall-1-low",
-                          "--agents", "random,shortest-path", "--episodes", "1", "--no-pictures", "--quiet",
-                          "--backend", "ray", "--out", str(tmp_path / "ray")], env=env, capture_output=True,
-                         text=True, cwd=ROOT, timeout=600)
-    assert run.returncode == 0, run.stderr
-    assert "wrote the leaderboard of 10 episodes" in run.stdout
+    cli_out, cli_err = cli.communicate(timeout=600)
+    plugin_out, plugin_err = plugin.communicate(timeout=600)
+    assert cli.returncode == 0, cli_err
+    assert "wrote the leaderboard of 10 episodes" in cli_out
     on_ray = json.loads((tmp_path / "ray" / "records.json").read_text())
     assert len(local) == 10 and all(r.status == "ok" for r in local)
     assert [_strip(r) for r in on_ray] == [_strip(r) for r in local]
     # and so is every number on the track's page
     assert (tmp_path / "ray" / "wall-1-low.md").read_text() == (tmp_path / "local" / "wall-1-low.md").read_text()
+    assert plugin.returncode == 0 and "1 passed" in plugin_out, plugin_out + plugin_err
+    scored = json.loads((tmp_path / "plugin" / "records.json").read_text())
+    assert [_strip(r) for r in scored] == [_strip(r) for r in local if r.low == "shortest-path"]
 
 
 def test_a_killed_worker_is_retried_and_nothing_is_lost_or_counted_twice(tmp_path, ray_cluster):

@@ -5,7 +5,8 @@ Sub-commands:
 * ``scenarios``, ``tracks``, ``agents``: what there is to run, score and compare;
 * ``arena SCENARIO``: the standalone MJCF of one arena and/or its top-down picture;
 * ``run SCENARIO``: any high-level + any low-level agent, scored over seeds and episodes;
-* ``leaderboard``: every registered agent on every track, written to ``leaderboard/``;
+* ``leaderboard``: every registered agent on every track, written to ``leaderboard/``
+  (``--backend ray [--ray-address ADDRESS]``: the same episodes as Ray tasks, on a cluster);
 * ``register NAME --level L --checkpoint PATH``: a trained Stable-Baselines3 model as a baseline;
 * ``consistency SCENARIO``: the filter's NEES / NIS per noise profile;
 * ``filter LOG``: the filter (and the mapper) on a recorded log.

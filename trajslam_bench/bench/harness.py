@@ -39,7 +39,8 @@ from trajslam_bench.envs.episode import Episode
 from trajslam_bench.registry import AgentSpec, agent_spec
 from trajslam_bench.seeding import episode_seed
 
-__all__ = ["EpisodeTask", "AgentFailure", "plan", "evaluate", "run_batch", "default_workers", "BACKENDS"]
+__all__ = ["EpisodeTask", "AgentFailure", "plan", "evaluate", "run_batch", "partner_specs", "default_workers",
+           "BACKENDS"]
 
 BACKENDS = ("local", "ray")
 """Where :func:`evaluate` runs episodes: a local process pool, or Ray tasks."""
@@ -185,6 +186,32 @@ def run_batch(tasks: Sequence[EpisodeTask],
     return out
 
 
+def partner_specs(tasks: Iterable[EpisodeTask]) -> dict[tuple[str, str], AgentSpec]:
+    """The specs of the tasks' partner agents, looked up here by ``(level, name)`` (for :func:`run_batch`).
+
+    A partner this registry does not know is left out: its episodes fail with the lookup's
+    error where they run.
+    """
+    out = {}
+    for key in {(t.track.partner_level, t.track.partner) for t in tasks}:
+        if key == ("high", FIXED):
+            continue
+        try:
+            out[key] = agent_spec(*key)
+        except KeyError:
+            pass
+    return out
+
+
+def _pool_context():
+    # a process that has started Ray holds gRPC threads and handles that a forked copy can crash on,
+    # so then the workers fork from a clean server process instead
+    methods = mp.get_all_start_methods()
+    if "ray" in sys.modules and "forkserver" in methods:
+        return mp.get_context("forkserver")
+    return mp.get_context("fork" if "fork" in methods else "spawn")
+
+
 def default_workers() -> int:
     """Both cores of this kind of machine: the CPUs this process may use."""
     try:
@@ -217,7 +244,8 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
             Under Ray: the CPUs of the local Ray instance it starts (a cluster has its own).
         batch_size: episodes a worker runs per task it is sent.
         progress: a tqdm progress bar on stderr.
-        retries: times a batch whose worker dies is run again before its episodes are
+        retries: times a batch whose worker dies is run again (on its own; under Ray, by
+            Ray's task retries, then split into single episodes) before its episodes are
             recorded as failed.
         on_record: called with ``(key, record)`` as each episode finishes.
         backend: ``"local"`` (a process pool on this machine) or ``"ray"`` (Ray tasks; see
@@ -255,23 +283,24 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
                 on_record(key, record)
         bar.update(len(pairs))
 
+    partners = partner_specs(todo)  # from this registry, whatever the workers' holds
     try:
         if todo and backend == "ray":
-            ray_backend.run_batches(_batches(todo, batch_size), finished, address=ray_address,
+            ray_backend.run_batches(_batches(todo, batch_size), finished, partners, address=ray_address,
                                     num_cpus=ray_cpus, retries=retries)
         elif todo and workers == 1:
             for batch in _batches(todo, batch_size):
-                finished(run_batch(batch))
+                finished(run_batch(batch, partners))
         elif todo:
             # a dying worker breaks the whole pool: its unfinished batches run again in a fresh
             # one; after a second break each runs in a pool of its own, so the culprit is found
             # and marked failed after ``retries`` deaths while the others finish
-            pending = _run_pool(_batches(todo, batch_size), workers, finished)
+            pending = _run_pool(_batches(todo, batch_size), workers, finished, partners)
             if pending:
-                pending = _run_pool(pending, workers, finished)
+                pending = _run_pool(pending, workers, finished, partners)
             for batch in pending:
                 for attempt in range(retries + 1):
-                    if not _run_pool([batch], 1, finished):
+                    if not _run_pool([batch], 1, finished, partners):
                         break
                 else:
                     finished([(t.key, _failed(t, f"the worker process running it died {retries + 1} times"))
@@ -281,12 +310,11 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
     return store.records([t.key for t in tasks])
 
 
-def _run_pool(batches, workers, finished):
+def _run_pool(batches, workers, finished, partners):
     """Run batches on a fresh pool; the batches lost to a broken pool (to run again)."""
-    context = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
     lost = []
-    with ProcessPoolExecutor(max_workers=min(workers, len(batches)), mp_context=context) as pool:
-        futures = {pool.submit(run_batch, b): b for b in batches}
+    with ProcessPoolExecutor(max_workers=min(workers, len(batches)), mp_context=_pool_context()) as pool:
+        futures = {pool.submit(run_batch, b, partners): b for b in batches}
         try:
             while futures:
                 done, _ = wait(futures, return_when=FIRST_COMPLETED)

@@ -16,9 +16,9 @@ so each worker builds each track's episode and each agent once, as a pool worker
   trajslam-bench (and the packages of any plugin agent) installed: each task checks that
   its worker runs the same code as the driver, and refuses to score otherwise.
 * **Weights**: an agent with weights (a learned baseline) is shipped once through Ray's
-  object store: the driver ``ray.put``\\ s its files' bytes once per run, every task of that
-  agent references them, and a worker writes them to a content-addressed folder under the
-  node's temporary directory and builds the agent from there, once.
+  object store: the driver puts its files' bytes there once per run (``ray.put``), every
+  task of that agent references them, and a worker writes them to a content-addressed
+  folder under its node's temporary directory and builds the agent from there, once.
 * **Failures**: records are appended to the store in the driver as tasks finish, so an
   interrupted run resumes as with the local backend. An agent that raises (or returns NaN,
   or a wrongly shaped action) is a ``"failed"`` record, not a retry. A worker process that
@@ -39,13 +39,12 @@ import tempfile
 from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 from trajslam_bench.bench.harness import EpisodeTask, _failed, _spec_key, default_workers, run_batch
 from trajslam_bench.bench.records import EpisodeRecord
-from trajslam_bench.bench.runner import FIXED
 from trajslam_bench.bench.tracks import Track
-from trajslam_bench.registry import AgentSpec, agent_spec
+from trajslam_bench.registry import AgentSpec
 
 __all__ = ["INSTALL_HINT", "import_ray", "ray_session", "run_batches", "ship_agent", "code_fingerprint"]
 
@@ -183,19 +182,18 @@ def _score(track: Track, spec: AgentSpec, pairs: Sequence[tuple[int, int]], part
     return [r for _, r in run_batch([EpisodeTask(track, spec, int(s), int(k)) for s, k in pairs], partners)]
 
 
-def _partner(track: Track) -> AgentSpec | None:
-    return None if (track.partner_level, track.partner) == ("high", FIXED) else agent_spec(track.partner_level,
-                                                                                           track.partner)
-
-
 # ---------------------------------------------------------------------------- the driver
 def run_batches(batches: Sequence[Sequence[EpisodeTask]], finished: Callable[[list[tuple[str, EpisodeRecord]]], None],
-                *, address: str | None = None, num_cpus: int | None = None, retries: int = 2) -> None:
+                partners: Mapping[tuple[str, str], AgentSpec] | None = None, *, address: str | None = None,
+                num_cpus: int | None = None, retries: int = 2) -> None:
     """Run ``batches`` (each of one track and agent) as Ray tasks; ``finished(pairs)`` as each one ends.
 
     Args:
         batches: the episodes, grouped as the harness groups them.
         finished: called in this process with ``(key, record)`` per episode of a batch.
+        partners: the partner agents' specs by ``(level, name)``
+            (:func:`~trajslam_bench.bench.harness.partner_specs`); one not given is looked
+            up by name in the worker.
         address, num_cpus: where to run (:func:`ray_session`).
         retries: times Ray runs a batch again after its worker died.
 
@@ -211,7 +209,7 @@ def run_batches(batches: Sequence[Sequence[EpisodeTask]], finished: Callable[[li
         remote = ray.remote(_score)
         fingerprint = code_fingerprint()
         shipped: dict[tuple, Any] = {}
-        partners: dict[str, AgentSpec | None] = {}
+        partners = dict(partners or {})
 
         def ship(spec):
             if spec is None:
@@ -227,9 +225,7 @@ def run_batches(batches: Sequence[Sequence[EpisodeTask]], finished: Callable[[li
 
         def submit(batch):
             track, spec = batch[0].track, batch[0].agent
-            if track.name not in partners:
-                partners[track.name] = _partner(track)
-            partner = partners[track.name]
+            partner = partners.get((track.partner_level, track.partner))
             ref = remote.options(num_cpus=1, max_retries=max(0, int(retries)), retry_exceptions=False).remote(
                 track, spec, [(t.seed, t.episode) for t in batch], partner, ship(spec), ship(partner), fingerprint)
             pending[ref] = batch
