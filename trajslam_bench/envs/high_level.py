@@ -5,12 +5,13 @@ directions snap to the LIDAR's valid region, distances are clipped to it); a plu
 low-level planner shapes the trajectory there. Reward (eq. 4.11):
 ``100 - 100 * L_undiscovered / L_all`` after the trajectory, ``collision_penalty_high``
 (-200) on a collision. An episode has at most ``n_trajectories`` (10) steps and ends when
-every landmark is discovered.
+every landmark is discovered. Other rewards (the landmarks found on this trajectory, the
+explored share of the true free space) are in :mod:`trajslam_bench.envs.rewards`.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 from gymnasium import spaces
@@ -20,6 +21,7 @@ from trajslam_bench.envs.episode import EpisodeConfig
 from trajslam_bench.envs.episode_env import EpisodeEnv
 from trajslam_bench.envs.observations import high_level_observation, high_level_space
 from trajslam_bench.envs.decisions import choose_trajectory_action
+from trajslam_bench.envs.rewards import ExploredShare, parse_reward
 from trajslam_bench.registry import make_agent
 from trajslam_bench.seeding import agent_seed
 
@@ -33,6 +35,9 @@ class HighLevelEnv(EpisodeEnv):
         scenario: scenario name or MJCF path.
         low: the low-level planner: an agent name (``shortest-path`` by default) or an
             :class:`Agent` (for instance a trained TD3 trajectory policy).
+        reward: ``"landmarks"`` (eq. 4.11, the default), ``"new-landmarks"``, ``"explored"``
+            or terms joined by ``+`` (see :mod:`trajslam_bench.envs.rewards`).
+        reward_weights: weight per reward term (default 1 each).
         config: further :class:`EpisodeConfig` fields.
 
     ``info`` holds the trajectory's metrics, the sensing-location details (``angle_snapped``,
@@ -40,8 +45,11 @@ class HighLevelEnv(EpisodeEnv):
     """
 
     def __init__(self, scenario: str = "landmarks-15", low: str | Agent = "shortest-path",
-                 render_mode: str | None = None, **config: Any) -> None:
+                 render_mode: str | None = None, reward: str = "landmarks",
+                 reward_weights: Mapping[str, float] | None = None, **config: Any) -> None:
+        self.reward_spec = parse_reward(reward, "high", reward_weights)
         super().__init__(EpisodeConfig(scenario=scenario, **config), render_mode)
+        self._explored = ExploredShare() if "explored" in self.reward_spec.terms else None
         self.low = make_agent("low", low)
         self.observation_space = high_level_space(self.config.max_landmarks, self.config.lidar.n_rays)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
@@ -59,13 +67,18 @@ class HighLevelEnv(EpisodeEnv):
     def step(self, action):
         ep = self.episode
         self._check_running()
+        coverage_before = ep.coverage
+        explored_before = self._explored(ep) if self._explored is not None else 0.0
         placed = ep.set_target(np.asarray(action, dtype=float))
         info: dict = {"sensing": placed}
         if ep.aborted is None:
             result = ep.run_trajectory(choose_trajectory_action(ep, self.low))
             info.update(result.as_dict())
-        reward = self.config.collision_penalty_high if ep.collided else 100.0 - 100.0 * float(
-            (~ep.discovered).sum()) / max(len(ep.discovered), 1)
+        if ep.collided:
+            reward = self.config.collision_penalty_high
+        else:
+            gain = self._explored(ep) - explored_before if self._explored is not None else 0.0
+            reward = self.reward_spec.high_level(coverage_before, ep.coverage, gain)
         terminated = bool(ep.collided or ep.all_discovered)
         truncated = bool(ep.done and not terminated)
         info.update(coverage=ep.coverage, aborted=ep.aborted)

@@ -4,12 +4,14 @@ The agent shapes the cubic Bezier (eq. 4.13 to 4.17) from the robot to the sensi
 location a pluggable high-level planner chose; the loop follows its 25 goals with the PD
 controller through the physics, the filter and the mapper. Reward (eq. 4.18):
 ``R_c1 = -sum trace(K)`` or ``R_c2 = -sum trace(P)`` over the trajectory's ticks, and
-``collision_penalty_low`` (-2000) on a collision, which ends the episode.
+``collision_penalty_low`` (-2000) on a collision, which ends the episode. Further reward
+terms (a ground-truth RMSE term, an obstacle-distance penalty) and their weights are in
+:mod:`trajslam_bench.envs.rewards`.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 from gymnasium import spaces
@@ -19,12 +21,13 @@ from trajslam_bench.envs.episode import EpisodeConfig
 from trajslam_bench.envs.episode_env import EpisodeEnv
 from trajslam_bench.envs.observations import low_level_observation, low_level_space
 from trajslam_bench.envs.decisions import FIXED, choose_target
+from trajslam_bench.envs.rewards import LOW_TERMS, ObstacleCost, parse_reward
 from trajslam_bench.registry import make_agent
 from trajslam_bench.seeding import agent_seed
 
 __all__ = ["LowLevelEnv"]
 
-REWARDS = ("c1", "c2")
+REWARDS = LOW_TERMS
 
 
 class LowLevelEnv(EpisodeEnv):
@@ -32,8 +35,11 @@ class LowLevelEnv(EpisodeEnv):
 
     Args:
         scenario: scenario name or MJCF path.
-        reward: ``"c2"`` (``-sum trace(P)``, the thesis's better reward) or ``"c1"``
-            (``-sum trace(K)``).
+        reward: ``"c2"`` (``-sum trace(P)``, the thesis's better reward), ``"c1"``
+            (``-sum trace(K)``), or terms joined by ``+`` (``"c2+rmse+obstacle"``; see
+            :mod:`trajslam_bench.envs.rewards`).
+        reward_weights: weight per reward term (default 1 each).
+        obstacle_scale: length scale (m) of the ``obstacle`` term.
         high: the high-level planner choosing sensing locations: an agent name
             (``nearest-landmark`` by default), an :class:`Agent`, or ``"fixed"`` for the
             scenario's prescribed locations (the default where a scenario has them).
@@ -45,11 +51,15 @@ class LowLevelEnv(EpisodeEnv):
     """
 
     def __init__(self, scenario: str = "landmarks-30", reward: str = "c2", high: str | Agent | None = None,
-                 render_mode: str | None = None, **config: Any) -> None:
-        if reward not in REWARDS:
-            raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
-        self.reward_kind = reward
+                 render_mode: str | None = None, reward_weights: Mapping[str, float] | None = None,
+                 obstacle_scale: float = 0.05, **config: Any) -> None:
+        self.reward_spec = parse_reward(reward, "low", reward_weights, obstacle_scale)
+        self.reward_kind = self.reward_spec.name
         super().__init__(EpisodeConfig(scenario=scenario, **config), render_mode)
+        self._obstacle = None
+        if "obstacle" in self.reward_spec.terms:
+            self._obstacle = ObstacleCost(self.episode, obstacle_scale, self.config.safety.robot_radius)
+            self.episode.on_tick = self._obstacle
         high = high if high is not None else (FIXED if self.episode.world.scenario.has_fixed_locations
                                               else "nearest-landmark")
         self.high = None if high == FIXED else make_agent("high", high)
@@ -73,10 +83,11 @@ class LowLevelEnv(EpisodeEnv):
         ep = self.episode
         self._check_running()
         result = ep.run_trajectory(np.asarray(action, dtype=float))
+        obstacle = self._obstacle.take() if self._obstacle is not None else 0.0
         if result.collided:
             reward = self.config.collision_penalty_low
         else:
-            reward = -(result.sum_trace_K if self.reward_kind == "c1" else result.sum_trace_P)
+            reward = self.reward_spec.low_level(result, obstacle)
         if not ep.done:
             choose_target(ep, self.high)
         terminated = bool(ep.collided or (ep.done and ep.aborted is None and ep.n_done < self.config.n_trajectories))

@@ -1,0 +1,202 @@
+"""The networks of the suite's TD3 agents (thesis figures 4.4 and 4.6), as Stable-Baselines3 classes.
+
+Both levels observe a ``Dict`` (see :mod:`trajslam_bench.envs.observations`). One feature
+extractor serves both:
+
+* **LIDAR** ranges (already in ``[0, 1]``): two 1-D convolutions with circular padding (the
+  fan covers the full circle, so its first and last rays are neighbours).
+* **Occupancy grid** (high level, uint8 ``(1, 72, 72)``; SB3 scales it to ``[0, 1]``): a small
+  three-layer CNN, a fraction of the cost of SB3's NatureCNN.
+* **EKF state** (metres and radians): the landmark slots are moved into the robot's frame
+  (and, at the low level, beside the next sensing location), divided by ``length_scale``,
+  passed one by one through a shared MLP and pooled over the mask (max and mean). The slots
+  are in the order the filter met the landmarks, which says nothing, so the encoding must
+  not depend on it; the masked pooling makes it independent of the order and of how many
+  slots are filled.
+* **Sensing locations and the previous action** (low level): in the robot's frame, scaled.
+
+The parts are joined by the first fully connected layer (its output is the extractor's
+``features_dim``); the critic concatenates the action after it, as in the thesis's
+figures, and both heads add ``net_arch`` layers.
+
+:class:`SharedEncoderTD3Policy` lets the actor and the critic share one extractor, trained
+by the critic's TD loss only; the actor reads its features without gradient (the
+arrangement of SAC-AE and DrQ for image-based off-policy RL). That halves the CNN work of
+a gradient step. SB3's own ``share_features_extractor=True`` trains the shared extractor
+with the actor's loss instead.
+
+Inference needs only these classes importable: ``TD3.load`` finds them by their module path.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.td3.policies import TD3Policy
+from torch import nn
+
+__all__ = ["TrajSlamExtractor", "SharedEncoderTD3Policy", "DetachedFeatures", "default_policy_kwargs", "count_parameters"]
+
+
+class TrajSlamExtractor(BaseFeaturesExtractor):
+    """Features of a high- or low-level observation (the level is read from the space's keys).
+
+    Args:
+        observation_space: the level's ``Dict`` space.
+        features_dim: width of the joining fully connected layer.
+        lidar_channels: channels of the two 1-D convolutions.
+        grid_channels: channels of the three grid convolutions (high level).
+        landmark_dim: width of the per-landmark MLP.
+        length_scale: metres per unit of the robot-frame coordinates (the LIDAR range).
+    """
+
+    def __init__(self, observation_space: spaces.Dict, features_dim: int = 128,
+                 lidar_channels: tuple[int, int] = (8, 16), grid_channels: tuple[int, int, int] = (8, 16, 16),
+                 landmark_dim: int = 32, length_scale: float = 0.6) -> None:
+        super().__init__(observation_space, features_dim)
+        keys = set(observation_space.spaces)
+        need = {"state", "mask", "lidar"}
+        if not need <= keys:
+            raise ValueError(f"TrajSlamExtractor needs the keys {sorted(need)}, the space has {sorted(keys)}")
+        self.low = "sensing" in keys
+        self.has_grid = "grid" in keys
+        self.length_scale = float(length_scale)
+        n_rays = observation_space["lidar"].shape[0]
+        c1, c2 = lidar_channels
+        self.lidar = nn.Sequential(
+            nn.Conv1d(1, c1, 5, stride=2, padding=2, padding_mode="circular"), nn.ReLU(),
+            nn.Conv1d(c1, c2, 5, stride=2, padding=2, padding_mode="circular"), nn.ReLU(), nn.Flatten())
+        n = 0
+        with th.no_grad():
+            n += self.lidar(th.zeros(1, 1, n_rays)).shape[1]
+        lm_in = 6 if self.low else 3
+        # one layer per slot keeps the (batch x slots) work small; the joining layer mixes the pooled features
+        self.landmark = nn.Sequential(nn.Linear(lm_in, landmark_dim), nn.ReLU())
+        n += 2 * landmark_dim + 1
+        n += 4  # pose: position / scale and heading as cos, sin
+        if self.low:
+            n += 6 + observation_space["prev_action"].shape[0]  # start and target in the robot frame (x, y, r)
+        if self.has_grid:
+            g = observation_space["grid"].shape
+            k1, k2, k3 = grid_channels
+            self.grid = nn.Sequential(
+                nn.Conv2d(g[0], k1, 8, stride=4), nn.ReLU(),
+                nn.Conv2d(k1, k2, 4, stride=2), nn.ReLU(),
+                nn.Conv2d(k2, k3, 3, stride=1), nn.ReLU(), nn.Flatten())
+            with th.no_grad():
+                n += self.grid(th.zeros(1, *g)).shape[1]
+        self.join = nn.Sequential(nn.Linear(n, features_dim), nn.ReLU())
+
+    def _robot_frame(self, points: th.Tensor, pose: th.Tensor) -> th.Tensor:
+        """``(B, k, 2)`` world points -> robot frame, in units of ``length_scale``."""
+        c, s = th.cos(pose[:, 2])[:, None], th.sin(pose[:, 2])[:, None]
+        d = points - pose[:, None, :2]
+        x = c * d[..., 0] + s * d[..., 1]
+        y = -s * d[..., 0] + c * d[..., 1]
+        return th.stack((x, y), -1) / self.length_scale
+
+    @staticmethod
+    def _with_norm(p: th.Tensor) -> th.Tensor:
+        return th.cat((p, th.linalg.vector_norm(p, dim=-1, keepdim=True)), -1)
+
+    def forward(self, obs: dict[str, th.Tensor]) -> th.Tensor:
+        state, mask = obs["state"], obs["mask"]
+        pose = state[:, :3]
+        b, m = mask.shape
+        lms = self._robot_frame(state[:, 3:3 + 2 * m].reshape(b, m, 2), pose)
+        per = [self._with_norm(lms)]
+        parts = []
+        if self.low:
+            sensing = self._robot_frame(obs["sensing"].reshape(b, 2, 2), pose)
+            per.append(self._with_norm(lms - sensing[:, 1:2]))
+            parts += [self._with_norm(sensing).reshape(b, 6), obs["prev_action"]]
+        h = self.landmark(th.cat(per, -1))  # (B, m, d)
+        w = mask[..., None]
+        count = w.sum(1)
+        pooled_max = th.where(w > 0, h, th.zeros_like(h)).amax(1)  # ReLU features are >= 0
+        pooled_mean = (h * w).sum(1) / count.clamp(min=1.0)
+        heading = th.stack((th.cos(pose[:, 2]), th.sin(pose[:, 2])), -1)
+        parts += [pooled_max, pooled_mean, count / m, pose[:, :2] / (5 * self.length_scale), heading,
+                  self.lidar(obs["lidar"][:, None, :])]
+        if self.has_grid:
+            parts.append(self.grid(obs["grid"].float()))
+        return self.join(th.cat(parts, -1))
+
+
+class DetachedFeatures(nn.Module):
+    """Another network's feature extractor, read without gradient and without owning its parameters.
+
+    The wrapped extractor is kept outside the module tree, so the actor's optimiser, its
+    soft target update and its ``state_dict`` leave it to the critic that owns it.
+    """
+
+    def __init__(self, extractor: BaseFeaturesExtractor) -> None:
+        super().__init__()
+        self._inner = [extractor]
+        self.features_dim = extractor.features_dim
+
+    @property
+    def extractor(self) -> BaseFeaturesExtractor:
+        return self._inner[0]
+
+    def forward(self, obs: Any) -> th.Tensor:
+        with th.no_grad():
+            return self._inner[0](obs)
+
+
+class SharedEncoderTD3Policy(TD3Policy):
+    """TD3 policy whose actor reads the critic's feature extractor (see the module docstring).
+
+    Args:
+        critic_encoder: share the critic's extractor with the actor (default); ``False``
+            gives SB3's TD3 policy (separate extractors, or ``share_features_extractor``).
+        Other arguments: those of :class:`stable_baselines3.td3.policies.TD3Policy`; the
+            extractor defaults to :class:`TrajSlamExtractor` and ``net_arch`` to ``[128, 128]``,
+            so the class can be named alone (``policy: trajslam_bench.agents.td3_policy.SharedEncoderTD3Policy``).
+    """
+
+    def __init__(self, *args: Any, critic_encoder: bool = True, **kwargs: Any) -> None:
+        self.critic_encoder = bool(critic_encoder)
+        kwargs.setdefault("features_extractor_class", TrajSlamExtractor)
+        if kwargs.get("net_arch") is None:
+            kwargs["net_arch"] = [128, 128]
+        super().__init__(*args, **kwargs)
+
+    def _build(self, lr_schedule) -> None:
+        if not self.critic_encoder:
+            return super()._build(lr_schedule)
+        self.critic = self.make_critic(features_extractor=None)
+        self.critic_target = self.make_critic(features_extractor=None)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.actor = self.make_actor(features_extractor=DetachedFeatures(self.critic.features_extractor))
+        self.actor_target = self.make_actor(features_extractor=DetachedFeatures(self.critic_target.features_extractor))
+        self.actor_target.load_state_dict(self.actor.state_dict())
+        self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+        self.critic.optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1),
+                                                     **self.optimizer_kwargs)
+        self.actor_target.set_training_mode(False)
+        self.critic_target.set_training_mode(False)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data["critic_encoder"] = self.critic_encoder
+        return data
+
+
+def default_policy_kwargs(level: str, features_dim: int = 128, net_arch: tuple[int, ...] = (128, 128),
+                          critic_encoder: bool = True) -> dict[str, Any]:
+    """The ``policy_kwargs`` of the suite's TD3 agents for ``level`` (``"high"`` or ``"low"``)."""
+    if level not in ("high", "low"):
+        raise ValueError(f"level must be 'high' or 'low', got {level!r}")
+    return {"features_extractor_class": TrajSlamExtractor,
+            "features_extractor_kwargs": {"features_dim": int(features_dim)},
+            "net_arch": list(net_arch), "critic_encoder": bool(critic_encoder)}
+
+
+def count_parameters(module: nn.Module) -> int:
+    """Trainable parameters of ``module`` (for reports)."""
+    return sum(p.numel() for p in module.parameters() if p.requires_grad)
+
