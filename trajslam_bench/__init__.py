@@ -9,6 +9,15 @@ _os.environ.setdefault("MUJOCO_GL", "disable")
 __version__ = "0.1.0"
 
 
+MAX_EPISODE_STEPS = 10
+"""Steps of an episode at most, at both levels: ``EpisodeConfig.n_trajectories``'s default (thesis 5.2.4).
+
+Registered as ``max_episode_steps`` so wrappers that need it (``TimeLimit``, the zoo's
+evaluation) know the horizon; pass ``max_episode_steps=`` to ``gym.make`` together with a
+larger ``n_trajectories``.
+"""
+
+
 def _register_envs() -> None:
     """Register both Gymnasium environments (string entry points: nothing heavy is imported)."""
     import gymnasium as gym
@@ -16,7 +25,7 @@ def _register_envs() -> None:
     for name, entry in (("trajslam_bench/LowLevel-v0", "trajslam_bench.envs.low_level:LowLevelEnv"),
                         ("trajslam_bench/HighLevel-v0", "trajslam_bench.envs.high_level:HighLevelEnv")):
         if name not in gym.registry:
-            gym.register(id=name, entry_point=entry)
+            gym.register(id=name, entry_point=entry, max_episode_steps=MAX_EPISODE_STEPS)
 
 
 _register_envs()

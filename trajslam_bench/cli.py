@@ -284,6 +284,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise-clip", type=float, default=0.5, help="its clip (default 0.5)")
     p.add_argument("--policy-delay", type=_positive, default=2, help="critic updates per actor update (default 2)")
     p.add_argument("--action-noise", type=float, default=0.1, help="Gaussian exploration noise (default 0.1)")
+    p.add_argument("--action-prior", type=float, default=0.0, help="weight of the actor's pull towards "
+                   "--prior-action, scaled by mean |Q| as in TD3+BC (default 0: plain TD3)")
+    p.add_argument("--prior-action", type=lambda t: [float(x) for x in t.split(",")], default=None,
+                   help="the action the prior pulls towards, comma-separated (default zeros)")
     p.add_argument("--train-freq", type=_positive, default=1, help="steps per environment between gradient phases "
                    "(default 1)")
     p.add_argument("--gradient-steps", type=_positive, default=1, help="gradient steps per phase (default 1)")

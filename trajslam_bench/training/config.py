@@ -48,6 +48,13 @@ class TrainConfig:
             TD3 (Table 5.3).
         learning_starts_episodes: random-action warm-up, in episodes of ``n_trajectories`` steps.
         action_noise: standard deviation of the Gaussian exploration noise.
+        action_prior: weight of a pull towards ``prior_action`` in the actor's objective (0:
+            plain TD3). The actor maximises ``Q(s, a) - action_prior * mean|Q| * mean((a - prior)^2)``,
+            TD3+BC's normalised regulariser with a fixed action in place of the data's: early in
+            training, while the critic is still poor, a deterministic actor otherwise runs to a
+            corner of the action box and the data it then collects cannot tell the critic better.
+        prior_action: the action the prior pulls towards (default zeros: the straight line at
+            the low level, straight ahead at mid distance at the high level).
         train_freq: environment steps (per environment) between gradient phases.
         gradient_steps: gradient steps per gradient phase.
         buffer_size: replay buffer capacity (default: ``steps``, everything is kept).
@@ -82,6 +89,8 @@ class TrainConfig:
     noise_clip: float = TABLE_5_3["noise_clip"]
     policy_delay: int = TABLE_5_3["policy_delay"]
     action_noise: float = TABLE_5_3["action_noise"]
+    action_prior: float = 0.0
+    prior_action: tuple[float, ...] | None = None
     train_freq: int = 1
     gradient_steps: int = 1
     buffer_size: int | None = None
@@ -102,6 +111,14 @@ class TrainConfig:
         self.partner = self.partner or DEFAULT_PARTNER[self.level]
         self.reward = self.reward or DEFAULT_REWARD[self.level]
         self.net_arch = tuple(int(n) for n in self.net_arch)
+        if self.prior_action is not None:
+            self.prior_action = tuple(float(a) for a in self.prior_action)
+            n = 3 if self.level == "low" else 2
+            if len(self.prior_action) != n or any(not -1 <= a <= 1 for a in self.prior_action):
+                raise ValueError(f"prior_action must be {n} numbers in [-1, 1] for the {self.level} level, got "
+                                 f"{self.prior_action}")
+        if self.action_prior < 0:
+            raise ValueError(f"action_prior must be >= 0, got {self.action_prior!r}")
         self.reward_weights = {str(k): float(v) for k, v in dict(self.reward_weights).items()}
         for name in ("steps", "n_envs", "batch_size", "policy_delay", "train_freq", "gradient_steps", "eval_every",
                      "eval_episodes", "checkpoint_every", "torch_threads", "features_dim"):
@@ -154,10 +171,11 @@ class TrainConfig:
     def hyperparameters(self) -> dict[str, Any]:
         """The TD3 settings (for manifests and logs)."""
         keys = ("batch_size", "gamma", "tau", "learning_rate", "learning_starts_episodes", "policy_noise",
-                "noise_clip", "policy_delay", "action_noise", "train_freq", "gradient_steps", "buffer_size",
+                "noise_clip", "policy_delay", "action_noise", "action_prior", "prior_action", "train_freq", "gradient_steps", "buffer_size",
                 "features_dim", "net_arch", "critic_encoder", "n_envs")
         out = {k: getattr(self, k) for k in keys}
         out["net_arch"] = list(self.net_arch)
+        out["prior_action"] = list(self.prior_action) if self.prior_action is not None else None
         out["buffer_size"] = int(self.buffer_size or self.steps)
         out["learning_starts"] = self.learning_starts
         return out
@@ -166,6 +184,7 @@ class TrainConfig:
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["net_arch"] = list(self.net_arch)
+        d["prior_action"] = list(self.prior_action) if self.prior_action is not None else None
         return d
 
     @classmethod
@@ -196,7 +215,7 @@ class TrainConfig:
                  "n_envs": "--n-envs", "batch_size": "--batch-size", "gamma": "--gamma", "tau": "--tau",
                  "learning_rate": "--lr", "learning_starts_episodes": "--learning-starts-episodes",
                  "policy_noise": "--policy-noise", "noise_clip": "--noise-clip", "policy_delay": "--policy-delay",
-                 "action_noise": "--action-noise", "train_freq": "--train-freq",
+                 "action_noise": "--action-noise", "action_prior": "--action-prior", "train_freq": "--train-freq",
                  "gradient_steps": "--gradient-steps", "buffer_size": "--buffer-size",
                  "features_dim": "--features-dim", "eval_every": "--eval-every",
                  "eval_episodes": "--eval-episodes", "eval_seed": "--eval-seed",
@@ -211,6 +230,8 @@ class TrainConfig:
             args += ["--buffer-size", str(self.steps)]
         for term, w in self.reward_weights.items():
             args += ["--reward-weight", f"{term}={w:g}"]
+        if self.prior_action is not None:
+            args += ["--prior-action", ",".join(f"{a:g}" for a in self.prior_action)]
         if self.net_arch != default.net_arch:
             args += ["--net-arch", ",".join(str(n) for n in self.net_arch)]
         if self.critic_encoder != default.critic_encoder:

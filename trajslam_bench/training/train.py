@@ -25,6 +25,7 @@ import datetime as _dt
 import hashlib
 import json
 import shutil
+import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -39,7 +40,7 @@ from trajslam_bench.training.config import TrainConfig
 from trajslam_bench.training.curves import EPISODE_FIELDS, EVAL_FIELDS, CsvLog, moving_average, plot_learning_curve
 from trajslam_bench.training.envs import held_out_seeds, make_vec_env
 
-__all__ = ["train", "train_from_args", "TrainingError", "TrainResult", "evaluate_policy", "latest_checkpoint"]
+__all__ = ["train", "train_from_args", "config_from_args", "TrainingError", "TrainResult", "evaluate_policy", "latest_checkpoint"]
 
 CHECKPOINTS = "checkpoints"
 LATEST = "latest.json"
@@ -349,6 +350,30 @@ def _now() -> str:
 
 
 # ---------------------------------------------------------------------------- the run
+def add_action_prior(model, weight: float, prior=None) -> None:
+    """Make TD3's actor maximise ``Q(s, a) - weight * mean|Q| * mean((a - prior)^2)`` (see ``TrainConfig.action_prior``).
+
+    SB3's TD3 uses ``critic.q1_forward`` for the actor's loss only, so wrapping it there
+    changes the actor's objective and nothing else; the saved model is plain TD3. Installed
+    again after every load (a resumed run).
+    """
+    import torch as th
+
+    if weight <= 0:
+        return
+    critic = model.critic
+    plain = type(critic).q1_forward.__get__(critic)
+    target = th.as_tensor(np.zeros(model.action_space.shape) if prior is None else np.asarray(prior, np.float32),
+                          dtype=th.float32)
+
+    def q1_with_prior(obs, actions):
+        q = plain(obs, actions)
+        scale = q.abs().mean().detach()
+        return q - weight * scale * ((actions - target.to(actions.device)) ** 2).mean(dim=1, keepdim=True)
+
+    critic.q1_forward = q1_with_prior
+
+
 def _make_model(config: TrainConfig, venv, out: Path):
     from stable_baselines3 import TD3
     from stable_baselines3.common.noise import NormalActionNoise
@@ -407,6 +432,7 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
     eval_env = (LowLevelEnv if config.level == "low" else HighLevelEnv)(**options)
     run = _Run(config, out, state, eval_env, progress)
     run.commit = state.get("commit") if state else git_commit()
+    previous = _terminate_as_interrupt()
     try:
         if state is not None:
             folder = Path(state["_folder"])
@@ -414,6 +440,7 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
             model.load_replay_buffer(folder / "replay_buffer.pkl")
         else:
             model = _make_model(config, venv, out)
+        add_action_prior(model, config.action_prior, config.prior_action)
         remaining = config.steps - model.num_timesteps
         if remaining > 0:
             try:
@@ -433,12 +460,26 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
         run.checkpoint(model)
         wall = run.wall()
     finally:
-        venv.close()
+        signal.signal(signal.SIGTERM, previous)
+        try:
+            venv.close()
+        except (EOFError, BrokenPipeError, ConnectionResetError):  # workers already gone (Ctrl-C reached them)
+            pass
     curve = plot_learning_curve(out / "progress.csv", out / "eval.csv", out / "learning_curve.png", config.level,
                                 title=f"TD3 {config.level} level on {config.scenario} (reward {config.reward}, "
                                       f"partner {config.partner})")
     manifest = _write_manifest(config, out, model_path, model, run, final, wall, curve)
     return TrainResult(out, model_path, manifest, int(model.num_timesteps), run.n_episodes, wall, final)
+
+
+def _terminate_as_interrupt():
+    """Treat SIGTERM (a scheduler's stop, ``kill``) like Ctrl-C: checkpoint, then stop. Returns the old handler."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+    try:
+        return signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread: leave signals alone
+        return signal.getsignal(signal.SIGTERM)
 
 
 def _last_eval_row(out: Path) -> dict:
@@ -519,8 +560,8 @@ def _pairs(items: list[str], what: str) -> dict[str, Any]:
     return out
 
 
-def train_from_args(args) -> TrainResult:
-    """Run ``trajslam-bench train`` from its parsed arguments."""
+def config_from_args(args) -> TrainConfig:
+    """The :class:`TrainConfig` of parsed ``trajslam-bench train`` arguments."""
     weights = _pairs(args.reward_weight, "--reward-weight")
     for k, v in weights.items():
         if not isinstance(v, (int, float)):
@@ -531,9 +572,15 @@ def train_from_args(args) -> TrainResult:
         obstacle_scale=args.obstacle_scale, n_envs=args.n_envs, batch_size=args.batch_size, gamma=args.gamma,
         tau=args.tau, learning_rate=args.lr, learning_starts_episodes=args.learning_starts_episodes,
         policy_noise=args.policy_noise, noise_clip=args.noise_clip, policy_delay=args.policy_delay,
-        action_noise=args.action_noise, train_freq=args.train_freq, gradient_steps=args.gradient_steps,
+        action_noise=args.action_noise, action_prior=args.action_prior,
+        prior_action=tuple(args.prior_action) if args.prior_action is not None else None, train_freq=args.train_freq, gradient_steps=args.gradient_steps,
         buffer_size=args.buffer_size, features_dim=args.features_dim, net_arch=tuple(args.net_arch),
         critic_encoder=not args.separate_extractors, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
         eval_seed=args.eval_seed, checkpoint_every=args.checkpoint_every, torch_threads=args.threads,
         max_minutes=args.max_minutes, env_kwargs=_pairs(args.env_option, "--env-option"))
-    return train(config, resume=args.resume, progress=not args.quiet)
+    return config
+
+
+def train_from_args(args) -> TrainResult:
+    """Run ``trajslam-bench train`` from its parsed arguments."""
+    return train(config_from_args(args), resume=args.resume, progress=not args.quiet)

@@ -1,0 +1,232 @@
+"""TD3 training on the real environments with tiny budgets: outputs, reload, resume, NaN guards, the zoo."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3 import TD3
+
+import trajslam_bench
+from trajslam_bench.agents.sb3_policy import SB3Policy
+from trajslam_bench.cli import build_parser
+from trajslam_bench.envs import HighLevelEnv, LowLevelEnv
+from trajslam_bench.seeding import episode_seed
+from trajslam_bench.training import TrainConfig, TrainingError, latest_checkpoint, train
+from trajslam_bench.training.envs import EpisodeSequence, held_out_seeds, make_vec_env
+from trajslam_bench.training.train import _nan_guard, config_from_args, train_from_args
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = dict(learning_starts_episodes=1, batch_size=8, eval_every=4, eval_episodes=1, checkpoint_every=4,
+            features_dim=16, net_arch=(16,), env_kwargs={"n_trajectories": 2})
+
+
+def _config(tmp_path, level, steps=6, **kw) -> TrainConfig:
+    scenario = "landmarks-15" if level == "low" else "wall-1"
+    return TrainConfig(level, scenario, steps, str(tmp_path / f"run-{level}"), **{"n_envs": 1, **TINY, **kw})
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """One tiny training run per level, shared by the tests that only read it (copy it to change it)."""
+    runs = {}
+
+    def get(level: str) -> Path:
+        if level not in runs:
+            runs[level] = train(_config(tmp_path_factory.mktemp(f"trained-{level}"), level), progress=False)
+        return runs[level]
+    return get
+
+
+def _copy(result, tmp_path) -> TrainConfig:
+    dst = tmp_path / "copy"
+    shutil.copytree(result.out, dst)
+    cfg = TrainConfig.from_dict(json.loads((dst / "manifest.json").read_text())["config"])
+    cfg.out = str(dst)
+    state = json.loads((dst / "checkpoints" / "latest.json").read_text())
+    state["config"]["out"] = str(dst)
+    (dst / "checkpoints" / "latest.json").write_text(json.dumps(state))
+    return cfg
+
+
+@pytest.mark.parametrize("level", ["low", "high"])
+def test_train_writes_a_loadable_agent_that_acts_like_the_saved_model(trained, tmp_path, level):
+    result = trained(level)
+    out = result.out
+    for f in ("model.zip", "manifest.json", "learning_curve.png", "progress.csv", "eval.csv"):
+        assert (out / f).is_file(), f
+    assert list((out / "tensorboard").rglob("events.out.tfevents.*"))
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["level"] == level and m["name"] == "td3" and m["steps"] == result.steps == 6
+    assert m["seed"] == 1 and m["partner"] == ("nearest-landmark" if level == "low" else "shortest-path")
+    for key in ("scenario", "reward", "wall_time_s", "commit", "observation_fingerprint", "eval", "throughput",
+                "command", "sha256"):
+        assert key in m, key
+    # the manifest's command parses back into the same configuration
+    args = build_parser().parse_args(m["command"].split()[1:])
+    assert TrainConfig.from_dict(m["config"]).differences(config_from_args(args)) == {}
+
+    agent = SB3Policy(out / "model.zip", out / "manifest.json")
+    model = TD3.load(out / "model.zip")
+    model.save(tmp_path / "again.zip")
+    again = TD3.load(tmp_path / "again.zip")
+    env = (LowLevelEnv if level == "low" else HighLevelEnv)(m["scenario"], n_trajectories=2)
+    obs, _ = env.reset(seed=123456)
+    for _ in range(2):
+        a = agent.act(obs)
+        np.testing.assert_array_equal(a, model.predict(obs, deterministic=True)[0].astype(float))
+        np.testing.assert_array_equal(a, again.predict(obs, deterministic=True)[0].astype(float))
+        obs, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            break
+
+
+def test_resume_continues_the_step_count_the_logs_and_the_episode_sequence(tmp_path):
+    cfg = _config(tmp_path, "low", steps=6, n_envs=2, eval_every=100)
+    train(cfg, progress=False)
+    state = latest_checkpoint(cfg.out)
+    assert state["num_timesteps"] == 6
+    rows = (Path(cfg.out) / "progress.csv").read_text().splitlines()[1:]
+    cfg.steps = 10
+    result = train(cfg, resume=True, progress=False)
+    assert result.steps == 10 and TD3.load(result.model).num_timesteps == 10
+    assert latest_checkpoint(cfg.out)["num_timesteps"] == 10
+    after = (Path(cfg.out) / "progress.csv").read_text().splitlines()[1:]
+    assert after[: len(rows)] == rows and len(after) > len(rows)
+    idx = [int(r.split(",")[3]) for r in after]
+    assert len(set(idx)) == len(idx)  # no episode of the sequence is played twice
+    assert json.loads((Path(cfg.out) / "manifest.json").read_text())["steps"] == 10
+
+
+def test_resume_refuses_other_settings_and_a_missing_checkpoint(trained, tmp_path):
+    with pytest.raises(TrainingError, match="no checkpoint"):
+        train(_config(tmp_path, "low", steps=4), resume=True, progress=False)
+    cfg = _copy(trained("low"), tmp_path)
+    with pytest.raises(TrainingError, match="already holds a training run"):
+        train(cfg, progress=False)
+    cfg.learning_rate = 1e-3
+    cfg.steps = 8
+    with pytest.raises(TrainingError, match="learning_rate"):
+        train(cfg, resume=True, progress=False)
+
+
+def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path):
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "trajslam_bench.cli", "train", "low", "landmarks-15", "--steps", "400", "--out",
+           str(out), "--n-envs", "1", "--learning-starts-episodes", "1", "--batch-size", "8", "--features-dim", "16",
+           "--net-arch", "16", "--eval-every", "1000", "--eval-episodes", "1", "--checkpoint-every", "3",
+           "--env-option", "n_trajectories=2", "--quiet"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.time() + 120
+    while time.time() < deadline and latest_checkpoint(out) is None:
+        time.sleep(0.2)
+    time.sleep(1.0)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    state = latest_checkpoint(out)
+    assert state is not None and state["num_timesteps"] >= 3
+    done = state["num_timesteps"]
+    args = build_parser().parse_args(cmd[3:] + ["--resume"])
+    args.steps = done + 2
+    result = train_from_args(args)
+    assert result.steps == done + 2
+    rows = (out / "progress.csv").read_text().splitlines()[1:]
+    assert [int(r.split(",")[0]) for r in rows] == list(range(1, len(rows) + 1))
+
+
+def test_nan_in_an_observation_stops_training_with_a_message(tmp_path):
+    class Corrupt(gym.ObservationWrapper):
+        def observation(self, obs):
+            obs = dict(obs)
+            obs["state"] = obs["state"].copy()
+            obs["state"][0] = np.nan
+            return obs
+
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    venv = _nan_guard(DummyVecEnv([lambda: Corrupt(LowLevelEnv("landmarks-15", n_trajectories=2))]), tmp_path)
+    with pytest.raises(TrainingError, match=r"NaN or inf\) in the observation 'state' of worker\(s\) \[0\]"):
+        venv.reset()
+
+
+def test_nan_in_the_loss_stops_training_with_a_message(trained, tmp_path):
+    import torch as th
+
+    cfg = _copy(trained("low"), tmp_path)
+    ckpt = Path(latest_checkpoint(cfg.out)["_folder"]) / "model.zip"
+    model = TD3.load(ckpt)
+    with th.no_grad():
+        model.critic.qf0[0].weight.fill_(float("nan"))  # the Q head only: actions stay finite
+    model.save(ckpt)
+    cfg.steps = 8
+    with pytest.raises(TrainingError, match="critic loss became nan"):
+        train(cfg, resume=True, progress=False)
+
+
+def test_training_plays_the_seed_sequence_and_evaluates_on_held_out_episodes():
+    env = EpisodeSequence(LowLevelEnv("landmarks-15", n_trajectories=1), seed=1, start=1, stride=2)
+    seeds = []
+    for _ in range(3):
+        _, info = env.reset(seed=999)  # the sequence decides, not the caller
+        seeds.append(info["episode_seed"])
+    assert seeds == [episode_seed(1, k) for k in (1, 3, 5)]
+    held = held_out_seeds(7, 30)
+    assert not set(held) & {12, 1111, 98, 4321, 123}
+    with pytest.raises(ValueError, match="test seeds"):
+        TrainConfig("low", "wall-1", 10, "x", eval_seed=12)
+    with pytest.raises(ValueError, match="worker"):
+        make_vec_env("low", {"scenario": "landmarks-15"}, 1, 2, first_episode=[0, 0], subprocess=False)
+
+
+def test_bad_training_options_are_refused_with_the_reason():
+    with pytest.raises(ValueError, match="high-level term"):
+        TrainConfig("low", "wall-1", 10, "x", reward="c2+explored")
+    with pytest.raises(ValueError, match="does not have"):
+        TrainConfig("low", "wall-1", 10, "x", reward="c2", reward_weights={"rmse": 2})
+    with pytest.raises(ValueError, match="level"):
+        TrainConfig("middle", "wall-1", 10, "x")
+
+
+def test_environments_register_their_horizon():
+    assert gym.spec("trajslam_bench/LowLevel-v0").max_episode_steps == trajslam_bench.MAX_EPISODE_STEPS
+    assert gym.spec("trajslam_bench/HighLevel-v0").max_episode_steps == trajslam_bench.MAX_EPISODE_STEPS
+    from trajslam_bench.envs.episode import EpisodeConfig
+
+    assert EpisodeConfig().n_trajectories == trajslam_bench.MAX_EPISODE_STEPS
+
+
+def test_the_zoo_hyperparameters_cover_both_environments_with_the_suite_policy():
+    yaml = pytest.importorskip("yaml")
+
+    conf = yaml.safe_load((ROOT / "trajslam_bench" / "training" / "hyperparams" / "td3.yml").read_text())
+    from trajslam_bench.agents.td3_policy import SharedEncoderTD3Policy
+
+    for env_id, cls in (("trajslam_bench/LowLevel-v0", LowLevelEnv), ("trajslam_bench/HighLevel-v0", HighLevelEnv)):
+        hp = conf[env_id]
+        assert hp["policy"] == "trajslam_bench.agents.td3_policy.SharedEncoderTD3Policy"
+        assert hp["normalize"] is False and hp["batch_size"] == 256 and hp["learning_rate"] == pytest.approx(4.375e-4)
+        model = TD3(SharedEncoderTD3Policy, cls(n_trajectories=1), policy_kwargs=eval(hp["policy_kwargs"]), buffer_size=10)
+        assert model.policy.observation_space["state"].shape == (99,)
+
+
+def test_rl_zoo_train_entry_point_runs_a_few_steps(tmp_path):
+    pytest.importorskip("rl_zoo3")
+    conf = ROOT / "trajslam_bench" / "training" / "hyperparams" / "td3.yml"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    env_id = "trajslam_bench/LowLevel-v0"
+    cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "td3", "--env", env_id, "--gym-packages",
+           "trajslam_bench", "--conf-file", str(conf), "-n", "6", "--eval-freq", "4", "--eval-episodes", "1",
+           "--log-folder", str(tmp_path / "logs"), "-params", "learning_starts:2", "batch_size:4", "n_envs:1",
+           "env_kwargs:dict(scenario='landmarks-15', n_trajectories=2)"]
+    proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert list((tmp_path / "logs" / "td3").glob(env_id.replace("/", "-") + "_*/*.zip")), proc.stdout[-2000:]
