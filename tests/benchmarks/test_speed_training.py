@@ -1,0 +1,73 @@
+"""Training throughput of the suite's TD3 agents (pytest-benchmark).
+
+Run: ``python -m pytest tests/benchmarks/test_speed_training.py --benchmark-enable --benchmark-only``.
+
+Per level: the environment steps alone (``SubprocVecEnv`` of two workers, random actions,
+no gradient), one TD3 gradient step of the suite's networks (batch 256, Table 5.3), and
+the two together as training runs them (one vector step of two transitions, then one
+gradient step). ``extra_info`` holds steps per second.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3 import TD3
+
+from trajslam_bench.training import TrainConfig
+from trajslam_bench.training.envs import make_vec_env
+from trajslam_bench.training.train import _make_model
+
+LEVELS = {"low": "wall-1", "high": "wall-1"}
+
+
+@pytest.fixture(scope="module", params=["low", "high"])
+def setup(request, tmp_path_factory):
+    level = request.param
+    th.set_num_threads(1)
+    cfg = TrainConfig(level, LEVELS[level], 2000, str(tmp_path_factory.mktemp(level)), learning_starts_episodes=0)
+    venv = make_vec_env(level, cfg.env_options(), cfg.seed, cfg.n_envs)
+    model: TD3 = _make_model(cfg, venv, tmp_path_factory.mktemp("tb"))
+    model._setup_learn(10, None)
+    obs = venv.reset()
+    for _ in range(8):  # real transitions (a batch samples them with replacement)
+        actions = np.stack([venv.action_space.sample() for _ in range(venv.num_envs)])
+        new, rewards, dones, infos = venv.step(actions)
+        model.replay_buffer.add(obs, new, actions, rewards, dones, infos)
+        obs = new
+    yield level, venv, model
+    venv.close()
+
+
+def _vector_step(venv):
+    venv.step(np.stack([venv.action_space.sample() for _ in range(venv.num_envs)]))
+
+
+def test_env_steps_without_gradient_updates(benchmark, setup):
+    level, venv, _ = setup
+    benchmark.group = f"TD3 training throughput ({level} level)"
+    benchmark.pedantic(_vector_step, args=(venv,), rounds=10, iterations=1)
+    if benchmark.stats is not None:
+        benchmark.extra_info["env_steps_per_s"] = venv.num_envs / benchmark.stats.stats.median
+
+
+def test_one_gradient_step(benchmark, setup):
+    level, _, model = setup
+    benchmark.group = f"TD3 training throughput ({level} level)"
+    benchmark.pedantic(lambda: model.train(gradient_steps=1, batch_size=256), rounds=10, iterations=1)
+    if benchmark.stats is not None:
+        benchmark.extra_info["ms_per_gradient_step"] = 1000 * benchmark.stats.stats.median
+
+
+def test_env_steps_with_gradient_updates(benchmark, setup):
+    level, venv, model = setup
+    benchmark.group = f"TD3 training throughput ({level} level)"
+
+    def step_and_train():
+        _vector_step(venv)
+        model.train(gradient_steps=1, batch_size=256)
+
+    benchmark.pedantic(step_and_train, rounds=10, iterations=1)
+    if benchmark.stats is not None:
+        benchmark.extra_info["env_steps_per_s"] = venv.num_envs / benchmark.stats.stats.median
