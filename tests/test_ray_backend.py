@@ -257,3 +257,34 @@ def test_run_scores_through_the_harness_on_ray(tmp_path, ray_cluster):
     assert [_strip(r) for r in saved["episodes"]] == [_strip(r) for r in local] and saved["high"] == "frontier"
     with pytest.raises(ValueError, match="--trace needs the local backend"):
         run_scenario(config, None, "random", [12], 1, trace_dir=str(tmp_path / "t"), backend="ray")
+
+
+def test_a_two_seed_training_sweep_runs_on_ray_with_the_local_numbers(tmp_path, ray_cluster):
+    from trajslam_bench.training import TrainConfig
+    from trajslam_bench.training.curves import read_csv
+    from trajslam_bench.training.sweep import sweep
+
+    tiny = dict(learning_starts_episodes=1, batch_size=8, eval_every=4, eval_episodes=1, checkpoint_every=4,
+                features_dim=16, net_arch=(16,), env_kwargs={"n_trajectories": 2}, n_envs=1)
+    config = TrainConfig("low", "landmarks-15", 6, str(tmp_path / "ray"), **tiny)
+    result = sweep(config, [1, 2], backend="ray")
+    assert sorted(result.runs) == [1, 2]
+    for seed, run in result.runs.items():
+        manifest = json.loads(run.manifest.read_text())
+        assert run.out == tmp_path / "ray" / f"seed-{seed}" and manifest["seed"] == seed and manifest["steps"] == 6
+        assert f"--seed {seed}" in manifest["command"] and (run.out / "learning_curve.png").exists()
+    summary = read_csv(result.summary_csv)
+    assert list(summary["step"]) == [4, 6] and result.curve.exists()
+    assert json.loads(result.summary_json.read_text())["seeds"] == [1, 2]
+    # the same run on this process, without Ray: the same training, number for number
+    local = sweep(TrainConfig("low", "landmarks-15", 6, str(tmp_path / "local"), **tiny), [2], progress=False)
+    drop = ("wall_time_s",)
+    for name in ("progress.csv", "eval.csv"):
+        a, b = read_csv(result.runs[2].out / name), read_csv(local.runs[2].out / name)
+        assert {k: list(v) for k, v in a.items() if k not in drop} == {k: list(v) for k, v in b.items() if k not in drop}
+    # a finished sweep resumed is read back, not trained again
+    again = sweep(config, [1, 2], backend="ray", resume=True)
+    assert {s: r.wall_time_s for s, r in again.runs.items()} == {s: json.loads(r.manifest.read_text())["wall_time_s"]
+                                                                  for s, r in result.runs.items()}
+    with pytest.raises(ValueError, match="repeated seeds"):
+        sweep(config, [1, 1])

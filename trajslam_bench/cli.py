@@ -129,10 +129,40 @@ def _cmd_register(args: argparse.Namespace) -> int:
 def _cmd_train(args: argparse.Namespace) -> int:
     from trajslam_bench.training.train import train_from_args
 
+    if args.seeds is not None:
+        return _train_sweep(args)
+    if args.backend != "local" or args.ray_address:
+        print("error: --backend and --ray-address apply to a sweep (--seeds)", file=sys.stderr)
+        return 2
     result = train_from_args(args)
     print(f"trained the {args.level}-level agent {result.manifest.parent.name!r} for {result.steps} steps "
           f"({result.episodes} episodes, {result.wall_time_s / 60:.1f} min): {result.model}, {result.manifest}")
     return 0
+
+
+def _train_sweep(args: argparse.Namespace) -> int:
+    from trajslam_bench.training.sweep import sweep
+    from trajslam_bench.training.train import config_from_args
+
+    if args.ray_address and args.backend != "ray":
+        print("error: --ray-address needs --backend ray", file=sys.stderr)
+        return 2
+    config = config_from_args(_with_seed(args, args.seeds[0]))
+    try:
+        result = sweep(config, args.seeds, backend=args.backend, address=args.ray_address, resume=args.resume,
+                       progress=not args.quiet)
+    except ImportError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for seed, run in sorted(result.runs.items()):
+        print(f"seed {seed}: {run.steps} steps, {run.episodes} episodes, {run.wall_time_s / 60:.1f} min: {run.out}")
+    print(f"sweep of {len(result.runs)} seeds: {result.summary_csv}, {result.curve}")
+    return 0
+
+
+def _with_seed(args: argparse.Namespace, seed: int) -> argparse.Namespace:
+    """``args`` with another ``--seed`` (the sweep's runs differ only in it)."""
+    return argparse.Namespace(**{**vars(args), "seed": seed})
 
 
 def _cmd_consistency(args: argparse.Namespace) -> int:
@@ -389,6 +419,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env-option", action="append", default=[], metavar="KEY=VALUE",
                    help="an EpisodeConfig field for the environments, e.g. n_trajectories=10 (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--seeds", type=_seeds, default=None, help="a sweep: one run per training seed, comma-separated, "
+                   "each into OUT/seed-S, summarised in OUT/sweep.csv and OUT/sweep.png (replaces --seed)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local", help="where a sweep's runs go: local "
+                   "(one after the other) or ray (one Ray task per seed, n-envs CPUs each; pip install "
+                   "\"trajslam-bench[ray]\")")
+    p.add_argument("--ray-address", default=None, metavar="ADDRESS", help="the Ray cluster of a sweep (default "
+                   "$RAY_ADDRESS; without either, a local Ray instance is started)")
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("consistency", help="filter consistency (pose NEES, innovation NIS) per noise profile")
