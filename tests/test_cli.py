@@ -154,3 +154,36 @@ def test_consistency_prints_nees_and_nis_per_profile(tmp_path, capsys):
     assert by_name["thesis"]["nees"]["fraction_within"] < 0.6 < 0.85 < by_name["calibrated"]["nees"]["fraction_within"]
     assert by_name["thesis"]["rmse_position"] > 5 * by_name["calibrated"]["rmse_position"]
     assert 0.5 < by_name["calibrated"]["nis"]["mean"] < 4.0
+
+
+def test_ctrl_c_stops_the_leaderboard_pool_and_the_next_run_resumes(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "lb"
+    cmd = [sys.executable, "-m", "trajslam_bench.cli", "leaderboard", "--tracks", "wall-1-low", "--agents",
+           "shortest-path", "--episodes", "6", "--workers", "2", "--no-pictures", "--quiet", "--out", str(out)]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    # a terminal's Ctrl-C reaches the whole process group: the command and its pool workers
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path, env=env,
+                            start_new_session=True)
+    store = out / ".cache" / "records.jsonl"
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        if store.exists() and len(store.read_text().splitlines()) >= 2:
+            break
+        time.sleep(0.2)
+    assert proc.poll() is None, proc.communicate()
+    os.killpg(proc.pid, signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "interrupted" in stderr
+    kept = len(store.read_text().splitlines())
+    assert 2 <= kept < 30
+    again = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=env, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert "wrote the leaderboard of 30 episodes" in again.stdout
+    assert len(store.read_text().splitlines()) == 30  # the kept ones were not scored twice

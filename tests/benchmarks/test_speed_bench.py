@@ -5,7 +5,7 @@ Run: ``python -m pytest tests/benchmarks/test_speed_bench.py --benchmark-enable 
 * ``harness overhead``: the same episodes through the bare protocol loop (one Episode,
   agents built once, :func:`run_protocol`) and through the harness in one process
   (:func:`evaluate` with ``workers=1``: task planning, the agent guard, records, the store).
-* ``pool``: the same episodes on one worker and on two (both cores).
+* ``pool``: the same episodes on one worker, on two (both cores) and as Ray tasks on two CPUs.
 """
 
 from __future__ import annotations
@@ -42,3 +42,18 @@ def test_pool_workers(benchmark, tmp_path, workers):
     benchmark.extra_info["episodes"] = len(tasks)
     benchmark.pedantic(lambda: evaluate(tasks, ResultStore(tmp_path / f"r{next(counter)}.jsonl"), workers=workers,
                                         batch_size=4, progress=False), rounds=2, iterations=1)
+
+
+@pytest.mark.benchmark(group="pool")
+def test_ray_two_cpus(benchmark, tmp_path):
+    """The pool's episodes as Ray tasks on a local instance (started once, outside the timing)."""
+    ray = pytest.importorskip("ray")
+    tasks = plan([TRACK.shortened(2)], ["shortest-path", "random"])
+    counter = iter(range(100))
+    benchmark.extra_info["episodes"] = len(tasks)
+    ray.init(num_cpus=2, include_dashboard=False, logging_level="WARNING")
+    try:
+        benchmark.pedantic(lambda: evaluate(tasks, ResultStore(tmp_path / f"r{next(counter)}.jsonl"), batch_size=4,
+                                            progress=False, backend="ray"), rounds=2, iterations=1, warmup_rounds=1)
+    finally:
+        ray.shutdown()

@@ -212,6 +212,15 @@ def _pool_context():
     return mp.get_context("fork" if "fork" in methods else "spawn")
 
 
+def _one_thread_per_worker() -> None:
+    # the workers already share the CPUs out: a learned agent's torch (or BLAS) spreading
+    # each one over every core as well oversubscribes them (measured: pool episodes of a
+    # TD3 agent ran at half speed)
+    os.environ["OMP_NUM_THREADS"] = "1"
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+
+
 def default_workers() -> int:
     """Both cores of this kind of machine: the CPUs this process may use."""
     try:
@@ -313,7 +322,8 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
 def _run_pool(batches, workers, finished, partners):
     """Run batches on a fresh pool; the batches lost to a broken pool (to run again)."""
     lost = []
-    with ProcessPoolExecutor(max_workers=min(workers, len(batches)), mp_context=_pool_context()) as pool:
+    with ProcessPoolExecutor(max_workers=min(workers, len(batches)), mp_context=_pool_context(),
+                             initializer=_one_thread_per_worker) as pool:
         futures = {pool.submit(run_batch, b, partners): b for b in batches}
         try:
             while futures:
@@ -325,8 +335,10 @@ def _run_pool(batches, workers, finished, partners):
                     except BrokenProcessPool:
                         lost.append(batch)
         except KeyboardInterrupt:
+            # shutdown() forgets the processes (Python 3.9+ sets them to None): take them first
+            processes = list((getattr(pool, "_processes", None) or {}).values())
             pool.shutdown(wait=False, cancel_futures=True)
-            for p in getattr(pool, "_processes", {}).values():
+            for p in processes:
                 p.terminate()
             raise
     return lost
