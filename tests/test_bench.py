@@ -14,7 +14,7 @@ import pytest
 
 from trajslam_bench.agents import Agent, make_agent
 from trajslam_bench.bench import ResultStore, Track, evaluate, get_track, plan, run_episode, write_leaderboard
-from trajslam_bench.bench.leaderboard import make_manifest
+from trajslam_bench.bench.leaderboard import load_records, make_manifest
 from trajslam_bench.registry import AgentSpec, RegistryError, agent_spec, agent_specs, register_agent
 
 TINY = Track("tiny-low", 1, "wall-1", "low", "nearest-landmark", ("rmse_landmarks", "rmse_position"), False,
@@ -145,12 +145,12 @@ def test_leaderboard_is_generated_and_regenerates_identically(tmp_path):
     out_a, out_b = tmp_path / "a", tmp_path / "b"
     write_leaderboard(out_a, [TINY], records, manifest, pictures=False, specs=specs)
     write_leaderboard(out_b, [TINY], records, manifest, pictures=False, specs=specs)
-    for name in ("tiny-low.md", "README.md", "records.csv", "records.json"):
-        assert (out_a / name).read_text() == (out_b / name).read_text(), name
+    for name in ("tiny-low.md", "README.md", "records.csv", "records.json.gz"):
+        assert (out_a / name).read_bytes() == (out_b / name).read_bytes(), name
     page = (out_a / "tiny-low.md").read_text()
     assert "`random`" in page and "`shortest-path`" in page and "| 12 | 98 |" in page and "95% CI" in page
     assert (out_a / "plots" / "tiny-low.png").stat().st_size > 1000
-    rows = json.loads((out_a / "records.json").read_text())
+    rows = load_records(out_a)
     assert len(rows) == 8 and {r["low"] for r in rows} == {"random", "shortest-path"}
 
 
@@ -202,7 +202,7 @@ def test_a_plugin_package_is_listed_scored_and_ranked(tmp_path):
     ranks = [line for line in page.splitlines() if line.startswith("| 1 |") or line.startswith("| 2 |")]
     assert len(ranks) == 2 and any("`plugin-straight`" in r for r in ranks)
     # its straight line is the same agent as the built-in shortest path: same scores
-    records = json.loads((out / "records.json").read_text())
+    records = load_records(out)
     assert sum(r["low"] == "plugin-straight" and r["status"] == "ok" for r in records) == 5
 
 
@@ -263,3 +263,21 @@ def test_register_checks_the_model_and_the_registry_finds_it(tmp_path):
     high.save(tmp_path / "high.zip")
     with pytest.raises(CheckpointError, match="high-level model"):
         register_checkpoint("mine2", "low", tmp_path / "high.zip", out=tmp_path / "baselines")
+
+
+def test_bootstrap_intervals_repeat_whatever_the_global_random_state():
+    from trajslam_bench.bench import stats
+
+    scores = {"a": np.random.default_rng(1).random((20, 5)), "b": np.random.default_rng(2).random((20, 5))}
+    np.random.seed(123)
+    first = stats.interval_estimates(scores)
+    after = np.random.random()
+    np.random.seed(123)
+    np.random.random(17)  # a caller that drew from the global generator before
+    again = stats.interval_estimates(scores)
+    assert first == again and first["a"]["mean_ci"][0] < first["a"]["mean"] < first["a"]["mean_ci"][1]
+    np.random.seed(123)
+    stats.per_seed_intervals(scores["a"])
+    assert np.random.random() == after  # the caller's global stream is left as it was
+    np.random.random(5)
+    assert np.array_equal(stats.per_seed_intervals(scores["a"]), stats.per_seed_intervals(scores["a"]))

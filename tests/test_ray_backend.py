@@ -18,6 +18,7 @@ import pytest
 
 from trajslam_bench.agents import Agent
 from trajslam_bench.bench import ResultStore, Track, evaluate, plan, run_leaderboard
+from trajslam_bench.bench.leaderboard import load_records
 from trajslam_bench.bench.scenario_run import run_scenario
 from trajslam_bench.envs.episode import EpisodeConfig
 from trajslam_bench.registry import AgentSpec, agent_spec
@@ -155,13 +156,13 @@ def test_a_shortened_leaderboard_is_the_same_on_ray(tmp_path, ray_cluster):
     plugin_out, plugin_err = plugin.communicate(timeout=600)
     assert cli.returncode == 0, cli_err
     assert "wrote the leaderboard of 10 episodes" in cli_out
-    on_ray = json.loads((tmp_path / "ray" / "records.json").read_text())
+    on_ray = load_records(tmp_path / "ray")
     assert len(local) == 10 and all(r.status == "ok" for r in local)
     assert [_strip(r) for r in on_ray] == [_strip(r) for r in local]
     # and so is every number on the track's page
     assert (tmp_path / "ray" / "wall-1-low.md").read_text() == (tmp_path / "local" / "wall-1-low.md").read_text()
     assert plugin.returncode == 0 and "1 passed" in plugin_out, plugin_out + plugin_err
-    scored = json.loads((tmp_path / "plugin" / "records.json").read_text())
+    scored = load_records(tmp_path / "plugin")
     assert [_strip(r) for r in scored] == [_strip(r) for r in local if r.low == "shortest-path"]
 
 

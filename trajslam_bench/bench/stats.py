@@ -32,15 +32,26 @@ def _rly():
 
 
 def _quiet(fn):
-    """Call rliable without arch's FutureWarning about its RandomState argument (it still works)."""
+    """Call rliable reproducibly and without arch's FutureWarning about its RandomState argument.
+
+    rliable's stratified bootstrap draws its resampling indices from NumPy's *global*
+    generator (``np.random.choice``), whatever ``random_state`` says, so the global state is
+    seeded for the call and restored after it: the same records give the same intervals in
+    any process, and the caller's own global random stream is left as it was.
+    """
     import functools
     import warnings
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", category=FutureWarning, module=r"arch\.")
-            return fn(*args, **kwargs)
+        state = np.random.get_state()
+        np.random.seed(_SEED)
+        try:
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", category=FutureWarning, module=r"arch\.")
+                return fn(*args, **kwargs)
+        finally:
+            np.random.set_state(state)
     return wrapper
 
 
