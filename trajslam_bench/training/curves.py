@@ -9,7 +9,7 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["EPISODE_FIELDS", "EVAL_FIELDS", "CsvLog", "moving_average", "plot_learning_curve", "read_csv"]
+__all__ = ["EPISODE_FIELDS", "EVAL_FIELDS", "CsvLog", "moving_average", "plot_learning_curve", "read_csv", "save_figure"]
 
 EPISODE_FIELDS = ("episode", "step", "worker", "episode_index", "return", "length", "collided", "coverage",
                   "rmse_position", "rmse_orientation", "rmse_landmarks", "wall_time_s")
@@ -125,6 +125,13 @@ def plot_learning_curve(episodes_csv: str | Path, eval_csv: str | Path | None, p
                 a1.set_ylim(lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo))
     fig.suptitle(title or f"TD3, {level} level")
     fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def save_figure(fig, path: str | Path) -> Path:
+    """Save a Matplotlib figure through a temporary file and a rename, then close it."""
+    import matplotlib.pyplot as plt
+
     path = Path(path)
     tmp = path.with_name(path.stem + ".part" + path.suffix)
     fig.savefig(tmp, dpi=110)

@@ -21,7 +21,6 @@ Backends:
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Sequence
@@ -29,7 +28,8 @@ from typing import Sequence
 import numpy as np
 
 from trajslam_bench.training.config import TrainConfig
-from trajslam_bench.training.curves import read_csv
+from trajslam_bench.bench.outputs import atomic_write_text
+from trajslam_bench.training.curves import read_csv, save_figure
 from trajslam_bench.training.train import TrainResult, train
 
 __all__ = ["SweepResult", "sweep", "summarise_sweep", "SWEEP_BACKENDS"]
@@ -142,21 +142,15 @@ def summarise_sweep(out: str | Path, runs: dict[int, TrainResult], level: str, t
         rows.append(row)
     fields = ["step"] + [f"{k}_{s}" for k in ("return", metric) for s in ("mean", "min", "max")]
     csv_path = out / "sweep.csv"
-    _atomic(csv_path, "\n".join([",".join(fields)] + [",".join(f"{r[f]:.6g}" for f in fields) for r in rows]) + "\n")
+    atomic_write_text(csv_path, "\n".join([",".join(fields)] + [",".join(f"{r[f]:.6g}" for f in fields) for r in rows]) + "\n")
     summary = {"level": level, "metric": metric, "seeds": sorted(runs),
                "runs": {str(s): {"out": str(r.out), "steps": r.steps, "episodes": r.episodes,
                                  "wall_time_s": r.wall_time_s, "eval": r.eval} for s, r in sorted(runs.items())},
                "final": rows[-1] if rows else None}
     json_path = out / "sweep.json"
-    _atomic(json_path, json.dumps(summary, indent=2, default=float) + "\n")
+    atomic_write_text(json_path, json.dumps(summary, indent=2, default=float) + "\n")
     curve = _plot(out / "sweep.png", evals, rows, metric, title or f"TD3 {level} level, {len(runs)} seeds")
     return csv_path, json_path, curve
-
-
-def _atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def _plot(path: Path, evals: dict, rows: list[dict], metric: str, title: str) -> Path:
@@ -182,8 +176,4 @@ def _plot(path: Path, evals: dict, rows: list[dict], metric: str, title: str) ->
     axes[-1].set_xlabel("environment steps")
     fig.suptitle(title)
     fig.tight_layout()
-    tmp = path.with_name(path.stem + ".part" + path.suffix)
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return save_figure(fig, path)
