@@ -60,7 +60,8 @@ class Run:
             pose=self.ekf.pose, state=self.ekf.state, covariance=self.ekf.covariance, grid=self.mapper.grid.copy(),
             grid_spec=self.spec, scan_angles=f.scan_angles, scan_ranges=f.scan_ranges.copy(),
             sensing=SensingConfig(max_range=self.max_range), Q=self.ekf.control_noise, R=self.ekf.R,
-            Cx=self.ekf.state_noise, dt=self.world.dt, target=target,
+            Cx=self.ekf.state_noise, dt=self.world.dt, slip=self.ekf.slip, odometry_scale=self.ekf.odometry_scale,
+            target=target,
             truth=Truth(self.world.arena.landmarks.copy(), self.discovered.copy(), f.pose_true))
         return replace(ctx, **changes) if changes else ctx
 
@@ -359,6 +360,7 @@ def test_greedy_rollout_is_the_closed_loop_follower_on_the_base(open_run):
     assert np.abs(commands[:, :, 1]).max() == pytest.approx(4.0)  # the episode follower's limit
     assert ticks.max() > goals.shape[1]  # some candidates wait for a turn on the spot
     robot = ctx.robot or RobotSpec.default()
+    assert ctx.odometry_scale[1] != 1.0  # the filter's calibration moves the predicted robot
     for i, seq in enumerate(goals):
         pose = np.asarray(ctx.pose, float).copy()
         tracker = GoalTracker(seq, dt=ctx.dt, max_v=0.5, max_w=4.0, rotate=ctx.rotate)
@@ -366,7 +368,7 @@ def test_greedy_rollout_is_the_closed_loop_follower_on_the_base(open_run):
         while not tracker.done:
             u = robot.body_velocity(robot.wheel_speeds(*tracker.command(pose)))
             tracker.advance()
-            pose = motion_model(pose, u, ctx.dt)
+            pose = motion_model(pose, u * ctx.odometry_scale, ctx.dt)
             np.testing.assert_allclose(commands[i, k], u, atol=1e-12)
             np.testing.assert_allclose(poses[i, k, :2], pose[:2], atol=1e-12)
             assert wrap_angle(poses[i, k, 2] - pose[2]) == pytest.approx(0.0, abs=1e-12)
@@ -390,9 +392,42 @@ def test_greedy_turning_costs_and_slip(open_run):
     np.testing.assert_allclose(costs[1:], [2.0 - 0.2, 1.0])  # 8 / 4 less 0.2 for turning 1 rad less
 
 
+def test_greedy_simulates_the_filter_noise_model_of_the_context(open_run):
+    """``slip="filter"`` predicts with the context's Q and slip matrix, as the real filter
+    does; the agent's own ``(base, per_rad_s)`` model gives the same numbers where it is the
+    same model."""
+    from trajslam_bench.estimation.models import motion_model
+
+    q = np.diag([0.01, 0.004])
+    ctx = open_run.low_context((0.6, 1.0), Q=q, slip=np.array([[0.0, 0.0], [0.0, 0.004 * 0.33]]),
+                                odometry_scale=np.ones(2))
+    loopy = np.array([-1.0, 1.0, -1.0])
+    agent = GreedyUncertainty()
+    commands, poses = agent.rollout(ctx, agent.trajectory(ctx, loopy))
+    ekf = EKFSLAM(ctx.pose, noise=None, Q=q, R=ctx.R, Cx=ctx.Cx, slip=ctx.slip, dt=ctx.dt, motion="euler")
+    ekf.set_state(ctx.state, ctx.covariance)
+    for u, pose in zip(commands, poses):  # the rollout is the filter's mean: zero innovations
+        ekf.predict(u)
+        np.testing.assert_allclose(ekf.pose, pose, atol=1e-12)
+    # the context's turn-rate noise makes a loop more uncertain than the constant Q does
+    assert agent.simulate(ctx, loopy) > GreedyUncertainty(slip=None).simulate(ctx, loopy)
+    # Q_ww (0.55 + 0.33 |w|) with Q_ww = 0.004 is Q_ww 0.0022 plus a slip of 0.00132 per rad/s
+    same = replace(ctx, Q=np.diag([0.01, 0.004 * 0.55]))
+    assert GreedyUncertainty().simulate(same, loopy) == pytest.approx(
+        GreedyUncertainty(slip=(0.55, 0.33)).simulate(replace(ctx, slip=np.zeros((2, 2))), loopy), rel=1e-12)
+    # the calibration moves the predicted robot by the corrected odometry
+    scaled = replace(ctx, odometry_scale=np.array([1.0, 0.97]))
+    c2, p2 = agent.rollout(scaled, agent.trajectory(scaled, loopy))
+    pose = np.asarray(ctx.pose, float)
+    for u, p in zip(c2, p2):
+        pose = motion_model(pose, u * scaled.odometry_scale, ctx.dt)
+        np.testing.assert_allclose(p[:2], pose[:2], atol=1e-12)
+
+
 def test_greedy_options_validate():
-    with pytest.raises(ValueError):
-        GreedyUncertainty(slip=(0.5, -1.0))
+    for bad in ((0.5, -1.0), "context", (1.0,), ("a", "b")):
+        with pytest.raises(ValueError, match="slip"):
+            GreedyUncertainty(slip=bad)
     with pytest.raises(ValueError):
         GreedyUncertainty(turn_cost=-0.1)
     with pytest.raises(ValueError):

@@ -148,6 +148,66 @@ def test_posterior_matches_independent_dense_ekf(method, backend, motion):
     assert ekf.n_landmarks == 8
 
 
+@pytest.mark.parametrize("motion", ["euler", "arc"])
+@pytest.mark.parametrize("method, backend", [("fast", "numpy"), pytest.param("fast", "numba", marks=needs_numba),
+                                             ("filterpy", "numpy")])
+def test_odometry_scale_is_the_dense_ekf_on_the_corrected_odometry(method, backend, motion):
+    """A filter with ``odometry_scale`` (and slip noise) given odometry ``u`` is the textbook
+    EKF given ``scale * u``, with the slip noise at ``scale * u``."""
+    scale = np.array([1.03, 0.97])
+    slip = np.array([[1e-3, 2e-3], [3e-3, 4e-3]])
+    x0 = np.array([0.2, -0.1, 0.3])
+    P0 = np.diag([1e-3, 2e-3, 1e-3])
+    ekf = EKFSLAM(x0, P0, noise=None, Q=Q, R=R, Cx=CX, slip=slip, odometry_scale=scale, dt=DT, motion=motion,
+                  method=method, backend=backend, capacity=2)
+    x, P = x0.copy(), P0.copy()
+    for u, obs in scripted_run(n_ticks=30):
+        ekf.predict(u)
+        uc = scale * np.asarray(u)
+        np.testing.assert_array_equal(ekf.corrected_odometry(u), uc)
+        Qu = Q + np.diag(slip @ np.abs(uc))
+        np.testing.assert_allclose(ekf.step_noise(u)[0], Qu, rtol=1e-15)
+        x, P = dense_predict(x, P, uc, DT, Qu, CX, motion)
+        np.testing.assert_allclose(ekf.state, x, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(ekf.covariance, P, rtol=0, atol=1e-10)
+        for z, slot in obs:
+            if ekf.observe(z, slot=slot).kind == "new":
+                x, P = dense_augment(x, P, z, R)
+            else:
+                x, P, _ = dense_update(x, P, z, slot, R)
+        ekf.end_tick()
+    np.testing.assert_allclose(ekf.state, x, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(ekf.covariance, P, rtol=0, atol=1e-10)
+
+
+def test_odometry_scale_defaults_to_none_and_validates():
+    """Identity without a profile, and for the profiles with no calibration; the identity
+    leaves the estimate bit for bit as a filter that never heard of it."""
+    ekf = EKFSLAM(noise=None, Q=Q, R=R)
+    np.testing.assert_array_equal(ekf.odometry_scale, [1.0, 1.0])
+    for name in ("thesis", "thesis-0.8", "noiseless"):
+        np.testing.assert_array_equal(EKFSLAM(noise=name).odometry_scale, [1.0, 1.0])
+    a = EKFSLAM((0.1, 0.2, 0.3), noise=None, Q=Q, R=R, odometry_scale=(1.0, 1.0))
+    b = EKFSLAM((0.1, 0.2, 0.3), noise=None, Q=Q, R=R)
+    for u, obs in scripted_run(n_ticks=20):
+        for f in (a, b):
+            f.predict(u)
+            for z, slot in obs:
+                f.observe(z, slot=slot)
+    np.testing.assert_array_equal(a.state, b.state)
+    np.testing.assert_array_equal(a.covariance, b.covariance)
+    # assignable, validated, read-only
+    a.odometry_scale = (1.0, 0.98)
+    with pytest.raises(ValueError, match="read-only"):
+        a.odometry_scale[1] = 1.0
+    for bad in ((1.0, 0.0), (1.0, -0.5), (np.nan, 1.0), (1.0, 1.0, 1.0), "fast"):
+        with pytest.raises(EstimationError, match="odometry_scale"):
+            a.odometry_scale = bad
+        with pytest.raises(EstimationError, match="odometry_scale"):
+            EKFSLAM(noise=None, Q=Q, R=R, odometry_scale=bad)
+    np.testing.assert_array_equal(a.odometry_scale, [1.0, 0.98])
+
+
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_fast_path_equals_filterpy_update_on_a_stream(backend):
     """The sparse path and filterpy's own predict/update agree over a Mahalanobis-associated run."""

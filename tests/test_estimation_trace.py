@@ -16,7 +16,9 @@ LANDMARKS = np.array([[1.0, 0.3], [1.3, 1.0], [0.7, 1.7], [-0.2, 1.8], [-0.6, 1.
 
 
 def record_run(n_ticks=250, seed=4, **kwargs):
-    stream = KinematicStream(LANDMARKS, noise="thesis", seed=seed)
+    # a base with the odometry error the calibrated profile corrects
+    stream = KinematicStream(LANDMARKS, noise="thesis", seed=seed,
+                             odometry_gain=1.0 / np.asarray(get_profile("calibrated").odometry_scale))
     frame = stream.reset()
     ekf = EKFSLAM(frame.pose_true, noise="calibrated", **kwargs)
     rec = TraceRecorder(ekf, LANDMARKS)
@@ -37,6 +39,8 @@ def test_trace_has_exactly_the_documented_arrays_and_layout():
     assert tr["P_pose"].shape == (T, 3, 3) and tr["slot_ids"].tolist() == rec.ekf.slot_ids
     assert str(tr["motion"]) == "euler" and str(tr["linearization"]) == "standard"
     np.testing.assert_array_equal(tr["slip"], get_profile("calibrated").slip_matrix)
+    np.testing.assert_array_equal(tr["odometry_scale"], get_profile("calibrated").odometry_scale)
+    assert tr["odometry_scale"][1] != 1.0  # the replays below exercise the calibration
     assert tr["x_est"].shape == tr["p_diag"].shape == (T, 3 + 2 * n)
     assert tr["landmarks_true"].shape == (n, 2)
     K = tr["obs_tick"].size
@@ -77,6 +81,20 @@ def test_round_trip_and_replay_reproduce_the_estimate(tmp_path, backend):
         np.testing.assert_allclose(other["p_diag"], tr["p_diag"], rtol=1e-12, atol=0)
     m = trace_metrics(tr, trajectory_length=25)
     assert len(m["trajectories"]) == 10 and m["rmse_landmarks"] < 0.1 and m["rmse_position"] < 0.1
+
+
+def test_traces_without_an_odometry_calibration_replay_uncorrected(tmp_path):
+    """A trace written before ``odometry_scale`` existed replays as the filter of the time
+    ran it (identity); with its recorded calibration a replay uses that one."""
+    rec = record_run(n_ticks=60, odometry_scale=(1.0, 1.0))
+    tr = rec.to_arrays()
+    old = {k: v for k, v in tr.items() if k != "odometry_scale"}
+    np.savez(tmp_path / "old.npz", **old)
+    loaded = load_trace(tmp_path / "old.npz")
+    np.testing.assert_array_equal(loaded["odometry_scale"], [1.0, 1.0])
+    np.testing.assert_array_equal(replay(loaded)["x_est"], tr["x_est"])
+    corrected = replay({**tr, "odometry_scale": np.array([1.0, 0.97])})
+    assert not np.allclose(corrected["x_est"][-1, :3], tr["x_est"][-1, :3])
 
 
 def test_load_trace_rejects_other_files(tmp_path):

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from trajslam_bench.estimation import (EKFSLAM, KinematicStream, TraceRecorder, fit_odometry_noise, gated_nis_mean,
-                                       odometry_residuals, rerun, trace_consistency, true_nis)
+from trajslam_bench.estimation import (EKFSLAM, KinematicStream, TraceRecorder, fit_odometry_noise, fit_odometry_scale,
+                                       gated_nis_mean, odometry_residuals, rerun, trace_consistency, true_nis)
 from trajslam_bench.estimation.models import MOTION_MODELS, motion_jacobians, motion_model
 from trajslam_bench.estimation.synthetic import arc_step, two_rings
 
@@ -230,3 +230,50 @@ def test_fit_odometry_noise_recovers_noise_that_grows_with_the_turn_rate():
     assert abs(fit["q_cov"]) < 3e-4 and abs(fit["bias"][1]) < 0.01
     e = odometry_residuals(poses[0], odometry[0], 0.1, "arc")
     assert e.shape == (3000, 4)
+
+
+def test_fit_odometry_scale_recovers_an_over_read_turn_rate_and_its_noise():
+    """Odometry that over-reads the turn rate by 2 %: the fitted scale undoes it, and the
+    noise fitted after the correction is the injected noise, while the uncorrected fit
+    reads the scale error as turn-rate noise."""
+    rng = np.random.default_rng(6)
+    gain = np.array([1.0, 1.02])
+    poses, odometry = [], []
+    for run in range(3):
+        pose = np.zeros(3)
+        p, o = [pose], [np.zeros(2)]
+        for t in range(3000):
+            u = np.array([rng.uniform(0.0, 0.4), rng.uniform(-4, 4)])
+            pose = arc_step(pose, u, 0.1)
+            p.append(pose)
+            o.append(gain * u + np.sqrt([0.01, 0.0025]) * rng.standard_normal(2))
+        poses.append(np.array(p))
+        odometry.append(np.array(o))
+    fit = fit_odometry_scale(poses, odometry, 0.1)
+    assert fit["n"] == 9000
+    assert fit["scale"][1] == pytest.approx(1 / 1.02, abs=3 * fit["stderr"][1])
+    assert fit["stderr"][1] < 1e-3 and abs(fit["scale"][0] - 1.0) < 3 * fit["stderr"][0]
+    raw = fit_odometry_noise(poses, odometry, 0.1)
+    corrected = fit_odometry_noise(poses, odometry, 0.1, odometry_scale=fit["scale"])
+    assert raw["slip"][3] > 1e-3 and raw["bias"][1] == pytest.approx(0.02, abs=2e-3)
+    assert corrected["q"][1] == pytest.approx(0.0025, rel=0.1) and corrected["slip"][3] < 2e-4
+    assert abs(corrected["bias"][1]) < 2e-3
+    # a filter with that calibration on the stream does as well as on odometry without the
+    # error (the same noise draws), the uncorrected one does worse
+    runs = {}
+    for name, g, scale in (("raw", gain, (1.0, 1.0)), ("corrected", gain, fit["scale"]),
+                           ("no error", (1.0, 1.0), (1.0, 1.0))):
+        stream = KinematicStream(two_rings(30), noise="thesis", seed=3, x0=(0.0, 0.3, 0.0), odometry_gain=g)
+        frame = stream.reset()
+        ekf = EKFSLAM(frame.pose_true, noise="thesis", Cx=np.diag([1e-6] * 3), motion="arc", odometry_scale=scale,
+                      known_correspondence=True)
+        rec = TraceRecorder(ekf, two_rings(30))
+        for _ in range(400):
+            rec.step_frame(frame)
+            frame = stream.step((0.25, 0.35))
+        tr = rec.to_arrays()
+        position_error = np.sqrt(np.mean((tr["x_est"][:, :2] - tr["x_true"][:, :2]) ** 2))
+        runs[name] = (trace_consistency(tr)["nees"]["mean"], position_error)
+    assert runs["corrected"][0] == pytest.approx(runs["no error"][0], rel=0.05)
+    assert runs["corrected"][1] == pytest.approx(runs["no error"][1], rel=0.05)
+    assert runs["raw"][0] > 1.3 * runs["corrected"][0] and runs["raw"][1] > runs["corrected"][1]

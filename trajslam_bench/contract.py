@@ -66,6 +66,11 @@ class DecisionContext:
         sensing: how high-level actions map to sensing locations.
         target: the sensing location the low level must reach (``None`` at the high level).
         Q, R, Cx, dt: the filter's noise model and tick, for planners that simulate it.
+        slip, odometry_scale: the rest of the filter's odometry model (see
+            :class:`~trajslam_bench.estimation.EKFSLAM`): a predict with odometry ``(v, w)``
+            moves by ``odometry_scale * (v, w)`` and adds ``slip @ (|v|, |w|)`` (of the
+            corrected odometry) to the diagonal of ``Q``. Defaults: none (zero slip, unit
+            scale).
         trajectory_kind: ``"bezier"`` or ``"cubic"``; n_goals: goals per trajectory.
         action_scale: scale of the low-level action (0.5 m by default).
         max_v, max_w: the follower's speed limits (m/s, rad/s); robot_radius: m.
@@ -89,6 +94,8 @@ class DecisionContext:
     R: np.ndarray
     Cx: np.ndarray
     dt: float
+    slip: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))
+    odometry_scale: np.ndarray = field(default_factory=lambda: np.ones(2))
     target: np.ndarray | None = None
     trajectory_kind: str = "bezier"
     n_goals: int = 25

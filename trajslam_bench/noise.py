@@ -8,7 +8,8 @@ additive state noise Cx). The ``thesis`` profile uses thesis Table 5.2 for both;
 Units: the odometry variances are those of the mean ``(v, w)`` over one step of
 :attr:`NoiseProfile.dt` seconds ((m/s)^2, (rad/s)^2, m rad / s^2 for the covariance), the
 observation variances m^2 and rad^2, the state noise m^2, m^2, rad^2 added per step of
-``dt``. A filter running at another interval converts them through their densities (see
+``dt``; the odometry calibration :attr:`NoiseProfile.odometry_scale` is dimensionless
+(identity in every profile but ``calibrated``). A filter running at another interval converts them through their densities (see
 :class:`~trajslam_bench.estimation.EKFSLAM`).
 """
 
@@ -42,6 +43,13 @@ class NoiseProfile:
         dt: the step (s) the per-step variances refer to: the world's control tick.
         motion: the unicycle integration the filter assumes (``"euler"``, ``"midpoint"``,
             ``"arc"``; see :data:`trajslam_bench.estimation.models.MOTION_MODELS`).
+        odometry_scale: the filter's calibration of the odometry, ``(s_v, s_w)``
+            (dimensionless): it predicts with ``(s_v v, s_w w)``, the true speed per unit of
+            reported speed, instead of the reported ``(v, w)``. A base whose odometry
+            over-reads its turn rate (its wheels scrub on turns, as if the wheels stood
+            farther apart than they do) has ``s_w < 1``; for a differential drive ``s_w`` is
+            the effective-track correction ``b / b_eff``. ``q``, ``q_cov`` and ``slip`` are
+            the noise of the corrected odometry. ``(1, 1)``: the odometry is taken as it is.
     """
 
     name: str
@@ -55,6 +63,7 @@ class NoiseProfile:
     slip: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     dt: float = 0.1
     motion: str = "euler"
+    odometry_scale: tuple[float, float] = (1.0, 1.0)
 
     def __post_init__(self) -> None:
         for key in ("sim_q", "sim_r", "q", "r", "cx", "slip"):
@@ -68,6 +77,10 @@ class NoiseProfile:
         if self.motion not in ("euler", "midpoint", "arc"):
             raise ValueError(f"noise profile {self.name!r}: motion must be 'euler', 'midpoint' or 'arc', "
                              f"got {self.motion!r}")
+        scale = np.asarray(self.odometry_scale, dtype=float)
+        if scale.shape != (2,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
+            raise ValueError(f"noise profile {self.name!r}: odometry_scale must be two finite numbers > 0, "
+                             f"got {self.odometry_scale!r}")
 
     @property
     def Q(self) -> np.ndarray:
@@ -141,37 +154,50 @@ register_profile(NoiseProfile(name="noiseless", sim_q=(0.0, 0.0), sim_r=(0.0, 0.
 
 
 def calibrated_profile(base: str | NoiseProfile = "thesis", *, q=None, slip=None, q_cov: float = 0.0,
-                       motion: str = "euler", name: str | None = None, cx_floor: float = 1e-6) -> NoiseProfile:
+                       odometry_scale=(1.0, 1.0), motion: str = "euler", name: str | None = None,
+                       cx_floor: float = 1e-6) -> NoiseProfile:
     """A profile whose filter noise matches what the simulator injects.
 
     The filter's ``q`` and ``r`` are set to ``base``'s ``sim_q`` and ``sim_r`` (or ``q``, e.g.
     an estimate from a log of true against odometry motion, with ``slip`` and ``q_cov``), its
-    additive state noise ``cx`` to a small floor (the simulator adds no noise to the pose
-    itself; the floor keeps the pose covariance positive definite), and its motion model to
-    ``motion`` (by default the thesis's Euler step).
+    odometry calibration to ``odometry_scale`` (see :class:`NoiseProfile`; ``q`` and ``slip``
+    are then the noise of the corrected odometry), its additive state noise ``cx`` to a small
+    floor (the simulator adds no noise to the pose itself; the floor keeps the pose covariance
+    positive definite), and its motion model to ``motion`` (by default the thesis's Euler step).
     """
     base = get_profile(base)
     q = base.sim_q if q is None else tuple(float(v) for v in q)
     slip = (0.0, 0.0, 0.0, 0.0) if slip is None else tuple(float(v) for v in np.asarray(slip, float).reshape(4))
+    scale = tuple(float(v) for v in np.asarray(odometry_scale, float).reshape(2))
+    corrected = "" if scale == (1.0, 1.0) else f", odometry scaled by {scale}"
     return replace(base, name=name or f"{base.name}-calibrated", q=tuple(q), r=tuple(base.sim_r),
-                   cx=(float(cx_floor),) * 3, q_cov=float(q_cov), slip=slip, motion=motion,
-                   description=f"filter noise = simulated noise of {base.name!r} plus the measured wheel slip, "
-                               f"{motion} motion, state noise floor {cx_floor}")
+                   cx=(float(cx_floor),) * 3, q_cov=float(q_cov), slip=slip, motion=motion, odometry_scale=scale,
+                   description=f"filter noise = simulated noise of {base.name!r} plus the measured wheel slip"
+                               f"{corrected}, {motion} motion, state noise floor {cx_floor}")
 
 
 __all__.append("calibrated_profile")
 
-#: Odometry noise of the MuJoCo base under the ``thesis`` profile, per 0.1 s tick, measured with
-#: ``estimation.fit_odometry_noise`` (true motion against odometry; the w residuals do not depend
-#: on the motion model, the v residuals of the Euler and exact-arc inversions agree to 1 %) over
-#: landmarks-30 seeds 1..6 with frontier sensing locations, shortest-path and random Bezier
-#: trajectories (2759 ticks; ``trajslam_bench.bench.consistency.calibrate_odometry_noise``):
-#: ``var e_v`` 0.00987 +- 0.0003 with no significant dependence on speed or turn rate, so the
-#: injected 0.01 is kept; ``var e_w = 0.00245 + 0.00119 |w|``: the wheels slip on turns, and
-#: the odometry over-reads the turn rate by 1.9 % (a scale error the fit absorbs as noise). The
-#: v-w correlation is 0.04, left out.
-MEASURED_THESIS_Q = (0.01, 0.00245)
+#: Odometry calibration of the MuJoCo base, ``(s_v, s_w)`` (the ``calibrated`` profile's
+#: ``odometry_scale``): the odometry over-reads the turn rate by 2.2 % (the wheels scrub on
+#: turns, as if they stood 2.2 % farther apart than they do), so the filter takes
+#: ``0.9789 w`` for the reported ``w``. Measured with ``estimation.fit_odometry_scale`` (slope
+#: of the reported on the true velocity, true motion against odometry) over landmarks-30
+#: seeds 1..6 with frontier sensing locations, shortest-path and random Bezier trajectories
+#: (3335 ticks; ``trajslam_bench.bench.consistency.calibrate_odometry_noise``):
+#: ``s_w = 0.9789 +- 0.0008`` (standard error over the 12 runs), the same within 1 % from
+#: 0.05 to 5 rad/s; ``s_v = 0.994 +- 0.009``, not different from 1, so left at 1.
+MEASURED_ODOMETRY_SCALE = (1.0, 0.9789)
+#: Odometry noise of the MuJoCo base under the ``thesis`` profile after that correction, per
+#: 0.1 s tick, measured with ``estimation.fit_odometry_noise`` on the same runs (the w
+#: residuals do not depend on the motion model, the v residuals of the Euler and exact-arc
+#: inversions agree to 1 %): ``var e_v`` 0.0093 +- 0.0004 with no significant dependence on
+#: speed or turn rate, so the injected 0.01 is kept; ``var e_w = 0.00253 + 0.00021 |w|``
+#: (+- 0.00014 and 0.00011). Before the correction the scale error read as turn-rate noise,
+#: ``0.00245 + 0.00119 |w|``. The v-w correlation is 0.02, left out.
+MEASURED_THESIS_Q = (0.01, 0.00253)
 #: ``slip`` of the ``calibrated`` profile: variance of ``w`` per rad/s of turn rate (see above).
-MEASURED_THESIS_SLIP = (0.0, 0.0, 0.0, 0.00119)
+MEASURED_THESIS_SLIP = (0.0, 0.0, 0.0, 0.00021)
 
-register_profile(calibrated_profile("thesis", q=MEASURED_THESIS_Q, slip=MEASURED_THESIS_SLIP, name="calibrated"))
+register_profile(calibrated_profile("thesis", q=MEASURED_THESIS_Q, slip=MEASURED_THESIS_SLIP,
+                                    odometry_scale=MEASURED_ODOMETRY_SCALE, name="calibrated"))

@@ -11,7 +11,7 @@ Registered names (``make_agent("low", name)``):
 * ``shortest-path``: ``(0, 0, 0)``; for the Bezier ``p2 = p1`` and ``p3 = p4``, the straight
   segment to the sensing location.
 * ``greedy-uncertainty``: Kollar & Roy (2008)'s idea as a one-step search: simulate the
-  filter (with the base's turn-dependent odometry noise) along a set of candidate
+  filter (with its own odometry model, turn-dependent noise included) along a set of candidate
   trajectories and keep the one with the least predicted uncertainty (the R_c2 reward)
   plus a cost per radian of turning.
 """
@@ -89,25 +89,28 @@ class GreedyUncertainty(Agent):
        the closed loop's with noise-free odometry: ``motion="pd"`` runs the suite's
        :class:`~trajslam_bench.control.PDFollower` (Table 5.1 gains, the episode
        follower's limits ``max_v``, ``max_w`` within the robot's) on the predicted pose,
-       one goal per tick, saturates the wheels as the base does, and integrates
-       :func:`~trajslam_bench.estimation.models.motion_model`; ``motion="direct"``
-       instead turns to face each goal and moves to its foot on the heading line in one
-       tick (``w = dPhi / dt``, ``v = e cos(dPhi) / dt``). The covariance runs through a
-       copy of the real :class:`EKFSLAM`: ``predict(u)``, then for every *estimated*
+       one goal per tick, saturates the wheels as the base does (what the odometry then
+       reports), and integrates :func:`~trajslam_bench.estimation.models.motion_model`
+       with that odometry corrected as the filter corrects it
+       (``context.odometry_scale``); ``motion="direct"`` instead turns to face each goal
+       and moves to its foot on the heading line in one tick (``w = dPhi / dt``,
+       ``v = e cos(dPhi) / dt``, reported as that motion divided by the scale). The
+       covariance runs through a copy of the real :class:`EKFSLAM` with the context's noise
+       model and calibration: ``predict(u)`` with the reported odometry, then for every *estimated*
        landmark within ``context.sensing.max_range`` of the predicted pose,
        ``observe(h(x), slot=j)``. An observation equal to its prediction has zero
        innovation, so the mean stays put while ``P`` shrinks exactly as a real update
        would shrink it (the EKF covariance update does not depend on ``z``). Line of
        sight is not checked, and landmarks not yet in the map are unknown to the
        simulation (the agent reads only the robot's knowledge, never ``context.truth``).
-    4. Wheel slip: the real odometry's yaw-rate error grows with the turn rate, which the
-       filter's constant ``Q`` does not model. Measured on the MuJoCo base (about 9,800
-       ticks of random, straight and greedy episodes on landmarks-15 and wall-1, true
-       motion against odometry): ``sigma_w^2 = 0.0022 + 0.0013 |w|`` (0.0022 below
-       0.25 rad/s, 0.0073 at 3 to 5 rad/s), while the v-error stays at 0.010 whatever
-       the turn. The simulation therefore predicts with
-       ``Q_ww(w) = Q_ww (slip[0] + slip[1] |w|)``; the default ``(0.55, 0.33)`` turns the
-       calibrated ``Q_ww = 0.004`` into that fit.
+    4. Wheel slip: the odometry noise the simulation predicts with is the filter's own
+       (``slip="filter"``, the default): ``context.Q`` plus ``context.slip @ (|v|, |w|)``
+       on its diagonal, the real filter's turn-rate dependent noise. ``slip=None``
+       predicts with the constant ``context.Q``; ``slip=(base, per_rad_s)`` replaces the
+       yaw-rate variance by ``Q_ww (base + per_rad_s |w|)`` and ignores ``context.slip``
+       (the model of this agent before the filter had one: ``(0.55, 0.33)`` turned the
+       then constant ``Q_ww = 0.004`` into the fit ``0.0022 + 0.0013 |w|`` of the base's
+       uncorrected odometry).
     5. Score: ``score="sum"``: the sum over the ticks of ``trace(P)`` after the tick (the
        negated R_c2 reward, eq. 4.18); ``score="final"``: ``trace(P)`` at the end
        (:attr:`last_scores`). The decision cost (:attr:`last_costs`) of candidate ``i``,
@@ -118,16 +121,18 @@ class GreedyUncertainty(Agent):
        with ``Theta = sum_k |w_k| dt`` the heading change (rad) of the rollout. This is
        Kollar & Roy's finding that sharp turns cause mapping errors, made a cost: even
        with the slip-aware ``Q`` the predicted ``trace(P)`` barely reacts to turning
-       (landmark variances dominate it), yet loopy paths are where the real filter, whose
-       ``Q`` stays constant, becomes overconfident in its heading, mis-associates and
-       duplicates landmarks. ``gain_threshold`` leaves the straight line only for a
+       (landmark variances dominate it), yet loopy paths are where the real filter is
+       most likely to become overconfident in its heading, mis-associate and duplicate
+       landmarks. ``gain_threshold`` leaves the straight line only for a
        predicted gain worth it. The lowest cost wins and the straight line wins ties.
        When the straight line is blocked the best finite score stands in for ``S_0``
        and no threshold applies. When every candidate is blocked, the one keeping
        farthest from obstacles is returned.
 
-    Measured (``nearest-landmark`` high level, default ``EpisodeConfig``, mean of the test
-    seeds 12, 1111, 98, 4321, 123; landmark RMSE / position RMSE in m / collisions):
+    Measured with ``slip=(0.55, 0.33)`` and the filter of that time (constant ``Q``, no
+    odometry calibration; ``nearest-landmark`` high level, default ``EpisodeConfig``, mean
+    of the test seeds 12, 1111, 98, 4321, 123; landmark RMSE / position RMSE in m /
+    collisions):
 
     ==================  ======================  ======================
     low level           landmarks-15            wall-1
@@ -162,8 +167,9 @@ class GreedyUncertainty(Agent):
             exact ``1`` in 26 of 28 recorded decisions.
         robot: the base whose limits and wheel saturation the ``"pd"`` rollout applies
             (``None``: ``context.robot``, else the suite's default base).
-        slip: ``(base, per_rad_s)`` of the turn-rate dependent yaw-rate noise (step 4);
-            ``None`` simulates with the filter's constant ``Q``.
+        slip: the odometry noise of the simulation (step 4): ``"filter"`` (the context's
+            ``Q`` and ``slip``), ``None`` (the constant ``context.Q``) or ``(base,
+            per_rad_s)`` (the yaw-rate variance ``Q_ww (base + per_rad_s |w|)``).
         turn_cost: cost per radian of heading change beyond the straight line's, in units
             of the straight line's score (step 5). 0.2: one extra radian must buy 20 %
             less predicted uncertainty.
@@ -188,7 +194,7 @@ class GreedyUncertainty(Agent):
 
     def __init__(self, n_candidates: int = 16, clearance: float | None = None, motion: str = "pd",
                  score: str = "sum", update_stride: int = 2, robot: RobotSpec | None = None,
-                 slip: tuple[float, float] | None = (0.55, 0.33), turn_cost: float = 0.2,
+                 slip: str | tuple[float, float] | None = "filter", turn_cost: float = 0.2,
                  gain_threshold: float = 0.02, max_v: float | None = None,
                  max_w: float | None = None) -> None:
         super().__init__()
@@ -206,9 +212,18 @@ class GreedyUncertainty(Agent):
             raise ValueError(f"update_stride must be a positive integer, got {update_stride}")
         self.update_stride = int(update_stride)
         self.robot = robot
-        if slip is not None and (len(slip) != 2 or min(slip) < 0 or not np.all(np.isfinite(slip))):
-            raise ValueError(f"slip must be None or two finite non-negative numbers, got {slip!r}")
-        self.slip = None if slip is None else (float(slip[0]), float(slip[1]))
+        if isinstance(slip, str):
+            if slip != "filter":
+                raise ValueError(f"slip must be 'filter', None or two finite non-negative numbers, got {slip!r}")
+        elif slip is not None:
+            try:
+                slip = tuple(float(x) for x in slip)
+            except (TypeError, ValueError):
+                raise ValueError(f"slip must be 'filter', None or two finite non-negative numbers, "
+                                 f"got {slip!r}") from None
+            if len(slip) != 2 or min(slip) < 0 or not np.all(np.isfinite(slip)):
+                raise ValueError(f"slip must be 'filter', None or two finite non-negative numbers, got {slip!r}")
+        self.slip = slip
         if not (turn_cost >= 0 and gain_threshold >= 0 and math.isfinite(turn_cost) and math.isfinite(gain_threshold)):
             raise ValueError(f"turn_cost and gain_threshold must be finite and >= 0, got {turn_cost}, {gain_threshold}")
         self.turn_cost = float(turn_cost)
@@ -269,11 +284,12 @@ class GreedyUncertainty(Agent):
 
         The closed loop's own :class:`~trajslam_bench.control.GoalTracker` (Table 5.1 PD,
         the context's turn-on-the-spot rule and limits), the base's wheel saturation
-        (:meth:`RobotSpec.saturate`) and :func:`motion_model`, vectorised over the
-        candidates. A candidate whose goals wait for turns takes more ticks.
+        (:meth:`RobotSpec.saturate`) and :func:`motion_model` of the odometry times
+        ``context.odometry_scale``, vectorised over the candidates. A candidate whose goals wait for turns takes more ticks.
 
         Returns:
-            commands ``(K, T, 2)``, poses ``(K, T, 3)`` and ticks ``(K,)``; row ``k`` is valid
+            commands ``(K, T, 2)`` (the odometry the filter would be given), poses
+            ``(K, T, 3)`` and ticks ``(K,)``; row ``k`` is valid
             up to ``ticks[k]`` (later entries repeat its last pose with zero commands).
         """
         goals = np.asarray(goals, float)
@@ -283,6 +299,9 @@ class GreedyUncertainty(Agent):
         max_v = context.max_v if self.max_v is None else self.max_v
         max_w = context.max_w if self.max_w is None else self.max_w
         pose = np.tile(np.asarray(context.pose, float)[:3], (k_count, 1))
+        # the filter moves by the odometry times its calibration, and so, by that
+        # calibration's definition, does the base
+        s_v, s_w = (float(s) for s in np.asarray(context.odometry_scale, float).reshape(2))
         if self.motion == "pd":
             tracker = GoalTracker(goals, dt=dt, max_v=min(max_v, robot.max_v), max_w=min(max_w, robot.max_w),
                                   rotate=context.rotate)
@@ -295,15 +314,18 @@ class GreedyUncertainty(Agent):
                 # the base scales both wheels down together when one saturates, which is
                 # what the odometry (and so the filter's predict) then reports
                 v, w = robot.saturate(v, w)
+                v, w = np.where(active, v, 0.0), np.where(active, w, 0.0)
+                mv, mw = v * s_v, w * s_w
             else:
                 g = goals[:, min(step, goals.shape[1] - 1)]
                 dx, dy = g[:, 0] - pose[:, 0], g[:, 1] - pose[:, 1]
                 d_phi = wrap_angle(np.arctan2(dy, dx) - pose[:, 2])
-                v, w = np.hypot(dx, dy) * np.cos(d_phi) / dt, d_phi / dt
-            v, w = np.where(active, v, 0.0), np.where(active, w, 0.0)
+                mv, mw = np.hypot(dx, dy) * np.cos(d_phi) / dt, d_phi / dt
+                mv, mw = np.where(active, mv, 0.0), np.where(active, mw, 0.0)
+                v, w = mv / s_v, mw / s_w
             # the filter's unicycle Euler step (motion_model), vectorised
-            moved = np.column_stack((pose[:, 0] + dt * v * np.cos(pose[:, 2]), pose[:, 1] + dt * v * np.sin(pose[:, 2]),
-                                     wrap_angle(pose[:, 2] + dt * w)))
+            moved = np.column_stack((pose[:, 0] + dt * mv * np.cos(pose[:, 2]),
+                                     pose[:, 1] + dt * mv * np.sin(pose[:, 2]), wrap_angle(pose[:, 2] + dt * mw)))
             pose = np.where(active[:, None], moved, pose)
             commands.append(np.column_stack((v, w)))
             poses.append(pose.copy())
@@ -317,10 +339,13 @@ class GreedyUncertainty(Agent):
         return np.stack(commands, axis=1), np.stack(poses, axis=1), ticks
 
     def scratch_filter(self, context: DecisionContext) -> EKFSLAM:
-        """A filter with the context's noise model, for :meth:`uncertainty` to overwrite."""
+        """A filter with the context's noise model and odometry calibration (the slip noise
+        as :attr:`slip` chooses), for :meth:`uncertainty` to overwrite."""
+        slip = context.slip if self.slip == "filter" else None
         # pd_check="none": every simulated update still checks its innovation covariance
         return EKFSLAM(np.asarray(context.pose, float), noise=None, Q=context.Q, R=context.R, Cx=context.Cx,
-                       dt=context.dt, motion="euler", pd_check="none")  # the rollout's own integration
+                       slip=slip, odometry_scale=context.odometry_scale, dt=context.dt,
+                       motion="euler", pd_check="none")  # the rollout's own integration
 
     def uncertainty(self, context: DecisionContext, commands: np.ndarray, poses: np.ndarray,
                     ekf: EKFSLAM | None = None) -> float:
@@ -341,9 +366,12 @@ class GreedyUncertainty(Agent):
         seen = (ranges <= r_max) & (ranges > 1e-6)
         # the last tick always updates, so "final" scores see the sensing location
         seen[(np.arange(len(poses)) - (len(poses) - 1)) % self.update_stride != 0] = False
-        # the yaw-rate noise the base really shows at each tick's turn rate (wheel slip)
-        q_ww = float(np.asarray(context.Q, float)[1, 1])
-        turn_q = None if self.slip is None else q_ww * (self.slip[0] + self.slip[1] * np.abs(commands[:, 1]))
+        # slip=(base, per_rad_s): this agent's own yaw-rate noise at each tick's turn rate
+        # (with "filter" the scratch filter's slip matrix does it, as the real filter does)
+        turn_q = None
+        if isinstance(self.slip, tuple):
+            q_ww = float(np.asarray(context.Q, float)[1, 1])
+            turn_q = q_ww * (self.slip[0] + self.slip[1] * np.abs(commands[:, 1]))
         Qk = np.array(context.Q, float)
         total = 0.0
         for k in range(len(poses)):
@@ -399,7 +427,8 @@ class GreedyUncertainty(Agent):
         ekf = self.scratch_filter(context)
         for i in np.flatnonzero(ok).tolist():
             scores[i] = self.uncertainty(context, *plans[i], ekf)
-        turning = np.abs(all_commands[:, :, 1]).sum(axis=1) * float(context.dt)
+        turning = np.abs(all_commands[:, :, 1]).sum(axis=1) * float(context.dt) * float(
+            np.asarray(context.odometry_scale, float).reshape(2)[1])
         costs = self.decision_costs(scores, turning)
         if np.isfinite(costs).any():
             best = int(np.argmin(costs))

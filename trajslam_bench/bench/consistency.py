@@ -13,7 +13,7 @@ association gate truncates (expected 1.68 at the 95 % gate, not 2).
 :func:`variant_consistency` is the ablation: the recorded data of the closed-loop runs go
 through other filters (motion model, noise, linearization) offline, so every variant sees
 the same odometry and observations. :func:`calibrate_odometry_noise` measures the odometry
-noise the ``calibrated`` profile assumes. ``python -m trajslam_bench.bench.consistency``
+calibration and noise the ``calibrated`` profile assumes. ``python -m trajslam_bench.bench.consistency``
 prints the ablation table of the default filter's variants.
 """
 
@@ -27,9 +27,9 @@ from tqdm import tqdm
 
 from trajslam_bench.envs.episode import Episode, EpisodeConfig
 from trajslam_bench.bench.runner import run_episode
-from trajslam_bench.estimation import fit_odometry_noise, rerun, trace_consistency
+from trajslam_bench.estimation import fit_odometry_noise, fit_odometry_scale, rerun, trace_consistency
 from trajslam_bench.metrics import trace_metrics
-from trajslam_bench.noise import MEASURED_THESIS_Q, MEASURED_THESIS_SLIP
+from trajslam_bench.noise import MEASURED_ODOMETRY_SCALE, MEASURED_THESIS_Q, MEASURED_THESIS_SLIP
 
 __all__ = ["profile_consistency", "format_consistency", "record_traces", "variant_consistency",
            "calibrate_odometry_noise", "DEFAULT_VARIANTS"]
@@ -92,24 +92,32 @@ def profile_consistency(scenario: str, profiles: Iterable[str], seeds: Iterable[
     return rows
 
 
-_BEFORE_Q = np.diag([0.0101, 0.004])  # the calibrated profile's constant Q before the slip was measured
-_SLIP_Q = np.diag(MEASURED_THESIS_Q)
-_SLIP = np.asarray(MEASURED_THESIS_SLIP, float).reshape(2, 2)
-_NO_SLIP = np.zeros((2, 2))
+# earlier choices of the calibrated profile, uncorrected odometry: a constant Q, then the
+# turn-rate slip fitted to the uncorrected odometry (which absorbed its scale error as noise)
+_CONSTANT_Q = dict(Q=np.diag([0.0101, 0.004]), slip=np.zeros((2, 2)), odometry_scale=(1.0, 1.0))
+_UNCORRECTED_SLIP_Q = dict(Q=np.diag([0.01, 0.00245]), slip=np.array([[0.0, 0.0], [0.0, 0.00119]]),
+                           odometry_scale=(1.0, 1.0))
+# the calibrated profile: odometry corrected by the measured scale, the noise fitted after it
+_CALIBRATED = dict(Q=np.diag(MEASURED_THESIS_Q), slip=np.asarray(MEASURED_THESIS_SLIP, float).reshape(2, 2),
+                   odometry_scale=MEASURED_ODOMETRY_SCALE)
+# the scale correction with the noise fitted before it
+_CORRECTED_UNCORRECTED_Q = {**_UNCORRECTED_SLIP_Q, "odometry_scale": MEASURED_ODOMETRY_SCALE}
 
 #: the ablation of :func:`variant_consistency`: each a complete choice of motion model,
-#: odometry noise and linearization (``R`` and ``Cx`` come from the recorded filter)
+#: odometry calibration and noise, and linearization (``R`` and ``Cx`` come from the
+#: recorded filter)
 DEFAULT_VARIANTS: dict[str, dict] = {
-    "euler, constant Q (before)": dict(motion="euler", Q=_BEFORE_Q, slip=_NO_SLIP, linearization="standard"),
-    "midpoint, constant Q": dict(motion="midpoint", Q=_BEFORE_Q, slip=_NO_SLIP, linearization="standard"),
-    "arc, constant Q": dict(motion="arc", Q=_BEFORE_Q, slip=_NO_SLIP, linearization="standard"),
-    "euler, slip Q (default)": dict(motion="euler", Q=_SLIP_Q, slip=_SLIP, linearization="standard"),
-    "arc, slip Q": dict(motion="arc", Q=_SLIP_Q, slip=_SLIP, linearization="standard"),
-    "euler, slip Q + v-w covariance": dict(motion="euler", Q=_SLIP_Q + np.array([[0.0, 0.00018], [0.00018, 0.0]]),
-                                           slip=_SLIP, linearization="standard"),
-    "euler, constant Q, FEJ": dict(motion="euler", Q=_BEFORE_Q, slip=_NO_SLIP, linearization="fej"),
-    "euler, slip Q, FEJ": dict(motion="euler", Q=_SLIP_Q, slip=_SLIP, linearization="fej"),
-    "arc, slip Q, FEJ": dict(motion="arc", Q=_SLIP_Q, slip=_SLIP, linearization="fej"),
+    "euler, constant Q": dict(motion="euler", linearization="standard", **_CONSTANT_Q),
+    "arc, constant Q": dict(motion="arc", linearization="standard", **_CONSTANT_Q),
+    "euler, uncorrected, slip Q": dict(motion="euler", linearization="standard", **_UNCORRECTED_SLIP_Q),
+    "arc, uncorrected, slip Q": dict(motion="arc", linearization="standard", **_UNCORRECTED_SLIP_Q),
+    "euler, corrected, old slip Q": dict(motion="euler", linearization="standard", **_CORRECTED_UNCORRECTED_Q),
+    "euler, corrected, refit Q (default)": dict(motion="euler", linearization="standard", **_CALIBRATED),
+    "midpoint, corrected, refit Q": dict(motion="midpoint", linearization="standard", **_CALIBRATED),
+    "arc, corrected, refit Q": dict(motion="arc", linearization="standard", **_CALIBRATED),
+    "euler, uncorrected, slip Q, FEJ": dict(motion="euler", linearization="fej", **_UNCORRECTED_SLIP_Q),
+    "euler, corrected, refit Q, FEJ": dict(motion="euler", linearization="fej", **_CALIBRATED),
+    "arc, corrected, refit Q, FEJ": dict(motion="arc", linearization="fej", **_CALIBRATED),
 }
 
 
@@ -133,16 +141,28 @@ def variant_consistency(runs: list[tuple[dict, np.ndarray, dict]], variants: Map
 
 def calibrate_odometry_noise(scenario: str = "landmarks-30", seeds: Iterable[int] = range(1, 7),
                              lows: Iterable[str] = ("shortest-path", "random"), motion: str = "arc",
-                             noise: str = "thesis", progress: bool = False) -> dict:
-    """Measure the odometry noise of the simulated base: closed-loop episodes (frontier
-    sensing locations, each low-level agent of ``lows``) and :func:`fit_odometry_noise` of
-    their true poses against their odometry. How ``MEASURED_THESIS_Q`` was obtained."""
+                             noise: str = "thesis", significance: float = 3.0, progress: bool = False) -> dict:
+    """Measure the odometry calibration and noise of the simulated base: closed-loop
+    episodes (frontier sensing locations, each low-level agent of ``lows``), then
+    :func:`fit_odometry_scale` and :func:`fit_odometry_noise` of their true poses against
+    their odometry. How ``MEASURED_ODOMETRY_SCALE``, ``MEASURED_THESIS_Q`` and
+    ``MEASURED_THESIS_SLIP`` were obtained.
+
+    Returns:
+        ``{"scale_fit": ..., "odometry_scale": (s_v, s_w), "noise": ...}``: the scale fit,
+        the calibration used (an axis whose scale is within ``significance`` standard errors
+        of 1 is left at 1), and the noise fit of the odometry corrected by it.
+    """
     poses, odometry = [], []
     for low in lows:
         for tr, _, _ in record_traces(scenario, "calibrated", seeds, low=low, noise=noise, progress=progress):
             poses.append(tr["x_true"])
             odometry.append(tr["odometry"])
-    return fit_odometry_noise(poses, odometry, 0.1, motion)
+    scale_fit = fit_odometry_scale(poses, odometry, 0.1, motion)
+    scale = tuple(s if abs(s - 1.0) > significance * se else 1.0
+                  for s, se in zip(scale_fit["scale"], scale_fit["stderr"]))
+    return {"scale_fit": scale_fit, "odometry_scale": scale,
+            "noise": fit_odometry_noise(poses, odometry, 0.1, motion, odometry_scale=scale)}
 
 
 def format_consistency(rows: list[dict]) -> str:
@@ -175,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--known-correspondence", action="store_true",
                         help="re-filter with the true landmark ids instead of Mahalanobis association")
     parser.add_argument("--calibrate", action="store_true",
-                        help="instead, measure the odometry noise (landmarks-30 seeds 1..6)")
+                        help="instead, measure the odometry calibration and noise (landmarks-30 seeds 1..6)")
     args = parser.parse_args(argv)
     if args.calibrate:
         print(calibrate_odometry_noise(progress=True))

@@ -254,7 +254,8 @@ class Episode:
             pose=self.ekf.pose, state=self.ekf.state, covariance=self.ekf.covariance, grid=self.mapper.grid.copy(),
             grid_spec=self.spec, scan_angles=self.frame.scan_angles, scan_ranges=self.frame.scan_ranges.copy(),
             sensing=cfg.sensing, Q=self.ekf.control_noise.copy(), R=self.ekf.R.copy(), Cx=self.ekf.state_noise.copy(),
-            dt=self.world.dt, target=None if level == "high" or self.target is None else self.target.copy(),
+            dt=self.world.dt, slip=self.ekf.slip.copy(), odometry_scale=self.ekf.odometry_scale.copy(),
+            target=None if level == "high" or self.target is None else self.target.copy(),
             trajectory_kind=cfg.trajectory, n_goals=cfg.n_goals, action_scale=cfg.action_scale,
             max_v=self.max_v, max_w=self.max_w, robot_radius=cfg.safety.robot_radius, robot=self.world.robot,
             safety=cfg.safety, rotate=cfg.rotate, clearance_map=self.clearance_map(), truth=self.truth())

@@ -21,7 +21,7 @@ from ..geometry import wrap_angle
 from .models import MOTION_MODELS
 
 __all__ = ["nees", "chi2_interval", "consistency_summary", "estimate_control_noise", "odometry_residuals",
-           "fit_odometry_noise", "gated_nis_mean", "true_nis", "trace_consistency"]
+           "fit_odometry_noise", "fit_odometry_scale", "gated_nis_mean", "true_nis", "trace_consistency"]
 
 
 def nees(pose_true: np.ndarray, pose_est: np.ndarray, pose_cov: np.ndarray) -> np.ndarray:
@@ -126,24 +126,61 @@ def estimate_control_noise(pose_true: np.ndarray, odometry: np.ndarray, dt: floa
     return e.T @ e / e.shape[0]
 
 
-def fit_odometry_noise(pose_true, odometry, dt: float, motion: str = "arc") -> dict:
+def _pooled_residuals(pose_true, odometry, dt, motion: str, odometry_scale=(1.0, 1.0)) -> np.ndarray:
+    """:func:`odometry_residuals` of one run or of lists of runs (taken within each run), of
+    the odometry times ``odometry_scale``."""
+    scale = np.asarray(odometry_scale, float).reshape(2)
+    if isinstance(pose_true, (list, tuple)):
+        return np.concatenate([odometry_residuals(p, np.asarray(u, float) * scale, dt, motion)
+                               for p, u in zip(pose_true, odometry)])
+    return odometry_residuals(pose_true, np.asarray(odometry, float) * scale, dt, motion)
+
+
+def fit_odometry_scale(pose_true, odometry, dt, motion: str = "arc") -> dict:
+    """Measure the odometry's scale error: the ``odometry_scale`` ``(s_v, s_w)`` of
+    :class:`~trajslam_bench.estimation.EKFSLAM` that turns the reported velocities into the
+    true ones.
+
+    Per axis, the least-squares slope ``k`` of the reported on the true velocity through the
+    origin (the noise is on the reported side, so the slope is unbiased), and ``s = 1 / k``.
+    The true ``(v, w)`` come from inverting ``motion`` between consecutive true poses
+    (:func:`odometry_residuals`; ``w`` does not depend on the model). ``pose_true`` and
+    ``odometry`` as for :func:`fit_odometry_noise`.
+
+    Returns:
+        ``{"scale": (s_v, s_w), "stderr": (se_v, se_w), "n": ticks}``; ``stderr`` is the
+        standard error of each ``s`` (independent ticks assumed).
+    """
+    ev, ew, v, w = _pooled_residuals(pose_true, odometry, dt, motion).T
+    scale, stderr = [], []
+    for e, t in ((ev, v), (ew, w)):
+        tt = float(t @ t)
+        if not tt > 0:
+            raise ValueError("fit_odometry_scale needs motion on both axes (the true v and w are all zero on one)")
+        k = float((e + t) @ t) / tt
+        res = e + t - k * t
+        scale.append(1.0 / k)
+        stderr.append(float(np.sqrt(res @ res / max(len(t) - 1, 1) / tt)) / k ** 2)
+    return {"scale": (scale[0], scale[1]), "stderr": (stderr[0], stderr[1]), "n": int(v.size)}
+
+
+def fit_odometry_noise(pose_true, odometry, dt: float, motion: str = "arc", odometry_scale=(1.0, 1.0)) -> dict:
     """Fit ``Q`` and the slip coefficients of :class:`~trajslam_bench.estimation.EKFSLAM` to
     runs: least squares of ``e_v^2`` and ``e_w^2`` on ``(1, |v|, |w|)`` (true velocities),
     negative coefficients dropped and the fit repeated without them.
 
     ``pose_true`` and ``odometry`` are one run's ``(T, 3)`` and ``(T, 2)`` arrays or lists of
-    several runs' (residuals are taken within each run).
+    several runs' (residuals are taken within each run). The residuals are those of the
+    odometry times ``odometry_scale``: the noise a filter with that calibration sees (see
+    :func:`fit_odometry_scale`).
 
     Returns:
         ``{"q": (var_v, var_w), "q_cov": cov_vw, "slip": (a_vv, a_vw, a_wv, a_ww),
         "bias": (b_v, b_w)}`` per step of ``dt``; ``bias`` holds the slopes of ``e_v`` on
-        ``v`` and ``e_w`` on ``w`` (a scale error of the odometry, part of the fitted noise).
+        ``v`` and ``e_w`` on ``w`` (a scale error of the odometry left uncorrected, part of
+        the fitted noise).
     """
-    if isinstance(pose_true, (list, tuple)):
-        r = np.concatenate([odometry_residuals(p, u, dt, motion) for p, u in zip(pose_true, odometry)])
-    else:
-        r = odometry_residuals(pose_true, odometry, dt, motion)
-    ev, ew, v, w = r.T
+    ev, ew, v, w = _pooled_residuals(pose_true, odometry, dt, motion, odometry_scale).T
     X = np.stack([np.ones_like(v), np.abs(v), np.abs(w)], axis=-1)
     coef = []
     for e in (ev, ew):

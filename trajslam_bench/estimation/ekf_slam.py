@@ -14,8 +14,10 @@ Predict over an interval ``dt`` (textbook form of thesis eq. 2.15 to 2.19; the t
     P_rr'  = G P_rr G^T + V Q(u, dt) V^T + Cx(dt)         G = df/dpose, V = df/du
     P_rm'  = G P_rm                                       robot-map cross covariance
 
-``Q`` is the odometry noise on ``(v, w)``, mapped into pose space by the control Jacobian
-``V``; ``Cx`` is the thesis's additive state noise (eq. 2.16). Both are given per step of the
+``u`` is the odometry ``(v, w)`` times the filter's calibration ``odometry_scale``
+``(s_v, s_w)`` (identity unless given: a base whose odometry over-reads its turn rate is
+corrected by ``s_w < 1``). ``Q`` is the noise of that corrected odometry, mapped into pose
+space by the control Jacobian ``V``; ``Cx`` is the thesis's additive state noise (eq. 2.16). Both are given per step of the
 filter's nominal ``dt`` (or as densities per second) and scale with the interval as white
 noise does: ``Q(dt) = Q dt_nominal / dt`` (the variance of a velocity averaged over ``dt``),
 ``Cx(dt) = Cx dt / dt_nominal``, so the pose covariance grows by the same amount whether an
@@ -207,24 +209,27 @@ class EKFSLAM(ExtendedKalmanFilter):
     Units: metres, radians, seconds; poses ``(x, y, theta)``, odometry ``(v, w)`` in m/s
     and rad/s, observations ``(range, bearing)`` in m and rad (bearing in the robot frame).
 
-    Noise: a profile (``noise=``) gives every matrix, each of which an explicit argument
-    overrides. Without a profile ``Q`` (or ``Q_density``) and ``R`` are required and ``Cx``
-    and ``slip`` default to zero: no noise is ever taken from a profile the caller did not
-    name. ``Q`` and ``Cx`` are per step of ``dt`` (what the constructor and the attributes of
-    the same name take); ``Q_density`` and ``Cx_density`` are the same noise per second, and
-    a prediction over an interval ``t`` uses ``Q_density / t`` and ``Cx_density t`` (see the
-    module docstring). A profile's per-step values refer to its own ``dt`` and are converted.
+    Noise: a profile (``noise=``) gives every matrix and the odometry calibration, each of
+    which an explicit argument overrides. Without a profile ``Q`` (or ``Q_density``) and ``R``
+    are required, ``Cx`` and ``slip`` default to zero and ``odometry_scale`` to ``(1, 1)``:
+    nothing is ever taken from a profile the caller did not name. ``Q`` and ``Cx`` are per
+    step of ``dt`` (what the constructor and the attributes of the same name take);
+    ``Q_density`` and ``Cx_density`` are the same noise per second, and a prediction over an
+    interval ``t`` uses ``Q_density / t`` and ``Cx_density t`` (see the module docstring). A
+    profile's per-step values refer to its own ``dt`` and are converted.
 
     Every noise attribute (``Q``, ``control_noise``, ``Q_density``, ``R``, ``Cx``,
-    ``state_noise``, ``Cx_density``, ``slip``) can be assigned, is validated, and is read by
-    the next predict or update; the arrays they return are read-only, so changing one in
+    ``state_noise``, ``Cx_density``, ``slip``) and the odometry calibration
+    ``odometry_scale`` can be assigned, are validated, and are read by the next predict or
+    update; the arrays they return are read-only, so changing one in
     place raises instead of doing nothing.
 
     Args:
         x0: initial robot pose ``(x, y, theta)``.
         P0: initial ``3x3`` pose covariance (default zeros: the start pose defines the map frame).
         noise: a :class:`~trajslam_bench.noise.NoiseProfile` or its registry name providing
-            ``Q``, ``R``, ``Cx`` and ``slip``; ``None`` (default): give them explicitly.
+            ``Q``, ``R``, ``Cx``, ``slip`` and ``odometry_scale``; ``None`` (default): give them
+            explicitly.
         Q: odometry noise ``2x2`` on ``(v, w)``, per step of ``dt``: the covariance of the
             odometry's mean velocity over one step, in (m/s)^2, (rad/s)^2 and m rad/s^2.
         Q_density: the same noise per second ((m/s)^2 s = m^2/s, rad^2/s); not with ``Q``.
@@ -235,7 +240,13 @@ class EKFSLAM(ExtendedKalmanFilter):
             2x2 ``A`` (or its four entries row by row) adding ``A @ (|v|, |w|)`` to the
             diagonal of ``Q``: variance per metre and per radian travelled, the odometry error
             model of Chong and Kleeman (1997). Units (m/s)^2 per m/s and per rad/s in the
-            first row, (rad/s)^2 per m/s and per rad/s in the second.
+            first row, (rad/s)^2 per m/s and per rad/s in the second. ``(v, w)`` is the
+            corrected odometry (``odometry_scale``).
+        odometry_scale: the odometry's calibration ``(s_v, s_w)``, dimensionless: every
+            predict (and :meth:`step_noise`) uses ``(s_v v, s_w w)`` for the odometry
+            ``(v, w)`` it is given, the true speed per unit of reported speed. ``Q`` and
+            ``slip`` are the noise of the corrected odometry. Default: the profile's, ``(1, 1)``
+            (none) without one.
         dt: nominal interval in seconds: the default of :meth:`predict` and :meth:`step`, and
             the step ``Q`` and ``Cx`` refer to.
         motion: unicycle integration, ``"euler"`` (thesis eq. 2.15), ``"midpoint"`` or
@@ -269,7 +280,7 @@ class EKFSLAM(ExtendedKalmanFilter):
 
     def __init__(self, x0=(0.0, 0.0, 0.0), P0=None, *, noise: str | NoiseProfile | None = None,
                  Q=None, R=None, Cx=None, Q_density=None, Cx_density=None, slip=None, dt: float = 0.1,
-                 motion: str | None = None, linearization: str = "standard",
+                 motion: str | None = None, odometry_scale=None, linearization: str = "standard",
                  association_threshold: float = CHI2_2DOF_95,
                  new_landmark_threshold: float | None = CHI2_2DOF_9999,
                  known_correspondence: bool = False, method: str = "fast", backend: str = "auto",
@@ -313,6 +324,10 @@ class EKFSLAM(ExtendedKalmanFilter):
             self.slip = slip
         else:
             self.slip = np.zeros((2, 2)) if profile is None else profile.slip_matrix * to_step
+        if odometry_scale is not None:
+            self.odometry_scale = odometry_scale
+        else:
+            self.odometry_scale = (1.0, 1.0) if profile is None else profile.odometry_scale
         if motion is None:
             motion = "arc" if profile is None else profile.motion
         if motion not in MOTION_MODELS:
@@ -535,6 +550,24 @@ class EKFSLAM(ExtendedKalmanFilter):
         self._has_slip = bool(np.any(self._slip))
 
     @property
+    def odometry_scale(self) -> np.ndarray:
+        """``(s_v, s_w)``: a predict with odometry ``(v, w)`` uses ``(s_v v, s_w w)``
+        (read-only array; assign a new one)."""
+        return self._odometry_scale
+
+    @odometry_scale.setter
+    def odometry_scale(self, value) -> None:
+        try:
+            m = np.array(value, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise EstimationError(f"odometry_scale must be two numbers (s_v, s_w), got {value!r}") from None
+        if m.shape != (2,) or not (np.all(np.isfinite(m)) and np.all(m > 0)):
+            raise EstimationError(f"odometry_scale must be two finite numbers > 0 (s_v, s_w), got {m.tolist()}")
+        m.setflags(write=False)
+        self._odometry_scale = m
+        self._has_scale = bool(np.any(m != 1.0))
+
+    @property
     def R(self) -> np.ndarray:
         """Observation noise ``2x2`` on ``(range, bearing)`` (filterpy's attribute; read-only
         array, assign a new one)."""
@@ -548,9 +581,15 @@ class EKFSLAM(ExtendedKalmanFilter):
         self._R = np.array(_noise_matrix(value, 2, "R"), order="C")
 
     def step_noise(self, u, dt: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """``(Q, Cx)`` a predict with odometry ``u`` over ``dt`` (default :attr:`dt`) uses."""
+        """``(Q, Cx)`` a predict with odometry ``u`` over ``dt`` (default :attr:`dt`) uses
+        (the slip noise at the corrected odometry, see :attr:`odometry_scale`)."""
         u, dt = self._check_control(u, dt)
-        return self._step_noise(u, dt)
+        return self._step_noise(self.corrected_odometry(u), dt)
+
+    def corrected_odometry(self, u) -> np.ndarray:
+        """The ``(v, w)`` a predict with odometry ``u`` moves by: ``u`` times :attr:`odometry_scale`."""
+        u = np.asarray(u, dtype=float).reshape(-1)
+        return u * self._odometry_scale if self._has_scale else u
 
     def _step_noise(self, u: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         q, cx = self._q, self._cx
@@ -680,6 +719,8 @@ class EKFSLAM(ExtendedKalmanFilter):
             return
         self._tick_dt += dt
         self._tick_predictions += 1
+        if self._has_scale:
+            u = u * self._odometry_scale
         pose = self._xv[:3]
         model = self.motion
         new_pose, G, V = motion_step(pose, u, dt, model)

@@ -3,7 +3,8 @@
 It exists to exercise the filter on an odometry + range-bearing stream with known ground
 truth and no physics: the true pose follows the commanded ``(v, w)`` exactly (integrated on
 the arc, so the filter's Euler model carries a small, honest discretisation error), the
-odometry is the command plus Gaussian noise of variance ``sim_q``, and every landmark within
+odometry is the command (times ``odometry_gain``, a scale error) plus Gaussian noise of
+variance ``sim_q``, and every landmark within
 ``max_range`` is observed with Gaussian range and bearing noise of variance ``sim_r``. There
 is no occlusion and no collision.
 """
@@ -70,16 +71,20 @@ class KinematicStream:
         max_range: detection range.
         x0: true start pose.
         seed: seed of the stream's own generator.
+        odometry_gain: ``(g_v, g_w)``: the odometry reports ``(g_v v, g_w w)`` (plus noise)
+            for the true ``(v, w)``; ``(1, 1.02)`` over-reads the turn rate by 2 %, which a
+            filter corrects with ``odometry_scale=(1, 1 / 1.02)``. Default: no scale error.
     """
 
     def __init__(self, landmarks, *, noise: str | NoiseProfile = "thesis", dt: float = 0.1,
-                 max_range: float = 0.6, x0=(0.0, 0.0, 0.0), seed: int = 0) -> None:
+                 max_range: float = 0.6, x0=(0.0, 0.0, 0.0), seed: int = 0, odometry_gain=(1.0, 1.0)) -> None:
         self.landmarks = np.asarray(landmarks, dtype=float).reshape(-1, 2)
         self.profile = get_profile(noise)
         self.dt = float(dt)
         self.max_range = float(max_range)
         self.x0 = np.asarray(x0, dtype=float)
         self.rng = np.random.default_rng(seed)
+        self.odometry_gain = np.asarray(odometry_gain, dtype=float).reshape(2)
         self.pose = self.x0.copy()
         self.tick = 0
 
@@ -104,5 +109,5 @@ class KinematicStream:
         u = np.asarray(u, dtype=float)
         self.pose = arc_step(self.pose, u, self.dt)
         self.tick += 1
-        odometry = u + np.sqrt(self.profile.sim_q) * self.rng.standard_normal(2)
+        odometry = u * self.odometry_gain + np.sqrt(self.profile.sim_q) * self.rng.standard_normal(2)
         return self._frame(odometry)

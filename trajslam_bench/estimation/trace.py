@@ -4,7 +4,8 @@ Arrays of a trace (``T`` ticks, ``n_max`` landmarks, ``K`` observations):
 
 ==========================  =======================================================
 ``x_true``  (T, 3)          true pose after tick t (NaN when not given)
-``odometry`` (T, 2)         the ``(v, w)`` given to tick t's predict
+``odometry`` (T, 2)         the ``(v, w)`` given to tick t's predict (as reported,
+                            before the filter's ``odometry_scale``)
 ``dt`` (T,)                 seconds tick t predicted over (0: no prediction, the
                             observations share the previous tick's time)
 ``t`` (T,)                  time of tick t: the recorder's ``t0`` plus the intervals so far
@@ -19,14 +20,15 @@ Arrays of a trace (``T`` ticks, ``n_max`` landmarks, ``K`` observations):
 ``landmarks_true`` (n_max, 2)  true position of the landmark behind each slot (NaN: unknown)
 ``slot_ids`` (n_max,)       the caller's id of the observation that created each slot
 ``dt_nominal``, ``Q``, ``R``, ``Cx``, ``slip`` the filter's noise (``Q``, ``Cx``, ``slip``
-                            per step of ``dt_nominal``), ``motion``, ``linearization``,
+                            per step of ``dt_nominal``), ``odometry_scale`` (2,) its
+                            odometry calibration, ``motion``, ``linearization``,
                             ``association_threshold``, ``new_landmark_threshold`` (NaN:
                             single threshold), ``x0``, ``P0`` (state before the first predict)
 ==========================  =======================================================
 
 :func:`load_trace` also reads traces written before ``dt`` became per tick (a scalar ``dt``,
-no ``t``, ``obs_id``, ``P_pose``, ``slot_ids``, ``slip``, ``motion``, ``linearization``,
-``dt_nominal`` or ``new_landmark_threshold``): the missing arrays take the values those
+no ``t``, ``obs_id``, ``P_pose``, ``slot_ids``, ``slip``, ``odometry_scale``, ``motion``,
+``linearization``, ``dt_nominal`` or ``new_landmark_threshold``): the missing arrays take the values those
 runs had.
 """
 
@@ -44,7 +46,8 @@ __all__ = ["TraceRecorder", "load_trace", "replay", "rerun", "filter_from_trace"
 
 TRACE_KEYS = ("x_true", "odometry", "dt", "t", "obs_tick", "obs_range", "obs_bearing", "obs_landmark", "obs_id",
               "x_est", "p_diag", "P_pose", "landmarks_true", "slot_ids", "dt_nominal", "Q", "R", "Cx", "slip",
-              "motion", "linearization", "association_threshold", "new_landmark_threshold", "x0", "P0")
+              "odometry_scale", "motion", "linearization", "association_threshold", "new_landmark_threshold", "x0",
+              "P0")
 #: keys every trace has had; the others are filled in by :func:`load_trace` when absent
 _REQUIRED_KEYS = ("x_true", "odometry", "obs_tick", "obs_range", "obs_bearing", "obs_landmark", "x_est", "p_diag",
                   "landmarks_true", "dt", "Q", "R", "Cx", "association_threshold", "x0", "P0")
@@ -160,6 +163,7 @@ class TraceRecorder:
             "R": np.array(ekf.R),
             "Cx": np.array(ekf.Cx),
             "slip": np.array(ekf.slip),
+            "odometry_scale": np.array(ekf.odometry_scale),
             "motion": np.str_(ekf.motion),
             "linearization": np.str_(ekf.linearization),
             "association_threshold": np.float64(ekf.association_threshold),
@@ -202,6 +206,7 @@ def _complete(trace: dict) -> dict:
     trace.setdefault("P_pose", np.full((T, 3, 3), np.nan))
     trace.setdefault("slot_ids", np.full(trace["landmarks_true"].shape[0], -1, np.int64))
     trace.setdefault("slip", np.zeros((2, 2)))
+    trace.setdefault("odometry_scale", np.ones(2))
     trace.setdefault("motion", np.str_("euler"))
     trace.setdefault("linearization", np.str_("standard"))
     trace.setdefault("new_landmark_threshold", np.float64(CHI2_2DOF_9999))
@@ -214,7 +219,7 @@ def filter_from_trace(trace: dict[str, np.ndarray], **options) -> EKFSLAM:
     trace = _complete(trace)
     threshold = float(trace["new_landmark_threshold"])
     kwargs = dict(noise=None, Q=trace["Q"], R=trace["R"], Cx=trace["Cx"], slip=trace["slip"],
-                  dt=float(trace["dt_nominal"]), motion=str(trace["motion"]),
+                  odometry_scale=trace["odometry_scale"], dt=float(trace["dt_nominal"]), motion=str(trace["motion"]),
                   linearization=str(trace["linearization"]),
                   association_threshold=float(trace["association_threshold"]),
                   new_landmark_threshold=None if np.isnan(threshold) else threshold)

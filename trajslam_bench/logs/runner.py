@@ -205,7 +205,7 @@ def _pose_at(ekf: EKFSLAM, stamped: StampedFilter, t: float) -> np.ndarray:
     """The pose estimate at ``t`` >= the filter's time, predicted without changing the filter."""
     if t == stamped.time or stamped.velocity is None:
         return ekf.pose
-    return motion_model(ekf.pose, stamped.velocity, t - stamped.time, ekf.motion)
+    return motion_model(ekf.pose, ekf.corrected_odometry(stamped.velocity), t - stamped.time, ekf.motion)
 
 
 def _map(scans, poses: np.ndarray, max_range: float | None, resolution: float, log: RobotLog) -> OccupancyGridMapper:
