@@ -9,8 +9,8 @@ Units: the odometry variances are those of the mean ``(v, w)`` over one step of
 :attr:`NoiseProfile.dt` seconds ((m/s)^2, (rad/s)^2, m rad / s^2 for the covariance), the
 observation variances m^2 and rad^2, the state noise m^2, m^2, rad^2 added per step of
 ``dt``; the odometry calibration :attr:`NoiseProfile.odometry_scale` is dimensionless
-(identity in every profile but ``calibrated``). A filter running at another interval converts them through their densities (see
-:class:`~trajslam_bench.estimation.EKFSLAM`).
+(identity in every profile but ``calibrated``). A filter running at another interval
+converts the variances through their densities (see :class:`~trajslam_bench.estimation.EKFSLAM`).
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ class NoiseProfile:
         odometry_scale: the filter's calibration of the odometry, ``(s_v, s_w)``
             (dimensionless): it predicts with ``(s_v v, s_w w)``, the true speed per unit of
             reported speed, instead of the reported ``(v, w)``. A base whose odometry
-            over-reads its turn rate (its wheels scrub on turns, as if the wheels stood
+            over-reads its turn rate (its wheels slip on turns: it turns as if they stood
             farther apart than they do) has ``s_w < 1``; for a differential drive ``s_w`` is
             the effective-track correction ``b / b_eff``. ``q``, ``q_cov`` and ``slip`` are
             the noise of the corrected odometry. ``(1, 1)``: the odometry is taken as it is.
@@ -179,14 +179,16 @@ def calibrated_profile(base: str | NoiseProfile = "thesis", *, q=None, slip=None
 __all__.append("calibrated_profile")
 
 #: Odometry calibration of the MuJoCo base, ``(s_v, s_w)`` (the ``calibrated`` profile's
-#: ``odometry_scale``): the odometry over-reads the turn rate by 2.2 % (the wheels scrub on
-#: turns, as if they stood 2.2 % farther apart than they do), so the filter takes
+#: ``odometry_scale``): the odometry over-reads the turn rate by 2.2 % (the wheels slip on
+#: turns: the base turns as if they stood 2.2 % farther apart than they do), so the filter takes
 #: ``0.9789 w`` for the reported ``w``. Measured with ``estimation.fit_odometry_scale`` (slope
 #: of the reported on the true velocity, true motion against odometry) over landmarks-30
 #: seeds 1..6 with frontier sensing locations, shortest-path and random Bezier trajectories
-#: (3335 ticks; ``trajslam_bench.bench.consistency.calibrate_odometry_noise``):
-#: ``s_w = 0.9789 +- 0.0008`` (standard error over the 12 runs), the same within 1 % from
-#: 0.05 to 5 rad/s; ``s_v = 0.994 +- 0.009``, not different from 1, so left at 1.
+#: (3335 ticks, driven by the filter before this correction;
+#: ``trajslam_bench.bench.consistency.calibrate_odometry_noise``): ``s_w = 0.9789 +- 0.0008``
+#: (standard error over the 12 runs), the same within 1 % from 0.05 to 5 rad/s;
+#: ``s_v = 0.994 +- 0.009``, not different from 1, so left at 1. Run again with the corrected
+#: filter (other trajectories): ``s_w = 0.9784 +- 0.0006``, ``s_v = 0.997``.
 MEASURED_ODOMETRY_SCALE = (1.0, 0.9789)
 #: Odometry noise of the MuJoCo base under the ``thesis`` profile after that correction, per
 #: 0.1 s tick, measured with ``estimation.fit_odometry_noise`` on the same runs (the w
@@ -194,7 +196,12 @@ MEASURED_ODOMETRY_SCALE = (1.0, 0.9789)
 #: inversions agree to 1 %): ``var e_v`` 0.0093 +- 0.0004 with no significant dependence on
 #: speed or turn rate, so the injected 0.01 is kept; ``var e_w = 0.00253 + 0.00021 |w|``
 #: (+- 0.00014 and 0.00011). Before the correction the scale error read as turn-rate noise,
-#: ``0.00245 + 0.00119 |w|``. The v-w correlation is 0.02, left out.
+#: ``0.00245 + 0.00119 |w|``. The v-w correlation is 0.01, left out. (The rerun with the
+#: corrected filter: ``var e_v = 0.0091 + 0.0049 |v|``, 0.0100 at the usual 0.2 m/s, and
+#: ``var e_w = 0.00264`` with no significant slip: the same noise within its errors.) On 20
+#: landmarks-15 episodes of other non-test seeds (1..21 without 12, frontier + shortest-path,
+#: 5393 ticks) the same fits give ``s_w = 0.9768 +- 0.0006`` and ``var e_w = 0.00226 + 0.00020 |w|``, and
+#: ``var e_v`` 0.0099: the scale and the slip carry over, the base yaw noise is 10 % lower.
 MEASURED_THESIS_Q = (0.01, 0.00253)
 #: ``slip`` of the ``calibrated`` profile: variance of ``w`` per rad/s of turn rate (see above).
 MEASURED_THESIS_SLIP = (0.0, 0.0, 0.0, 0.00021)

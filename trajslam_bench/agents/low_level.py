@@ -95,9 +95,9 @@ class GreedyUncertainty(Agent):
        (``context.odometry_scale``); ``motion="direct"`` instead turns to face each goal
        and moves to its foot on the heading line in one tick (``w = dPhi / dt``,
        ``v = e cos(dPhi) / dt``, reported as that motion divided by the scale). The
-       covariance runs through a copy of the real :class:`EKFSLAM` with the context's noise
-       model and calibration: ``predict(u)`` with the reported odometry, then for every *estimated*
-       landmark within ``context.sensing.max_range`` of the predicted pose,
+       covariance runs through a copy of the real :class:`EKFSLAM` with the context's
+       noise model and calibration: ``predict(u)`` with the reported odometry, then for
+       every *estimated* landmark within ``context.sensing.max_range`` of the predicted pose,
        ``observe(h(x), slot=j)``. An observation equal to its prediction has zero
        innovation, so the mean stays put while ``P`` shrinks exactly as a real update
        would shrink it (the EKF covariance update does not depend on ``z``). Line of
@@ -129,30 +129,31 @@ class GreedyUncertainty(Agent):
        and no threshold applies. When every candidate is blocked, the one keeping
        farthest from obstacles is returned.
 
-    Measured with ``slip=(0.55, 0.33)`` and the filter of that time (constant ``Q``, no
-    odometry calibration; ``nearest-landmark`` high level, default ``EpisodeConfig``, mean
-    of the test seeds 12, 1111, 98, 4321, 123; landmark RMSE / position RMSE in m /
-    collisions):
+    Measured (``nearest-landmark`` high level, default ``EpisodeConfig`` with its calibrated
+    filter, mean of the test seeds 12, 1111, 98, 4321, 123, one episode each; landmark RMSE /
+    position RMSE in m / collisions):
 
     ==================  ======================  ======================
     low level           landmarks-15            wall-1
     ==================  ======================  ======================
-    random              0.0288 / 0.0232 / 1     0.0392 / 0.0294 / 4
-    shortest-path       0.0312 / 0.0288 / 0     0.0303 / 0.0201 / 2
-    greedy, plain K&R   0.0441 / 0.0324 / 0     0.0532 / 0.0361 / 2
-    greedy (defaults)   0.0200 / 0.0190 / 0     0.0314 / 0.0263 / 2
+    random              0.0333 / 0.0324 / 0     0.0327 / 0.0248 / 1
+    shortest-path       0.0197 / 0.0191 / 0     0.0265 / 0.0229 / 0
+    greedy, plain K&R   0.0209 / 0.0167 / 0     0.0210 / 0.0168 / 0
+    greedy (defaults)   0.0210 / 0.0204 / 0     0.0264 / 0.0216 / 0
     ==================  ======================  ======================
 
-    "plain K&R" is ``slip=None, turn_cost=0, gain_threshold=0`` with the follower's
-    limits at the wheels' (12.5 rad/s) as before. On 14 other seeds (1 to 15 without 12)
-    the defaults give 0.0519 / 0.0409 landmark RMSE against random's 0.0683 / 0.0495
-    (landmarks-15 / wall-1, 15 seeds for random), with 1 collision in 28 episodes; the
-    straight line (0.0484 / 0.0341) stays as good there, so the gain is mostly over
-    random and over the plain search, not over the straight line. Episodes are short
-    (ten 2.5 s trajectories) and single association failures dominate a seed's score,
-    so five seeds differ by tens of percent. One decision takes about 80 ms (median) on one
-    core with 30 landmarks and all 17 candidates open, 25 ms with 6; the simulated EKF
-    updates are most of it, the rollout being vectorised over the candidates.
+    "plain K&R" is ``slip=None, turn_cost=0, gain_threshold=0, max_w=12.5`` (the rollout at
+    the wheels' turn-rate limit); ``slip=(0.55, 0.33)`` chose as the defaults did on every
+    seed here. Before the filter corrected the odometry's turn-rate scale (constant ``Q``,
+    ``slip=(0.55, 0.33)``), the defaults gave 0.0200 / 0.0314 against random's 0.0288 /
+    0.0392 and the plain search's 0.0441 / 0.0532 (landmarks-15 / wall-1, the follower then
+    also at the wheels' limit): with the calibrated filter the plain search's loops no
+    longer cost it accuracy on these seeds. On 14 other seeds (1 to 15 without 12) that earlier setup gave 0.0519 /
+    0.0409 against random's 0.0683 / 0.0495, the straight line 0.0484 / 0.0341. Episodes
+    are short (ten 2.5 s trajectories) and single association failures dominate a seed's
+    score, so five seeds differ by tens of percent. One decision takes about 80 ms (median)
+    on one core with 30 landmarks and all 17 candidates open, 25 ms with 6; the simulated
+    EKF updates are most of it, the rollout being vectorised over the candidates.
 
     Args:
         n_candidates: random candidates besides the straight line.
@@ -285,7 +286,8 @@ class GreedyUncertainty(Agent):
         The closed loop's own :class:`~trajslam_bench.control.GoalTracker` (Table 5.1 PD,
         the context's turn-on-the-spot rule and limits), the base's wheel saturation
         (:meth:`RobotSpec.saturate`) and :func:`motion_model` of the odometry times
-        ``context.odometry_scale``, vectorised over the candidates. A candidate whose goals wait for turns takes more ticks.
+        ``context.odometry_scale``, vectorised over the candidates. A candidate whose goals
+        wait for turns takes more ticks.
 
         Returns:
             commands ``(K, T, 2)`` (the odometry the filter would be given), poses

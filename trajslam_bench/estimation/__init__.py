@@ -17,7 +17,7 @@ sharing a stamp); :class:`StampedFilter` feeds a log with its own timestamps. Wi
 landmark ids (``known_correspondence=True``) pass ``landmark_ids=`` to :meth:`EKFSLAM.step`;
 ``ekf.slot_ids`` maps state slots back to ids. :class:`TraceRecorder` records a run to
 ``.npz``, :func:`replay` re-runs it offline exactly, :func:`rerun` runs another filter on its
-data, :mod:`.consistency` scores NEES / NIS and fits the odometry noise. Invalid inputs
+data, :mod:`.consistency` scores NEES / NIS and fits the odometry noise and scale. Invalid inputs
 (non-finite odometry or observations, bearings with ``|b| > 2 pi``, observations not shaped
 ``(k, 2)``, negative intervals) and a covariance that stops being positive definite raise
 :class:`EstimationError`. The per-observation work of the filter runs

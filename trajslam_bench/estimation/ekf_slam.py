@@ -17,13 +17,13 @@ Predict over an interval ``dt`` (textbook form of thesis eq. 2.15 to 2.19; the t
 ``u`` is the odometry ``(v, w)`` times the filter's calibration ``odometry_scale``
 ``(s_v, s_w)`` (identity unless given: a base whose odometry over-reads its turn rate is
 corrected by ``s_w < 1``). ``Q`` is the noise of that corrected odometry, mapped into pose
-space by the control Jacobian ``V``; ``Cx`` is the thesis's additive state noise (eq. 2.16). Both are given per step of the
-filter's nominal ``dt`` (or as densities per second) and scale with the interval as white
-noise does: ``Q(dt) = Q dt_nominal / dt`` (the variance of a velocity averaged over ``dt``),
-``Cx(dt) = Cx dt / dt_nominal``, so the pose covariance grows by the same amount whether an
-interval is predicted in one step or in several. ``Q`` may grow with the motion (``slip``).
-Either can be zero. The map block ``P_mm`` does not change (landmarks are static), so predict
-is O(n).
+space by the control Jacobian ``V``; ``Cx`` is the thesis's additive state noise (eq. 2.16).
+Both are given per step of the filter's nominal ``dt`` (or as densities per second) and
+scale with the interval as white noise does: ``Q(dt) = Q dt_nominal / dt`` (the variance of
+a velocity averaged over ``dt``), ``Cx(dt) = Cx dt / dt_nominal``, so the pose covariance
+grows by the same amount whether an interval is predicted in one step or in several. ``Q``
+may grow with the motion (``slip``). Either can be zero. The map block ``P_mm`` does not
+change (landmarks are static), so predict is O(n).
 
 Correct (eq. 2.22 to 2.31, with ``S^-1``): the observation Jacobian is non-zero only in the
 robot columns and the observed landmark's two columns, so with ``idx`` those five columns::
