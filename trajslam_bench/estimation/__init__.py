@@ -17,7 +17,7 @@ sharing a stamp); :class:`StampedFilter` feeds a log with its own timestamps. Wi
 landmark ids (``known_correspondence=True``) pass ``landmark_ids=`` to :meth:`EKFSLAM.step`;
 ``ekf.slot_ids`` maps state slots back to ids. :class:`TraceRecorder` records a run to
 ``.npz``, :func:`replay` re-runs it offline exactly, :func:`rerun` runs another filter on its
-data, :mod:`.consistency` scores NEES / NIS and fits the odometry noise. Invalid inputs
+data, :mod:`.consistency` scores NEES / NIS and fits the odometry noise and scale. Invalid inputs
 (non-finite odometry or observations, bearings with ``|b| > 2 pi``, observations not shaped
 ``(k, 2)``, negative intervals) and a covariance that stops being positive definite raise
 :class:`EstimationError`. The per-observation work of the filter runs
@@ -28,7 +28,7 @@ in numba-compiled kernels (:mod:`.kernels`) when numba is importable and in nump
 from .association import (CHI2_2DOF_95, CHI2_2DOF_99, CHI2_2DOF_9999, Association, mahalanobis_linearized,
                           mahalanobis_to_landmarks, nearest_within_gate)
 from .consistency import (chi2_interval, consistency_summary, estimate_control_noise, fit_odometry_noise,
-                          gated_nis_mean, nees, odometry_residuals, trace_consistency, true_nis)
+                          fit_odometry_scale, gated_nis_mean, nees, odometry_residuals, trace_consistency, true_nis)
 from .ekf_slam import EKFSLAM, EstimationError, NotPositiveDefiniteError, TickSummary
 from .models import MOTION_MODELS
 from .stamped import StampedFilter
@@ -39,6 +39,6 @@ __all__ = ["EKFSLAM", "EstimationError", "NotPositiveDefiniteError", "TickSummar
            "MOTION_MODELS", "CHI2_2DOF_95", "CHI2_2DOF_99", "CHI2_2DOF_9999", "mahalanobis_to_landmarks",
            "mahalanobis_linearized", "nearest_within_gate",
            "nees", "chi2_interval", "consistency_summary", "estimate_control_noise", "odometry_residuals",
-           "fit_odometry_noise", "gated_nis_mean", "true_nis", "trace_consistency",
+           "fit_odometry_noise", "fit_odometry_scale", "gated_nis_mean", "true_nis", "trace_consistency",
            "KinematicStream", "KinematicFrame", "TraceRecorder", "load_trace", "replay", "rerun", "filter_from_trace",
            "TRACE_KEYS"]
