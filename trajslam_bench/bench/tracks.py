@@ -88,13 +88,18 @@ class Track:
                 "config": dict(self.config), "description": self.description, "thesis": self.thesis}
 
 
+#: Version of the built-in tracks. 2: the filter corrects the base's odometry (it over-reads its
+#: turn rate by 2.2 %), which changes every RMSE and, through the estimate, every trajectory.
+TRACK_VERSION = 2
+
+
 def _low(scenario: str, partner: str, description: str, thesis: str = "") -> Track:
-    return Track(f"{scenario}-low", 1, scenario, "low", partner, _LOW_METRICS, False, description=description,
+    return Track(f"{scenario}-low", TRACK_VERSION, scenario, "low", partner, _LOW_METRICS, False, description=description,
                  thesis=thesis)
 
 
 def _high(scenario: str, description: str, thesis: str = "") -> Track:
-    return Track(f"{scenario}-high", 1, scenario, "high", "shortest-path", _HIGH_METRICS, True,
+    return Track(f"{scenario}-high", TRACK_VERSION, scenario, "high", "shortest-path", _HIGH_METRICS, True,
                  description=description, thesis=thesis)
 
 
