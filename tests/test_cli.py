@@ -115,6 +115,15 @@ def test_run_writes_json_traces_and_a_picture(tmp_path, capsys):
     assert cv2.imread(str(picture)) is not None
 
 
+def _sigint_as_in_a_terminal() -> None:
+    """Give the child the default SIGINT disposition a terminal's command has. A test run
+    started in the background by a non-interactive shell ignores SIGINT, and a child
+    inherits that (Python then keeps ignoring it), so Ctrl-C would never reach it."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_keeps_finished_episodes_and_exits_130(tmp_path):
     import os
     import signal
@@ -126,7 +135,8 @@ def test_ctrl_c_keeps_finished_episodes_and_exits_130(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "trajslam_bench.cli", "run", "landmarks-15", "--seeds", "12",
                              "--episodes", "20", "--trajectories", "2", "--json", str(out), "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
-                            env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+                            env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
+                            preexec_fn=_sigint_as_in_a_terminal)
     deadline = time.time() + 240
     while time.time() < deadline and proc.poll() is None:
         if out.exists() and len(json.loads(out.read_text())["episodes"]) >= 1:
@@ -169,7 +179,7 @@ def test_ctrl_c_stops_the_leaderboard_pool_and_the_next_run_resumes(tmp_path):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     # a terminal's Ctrl-C reaches the whole process group: the command and its pool workers
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path, env=env,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=_sigint_as_in_a_terminal)
     store = out / ".cache" / "records.jsonl"
     deadline = time.time() + 240
     while time.time() < deadline and proc.poll() is None:
