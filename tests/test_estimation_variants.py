@@ -209,20 +209,27 @@ def test_true_nis_of_a_consistent_filter_is_chi2_and_untruncated():
     np.testing.assert_array_equal(again["x_est"], tr["x_est"])
 
 
-def test_fit_odometry_noise_recovers_noise_that_grows_with_the_turn_rate():
-    rng = np.random.default_rng(5)
+def _odometry_logs(rng, max_w: float, read):
+    """Three runs of 3000 ticks of random ``(v, w)`` driven exactly (arc steps of 0.1 s): the
+    true poses and the odometry ``read(u)`` reports for each command ``u``."""
     poses, odometry = [], []
     for run in range(3):
         pose = np.zeros(3)
         p, o = [pose], [np.zeros(2)]
         for t in range(3000):
-            u = np.array([rng.uniform(0.0, 0.4), rng.uniform(-3, 3)])
+            u = np.array([rng.uniform(0.0, 0.4), rng.uniform(-max_w, max_w)])
             pose = arc_step(pose, u, 0.1)
-            var = np.array([0.01, 0.002 + 0.0015 * abs(u[1])])
             p.append(pose)
-            o.append(u + np.sqrt(var) * rng.standard_normal(2))
+            o.append(read(u))
         poses.append(np.array(p))
         odometry.append(np.array(o))
+    return poses, odometry
+
+
+def test_fit_odometry_noise_recovers_noise_that_grows_with_the_turn_rate():
+    rng = np.random.default_rng(5)
+    poses, odometry = _odometry_logs(
+        rng, 3, lambda u: u + np.sqrt([0.01, 0.002 + 0.0015 * abs(u[1])]) * rng.standard_normal(2))
     fit = fit_odometry_noise(poses, odometry, 0.1, "arc")
     assert fit["n"] == 3 * 3000
     assert fit["q"][0] == pytest.approx(0.01, rel=0.1) and fit["q"][1] == pytest.approx(0.002, rel=0.2)
@@ -238,17 +245,7 @@ def test_fit_odometry_scale_recovers_an_over_read_turn_rate_and_its_noise():
     reads the scale error as turn-rate noise."""
     rng = np.random.default_rng(6)
     gain = np.array([1.0, 1.02])
-    poses, odometry = [], []
-    for run in range(3):
-        pose = np.zeros(3)
-        p, o = [pose], [np.zeros(2)]
-        for t in range(3000):
-            u = np.array([rng.uniform(0.0, 0.4), rng.uniform(-4, 4)])
-            pose = arc_step(pose, u, 0.1)
-            p.append(pose)
-            o.append(gain * u + np.sqrt([0.01, 0.0025]) * rng.standard_normal(2))
-        poses.append(np.array(p))
-        odometry.append(np.array(o))
+    poses, odometry = _odometry_logs(rng, 4, lambda u: gain * u + np.sqrt([0.01, 0.0025]) * rng.standard_normal(2))
     fit = fit_odometry_scale(poses, odometry, 0.1)
     assert fit["n"] == 9000
     assert fit["scale"][1] == pytest.approx(1 / 1.02, abs=3 * fit["stderr"][1])
