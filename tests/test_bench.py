@@ -218,6 +218,14 @@ def test_pytest_benchmark_writes_a_leaderboard(tmp_path):
     bench = json.loads((out / "pytest-benchmark.json").read_text())
     infos = {b["extra_info"]["agent"]: b["extra_info"] for b in bench["benchmarks"]}
     assert set(infos) == {"random", "shortest-path"} and all(i["episodes"] == 5 for i in infos.values())
+    # the stack and the CPU that produced the numbers, in pytest-benchmark's JSON and the leaderboard's manifest
+    from importlib.metadata import version
+
+    env = bench["trajslam_bench"]["environment"]
+    assert env["packages"]["pytest-benchmark"] == version("pytest-benchmark")
+    assert env["packages"]["numpy"] == version("numpy") and env["cpu"]["numpy_dispatch"]
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["environment"]["packages"] == env["packages"]
     # -k selects as usual
     run = subprocess.run([sys.executable, "-m", "pytest", "--benchmark", "--bench-tracks", "wall-1-low",
                           "--bench-episodes", "1", "--bench-out", str(out), "-k", "shortest", "-q",

@@ -3,7 +3,9 @@
 Learned baselines (a folder under ``baselines/`` with ``manifest.json`` and the model's
 ``.zip``) are built through this class: it loads the model once, checks that the model's
 observation and action spaces are the ones its level observes now (the manifest's
-observation-layout fingerprint, then the spaces themselves), and acts deterministically.
+observation-layout fingerprint, then the spaces themselves), and acts deterministically,
+with actions that do not depend on the CPU (float64 and rounded:
+:mod:`trajslam_bench.agents.inference`).
 """
 
 from __future__ import annotations
@@ -100,7 +102,9 @@ class SB3Policy(Agent):
             observation-layout fingerprint it was trained on), or ``None`` with ``level``.
         level: the level, when there is no manifest.
         algo: the algorithm, when there is no manifest (default ``td3``).
-        deterministic: act without exploration noise (default).
+        deterministic: act without exploration noise (default), through
+            :class:`~trajslam_bench.agents.inference.CPUIndependentActor`: the same actions
+            on every CPU.
 
     Raises:
         CheckpointError: the file is missing or damaged, or its model was trained for
@@ -123,6 +127,7 @@ class SB3Policy(Agent):
         self.model = load_sb3_model(weights, self.algo)
         check_spaces(self.model, self.level, weights)
         self.deterministic = bool(deterministic)
+        self._actor = None
 
     def _check_fingerprint(self, weights, info: dict) -> None:
         trained_on = info.get("observation_fingerprint")
@@ -145,5 +150,11 @@ class SB3Policy(Agent):
 
     def act(self, observation, context: DecisionContext | None = None) -> np.ndarray:
         """The policy's action for ``observation`` (the level's Gymnasium observation)."""
-        action, _ = self.model.predict(observation, deterministic=self.deterministic)
+        if self.deterministic:
+            if self._actor is None:
+                from trajslam_bench.agents.inference import CPUIndependentActor
+
+                self._actor = CPUIndependentActor(self.model)
+            return self._actor(observation)
+        action, _ = self.model.predict(observation, deterministic=False)
         return np.asarray(action, dtype=float).reshape(-1)

@@ -122,7 +122,8 @@ class TrajSlamExtractor(BaseFeaturesExtractor):
         parts += [pooled_max, pooled_mean, count / m, pose[:, :2] / (5 * self.length_scale), heading,
                   self.lidar(obs["lidar"][:, None, :])]
         if self.has_grid:
-            parts.append(self.grid(obs["grid"].float()))
+            # the weights' dtype, not float32: evaluation runs a float64 copy (agents/inference.py)
+            parts.append(self.grid(obs["grid"].to(self.join[0].weight.dtype)))
         return self.join(th.cat(parts, -1))
 
 

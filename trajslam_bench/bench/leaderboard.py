@@ -255,6 +255,7 @@ def make_manifest(tracks: Sequence[Track], specs: Sequence[AgentSpec]) -> RunMan
 
     import trajslam_bench
     from trajslam_bench.envs.observations import observation_fingerprint
+    from trajslam_bench.fingerprint import environment_fingerprint
 
     configs = {t.name: strict_json(asdict(t.episode_config())) for t in tracks}
     prints = {}
@@ -263,7 +264,8 @@ def make_manifest(tracks: Sequence[Track], specs: Sequence[AgentSpec]) -> RunMan
     return RunManifest(tracks=[t.as_dict() for t in tracks], agents=[s.as_dict() for s in specs],
                        episode_config=configs, observation_fingerprint=prints,
                        package_version=trajslam_bench.__version__, git_commit=git_commit(),
-                       created=_dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat())
+                       created=_dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat(),
+                       environment=environment_fingerprint())
 
 
 def run_leaderboard(track_names: Iterable[str] | None = None, agent_names: Iterable[str] | None = None,

@@ -71,8 +71,33 @@ def pytest_configure(config: pytest.Config) -> None:
     if getattr(config.option, "benchmark_json", None) is None:
         out = Path(config.getoption("bench_out"))
         out.mkdir(parents=True, exist_ok=True)
-        config.option.benchmark_json = open(out / "pytest-benchmark.json", "wb")  # noqa: SIM115 (pytest-benchmark closes it)
+        config.option.benchmark_json = benchmark_json_option(out / "pytest-benchmark.json")
     config._trajslam_bench = {"ran": []}
+
+
+def benchmark_json_option(path: Path):
+    """``path`` as pytest-benchmark's ``--benchmark-json`` value for the installed version.
+
+    pytest-benchmark up to 5.2 parses the option into an open binary file (and closes it
+    after writing); from 5.3 on it takes a path and opens it itself.
+    """
+    from importlib.metadata import version
+
+    from packaging.version import Version
+
+    if Version(version("pytest-benchmark")) >= Version("5.3"):
+        return Path(path)
+    return open(path, "wb")  # noqa: SIM115 (pytest-benchmark closes it)
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_benchmark_update_json(config: pytest.Config, benchmarks, output_json: dict) -> None:
+    """Record the stack and the CPU that timed (and scored) the runs in pytest-benchmark's JSON."""
+    if getattr(config, "_trajslam_bench", None) is None:
+        return
+    from trajslam_bench.fingerprint import environment_fingerprint
+
+    output_json["trajslam_bench"] = {"environment": environment_fingerprint()}
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:

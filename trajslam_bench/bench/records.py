@@ -174,6 +174,8 @@ class RunManifest:
             the agents were scored with.
         package_version, git_commit: the code that scored.
         created: ISO timestamp.
+        environment: the software stack and CPU that scored
+            (:func:`trajslam_bench.fingerprint.environment_fingerprint`).
     """
 
     tracks: list
@@ -183,6 +185,7 @@ class RunManifest:
     package_version: str
     git_commit: str | None
     created: str
+    environment: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         return strict_json(asdict(self))

@@ -27,6 +27,7 @@ from trajslam_bench.bench.records import EpisodeRecord, strict_json
 from trajslam_bench.bench.runner import FIXED, run_protocol
 from trajslam_bench.bench.tracks import Track
 from trajslam_bench.envs.episode import Episode, EpisodeConfig
+from trajslam_bench.fingerprint import environment_fingerprint
 from trajslam_bench.registry import agent_spec
 
 __all__ = ["run_scenario", "summary_table", "TABLE_LEGEND", "RUN_JSON_NOTE"]
@@ -125,7 +126,7 @@ def run_scenario(config: EpisodeConfig, high: str | None, low: str, seeds: Seque
 
     payload = {"scenario": scenario.name, "scenario_version": scenario.version, "high": high, "low": low,
                "seeds": list(seeds), "episodes_per_seed": episodes, "config": strict_json(asdict(config)),
-               "note": RUN_JSON_NOTE}
+               "note": RUN_JSON_NOTE, "environment": environment_fingerprint()}
     payload["config"]["scenario"] = scenario.name
 
     def save(done: Sequence[EpisodeRecord]) -> None:

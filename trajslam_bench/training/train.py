@@ -36,6 +36,7 @@ import numpy as np
 
 from trajslam_bench.bench.outputs import atomic_write_text
 from trajslam_bench.bench.records import git_commit, strict_json
+from trajslam_bench.fingerprint import environment_fingerprint
 from trajslam_bench.training.config import TrainConfig
 from trajslam_bench.training.curves import EPISODE_FIELDS, EVAL_FIELDS, CsvLog, moving_average, plot_learning_curve
 from trajslam_bench.training.envs import held_out_seeds, make_vec_env
@@ -537,6 +538,7 @@ def _write_manifest(config: TrainConfig, out: Path, model_path: Path, model, run
                   "tensorboard": "tensorboard/"},
         "versions": {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
                      "python": sys.version.split()[0]},
+        "environment": environment_fingerprint(),
         "config": config.as_dict(),
         "command": config.command(steps if steps != config.steps else None),
     }
