@@ -7,6 +7,7 @@ Sub-commands:
 * ``run SCENARIO``: any high-level + any low-level agent, scored over seeds and episodes;
 * ``leaderboard``: every registered agent on every track, written to ``leaderboard/``
   (``--backend ray [--ray-address ADDRESS]``: the same episodes as Ray tasks, on a cluster);
+* ``verify [FOLDER]``: re-score a sample of a leaderboard's episodes here and compare;
 * ``register NAME --level L --checkpoint PATH``: a trained Stable-Baselines3 model as a baseline;
 * ``train {low,high} SCENARIO``: train a TD3 agent (weights, manifest, curves, checkpoints);
 * ``consistency SCENARIO``: the filter's NEES / NIS per noise profile;
@@ -115,6 +116,23 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
     failed = sum(r.status != "ok" for r in records)
     print(f"wrote the leaderboard of {len(records)} episodes to {args.out}/" + (f" ({failed} failed)" if failed else ""))
     return 0
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    import json
+
+    from trajslam_bench.bench.outputs import atomic_write_text, check_output
+    from trajslam_bench.bench.verify import format_report, verify_leaderboard
+
+    if args.json:
+        check_output(args.json, "--json", (".json",))
+    report = verify_leaderboard(args.folder, args.sample, args.workers, min_match=args.min_match,
+                                progress=not args.quiet)
+    print(format_report(report, verbose=args.verbose))
+    if args.json:
+        atomic_write_text(args.json, json.dumps(report.as_dict(), indent=1, allow_nan=False))
+        print(f"wrote {args.json}")
+    return 0 if report.passed else 1
 
 
 def _cmd_register(args: argparse.Namespace) -> int:
@@ -347,6 +365,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _backend_options(p, "a process pool of --workers")
     p.set_defaults(func=_cmd_leaderboard)
+
+    p = sub.add_parser("verify", help="re-score a sample of a leaderboard's episodes here and compare them",
+                       description="Re-score a stratified sample of a leaderboard's stored episodes (every track, "
+                                   "agent and seed) on this machine. Each episode is exact, last-digits (every number "
+                                   "within 1e-9 relative) or diverged (named, with the fields that differ); each "
+                                   "track's mean is checked against the committed 95 % interval; the environment is "
+                                   "compared with the leaderboard's manifest. Exits 1 when fewer than --min-match of "
+                                   "the episodes match or a mean falls outside its interval.")
+    p.add_argument("folder", nargs="?", default="leaderboard", help="the leaderboard folder (default ./leaderboard)")
+    p.add_argument("--sample", type=_positive, default=100,
+                   help="episodes to re-score (default 100; at or above the number stored: all)")
+    p.add_argument("--min-match", type=float, default=0.99,
+                   help="share of episodes that must be exact or last-digits (default 0.99)")
+    p.add_argument("--workers", type=_positive, default=None, help="worker processes (default: the CPUs available)")
+    p.add_argument("--json", help="write the report here (.json)")
+    p.add_argument("--verbose", action="store_true", help="list every episode, not only the diverged ones")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_verify)
 
     p = sub.add_parser("register", help="make a trained Stable-Baselines3 model a baseline under baselines/")
     p.add_argument("name", help="the agent's name (as in --low NAME)")
