@@ -104,6 +104,7 @@ def test_run_writes_json_traces_and_a_picture(tmp_path, capsys):
     payload = json.loads(out.read_text(), parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))
     assert len(payload["episodes"]) == 2
     assert payload["config"]["scenario"] == "wall-1" and "safety" in payload["config"]  # the whole config
+    assert payload["environment"]["packages"]["mujoco"] and payload["environment"]["cpu"]["numpy_dispatch"]
     for e in payload["episodes"]:
         assert REQUIRED <= set(e)
         assert e["high"] == "random" and e["low"] == "shortest-path"

@@ -71,6 +71,7 @@ def test_train_writes_a_loadable_agent_that_acts_like_the_saved_model(trained, t
     for key in ("scenario", "reward", "wall_time_s", "commit", "observation_fingerprint", "eval", "throughput",
                 "command", "sha256"):
         assert key in m, key
+    assert m["environment"]["packages"]["stable-baselines3"] and m["environment"]["cpu"]["torch_capability"]
     # the manifest's command parses back into the same configuration
     args = build_parser().parse_args(m["command"].split()[1:])
     assert TrainConfig.from_dict(m["config"]).differences(config_from_args(args)) == {}
@@ -83,8 +84,10 @@ def test_train_writes_a_loadable_agent_that_acts_like_the_saved_model(trained, t
     obs, _ = env.reset(seed=123456)
     for _ in range(2):
         a = agent.act(obs)
-        np.testing.assert_array_equal(a, model.predict(obs, deterministic=True)[0].astype(float))
-        np.testing.assert_array_equal(a, again.predict(obs, deterministic=True)[0].astype(float))
+        saved = model.predict(obs, deterministic=True)[0].astype(float)
+        # the agent acts through a float64 copy, rounded (agents/inference.py): the model's action to float32's digits
+        np.testing.assert_allclose(a, saved, rtol=0, atol=1e-5)
+        np.testing.assert_array_equal(saved, again.predict(obs, deterministic=True)[0].astype(float))
         obs, _, term, trunc, _ = env.step(a)
         if term or trunc:
             break
