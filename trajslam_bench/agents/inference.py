@@ -42,14 +42,15 @@ class CPUIndependentActor:
     """The deterministic action of a Stable-Baselines3 model, in float64 and rounded.
 
     Args:
-        model: a loaded SB3 model (its policy is copied; the model is left as it is).
+        model: a loaded SB3 model or its policy (the policy is copied; the original is left
+            as it is).
     """
 
     def __init__(self, model: Any) -> None:
         import torch as th
 
         self._th = th
-        policy = model.policy
+        policy = getattr(model, "policy", model)
         actor = getattr(policy, "actor", None)
         self.kind = ("td3" if actor is not None and hasattr(actor, "mu") and not hasattr(actor, "latent_pi")
                      else "sac" if actor is not None and hasattr(actor, "latent_pi")
