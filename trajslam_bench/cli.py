@@ -98,6 +98,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+# harness.DECISION_TIMEOUT_S, spelled out so that building the parser does not import the harness
+_DECISION_TIMEOUT_S = 120.0
+
+EXIT_EPISODES_FAILED = 3
+"""``leaderboard``'s exit status when it wrote the leaderboard but some episodes failed."""
+
+
 def _cmd_leaderboard(args: argparse.Namespace) -> int:
     from trajslam_bench.bench.leaderboard import run_leaderboard
     from trajslam_bench.bench.outputs import check_output_dir
@@ -107,14 +114,26 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
     try:
         records = run_leaderboard(args.tracks, args.agents, args.episodes, args.out, args.workers,
                                   resume=not args.fresh, pictures=not args.no_pictures, progress=not args.quiet,
-                                  backend=args.backend, ray_address=args.ray_address)
+                                  backend=args.backend, ray_address=args.ray_address,
+                                  decision_timeout=args.decision_timeout or None,
+                                  episode_timeout=args.episode_timeout or None)
     except KeyboardInterrupt:
         print(f"trajslam-bench: interrupted; every finished episode is kept in {args.out}/.cache/ and the next "
               f"run resumes from there", file=sys.stderr)
         return 130
-    failed = sum(r.status != "ok" for r in records)
-    print(f"wrote the leaderboard of {len(records)} episodes to {args.out}/" + (f" ({failed} failed)" if failed else ""))
-    return 0
+    failed = [r for r in records if r.status != "ok"]
+    print(f"wrote the leaderboard of {len(records)} episodes to {args.out}/" +
+          (f" ({len(failed)} failed)" if failed else ""))
+    if not failed:
+        return 0
+    by_agent: dict[tuple, list] = {}
+    for r in failed:
+        by_agent.setdefault((r.track, r.high, r.low), []).append(r)
+    for (track, high, low), rs in sorted(by_agent.items()):
+        first = (rs[0].error or "").strip().splitlines()[0] if rs[0].error else "no reason recorded"
+        print(f"trajslam-bench: {track} (high {high}, low {low}): {len(rs)} episode(s) failed; first: seed "
+              f"{rs[0].seed} episode {rs[0].episode}: {first}", file=sys.stderr)
+    return EXIT_EPISODES_FAILED
 
 
 def _cmd_register(args: argparse.Namespace) -> int:
@@ -334,7 +353,11 @@ def build_parser() -> argparse.ArgumentParser:
     _backend_options(p, "this process, with --trace and --render")
     p.set_defaults(func=_cmd_run)
 
-    p = sub.add_parser("leaderboard", help="score every registered agent on the tracks and write leaderboard/")
+    p = sub.add_parser("leaderboard", help="score every registered agent on the tracks and write leaderboard/",
+                       description="Score every registered agent on the tracks and write the leaderboard. Exit "
+                                   "status: 0 every episode finished; 3 the leaderboard was written but some "
+                                   "episodes failed (each agent's first reason is printed); 2 an error before "
+                                   "scoring (another run holds --out, a contradicting store); 130 interrupted.")
     p.add_argument("--tracks", type=_names, default=None, help="comma-separated tracks (default: all)")
     p.add_argument("--agents", type=_names, default=None, help="comma-separated agents (default: all registered)")
     p.add_argument("--episodes", type=_positive, default=None, help="episodes per seed (default: each track's 20)")
@@ -345,6 +368,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fresh", action="store_true", help="score every episode again instead of resuming")
     p.add_argument("--no-pictures", action="store_true", help="skip the picture of one episode per agent")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--decision-timeout", type=float, default=_DECISION_TIMEOUT_S, metavar="S",
+                   help=f"seconds one call into an agent (build, reset, act) may take before its episode is "
+                        f"recorded as failed (default {_DECISION_TIMEOUT_S:g}; 0: no limit)")
+    p.add_argument("--episode-timeout", type=float, default=0.0, metavar="S",
+                   help="seconds one episode may take before it is recorded as failed (default 0: no limit)")
     _backend_options(p, "a process pool of --workers")
     p.set_defaults(func=_cmd_leaderboard)
 

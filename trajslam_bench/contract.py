@@ -10,8 +10,9 @@ An agent maps an observation to a normalised action in ``[-1, 1]^d``:
 ``observation`` is exactly what the level's Gymnasium environment returns, so a learned
 policy sees the same thing in training and in scoring. Classic planners may also read the
 :class:`DecisionContext`, the robot's full-resolution knowledge (estimate, covariance, full
-occupancy grid, scan). Fields under ``truth`` are privileged: only the thesis's
-nearest-unobserved-landmark heuristic reads them, and it says so.
+occupancy grid, scan). Fields under ``truth`` are privileged: the loop fills them in only for an
+agent whose ``privileged`` is true (the thesis's nearest-unobserved-landmark heuristic), and
+the leaderboard marks such an agent.
 """
 
 from __future__ import annotations
@@ -81,7 +82,8 @@ class DecisionContext:
             :meth:`predict_collision` (built by the episode once per decision).
         placement_cache: each direction's clear stretch, shared by every placement of this
             decision (the episode's own included), so trying many actions is cheap.
-        truth: privileged ground truth (see :class:`Truth`).
+        truth: privileged ground truth (see :class:`Truth`); ``None`` for an agent that is
+            not privileged.
     """
 
     pose: np.ndarray
@@ -158,6 +160,8 @@ class Agent(abc.ABC):
 
     level: Level
     name: str = "agent"
+    privileged: bool = False
+    """Reads ``context.truth``; only such an agent is given it (the registry's declaration wins)."""
 
     def __init__(self) -> None:
         self.rng = np.random.default_rng()

@@ -113,6 +113,7 @@ class AgentSpec:
             raise RegistryError(f"agent {self.name!r} is registered at the {self.level} level but builds a "
                                 f"{agent.level}-level agent")
         agent.name = self.name
+        agent.privileged = self.privileged  # the declaration the leaderboard marks decides what it is shown
         return agent
 
     def as_dict(self) -> dict:
@@ -152,9 +153,17 @@ _loaded = False
 def _add(spec: AgentSpec, overwrite: bool = False) -> None:
     key = (spec.level, spec.name)
     old = _SPECS.get(key)
+    if old is not None and old.source == "built-in" and spec.source != "built-in":
+        # a plugin importing register_agent(..., overwrite=True) must not pass itself off as a baseline
+        raise RegistryError(f"two {spec.level}-level agents named {spec.name!r}: one from {old.source}, one from "
+                            f"{spec.source}; a built-in agent cannot be replaced (not even with overwrite=True): "
+                            f"rename yours")
     if old is not None and not overwrite:
         raise RegistryError(f"two {spec.level}-level agents named {spec.name!r}: one from {old.source}, one from "
                             f"{spec.source}; rename one (or pass overwrite=True)")
+    if old is not None:
+        warnings.warn(f"trajslam-bench: the {spec.level}-level agent {spec.name!r} from {old.source} was replaced by "
+                      f"one from {spec.source}", RuntimeWarning, stacklevel=4)
     _SPECS[key] = spec
 
 
@@ -164,9 +173,13 @@ def register_agent(level: Level, name: str, factory: Callable[..., Agent] | str 
                    overwrite: bool = False, **kwargs: Any):
     """Register an agent; without ``factory``, a decorator for a class or factory function.
 
+    ``overwrite=True`` replaces a user or plugin agent of that name (with a warning); a
+    built-in agent can never be replaced. The replacement is a new agent to the result
+    store (its key names the agent's source), so it never inherits the old one's episodes.
+
     Raises:
-        RegistryError: bad level or name, or the name is taken at that level (and not
-            ``overwrite``).
+        RegistryError: bad level or name, the name is taken at that level (and not
+            ``overwrite``), or it is a built-in agent's name.
     """
     def add(obj):
         doc = description or _first_line(obj)

@@ -90,6 +90,7 @@ class NearestLandmark(Agent):
 
     level = "high"
     name = "nearest-landmark"
+    privileged = True
 
     def __init__(self) -> None:
         super().__init__()

@@ -10,21 +10,35 @@ every episode of the run. ``backend="ray"`` runs the same batches as Ray tasks i
 (:mod:`trajslam_bench.bench.ray_backend`: a local Ray instance, or a cluster), with the same
 records, store and failure isolation.
 
-One failing agent does not stop the run: an agent that raises, or returns NaN or an
-action of the wrong shape, gets a ``"failed"`` record for that episode with the error,
-and every other episode still runs. A worker process that dies costs only its unfinished
-batch, which is retried in a fresh pool.
+One failing agent does not stop the run: an agent that raises anything (``SystemExit``
+and every other ``BaseException`` included), returns NaN or an action of the wrong shape,
+kills its process (``os._exit``, a crash of the interpreter) or takes longer than
+``decision_timeout`` seconds over one call (:data:`DECISION_TIMEOUT_S` by default) gets a
+``"failed"`` record for that episode whose ``error`` names the reason, and every other
+episode still runs.
+
+Containment (the local backend, any number of workers, ``workers=1`` included): every
+episode runs in a worker process that the parent supervises, one episode at a time. A
+worker that dies is replaced and only its current episode is retried (``retries`` times,
+then recorded as failed with the worker's exit code or signal); a worker whose agent is
+inside one call (``build``, ``reset`` or ``act``) for longer than the time limit is killed
+and its episode recorded as failed. Workers end with their parent, even when the parent
+is killed with SIGKILL (Linux: ``PR_SET_PDEATHSIG``; elsewhere a watchdog thread that
+notices the parent is gone within a second). :func:`run_batch` itself (what a Ray task
+runs) turns exceptions into failed records but cannot outlive ``os._exit``: the Ray
+backend relies on Ray's own worker processes and task retries for that.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 import sys
+import threading
 import time
 import traceback
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
+from multiprocessing.connection import wait as wait_ready
 from dataclasses import dataclass
 from typing import Callable, Iterable, Mapping, Sequence
 
@@ -40,7 +54,14 @@ from trajslam_bench.registry import AgentSpec, agent_spec
 from trajslam_bench.seeding import episode_seed
 
 __all__ = ["EpisodeTask", "AgentFailure", "plan", "evaluate", "run_batch", "partner_specs", "default_workers",
-           "BACKENDS"]
+           "BACKENDS", "DECISION_TIMEOUT_S"]
+
+DECISION_TIMEOUT_S = 120.0
+"""Default limit (s) on one call into the agent under test (building it, ``reset``, ``act``).
+
+The slowest built-in decision (``greedy-uncertainty``) takes well under a second and
+loading a learned agent a few seconds, so this only catches an agent that hangs; a run can
+change it (``--decision-timeout``)."""
 
 BACKENDS = ("local", "ray")
 """Where :func:`evaluate` runs episodes: a local process pool, or Ray tasks."""
@@ -62,7 +83,7 @@ class EpisodeTask:
     @property
     def key(self) -> str:
         return episode_key(self.track.name, self.track.version, self.agent.level, self.agent.name,
-                           self.agent.version, self.seed, self.episode)
+                           self.agent.version, self.seed, self.episode, self.agent.source)
 
 
 def plan(tracks: Iterable[Track], agents: Iterable[AgentSpec | str], episodes: int | None = None,
@@ -95,22 +116,54 @@ def plan(tracks: Iterable[Track], agents: Iterable[AgentSpec | str], episodes: i
     return out
 
 
+# In a supervised worker: the monotonic time the agent under test entered its current call
+# (0.0 outside one), in memory the parent reads to enforce the time limit.
+_CLOCK = None
+_IN_WORKER = False
+
+
+def _contained(exc: BaseException) -> bool:
+    # the user's Ctrl-C must still stop an in-process run; a worker ignores SIGINT, so there
+    # any KeyboardInterrupt is the agent's own
+    return _IN_WORKER or not isinstance(exc, KeyboardInterrupt)
+
+
+class _Timed:
+    """Marks the agent's call in the shared clock the supervising parent watches."""
+
+    def __enter__(self):
+        if _CLOCK is not None:
+            _CLOCK.value = time.monotonic()
+
+    def __exit__(self, *exc):
+        if _CLOCK is not None:
+            _CLOCK.value = 0.0
+        return False
+
+
 class _Guarded(Agent):
     """The agent under test, with its actions checked before the loop uses them."""
 
-    def __init__(self, inner: Agent) -> None:
+    def __init__(self, inner: Agent, privileged: bool = False) -> None:
         self.inner, self.level, self.name = inner, inner.level, inner.name
+        self.privileged = bool(privileged)  # the registry's declaration, not the agent's own say
 
     def reset(self, seed: int | None = None) -> None:
         try:
-            self.inner.reset(seed)
-        except Exception as exc:
+            with _Timed():
+                self.inner.reset(seed)
+        except BaseException as exc:
+            if not _contained(exc):
+                raise
             raise AgentFailure(f"reset() raised {type(exc).__name__}: {exc}") from exc
 
     def act(self, observation, context=None) -> np.ndarray:
         try:
-            action = self.inner.act(observation, context)
-        except Exception as exc:
+            with _Timed():
+                action = self.inner.act(observation, context)
+        except BaseException as exc:
+            if not _contained(exc):
+                raise
             raise AgentFailure(f"act() raised {type(exc).__name__}: {exc}") from exc
         try:
             a = np.asarray(action, dtype=float)
@@ -168,8 +221,11 @@ def run_batch(tasks: Sequence[EpisodeTask],
             if ekey not in _EPISODES:
                 _EPISODES[ekey] = Episode(track.episode_config())
             try:
-                agent = _Guarded(_agent(task.agent))
-            except Exception as exc:
+                with _Timed():
+                    agent = _Guarded(_agent(task.agent), task.agent.privileged)
+            except BaseException as exc:
+                if not _contained(exc):
+                    raise
                 raise AgentFailure(f"could not be built: {type(exc).__name__}: {exc}") from exc
             pkey = (track.partner_level, track.partner)
             if pkey == ("high", FIXED):
@@ -180,7 +236,9 @@ def run_batch(tasks: Sequence[EpisodeTask],
             record = run_episode(_EPISODES[ekey], high, low, task.seed, task.episode, track=track.name)
         except AgentFailure as exc:
             record = _failed(task, f"{task.agent.level}-level agent {task.agent.name!r}: {exc}")
-        except Exception as exc:  # the harness keeps going whatever an episode does
+        except BaseException as exc:  # the harness keeps going whatever an episode does
+            if not _contained(exc):
+                raise
             record = _failed(task, f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}")
         out.append((task.key, record))
     return out
@@ -243,24 +301,30 @@ def _batches(tasks: Sequence[EpisodeTask], size: int) -> list[list[EpisodeTask]]
 def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, workers: int | None = None,
              batch_size: int = 5, progress: bool = True, retries: int = 2,
              on_record: Callable[[str, EpisodeRecord], None] | None = None, backend: str = "local",
-             ray_address: str | None = None) -> list[EpisodeRecord]:
+             ray_address: str | None = None, decision_timeout: float | None = DECISION_TIMEOUT_S,
+             episode_timeout: float | None = None) -> list[EpisodeRecord]:
     """Score every task not already in ``store``; the records of all tasks, in task order.
 
     Args:
         tasks: from :func:`plan`.
         store: where finished episodes go (and are read back from); ``None`` keeps them in memory.
-        workers: worker processes (default: the CPUs available; 1 runs in this process).
+        workers: supervised worker processes (default: the CPUs available; 1 is one worker
+            process, never this one, so no agent can take the run down).
             Under Ray: the CPUs of the local Ray instance it starts (a cluster has its own).
         batch_size: episodes a worker runs per task it is sent.
         progress: a tqdm progress bar on stderr.
-        retries: times a batch whose worker dies is run again (on its own; under Ray, by
-            Ray's task retries, then split into single episodes) before its episodes are
-            recorded as failed.
+        retries: times an episode whose worker dies is run again (under Ray: a batch, by
+            Ray's task retries, then split into single episodes) before it is recorded as failed.
         on_record: called with ``(key, record)`` as each episode finishes.
         backend: ``"local"`` (a process pool on this machine) or ``"ray"`` (Ray tasks; see
             :mod:`trajslam_bench.bench.ray_backend`). The records are the same.
         ray_address: the Ray cluster to use (default ``$RAY_ADDRESS``; without either, a
             local Ray instance is started and shut down after the run).
+        decision_timeout: seconds one call into the agent under test (build, reset, act) may
+            take before its episode is recorded as failed (default :data:`DECISION_TIMEOUT_S`;
+            ``None``: no limit). Local backend only.
+        episode_timeout: seconds one whole episode may take (default ``None``: no limit).
+            Local backend only.
 
     Raises:
         ValueError: an unknown backend.
@@ -268,7 +332,8 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
             install it), before any episode runs.
 
     A ``KeyboardInterrupt`` stops the workers and propagates; every episode finished before
-    it is in the store.
+    it is in the store. A store that can be locked (:class:`~trajslam_bench.bench.store.ResultStore`)
+    is locked before the first episode runs and released at the end.
     """
     from tqdm import tqdm
 
@@ -279,6 +344,9 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
 
         ray_backend.import_ray()  # the install hint before anything runs
     store = store if store is not None else _MemoryStore()
+    acquire = getattr(store, "acquire", None)
+    if acquire is not None:
+        acquire()  # a second run on the same store refuses here, before it scores anything
     todo = [t for t in tasks if t.key not in store]
     ray_cpus = None if workers is None else max(1, int(workers))
     workers = default_workers() if workers is None else max(1, int(workers))
@@ -297,51 +365,157 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
         if todo and backend == "ray":
             ray_backend.run_batches(_batches(todo, batch_size), finished, partners, address=ray_address,
                                     num_cpus=ray_cpus, retries=retries)
-        elif todo and workers == 1:
-            for batch in _batches(todo, batch_size):
-                finished(run_batch(batch, partners))
         elif todo:
-            # a dying worker breaks the whole pool: its unfinished batches run again in a fresh
-            # one; after a second break each runs in a pool of its own, so the culprit is found
-            # and marked failed after ``retries`` deaths while the others finish
-            pending = _run_pool(_batches(todo, batch_size), workers, finished, partners)
-            if pending:
-                pending = _run_pool(pending, workers, finished, partners)
-            for batch in pending:
-                for attempt in range(retries + 1):
-                    if not _run_pool([batch], 1, finished, partners):
-                        break
-                else:
-                    finished([(t.key, _failed(t, f"the worker process running it died {retries + 1} times"))
-                              for t in batch])
+            # batches keep one track and agent together, so a worker reuses what it built
+            ordered = [t for batch in _batches(todo, batch_size) for t in batch]
+            _supervise(ordered, workers, finished, partners, decision_timeout, episode_timeout, retries)
     finally:
         bar.close()
+        release = getattr(store, "release", None)
+        if release is not None:
+            release()
     return store.records([t.key for t in tasks])
 
 
-def _run_pool(batches, workers, finished, partners):
-    """Run batches on a fresh pool; the batches lost to a broken pool (to run again)."""
-    lost = []
-    with ProcessPoolExecutor(max_workers=min(workers, len(batches)), mp_context=_pool_context(),
-                             initializer=_one_thread_per_worker) as pool:
-        futures = {pool.submit(run_batch, b, partners): b for b in batches}
+def _die_with_parent() -> None:
+    """End this worker when the process that started it ends, however it ends."""
+    start_ppid = os.getppid()
+    if sys.platform.startswith("linux"):
         try:
-            while futures:
-                done, _ = wait(futures, return_when=FIRST_COMPLETED)
-                for f in done:
-                    batch = futures.pop(f)
-                    try:
-                        finished(f.result())
-                    except BrokenProcessPool:
-                        lost.append(batch)
-        except KeyboardInterrupt:
-            # shutdown() forgets the processes (Python 3.9+ sets them to None): take them first
-            processes = list((getattr(pool, "_processes", None) or {}).values())
-            pool.shutdown(wait=False, cancel_futures=True)
-            for p in processes:
-                p.terminate()
-            raise
-    return lost
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+
+    # PR_SET_PDEATHSIG is Linux-only and misses a parent that died before it was set; a
+    # reparented worker has lost its parent either way
+    def watch():
+        while True:
+            if os.getppid() != start_ppid:
+                os._exit(1)
+            time.sleep(1.0)
+
+    threading.Thread(target=watch, name="trajslam-bench parent watchdog", daemon=True).start()
+
+
+def _worker_main(conn, clock, partners) -> None:
+    """A supervised worker: run the episodes the parent sends, one at a time, until told to stop."""
+    global _CLOCK, _IN_WORKER
+    _CLOCK, _IN_WORKER = clock, True
+    _die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends its workers
+    _one_thread_per_worker()
+    while True:
+        try:
+            task = conn.recv()
+        except (EOFError, OSError):  # the parent is gone
+            os._exit(1)
+        if task is None:
+            return
+        conn.send(run_batch([task], partners)[0])
+
+
+class _Worker:
+    """One supervised worker process, its pipe, and the clock of its agent's current call."""
+
+    def __init__(self, ctx, partners) -> None:
+        self.conn, child = ctx.Pipe()
+        self.clock = ctx.RawValue("d", 0.0)
+        self.proc = ctx.Process(target=_worker_main, args=(child, self.clock, partners), daemon=True,
+                                name="trajslam-bench worker")
+        self.proc.start()
+        child.close()
+        self.task: EpisodeTask | None = None
+        self.started = 0.0
+
+    def send(self, task: EpisodeTask) -> None:
+        self.task, self.started = task, time.monotonic()
+        self.clock.value = 0.0
+        self.conn.send(task)
+
+    def kill(self) -> None:
+        if self.proc.is_alive():
+            self.proc.kill()
+        self.proc.join(5)
+        self.conn.close()
+
+    def stop(self) -> None:
+        try:
+            self.conn.send(None)
+        except OSError:
+            pass
+        self.proc.join(5)
+        self.kill()
+
+
+def _exit_reason(code: int | None) -> str:
+    if code is None:
+        return "no exit status"
+    if code < 0:
+        try:
+            return f"killed by signal {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit code {code}"
+
+
+def _supervise(tasks: Sequence[EpisodeTask], workers: int, finished, partners, decision_timeout: float | None,
+               episode_timeout: float | None, retries: int) -> None:
+    """Run ``tasks`` one episode at a time on ``workers`` supervised processes (see the module docstring)."""
+    from collections import Counter, deque
+
+    ctx = _pool_context()
+    queue = deque(tasks)
+    deaths: Counter = Counter()
+    pool: list[_Worker] = []
+    clean = False
+    try:
+        while queue or any(w.task is not None for w in pool):
+            while queue and len(pool) < min(workers, len(queue) + sum(w.task is not None for w in pool)):
+                pool.append(_Worker(ctx, partners))
+            for w in pool:
+                if w.task is None and queue:
+                    w.send(queue.popleft())
+            busy = [w for w in pool if w.task is not None]
+            wait_ready([w.conn for w in busy] + [w.proc.sentinel for w in busy], timeout=0.25)
+            now = time.monotonic()
+            for w in busy:
+                task, failure = w.task, None
+                try:
+                    if w.conn.poll():
+                        pair = w.conn.recv()
+                        w.task = None
+                        finished([pair])
+                        continue
+                except (EOFError, OSError):
+                    pass
+                agent = f"{task.agent.level}-level agent {task.agent.name!r}"
+                if not w.proc.is_alive() or w.conn.closed:
+                    w.proc.join(5)
+                    deaths[task.key] += 1
+                    reason = _exit_reason(w.proc.exitcode)
+                    if deaths[task.key] <= retries:
+                        queue.appendleft(task)
+                    else:
+                        failure = (f"{agent}: the worker process running it died {deaths[task.key]} times "
+                                   f"(last: {reason}; os._exit, a crash of the interpreter, or a kill)")
+                elif decision_timeout is not None and w.clock.value and now - w.clock.value > decision_timeout:
+                    failure = (f"{agent}: one call into it (build, reset or act) ran over the decision time limit "
+                               f"of {decision_timeout:g} s; its worker was killed")
+                elif episode_timeout is not None and now - w.started > episode_timeout:
+                    failure = (f"{agent}: the episode ran over its time limit of {episode_timeout:g} s; its worker "
+                               f"was killed")
+                else:
+                    continue
+                w.kill()
+                pool.remove(w)
+                if failure is not None:
+                    finished([(task.key, _failed(task, failure))])
+        clean = True
+    finally:
+        for w in pool:
+            (w.stop if clean else w.kill)()
 
 
 class _MemoryStore(dict):

@@ -29,7 +29,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from trajslam_bench.bench import stats
-from trajslam_bench.bench.harness import BACKENDS, evaluate, plan
+from trajslam_bench.bench.harness import BACKENDS, DECISION_TIMEOUT_S, evaluate, plan
 from trajslam_bench.bench.outputs import atomic_write_bytes, atomic_write_text
 from trajslam_bench.bench.records import EpisodeRecord, RunManifest, git_commit, strict_json
 from trajslam_bench.bench.store import ResultStore
@@ -91,8 +91,8 @@ def track_rows(track: Track, records: Sequence[EpisodeRecord], specs: Sequence[A
         recs = by_agent[s.name]
         ok = [r for r in recs if r.status == "ok"]
         others = {m: float(np.nanmean([getattr(r, m) for r in ok])) if ok else float("nan") for m in track.metrics[1:]}
-        per_seed = np.array([np.nanmean([getattr(r, track.metric) for r in ok if r.seed == sd] or [np.nan])
-                             for sd in track.seeds])
+        # failed episodes count in the per-seed means as they do in the ranking (their worst case)
+        per_seed = matrices[s.name].mean(axis=0)
         p = (float("nan") if ref is None or s.name == REFERENCE
              else stats.probability_of_improvement(matrices[s.name], ref, track.higher_is_better))
         rows.append(_Row(s, recs, per_seed, estimates[s.name], p, others,
@@ -110,7 +110,7 @@ def _table(track: Track, rows: list[_Row]) -> str:
     better = "higher" if track.higher_is_better else "lower"
     head = (["rank", "agent"] + [str(s) for s in track.seeds]
             + [f"mean [95% CI]", "IQM", f"P(better than {REFERENCE})"]
-            + [f"{METRIC_LABELS.get(m, (m, ''))[0]}" for m in track.metrics[1:]] + ["collisions", "failed"])
+            + [f"{METRIC_LABELS.get(m, (m, ''))[0]}" for m in track.metrics[1:]] + ["collisions", "failed (rate)"])
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * 2 + ["---:"] * (len(head) - 2)) + "|"]
     for i, r in enumerate(rows, 1):
         e = r.estimate
@@ -121,7 +121,8 @@ def _table(track: Track, rows: list[_Row]) -> str:
         cells = ([str(i), f"`{r.spec.name}`{mark}{learned}"] + [_fmt(v, track.metric) for v in r.per_seed]
                  + [ci, _fmt(e["iqm"], track.metric), "-" if not np.isfinite(r.p_improve) else f"{r.p_improve:.2f}"]
                  + [_fmt(r.others[m], m) for m in track.metrics[1:]]
-                 + [f"{100 * r.collision_rate:.0f} %" if np.isfinite(r.collision_rate) else "-", str(r.failed)])
+                 + [f"{100 * r.collision_rate:.0f} %" if np.isfinite(r.collision_rate) else "-",
+                    f"{r.failed} ({100 * r.failed / max(1, len(r.records)):.0f} %)"])
         lines.append("| " + " | ".join(cells) + " |")
     n_eps = max((len(r.records) for r in rows), default=0)
     notes = [
@@ -134,9 +135,15 @@ def _table(track: Track, rows: list[_Row]) -> str:
     ]
     if any(r.spec.privileged for r in rows):
         notes.append("\u2020 reads privileged ground truth (the true landmark positions); no real robot has it.")
-    if any(r.filled for r in rows):
-        notes.append("Undefined values (an episode with no completed tick) count as their seed's median: "
-                     + ", ".join(f"`{r.spec.name}` {r.filled}" for r in rows if r.filled) + ".")
+    worst = _fmt(stats.worst_score(track.metric), track.metric)
+    notes.append(f"*failed (rate)*: episodes the agent did not finish (it raised or exited, its process died, "
+                 f"a decision ran over the time limit, or it returned a bad action). A failed episode scores the "
+                 f"worst case, {worst}{unit_s}, in the per-seed columns, the mean and the IQM; the other metrics "
+                 f"are over finished episodes.")
+    if any(r.filled - r.failed for r in rows):
+        notes.append(f"Undefined values (an episode with no completed tick) also score {worst}: "
+                     + ", ".join(f"`{r.spec.name}` {r.filled - r.failed}" for r in rows if r.filled - r.failed)
+                     + ".")
     return "\n".join(lines) + "\n\n" + "\n".join(f"{n}" if i == 0 else f"\n{n}" for i, n in enumerate(notes)) + "\n"
 
 
@@ -269,7 +276,8 @@ def make_manifest(tracks: Sequence[Track], specs: Sequence[AgentSpec]) -> RunMan
 def run_leaderboard(track_names: Iterable[str] | None = None, agent_names: Iterable[str] | None = None,
                     episodes: int | None = None, out: str | Path = LEADERBOARD_DIR, workers: int | None = None,
                     resume: bool = True, pictures: bool = True, progress: bool = True, backend: str = "local",
-                    ray_address: str | None = None) -> list[EpisodeRecord]:
+                    ray_address: str | None = None, decision_timeout: float | None = DECISION_TIMEOUT_S,
+                    episode_timeout: float | None = None) -> list[EpisodeRecord]:
     """Score agents on tracks and write the leaderboard (see the module docstring).
 
     Args:
@@ -282,10 +290,14 @@ def run_leaderboard(track_names: Iterable[str] | None = None, agent_names: Itera
         pictures: draw one episode per agent and track.
         backend: ``"local"`` (a process pool) or ``"ray"`` (Ray tasks, on a local Ray
             instance or the cluster at ``ray_address`` / ``$RAY_ADDRESS``); the same records.
+        decision_timeout, episode_timeout: time limits of one call into an agent and of one
+            episode (:func:`~trajslam_bench.bench.harness.evaluate`).
 
     Raises:
         KeyError: an unknown track or agent name.
         ImportError: ``backend="ray"`` without Ray installed (before any episode runs).
+        StoreLocked: another run is writing to ``out`` (before any episode runs).
+        StoreError: the folder's store holds two different records of one episode.
     """
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; one of {', '.join(BACKENDS)}")
@@ -308,11 +320,10 @@ def run_leaderboard(track_names: Iterable[str] | None = None, agent_names: Itera
         specs = [s for s in agent_specs() if s.level in {t.level for t in tracks}]
     out = Path(out)
     store_path = out / STORE_NAME
-    if not resume and store_path.exists():
-        store_path.unlink()
-    store = ResultStore(store_path)
+    store = ResultStore(store_path, fresh=not resume)
     tasks = plan(tracks, specs)
-    records = evaluate(tasks, store, workers=workers, progress=progress, backend=backend, ray_address=ray_address)
+    records = evaluate(tasks, store, workers=workers, progress=progress, backend=backend, ray_address=ray_address,
+                       decision_timeout=decision_timeout, episode_timeout=episode_timeout)
     write_leaderboard(out, tracks, records, make_manifest(tracks, specs), pictures=pictures, specs=specs)
     return records
 

@@ -11,13 +11,31 @@ A track's scores form an ``(episodes, seeds)`` matrix per agent: the seeds are r
   (for metrics where lower is better the comparison is flipped).
 
 The bootstrap uses a fixed random state, so the same records give the same intervals.
+
+**Failed episodes count, as the worst case.** An episode the agent did not finish (it
+raised, exited, crashed its process, ran over the time limit, or returned a bad action)
+scores the worst value of the track's metric (:data:`WORST`): coverage 0 %, explored share
+0, an RMSE of :data:`RMSE_CAP_M` metres (orientation: pi rad, the largest wrapped error).
+So does an episode whose metric is undefined (an RMSE of an episode with no completed
+tick). Scores are never filled from the agent's own good episodes and no seed is dropped,
+so failing on purpose when an episode goes badly can only lower an agent's score; the
+leaderboard also shows each agent's failure rate.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["score_matrix", "interval_estimates", "probability_of_improvement", "per_seed_intervals"]
+__all__ = ["score_matrix", "interval_estimates", "probability_of_improvement", "per_seed_intervals", "WORST",
+           "RMSE_CAP_M", "worst_score"]
+
+RMSE_CAP_M = 10.0
+"""The RMSE (m) a failed episode scores: larger than every arena of the suite is wide, so no
+finished episode that stayed in its arena scores worse."""
+
+WORST = {"coverage": 0.0, "explored_share": 0.0, "rmse_position": RMSE_CAP_M, "rmse_landmarks": RMSE_CAP_M,
+         "rmse_orientation": float(np.pi)}
+"""The score of a failed (or undefined) episode, per metric."""
 
 BOOTSTRAP_REPS = 2000
 _SEED = 0
@@ -55,28 +73,38 @@ def _quiet(fn):
     return wrapper
 
 
+def worst_score(metric: str) -> float:
+    """The score a failed or undefined episode gets for ``metric`` (:data:`WORST`).
+
+    Raises:
+        KeyError: a metric with no documented worst case.
+    """
+    try:
+        return WORST[metric]
+    except KeyError:
+        raise KeyError(f"no worst-case score for metric {metric!r}; known: {', '.join(WORST)}") from None
+
+
 def score_matrix(records, metric: str, seeds) -> tuple[np.ndarray, int]:
     """``(episodes, seeds)`` scores of ``metric`` from records of one agent on one track.
 
-    Undefined values (an episode with no completed tick, failed episodes) are filled with
-    their seed's median so the matrix stays rectangular; the count filled is returned.
-    Seeds with no value at all stay NaN.
+    Failed episodes, undefined values (an episode with no completed tick) and episodes a
+    seed lacks (to keep the matrix rectangular) score :func:`worst_score` of the metric;
+    the count of such cells is returned.
     """
     seeds = list(seeds)
-    columns = [[float(getattr(r, metric)) for r in records if r.seed == s and r.status == "ok"] for s in seeds]
-    n = max([len(c) for c in columns] + [max(1, sum(r.seed == s for r in records)) for s in seeds])
-    out = np.full((n, len(seeds)), np.nan)
+    worst = worst_score(metric)
+    columns = []
+    for s in seeds:
+        col = [float(getattr(r, metric)) if r.status == "ok" else float("nan") for r in records if r.seed == s]
+        columns.append(np.array(col, float))
+    n = max([c.size for c in columns] + [1])
+    out = np.full((n, len(seeds)), worst)
     filled = 0
     for j, col in enumerate(columns):
-        col = np.array(col, float)
-        finite = col[np.isfinite(col)]
-        if finite.size == 0:
-            continue
-        med = float(np.median(finite))
-        full = np.full(n, med)
-        full[: col.size] = np.where(np.isfinite(col), col, med)
-        filled += n - finite.size
-        out[:, j] = full
+        good = np.isfinite(col)
+        out[: col.size, j] = np.where(good, col, worst)
+        filled += n - int(good.sum())
     return out, filled
 
 

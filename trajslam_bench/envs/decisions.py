@@ -18,6 +18,11 @@ FIXED = "fixed"
 """High-level agent name meaning: follow the scenario's prescribed sensing locations."""
 
 
+def _privileged(agent: Agent) -> bool:
+    # only an agent that declares it (and is marked on the leaderboard for it) sees the truth
+    return getattr(agent, "privileged", False) is True
+
+
 def choose_target(episode: Episode, high: Agent | None) -> dict:
     """Let ``high`` pick the next sensing location (or take the next prescribed one).
 
@@ -30,11 +35,11 @@ def choose_target(episode: Episode, high: Agent | None) -> dict:
         episode.set_target_point(episode.next_fixed_location())
         return {}
     obs = high_level_observation(episode, episode.config.max_landmarks)
-    action = high.act(obs, episode.context("high"))
+    action = high.act(obs, episode.context("high", privileged=_privileged(high)))
     return episode.set_target(action)
 
 
 def choose_trajectory_action(episode: Episode, low: Agent) -> np.ndarray:
     """Let ``low`` shape the trajectory to the current sensing location."""
     obs = low_level_observation(episode, episode.config.max_landmarks)
-    return np.asarray(low.act(obs, episode.context("low")), float)
+    return np.asarray(low.act(obs, episode.context("low", privileged=_privileged(low))), float)

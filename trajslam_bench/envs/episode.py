@@ -248,8 +248,12 @@ class Episode:
         """Privileged ground truth for oracle heuristics."""
         return Truth(self.arena.landmarks.copy(), self.discovered.copy(), self.world.pose)
 
-    def context(self, level: str) -> DecisionContext:
-        """What the robot knows now, for an agent of ``level`` (``"high"`` or ``"low"``)."""
+    def context(self, level: str, privileged: bool = False) -> DecisionContext:
+        """What the robot knows now, for an agent of ``level`` (``"high"`` or ``"low"``).
+
+        ``truth`` (the true landmarks and pose) is filled in only for a ``privileged`` agent,
+        one that declares it reads ground truth and is marked for it on the leaderboard.
+        """
         cfg = self.config
         return DecisionContext(
             pose=self.ekf.pose, state=self.ekf.state, covariance=self.ekf.covariance, grid=self.mapper.grid.copy(),
@@ -260,7 +264,7 @@ class Episode:
             trajectory_kind=cfg.trajectory, n_goals=cfg.n_goals, action_scale=cfg.action_scale,
             max_v=self.max_v, max_w=self.max_w, robot_radius=cfg.safety.robot_radius, robot=self.world.robot,
             safety=cfg.safety, rotate=cfg.rotate, clearance_map=self.clearance_map(),
-            placement_cache=self._placement_cache(), truth=self.truth())
+            placement_cache=self._placement_cache(), truth=self.truth() if privileged else None)
 
     def _placement_cache(self) -> dict:
         """Clear stretches of this tick's scan and map, shared by the agent's tries and the placement."""
