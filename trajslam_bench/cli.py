@@ -16,6 +16,7 @@ Sub-commands:
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 __all__ = ["main", "build_parser"]
@@ -140,7 +141,8 @@ def _cmd_register(args: argparse.Namespace) -> int:
     from trajslam_bench.bench.register import register_checkpoint
 
     path = register_checkpoint(args.name, args.level, args.checkpoint, algo=args.algo, out=args.out,
-                               description=args.description, overwrite=args.overwrite)
+                               description=args.description, overwrite=args.overwrite,
+                               trust_pickle=args.trust_pickle)
     print(f"registered {args.level}-level agent {args.name!r}: {path}")
     return 0
 
@@ -351,6 +353,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--render", help="animate the first episode top-down (.gif, .mp4, or .png for its last frame)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _backend_options(p, "this process, with --trace and --render")
+    _trust_option(p)
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("leaderboard", help="score every registered agent on the tracks and write leaderboard/",
@@ -374,6 +377,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episode-timeout", type=float, default=0.0, metavar="S",
                    help="seconds one episode may take before it is recorded as failed (default 0: no limit)")
     _backend_options(p, "a process pool of --workers")
+    _trust_option(p)
     p.set_defaults(func=_cmd_leaderboard)
 
     p = sub.add_parser("register", help="make a trained Stable-Baselines3 model a baseline under baselines/")
@@ -385,6 +389,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--description", default="", help="one line for listings and the leaderboard")
     p.add_argument("--out", default="baselines", help="baselines folder (default ./baselines)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing baseline of that name")
+    _trust_option(p)
     p.set_defaults(func=_cmd_register)
 
     p = sub.add_parser("train", help="train a TD3 agent of one level (Stable-Baselines3) with checkpoints and curves")
@@ -496,9 +501,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _trust_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--trust-pickle", action="store_true",
+                   help="let learned agents whose checkpoint only unpickling can load run it (a pickle can run any "
+                        "code: only for files you trust); without it such a checkpoint is refused")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``trajslam-bench`` console script."""
     args = build_parser().parse_args(argv)
+    if getattr(args, "trust_pickle", False):
+        # the workers, Ray's included, build the agents: they read it from the environment
+        os.environ["TRAJSLAM_BENCH_TRUST_PICKLE"] = "1"
+        print("trajslam-bench: warning: --trust-pickle: checkpoints that need unpickling will run code from their "
+              "files", file=sys.stderr)
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:

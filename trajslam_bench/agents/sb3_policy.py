@@ -1,14 +1,30 @@
 """A trained Stable-Baselines3 model as an agent of either level.
 
 Learned baselines (a folder under ``baselines/`` with ``manifest.json`` and the model's
-``.zip``) are built through this class: it loads the model once, checks that the model's
-observation and action spaces are the ones its level observes now (the manifest's
-observation-layout fingerprint, then the spaces themselves), and acts deterministically.
+``.zip``) are built through this class: it checks the weights' SHA-256 against the
+manifest's, checks that the model's observation and action spaces are the ones its level
+observes now (the manifest's observation-layout fingerprint, then the spaces themselves),
+loads the policy once and acts deterministically.
+
+**Loading runs no code from the file.** Stable-Baselines3's own ``load`` unpickles the
+zip's ``data`` entry (cloudpickle), and a pickle can run anything. :func:`load_policy`
+instead rebuilds the policy from plain values: the policy class from an allow-list
+(:data:`POLICY_CLASSES`, named by the manifest's ``policy.class`` or the zip's plain JSON),
+its keyword arguments from the plain JSON of ``data`` (classes among them only from
+:data:`KWARG_CLASSES`), the spaces from the level, and the weights from ``policy.pth``
+with ``torch.load(weights_only=True)``. A checkpoint that cannot be read that way (another
+algorithm, a custom class, arguments that exist only as pickles) is refused unless the
+caller trusts it (``trust_pickle=True``, ``--trust-pickle``, or
+``TRAJSLAM_BENCH_TRUST_PICKLE=1``): then SB3's own load runs it, with a warning.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
+import re
+import warnings
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -17,9 +33,34 @@ import numpy as np
 
 from trajslam_bench.contract import ACTION_DIMS, Agent, DecisionContext
 
-__all__ = ["SB3Policy", "CheckpointError", "load_sb3_model", "ALGORITHMS"]
+__all__ = ["SB3Policy", "CheckpointError", "load_sb3_model", "load_policy", "checkpoint_json", "check_json_spaces",
+           "check_sha256", "ALGORITHMS", "POLICY_CLASSES", "KWARG_CLASSES", "TRUST_PICKLE_ENV"]
 
 ALGORITHMS = ("td3", "sac", "ddpg", "ppo", "a2c")
+
+TRUST_PICKLE_ENV = "TRAJSLAM_BENCH_TRUST_PICKLE"
+"""Environment variable: ``1`` lets learned agents whose checkpoints need unpickling load (runs their code)."""
+
+POLICY_CLASSES = {
+    "trajslam_bench.agents.td3_policy:SharedEncoderTD3Policy",
+    "stable_baselines3.td3.policies:TD3Policy",
+    "stable_baselines3.td3.policies:MultiInputPolicy",
+    "stable_baselines3.td3.policies:CnnPolicy",
+}
+"""Policy classes :func:`load_policy` builds (``module:name``): TD3's (and DDPG's, which shares them)."""
+
+KWARG_CLASSES = {
+    "trajslam_bench.agents.td3_policy.TrajSlamExtractor",
+    "stable_baselines3.common.torch_layers.CombinedExtractor",
+    "stable_baselines3.common.torch_layers.FlattenExtractor",
+    "stable_baselines3.common.torch_layers.NatureCNN",
+    "torch.nn.modules.activation.ReLU", "torch.nn.modules.activation.Tanh", "torch.nn.modules.activation.ELU",
+    "torch.nn.modules.activation.LeakyReLU", "torch.nn.modules.activation.SiLU", "torch.nn.modules.activation.GELU",
+}
+"""Classes a policy's keyword arguments may name (a feature extractor, an activation)."""
+
+_SAFE_ALGORITHMS = ("td3", "ddpg")
+_CLASS_REPR = re.compile(r"^<class '([\w.]+)'>$")
 
 
 class CheckpointError(ValueError):
@@ -36,12 +77,59 @@ def _algorithm_class(algo: str):
 
 
 def load_sb3_model(path: str | Path, algo: str = "td3", device: str = "cpu"):
-    """Load a Stable-Baselines3 model, with errors that name the file and what is wrong with it.
+    """Load a Stable-Baselines3 model with SB3's own ``load``, with errors that name the file.
+
+    **This unpickles the file's ``data`` entry, which can run any code**: use it only on a
+    file you made or trust (the training command resumes its own run folder's model with
+    SB3's load); learned agents load with :func:`load_policy`.
 
     Raises:
         CheckpointError: missing file, not an SB3 zip (or truncated), wrong algorithm.
     """
     path = Path(path)
+    _check_zip(path)
+    try:
+        return _algorithm_class(algo).load(str(path), device=device)
+    except CheckpointError:
+        raise
+    except Exception as exc:
+        raise CheckpointError(f"{path}: could not be loaded as a {algo.upper()} model: {type(exc).__name__}: {exc}") \
+            from exc
+
+
+def check_sha256(path: str | Path, expected: str | None) -> None:
+    """Refuse weights whose SHA-256 is not the manifest's (before anything of them is read).
+
+    Raises:
+        CheckpointError: the hashes differ (the message names both).
+    """
+    if not expected:
+        return
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    if h.hexdigest() != expected:
+        raise CheckpointError(f"{path}: its SHA-256 is {h.hexdigest()}, the manifest says {expected}: the weights "
+                              f"changed after they were registered; register them again")
+
+
+def checkpoint_json(path: str | Path) -> dict:
+    """The plain JSON of an SB3 zip's ``data`` entry (nothing in it is unpickled).
+
+    Raises:
+        CheckpointError: missing file, not an SB3 zip (or truncated), damaged archive.
+    """
+    path = Path(path)
+    _check_zip(path)
+    with zipfile.ZipFile(path) as zf:
+        try:
+            return json.loads(zf.read("data"))
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise CheckpointError(f"{path}: its 'data' entry is not JSON: {exc}") from exc
+
+
+def _check_zip(path: Path) -> None:
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint file")
     if not zipfile.is_zipfile(path):
@@ -56,13 +144,144 @@ def load_sb3_model(path: str | Path, algo: str = "td3", device: str = "cpu"):
                 raise CheckpointError(f"{path}: the archive is damaged ({bad} fails its checksum)")
     except zipfile.BadZipFile as exc:
         raise CheckpointError(f"{path}: damaged archive: {exc}") from exc
+
+
+def _expected_spaces(level: str, config=None):
+    from trajslam_bench.envs.episode import EpisodeConfig
+    from trajslam_bench.envs.observations import high_level_space, low_level_space
+
+    cfg = config or EpisodeConfig()
+    return (high_level_space if level == "high" else low_level_space)(cfg.max_landmarks, cfg.lidar.n_rays)
+
+
+def check_json_spaces(data: dict, level: str, path: str | Path, config=None) -> None:
+    """:func:`check_spaces` on the plain JSON of a checkpoint (:func:`checkpoint_json`), loading nothing.
+
+    Raises:
+        CheckpointError: the observation or action space is not the level's (or is unreadable).
+    """
+    expected = _expected_spaces(level, config)
+    other = "low" if level == "high" else "high"
+    text = (data.get("observation_space") or {}).get("spaces")
+    if not isinstance(text, str):
+        raise CheckpointError(f"{path}: its observation space is not a dictionary of boxes; not a {level}-level model")
+    keys = re.findall(r"'(\w+)': \w+\(", text)
+    if set(keys) != set(expected.spaces):
+        hint = f"; it is a {other}-level model" if set(keys) == set(_expected_spaces(other, config).spaces) else ""
+        raise CheckpointError(f"{path}: observation keys {sorted(keys)} are not the {level} level's "
+                              f"{sorted(expected.spaces)}{hint}")
+    if text != str(expected.spaces):
+        raise CheckpointError(f"{path}: observation spaces {text} are not the {level} level's {expected.spaces} "
+                              f"(another observation layout)")
+    act = data.get("action_space") or {}
+    n = ACTION_DIMS[level]
+    if act.get("_shape") != [n] or act.get("dtype") != "float32":
+        raise CheckpointError(f"{path}: action shape {act.get('_shape')}, a {level}-level action is ({n},)")
+
+
+def _needs_pickle(path, what: str) -> CheckpointError:
+    return CheckpointError(f"{path}: {what}, which only unpickling the file (running code from it) could give; "
+                           f"load it only if you trust where it came from: --trust-pickle "
+                           f"(or {TRUST_PICKLE_ENV}=1)")
+
+
+def _plain(value, path, where: str):
+    if value is None or isinstance(value, (bool, int, float)):
+        return value
+    if isinstance(value, str):
+        m = _CLASS_REPR.match(value)
+        if m is None:
+            if value.startswith("<"):
+                raise _needs_pickle(path, f"policy argument {where} is {value}")
+            return value
+        if m.group(1) not in KWARG_CLASSES:
+            raise _needs_pickle(path, f"policy argument {where} names the class {m.group(1)} (not allowed)")
+        import importlib
+
+        module, _, name = m.group(1).rpartition(".")
+        return getattr(importlib.import_module(module), name)
+    if isinstance(value, list):
+        return [_plain(v, path, f"{where}[{i}]") for i, v in enumerate(value)]
+    if isinstance(value, dict):
+        if ":serialized:" in value:
+            raise _needs_pickle(path, f"policy argument {where} is a pickled {value.get(':type:', 'object')}")
+        return {k: _plain(v, path, f"{where}.{k}") for k, v in value.items()}
+    raise _needs_pickle(path, f"policy argument {where} is a {type(value).__name__}")
+
+
+def _policy_class(data: dict, manifest: dict, path):
+    import importlib
+
+    named = (manifest.get("policy") or {}).get("class") if isinstance(manifest.get("policy"), dict) else None
+    if named is None:
+        entry = data.get("policy_class") or {}
+        module = entry.get("__module__")
+        m = re.match(r"<function (\w+)\.__init__ at ", str(entry.get("__init__", "")))
+        if not module or m is None:
+            raise _needs_pickle(path, "its policy class is named only inside a pickle")
+        named = f"{module}:{m.group(1)}"
+    if named not in POLICY_CLASSES:
+        raise _needs_pickle(path, f"its policy class {named} is not one this suite builds "
+                                  f"({', '.join(sorted(POLICY_CLASSES))})")
+    module, _, name = named.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def load_policy(path: str | Path, level: str, algo: str = "td3", manifest: dict | None = None, device: str = "cpu"):
+    """Rebuild a checkpoint's policy without unpickling anything (see the module docstring).
+
+    Args:
+        path: the SB3 ``.zip``.
+        level: the level it must play (its spaces are checked first).
+        algo: the algorithm that trained it (TD3 or DDPG: their policies).
+        manifest: the baseline's manifest (its ``policy.class`` names the policy class).
+
+    Returns:
+        The SB3 policy (``predict``, ``observation_space``, ``action_space``), in evaluation mode.
+
+    Raises:
+        CheckpointError: damaged, made for another level or layout, or it needs unpickling.
+    """
+    import torch
+
+    path = Path(path)
+    data = checkpoint_json(path)
+    check_json_spaces(data, level, path)
+    if algo.lower() not in _SAFE_ALGORITHMS:
+        raise _needs_pickle(path, f"a {algo.upper()} policy is not rebuilt from plain values here")
+    cls = _policy_class(data, dict(manifest or {}), path)
+    kwargs = {k: v for k, v in (data.get("policy_kwargs") or {}).items() if k not in (":type:", ":serialized:")}
+    kwargs = _plain(kwargs, path, "policy_kwargs")
+    space = _expected_spaces(level)
+    from gymnasium import spaces
+
+    n = ACTION_DIMS[level]
+    action_space = spaces.Box(-1.0, 1.0, (n,), dtype=np.float32)
+    lr = float(data.get("learning_rate", 1e-3)) if isinstance(data.get("learning_rate"), (int, float)) else 1e-3
     try:
-        return _algorithm_class(algo).load(str(path), device=device)
-    except CheckpointError:
-        raise
+        policy = cls(space, action_space, lambda _: lr, **kwargs)
     except Exception as exc:
-        raise CheckpointError(f"{path}: could not be loaded as a {algo.upper()} model: {type(exc).__name__}: {exc}") \
-            from exc
+        raise CheckpointError(f"{path}: could not build its {cls.__name__} from {kwargs}: {type(exc).__name__}: "
+                              f"{exc}") from exc
+    with zipfile.ZipFile(path) as zf, zf.open("policy.pth") as fh:
+        import io
+
+        try:
+            state = torch.load(io.BytesIO(fh.read()), map_location=device, weights_only=True)
+        except Exception as exc:
+            raise _needs_pickle(path, f"its policy.pth is not plain tensors ({type(exc).__name__}: {exc})") from exc
+    try:
+        policy.load_state_dict(state)
+    except (RuntimeError, TypeError) as exc:
+        raise CheckpointError(f"{path}: its weights do not fit a {cls.__name__} built from {kwargs}: {exc}") from exc
+    policy = policy.to(device)
+    policy.set_training_mode(False)
+    return policy
+
+
+def trust_pickle_default() -> bool:
+    """Whether ``$TRAJSLAM_BENCH_TRUST_PICKLE`` lets checkpoints be unpickled."""
+    return os.environ.get(TRUST_PICKLE_ENV, "") == "1"
 
 
 def check_spaces(model, level: str, path: str | Path, config=None) -> None:
@@ -101,14 +320,17 @@ class SB3Policy(Agent):
         level: the level, when there is no manifest.
         algo: the algorithm, when there is no manifest (default ``td3``).
         deterministic: act without exploration noise (default).
+        trust_pickle: allow a checkpoint that only unpickling can load (it can run code;
+            default ``$TRAJSLAM_BENCH_TRUST_PICKLE`` is ``1``).
 
     Raises:
-        CheckpointError: the file is missing or damaged, or its model was trained for
-            another level or observation layout.
+        CheckpointError: the file is missing or damaged, its SHA-256 is not the manifest's,
+            its model was trained for another level or observation layout, or it needs
+            unpickling and is not trusted.
     """
 
     def __init__(self, weights: str | Path, manifest: str | Path | None = None, level: str | None = None,
-                 algo: str | None = None, deterministic: bool = True) -> None:
+                 algo: str | None = None, deterministic: bool = True, trust_pickle: bool | None = None) -> None:
         super().__init__()
         info: dict[str, Any] = {}
         if manifest is not None:
@@ -119,9 +341,18 @@ class SB3Policy(Agent):
         self.name = info.get("name", Path(weights).stem)
         self.algo = algo or info.get("algo", "td3")
         self.manifest = info
+        check_sha256(weights, info.get("sha256"))  # before any byte of the weights is interpreted
         self._check_fingerprint(weights, info)
-        self.model = load_sb3_model(weights, self.algo)
-        check_spaces(self.model, self.level, weights)
+        trust = trust_pickle_default() if trust_pickle is None else bool(trust_pickle)
+        try:
+            self.model = load_policy(weights, self.level, self.algo, info)
+        except CheckpointError as exc:
+            if not (trust and "--trust-pickle" in str(exc)):
+                raise
+            warnings.warn(f"{weights}: unpickling it as trusted (it can run code): {exc}", RuntimeWarning,
+                          stacklevel=2)
+            self.model = load_sb3_model(weights, self.algo)
+            check_spaces(self.model, self.level, weights)
         self.deterministic = bool(deterministic)
 
     def _check_fingerprint(self, weights, info: dict) -> None:

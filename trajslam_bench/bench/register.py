@@ -1,8 +1,11 @@
 """``trajslam-bench register``: turn a trained Stable-Baselines3 model into a baseline.
 
-The model is loaded and checked against its level's observation and action spaces, then
-copied with a ``manifest.json`` into ``baselines/NAME-LEVEL/``, where the registry finds it
-(``make_agent(level, NAME)``, ``--high NAME`` / ``--low NAME``, the leaderboard).
+The checkpoint's level and spaces are checked from its plain JSON first, then its policy is
+rebuilt without unpickling anything (:func:`~trajslam_bench.agents.sb3_policy.load_policy`;
+a checkpoint that needs unpickling is refused unless ``trust_pickle``), then it is copied
+with a ``manifest.json`` (the weights' SHA-256, the policy class) into
+``baselines/NAME-LEVEL/``, where the registry finds it (``make_agent(level, NAME)``,
+``--high NAME`` / ``--low NAME``, the leaderboard).
 """
 
 from __future__ import annotations
@@ -14,7 +17,10 @@ import shutil
 from pathlib import Path
 from typing import Any, Mapping
 
-from trajslam_bench.agents.sb3_policy import check_spaces, load_sb3_model
+import warnings
+
+from trajslam_bench.agents.sb3_policy import (CheckpointError, check_json_spaces, check_spaces, checkpoint_json,
+                                              load_policy, load_sb3_model)
 from trajslam_bench.bench.outputs import atomic_write_text
 from trajslam_bench.bench.records import git_commit, strict_json
 from trajslam_bench.envs.episode import EpisodeConfig
@@ -27,11 +33,16 @@ DEFAULT_BASELINES = Path("baselines")
 
 def register_checkpoint(name: str, level: str, checkpoint: str | Path, *, algo: str = "td3",
                         out: str | Path = DEFAULT_BASELINES, description: str = "",
-                        extra: Mapping[str, Any] | None = None, overwrite: bool = False) -> Path:
+                        extra: Mapping[str, Any] | None = None, overwrite: bool = False,
+                        trust_pickle: bool = False) -> Path:
     """Validate ``checkpoint`` for ``level`` and write it as the baseline ``name``; the manifest's path.
 
+    ``trust_pickle`` lets a checkpoint that only SB3's own (unpickling, code-running) load
+    can read be registered, with a warning; its level and spaces are still checked first.
+
     Raises:
-        CheckpointError: the file is missing or damaged, or its spaces are not the level's.
+        CheckpointError: the file is missing or damaged, its spaces are not the level's, or
+            it needs unpickling and ``trust_pickle`` is not given.
         ValueError: bad name or level, or the folder exists (and not ``overwrite``).
     """
     if level not in ("high", "low"):
@@ -39,8 +50,18 @@ def register_checkpoint(name: str, level: str, checkpoint: str | Path, *, algo: 
     if not name or any(c.isspace() or c in "/\\" for c in name):
         raise ValueError(f"NAME must be a non-empty word without spaces or slashes, got {name!r}")
     checkpoint = Path(checkpoint)
-    model = load_sb3_model(checkpoint, algo)
-    check_spaces(model, level, checkpoint)
+    data = checkpoint_json(checkpoint)
+    check_json_spaces(data, level, checkpoint)  # the wrong level is refused before any weight is read
+    policy_class = None
+    try:
+        policy = load_policy(checkpoint, level, algo)
+        policy_class = f"{type(policy).__module__}:{type(policy).__qualname__}"
+    except CheckpointError as exc:
+        if not (trust_pickle and "--trust-pickle" in str(exc)):
+            raise
+        warnings.warn(f"{checkpoint}: unpickling it as trusted (it can run code): {exc}", RuntimeWarning,
+                      stacklevel=2)
+        check_spaces(load_sb3_model(checkpoint, algo), level, checkpoint)
     folder = Path(out) / f"{name}-{level}"
     if folder.exists() and not overwrite:
         raise ValueError(f"{folder} exists; pass --overwrite to replace the baseline {name!r}")
@@ -55,6 +76,7 @@ def register_checkpoint(name: str, level: str, checkpoint: str | Path, *, algo: 
         "observation_fingerprint": observation_fingerprint(level, EpisodeConfig()),
         "registered": _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat(),
         "registered_from": str(checkpoint), "commit": git_commit(),
+        **({"policy": {"class": policy_class}} if policy_class else {}),
         **dict(extra or {}),
     }
     path = atomic_write_text(folder / "manifest.json", json.dumps(strict_json(manifest), indent=1) + "\n")
