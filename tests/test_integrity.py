@@ -281,3 +281,18 @@ def test_a_replaced_agent_never_inherits_records_and_builtins_cannot_be_replaced
     assert "[built-in]" in builtin
     lookalike = plan([ONE], [AgentSpec("random", "low", Flaky, source="plugin evil-agents")])[0].key
     assert lookalike != builtin and "[plugin evil-agents]" in lookalike
+
+
+def test_fresh_empties_the_store_only_once_it_holds_the_lock(tmp_path):
+    path = tmp_path / "records.jsonl"
+    _store_with_records(path)
+    holder = ResultStore(path)
+    holder.acquire()
+    fresh = ResultStore(path, fresh=True)
+    assert len(fresh) == 0
+    with pytest.raises(StoreLocked):
+        fresh.acquire()
+    assert len(path.read_text().splitlines()) == 2  # the running writer's records are untouched
+    holder.release()
+    evaluate(plan([ONE], ["shortest-path"]), fresh, workers=1, progress=False)
+    assert len(path.read_text().splitlines()) == 2 and len(ResultStore(path)) == 2

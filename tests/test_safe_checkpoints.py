@@ -134,3 +134,21 @@ def test_weights_that_are_not_the_manifests_are_refused(tmp_path, tiny_low):
                      kwargs={"weights": str(folder / "model.zip"), "manifest": str(folder / "manifest.json")})
     records = evaluate(plan([ONE], [spec]), None, workers=1, progress=False)
     assert all(r.status == "failed" and "could not be built" in r.error and "SHA-256" in r.error for r in records)
+
+
+def test_resume_unpickles_only_its_own_run_folder(tmp_path):
+    from trajslam_bench.training.train import CHECKPOINTS, LATEST, TrainingError, latest_checkpoint
+
+    elsewhere = tmp_path / "given" / "step-1"
+    elsewhere.mkdir(parents=True)
+    for name in ("model.zip", "replay_buffer.pkl"):
+        (elsewhere / name).write_bytes(b"x")
+    index = tmp_path / "run" / CHECKPOINTS / LATEST
+    index.parent.mkdir(parents=True)
+    index.write_text(json.dumps({"dir": "../../given/step-1"}))
+    with pytest.raises(TrainingError, match="outside this run's"):
+        latest_checkpoint(tmp_path / "run")
+    own = index.parent / "step-1"
+    shutil.copytree(elsewhere, own)
+    index.write_text(json.dumps({"dir": "step-1"}))
+    assert Path(latest_checkpoint(tmp_path / "run")["_folder"]) == own

@@ -18,7 +18,9 @@ Agents come in four ways, all listed by ``trajslam-bench agents``:
    by ``trajslam-bench register`` or the training command) and its weights.
 
 Each :class:`AgentSpec` says what the leaderboard must say about the agent: whether it reads
-privileged ground truth and whether it is learned (then its weights' hash is its version).
+privileged ground truth (only then does the loop hand it ``context.truth``) and whether it is
+learned (then its weights' hash is its version). A name is taken once per level: registering
+it again raises unless ``overwrite=True`` (a warning), and a built-in agent is never replaced.
 Building an agent imports its module only then, so listing agents is cheap.
 """
 

@@ -153,6 +153,9 @@ def latest_checkpoint(out: str | Path) -> dict | None:
     except (OSError, json.JSONDecodeError) as exc:
         raise TrainingError(f"{path}: unreadable checkpoint index: {exc}") from exc
     folder = path.parent / state.get("dir", "")
+    # resuming unpickles the model and replay buffer: only ever this run's own files
+    if path.parent.resolve() not in folder.resolve().parents:
+        raise TrainingError(f"{path} names the checkpoint {folder}, outside this run's {path.parent}")
     for f in ("model.zip", "replay_buffer.pkl"):
         if not (folder / f).is_file():
             raise TrainingError(f"{path} names the checkpoint {folder}, but its {f} is missing")
