@@ -199,19 +199,26 @@ def test_workers_end_when_the_leaderboard_is_killed(tmp_path, rogue_env):
            "--out", str(out)]
     proc = subprocess.Popen(cmd, env=rogue_env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path,
                             start_new_session=True)
-    deadline = time.time() + 120
-    workers: list[int] = []
-    while time.time() < deadline and len(workers) < 2:
-        workers = _children(proc.pid)
-        time.sleep(0.2)
-    assert len(workers) == 2, "the workers did not start"
-    time.sleep(3)  # they are inside the agent's endless act() now
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait(30)
-    deadline = time.time() + 15
-    while time.time() < deadline and any(Path(f"/proc/{w}").exists() and "Z" not in _state(w) for w in workers):
-        time.sleep(0.2)
-    assert not [w for w in workers if Path(f"/proc/{w}").exists() and "Z" not in _state(w)]
+    try:
+        deadline = time.time() + 120
+        workers: list[int] = []
+        while time.time() < deadline and not workers:
+            workers = _children(proc.pid)  # one: the agent's episodes are one batch
+            time.sleep(0.2)
+        assert workers, "the worker did not start"
+        time.sleep(3)  # they are inside the agent's endless act() now
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(30)
+        deadline = time.time() + 15
+        while time.time() < deadline and any(Path(f"/proc/{w}").exists() and "Z" not in _state(w) for w in workers):
+            time.sleep(0.2)
+        assert not [w for w in workers if Path(f"/proc/{w}").exists() and "Z" not in _state(w)]
+    finally:  # whatever failed above, leave no process of this test behind (the group is its session)
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait(30)
 
 
 def _state(pid: int) -> str:

@@ -18,8 +18,9 @@ kills its process (``os._exit``, a crash of the interpreter) or takes longer tha
 episode still runs.
 
 Containment (the local backend, any number of workers, ``workers=1`` included): every
-episode runs in a worker process that the parent supervises, one episode at a time. A
-worker that dies is replaced and only its current episode is retried (``retries`` times,
+episode runs in a worker process that the parent supervises, one episode at a time (a
+worker runs one batch, one track and agent, after another). A worker that dies is replaced
+and only its current episode is retried (``retries`` times,
 then recorded as failed with the worker's exit code or signal); a worker whose agent is
 inside one call (``build``, ``reset`` or ``act``) for longer than the time limit is killed
 and its episode recorded as failed. Workers end with their parent, even when the parent
@@ -38,6 +39,7 @@ import sys
 import threading
 import time
 import traceback
+from collections import deque
 from multiprocessing.connection import wait as wait_ready
 from dataclasses import dataclass
 from typing import Callable, Iterable, Mapping, Sequence
@@ -366,9 +368,8 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
             ray_backend.run_batches(_batches(todo, batch_size), finished, partners, address=ray_address,
                                     num_cpus=ray_cpus, retries=retries)
         elif todo:
-            # batches keep one track and agent together, so a worker reuses what it built
-            ordered = [t for batch in _batches(todo, batch_size) for t in batch]
-            _supervise(ordered, workers, finished, partners, decision_timeout, episode_timeout, retries)
+            _supervise(_batches(todo, batch_size), workers, finished, partners, decision_timeout, episode_timeout,
+                       retries)
     finally:
         bar.close()
         release = getattr(store, "release", None)
@@ -427,6 +428,7 @@ class _Worker:
         self.proc.start()
         child.close()
         self.task: EpisodeTask | None = None
+        self.batch = deque()  # the rest of the batch this worker is running
         self.started = 0.0
 
     def send(self, task: EpisodeTask) -> None:
@@ -460,23 +462,35 @@ def _exit_reason(code: int | None) -> str:
     return f"exit code {code}"
 
 
-def _supervise(tasks: Sequence[EpisodeTask], workers: int, finished, partners, decision_timeout: float | None,
-               episode_timeout: float | None, retries: int) -> None:
-    """Run ``tasks`` one episode at a time on ``workers`` supervised processes (see the module docstring)."""
-    from collections import Counter, deque
+def _supervise(batches: Sequence[Sequence[EpisodeTask]], workers: int, finished, partners,
+               decision_timeout: float | None, episode_timeout: float | None, retries: int) -> None:
+    """Run ``batches`` on ``workers`` supervised processes (see the module docstring).
+
+    A worker takes a whole batch (one track and agent: it reuses what it built) and is sent
+    its episodes one at a time, so the parent always knows which episode a dead or stuck
+    worker was running. An idle worker with no batch left takes episodes from the longest
+    batch another worker still has.
+    """
+    from collections import Counter
 
     ctx = _pool_context()
-    queue = deque(tasks)
+    queue = deque(deque(b) for b in batches if b)
     deaths: Counter = Counter()
-    pool: list[_Worker] = []
+    pool: list[_Worker] = [_Worker(ctx, partners) for _ in range(min(workers, len(queue)))]
     clean = False
     try:
-        while queue or any(w.task is not None for w in pool):
-            while queue and len(pool) < min(workers, len(queue) + sum(w.task is not None for w in pool)):
-                pool.append(_Worker(ctx, partners))
+        while queue or any(w.task is not None or w.batch for w in pool):
             for w in pool:
-                if w.task is None and queue:
-                    w.send(queue.popleft())
+                if w.task is not None:
+                    continue
+                if not w.batch and queue:
+                    w.batch = queue.popleft()
+                if not w.batch:
+                    donor = max((o for o in pool if len(o.batch) > 1), key=lambda o: len(o.batch), default=None)
+                    if donor is not None:
+                        w.batch.append(donor.batch.pop())
+                if w.batch:
+                    w.send(w.batch.popleft())
             busy = [w for w in pool if w.task is not None]
             wait_ready([w.conn for w in busy] + [w.proc.sentinel for w in busy], timeout=0.25)
             now = time.monotonic()
@@ -496,7 +510,7 @@ def _supervise(tasks: Sequence[EpisodeTask], workers: int, finished, partners, d
                     deaths[task.key] += 1
                     reason = _exit_reason(w.proc.exitcode)
                     if deaths[task.key] <= retries:
-                        queue.appendleft(task)
+                        w.batch.appendleft(task)
                     else:
                         failure = (f"{agent}: the worker process running it died {deaths[task.key]} times "
                                    f"(last: {reason}; os._exit, a crash of the interpreter, or a kill)")
@@ -509,9 +523,14 @@ def _supervise(tasks: Sequence[EpisodeTask], workers: int, finished, partners, d
                 else:
                     continue
                 w.kill()
+                rest = w.batch
                 pool.remove(w)
                 if failure is not None:
                     finished([(task.key, _failed(task, failure))])
+                if rest or queue:
+                    fresh = _Worker(ctx, partners)
+                    fresh.batch = rest
+                    pool.append(fresh)
         clean = True
     finally:
         for w in pool:
