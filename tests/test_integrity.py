@@ -303,3 +303,13 @@ def test_fresh_empties_the_store_only_once_it_holds_the_lock(tmp_path):
     holder.release()
     evaluate(plan([ONE], ["shortest-path"]), fresh, workers=1, progress=False)
     assert len(path.read_text().splitlines()) == 2 and len(ResultStore(path)) == 2
+
+
+def test_the_command_line_default_time_limit_is_the_harness_one():
+    from trajslam_bench import cli
+    from trajslam_bench.bench.harness import DECISION_TIMEOUT_S
+
+    args = cli.build_parser().parse_args(["leaderboard"])
+    assert args.decision_timeout == DECISION_TIMEOUT_S and args.episode_timeout == 0 and not args.trust_pickle
+    args = cli.build_parser().parse_args(["leaderboard", "--decision-timeout", "5", "--trust-pickle"])
+    assert args.decision_timeout == 5.0 and args.trust_pickle

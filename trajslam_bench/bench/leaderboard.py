@@ -7,7 +7,8 @@
 2. writes, per track, a Markdown table (one row per agent, per-seed means as in the
    thesis's tables, the mean with a 95 % stratified-bootstrap interval, the IQM, the
    probability of improvement over ``random``, the other metrics, collision rate, failed
-   episodes, a mark on agents that read privileged ground truth), and a plot of the
+   episodes and their rate (a failed episode scores the metric's worst case:
+   :mod:`trajslam_bench.bench.stats`), a mark on agents that read privileged ground truth), and a plot of the
    per-seed scores with their intervals; a picture of one episode per agent; the raw
    records as CSV and JSON; the run manifest; an index ``README.md``.
 
