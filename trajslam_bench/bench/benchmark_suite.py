@@ -50,9 +50,8 @@ def bench_store(pytestconfig: pytest.Config) -> ResultStore:
     state = pytestconfig._trajslam_bench
     if "store" not in state:
         path = Path(pytestconfig.getoption("bench_out")) / STORE_NAME
-        if pytestconfig.getoption("bench_fresh") and path.exists():
-            path.unlink()
-        state["store"] = ResultStore(path)
+        # emptied only once this session holds the store's lock, never under another run
+        state["store"] = ResultStore(path, fresh=bool(pytestconfig.getoption("bench_fresh")))
     return state["store"]
 
 
