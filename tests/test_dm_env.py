@@ -103,7 +103,7 @@ def test_termination_has_discount_zero_and_truncation_one():
     short = dm.load("low", "landmarks-15", task_kwargs={"random": 12, "n_trajectories": 1})
     short.reset()
     last = short.step(np.zeros(3, np.float32))
-    assert last.last() and last.discount == 1.0 and not short.info["collided"] and short.info["aborted"] is None
+    assert last.last() and last.discount == 1.0 and not short.info["collided"] and short.info["aborted"] == ""
     assert short.step(np.zeros(3, np.float32)).first()  # a step after LAST starts the next episode
 
 

@@ -135,3 +135,64 @@ def test_rgb_render_shows_the_arena():
     assert LowLevelEnv("wall-1", **FAST).render() is None
     with pytest.raises(ValueError, match="render_mode"):
         LowLevelEnv("wall-1", render_mode="human")
+
+
+def _schema(info: dict, prefix: str = "") -> dict:
+    """Every leaf of an info dict: its type and shape."""
+    out = {}
+    for key, value in info.items():
+        if isinstance(value, dict):
+            out.update(_schema(value, f"{prefix}{key}."))
+        else:
+            out[prefix + key] = (type(value), np.shape(value))
+    return out
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+@pytest.mark.parametrize("env_id,kwargs", [
+    ("trajslam_bench/LowLevel-v0", dict(scenario="wall-1")),
+    ("trajslam_bench/HighLevel-v0", dict(scenario="wall-1", low="random")),
+])
+def test_make_vec_stacks_the_infos_of_both_levels(env_id, kwargs, mode):
+    """A collision predicted in one sub-environment and not the other still stacks."""
+    envs = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode, n_trajectories=4, **kwargs)
+    try:
+        envs.reset(seed=12)
+        envs.action_space.seed(0)
+        one_not_other = False
+        for _ in range(4):
+            _, reward, terminated, _, info = envs.step(envs.action_space.sample())
+            assert not terminated.any() and np.all(np.isfinite(reward))
+            pc = info["predicted_collision"]
+            assert pc["index"].dtype.kind == "i" and pc["point"].shape == (2, 2) and pc["point"].dtype == np.float64
+            assert pc["collides"].dtype == bool and info["aborted"].tolist() == ["", ""]
+            assert np.isfinite(pc["point"]).all()  # the first contact, or the plan's end
+            for i in range(2):
+                if pc["collides"][i]:
+                    assert pc["index"][i] >= 0 and pc["cause"][i] in ("occupied", "unknown", "outside")
+                else:
+                    assert pc["index"][i] == -1 and pc["cause"][i] == ""
+            one_not_other |= bool(pc["collides"][0] != pc["collides"][1])
+        assert one_not_other  # the seeds above make the mixed case happen
+    finally:
+        envs.close()
+
+
+def test_info_keys_keep_their_type_at_every_step_and_without_a_trajectory():
+    from trajslam_bench.envs.infos import sensing_info, trajectory_info
+
+    for env, action in ((LowLevelEnv("walls-15", high="random", n_trajectories=6), np.array([1.0, 1.0, -1.0])),
+                        (HighLevelEnv("walls-15", low="random", n_trajectories=6), np.array([0.9, 1.0]))):
+        _, reset_info = env.reset(seed=4)
+        assert _schema(reset_info) == {"episode_seed": (int, ()), "coverage": (float, ()), "aborted": (str, ())}
+        schemas, done = [], False
+        while not done:
+            _, _, terminated, truncated, info = env.step(action)
+            schemas.append(_schema(info))
+            done = terminated or truncated
+        assert all(s == schemas[0] for s in schemas), schemas
+        assert schemas[0]["predicted_collision.point"] == (np.ndarray, (2,))
+    # a high-level step that ran no trajectory (no valid sensing location) has the same keys
+    assert _schema(trajectory_info(None)) == _schema(trajectory_info(env.episode.trajectories[-1]))
+    assert _schema(sensing_info({})) == _schema(sensing_info(
+        {"distance": 0.3, "angle": 0.1, "angle_snapped": True, "distance_clipped": False, "backed_off": False}))

@@ -84,7 +84,7 @@ class Environment(dm_env.Environment):
         episode = self._env.episode
         if episode.done:  # over at its reset already (no valid sensing location): nothing to do
             self._need_reset = True
-            self._info = {"aborted": episode.aborted}
+            self._info = {"aborted": episode.aborted or ""}
             return dm_env.truncation(0.0, self._last)
         obs, reward, terminated, truncated, info = self._env.step(np.asarray(action))
         self._info = info

@@ -21,6 +21,7 @@ from trajslam_bench.envs.episode import EpisodeConfig
 from trajslam_bench.envs.episode_env import EpisodeEnv
 from trajslam_bench.envs.observations import high_level_observation, high_level_space
 from trajslam_bench.envs.decisions import choose_trajectory_action
+from trajslam_bench.envs.infos import sensing_info, text, trajectory_info
 from trajslam_bench.envs.rewards import ExploredShare, parse_reward
 from trajslam_bench.registry import make_agent
 from trajslam_bench.seeding import agent_seed
@@ -40,8 +41,18 @@ class HighLevelEnv(EpisodeEnv):
         reward_weights: weight per reward term (default 1 each).
         config: further :class:`EpisodeConfig` fields.
 
-    ``info`` holds the trajectory's metrics, the sensing-location details (``angle_snapped``,
-    ``distance_clipped``) and the coverage.
+    Every ``info`` key has the same type and shape at every step (so
+    ``gymnasium.make_vec`` can stack them); "none" is a sentinel (see
+    :mod:`trajslam_bench.envs.infos`):
+
+    * ``reset``: ``episode_seed`` (int), ``coverage`` (float, % of landmarks seen),
+      ``aborted`` (str, ``""``);
+    * ``step``: ``sensing``, where the action put the sensing location: ``distance`` (m),
+      ``angle`` (rad, robot frame) (floats, nan when none was placed), ``angle_snapped``,
+      ``distance_clipped``, ``backed_off`` (bools); the trajectory's metrics, the same keys
+      as :class:`~trajslam_bench.envs.LowLevelEnv`'s (``index`` -1, counts 0, metrics nan
+      when no trajectory ran), ``predicted_collision`` among them; ``coverage`` (float) and
+      ``aborted`` (str, ``""`` unless a fault or no valid sensing location ended the episode).
     """
 
     def __init__(self, scenario: str = "landmarks-15", low: str | Agent = "shortest-path",
@@ -62,18 +73,23 @@ class HighLevelEnv(EpisodeEnv):
         self._start_episode(seed)
         self.episode.follow_fixed = False
         self.low.reset(agent_seed(self.episode.world.episode_seed, "low"))
-        return self._obs(), {"episode_seed": self.episode.world.episode_seed, "coverage": self.episode.coverage}
+        return self._obs(), {"episode_seed": int(self.episode.world.episode_seed),
+                             "coverage": float(self.episode.coverage), "aborted": text(self.episode.aborted)}
 
     def step(self, action):
         ep = self.episode
         self._check_running()
         coverage_before = ep.coverage
         explored_before = self._explored(ep) if self._explored is not None else 0.0
+        n_before = ep.n_done
         placed = ep.set_target(np.asarray(action, dtype=float))
-        info: dict = {"sensing": placed}
-        if ep.aborted is None:
-            result = ep.run_trajectory(choose_trajectory_action(ep, self.low))
-            info.update(result.as_dict())
+        end = None
+        if not ep.done:
+            ep.run_trajectory(choose_trajectory_action(ep, self.low))
+            end = ep.trajectory.goals[-1]
+        # a back-off that touched a wall is scored as this step's trajectory
+        result = ep.trajectories[-1] if ep.n_done > n_before else None
+        info: dict = {"sensing": sensing_info(placed), **trajectory_info(result, end)}
         if ep.collided:
             reward = self.config.collision_penalty_high
         else:
@@ -81,5 +97,5 @@ class HighLevelEnv(EpisodeEnv):
             reward = self.reward_spec.high_level(coverage_before, ep.coverage, gain)
         terminated = bool(ep.collided or ep.all_discovered)
         truncated = bool(ep.done and not terminated)
-        info.update(coverage=ep.coverage, aborted=ep.aborted)
+        info.update(coverage=float(ep.coverage), aborted=text(ep.aborted))
         return self._obs(), float(reward), terminated, truncated, info

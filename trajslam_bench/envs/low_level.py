@@ -21,6 +21,7 @@ from trajslam_bench.envs.episode import EpisodeConfig
 from trajslam_bench.envs.episode_env import EpisodeEnv
 from trajslam_bench.envs.observations import low_level_observation, low_level_space
 from trajslam_bench.envs.decisions import FIXED, choose_target
+from trajslam_bench.envs.infos import text, trajectory_info
 from trajslam_bench.envs.rewards import LOW_TERMS, ObstacleCost, parse_reward
 from trajslam_bench.registry import make_agent
 from trajslam_bench.seeding import agent_seed
@@ -45,9 +46,22 @@ class LowLevelEnv(EpisodeEnv):
             scenario's prescribed locations (the default where a scenario has them).
         config: further :class:`EpisodeConfig` fields (noise, n_trajectories, ...).
 
-    ``info`` after each step holds the trajectory's metrics (RMSEs, traces, collided,
-    target error), the coverage so far and, at the end, ``"aborted"`` if the episode was
-    cut short by a fault or by no valid sensing location.
+    Every ``info`` key has the same type and shape at every step (so
+    ``gymnasium.make_vec`` can stack them); "none" is a sentinel (see
+    :mod:`trajslam_bench.envs.infos`):
+
+    * ``reset``: ``episode_seed`` (int), ``coverage`` (float, % of landmarks seen),
+      ``aborted`` (str, ``""`` unless the episode is over already: no valid sensing location);
+    * ``step``: the trajectory's metrics: ``index`` (int), ``steps``, ``turn_ticks``,
+      ``backoff_ticks``, ``landmarks_discovered``, ``new_landmarks`` (ints),
+      ``rmse_position``, ``rmse_orientation``, ``rmse_landmarks`` (m or rad; nan when
+      undefined), ``sum_trace_K``, ``sum_trace_P``, ``target_error`` (m) (floats),
+      ``collided`` (bool); ``predicted_collision``, the footprint swept along the planned
+      goals before driving: ``collides`` (bool), ``index`` (int, -1 when none), ``point``
+      (float64 ``(2,)``, the first contact, else the plan's last goal), ``cause`` (str ``"occupied"`` / ``"unknown"`` /
+      ``"outside"``, ``""`` when none), ``clearance`` (float, m); then ``coverage`` (float)
+      and ``aborted`` (str: why a fault or no valid sensing location cut the episode short,
+      ``""`` otherwise).
     """
 
     def __init__(self, scenario: str = "landmarks-30", reward: str = "c2", high: str | Agent | None = None,
@@ -77,7 +91,8 @@ class LowLevelEnv(EpisodeEnv):
             self.high.reset(agent_seed(self.episode.world.episode_seed, "high"))
         self.episode.follow_fixed = self.high is None
         choose_target(self.episode, self.high)
-        return self._obs(), {"episode_seed": self.episode.world.episode_seed, "aborted": self.episode.aborted}
+        return self._obs(), {"episode_seed": int(self.episode.world.episode_seed),
+                             "coverage": float(self.episode.coverage), "aborted": text(self.episode.aborted)}
 
     def step(self, action):
         ep = self.episode
@@ -92,5 +107,5 @@ class LowLevelEnv(EpisodeEnv):
             choose_target(ep, self.high)
         terminated = bool(ep.collided or (ep.done and ep.aborted is None and ep.n_done < self.config.n_trajectories))
         truncated = bool(ep.done and not terminated)
-        info = {**result.as_dict(), "coverage": ep.coverage, "aborted": ep.aborted}
+        info = {**trajectory_info(result, ep.trajectory.goals[-1]), "coverage": float(ep.coverage), "aborted": text(ep.aborted)}
         return self._obs(), float(reward), terminated, truncated, info
