@@ -218,15 +218,44 @@ def test_the_zoo_hyperparameters_cover_both_environments_with_the_suite_policy()
         assert model.policy.observation_space["state"].shape == (99,)
 
 
-def test_rl_zoo_train_entry_point_runs_a_few_steps(tmp_path):
+def test_the_zoo_hyperparameters_are_a_packaged_resource():
+    from trajslam_bench.zoo import hyperparams_path, load_hyperparams
+
+    path = hyperparams_path()
+    assert path.is_absolute() and path.name == "td3.yml" and path.is_file()
+    assert path.read_text() == (ROOT / "trajslam_bench" / "training" / "hyperparams" / "td3.yml").read_text()
+    assert set(load_hyperparams()) == {"trajslam_bench/LowLevel-v0", "trajslam_bench/HighLevel-v0"}
+    import trajslam_bench.zoo as zoo
+
+    assert zoo.hyperparams == load_hyperparams()  # what the zoo's --conf-file trajslam_bench.zoo reads
+    with pytest.raises(FileNotFoundError, match="sac"):
+        hyperparams_path("sac")
+
+
+def test_rl_zoo_train_enjoy_and_record_video_run_from_any_folder(tmp_path):
+    """The README's zoo commands, run from a folder that is not the checkout."""
     pytest.importorskip("rl_zoo3")
-    conf = ROOT / "trajslam_bench" / "training" / "hyperparams" / "td3.yml"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    conf = subprocess.run([sys.executable, "-m", "trajslam_bench.cli", "zoo-hyperparams"], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert conf.returncode == 0 and Path(conf.stdout.strip()).is_file(), conf.stderr
     env_id = "trajslam_bench/LowLevel-v0"
+    kwargs = "env_kwargs:dict(scenario='landmarks-15', n_trajectories=2)"
     cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "td3", "--env", env_id, "--gym-packages",
-           "trajslam_bench", "--conf-file", str(conf), "-n", "6", "--eval-freq", "4", "--eval-episodes", "1",
-           "--log-folder", str(tmp_path / "logs"), "-params", "learning_starts:2", "batch_size:4", "n_envs:1",
-           "env_kwargs:dict(scenario='landmarks-15', n_trajectories=2)"]
+           "trajslam_bench", "--conf-file", "trajslam_bench.zoo", "-n", "20", "--eval-freq", "-1",
+           "-params", "learning_starts:2", "batch_size:4", "n_envs:1", kwargs]
     proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert list((tmp_path / "logs" / "td3").glob(env_id.replace("/", "-") + "_*/*.zip")), proc.stdout[-2000:]
+    run = tmp_path / "logs" / "td3" / (env_id.replace("/", "-") + "_1")
+    assert (run / (env_id.replace("/", "-") + ".zip")).is_file(), proc.stdout[-2000:]
+    # the plain zoo script cannot find the environment: record_video has no --gym-packages
+    plain = subprocess.run([sys.executable, "-m", "rl_zoo3.record_video", "--algo", "td3", "--env", env_id, "-f",
+                            "logs", "-n", "3"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert plain.returncode != 0 and "KeyError" in plain.stderr
+    for script, extra in (("enjoy", ["--no-render", "-n", "3"]), ("record_video", ["-n", "3"])):
+        proc = subprocess.run([sys.executable, "-m", "trajslam_bench.zoo", script, "--algo", "td3", "--env", env_id,
+                               "-f", "logs", *extra], cwd=tmp_path, env=env, capture_output=True, text=True,
+                              timeout=300)
+        assert proc.returncode == 0, (script, proc.stderr[-3000:])
+    videos = list((run / "videos").glob("*.mp4"))
+    assert len(videos) == 1 and videos[0].stat().st_size > 1000

@@ -10,7 +10,8 @@ Sub-commands:
 * ``register NAME --level L --checkpoint PATH``: a trained Stable-Baselines3 model as a baseline;
 * ``train {low,high} SCENARIO``: train a TD3 agent (weights, manifest, curves, checkpoints);
 * ``consistency SCENARIO``: the filter's NEES / NIS per noise profile;
-* ``filter LOG``: the filter (and the mapper) on a recorded log.
+* ``filter LOG``: the filter (and the mapper) on a recorded log;
+* ``zoo-hyperparams``: the path of the packaged rl-baselines3-zoo hyper-parameter file.
 """
 
 from __future__ import annotations
@@ -48,6 +49,13 @@ def _cmd_agents(args: argparse.Namespace) -> int:
     from trajslam_bench.registry import agent_specs
 
     print(format_agents(agent_specs(args.level)))
+    return 0
+
+
+def _cmd_zoo_hyperparams(args: argparse.Namespace) -> int:
+    from trajslam_bench.zoo import hyperparams_path
+
+    print(hyperparams_path(args.algo))
     return 0
 
 
@@ -427,6 +435,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ray-address", default=None, metavar="ADDRESS", help="the Ray cluster of a sweep (default "
                    "$RAY_ADDRESS; without either, a local Ray instance is started)")
     p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser("zoo-hyperparams", help="print the path of the packaged rl-baselines3-zoo hyper-parameter file",
+                       description="Print the path of the rl-baselines3-zoo hyper-parameter file that ships with the "
+                                   "package, for the zoo's --conf-file from any folder: python -m rl_zoo3.train "
+                                   "--algo td3 --env trajslam_bench/LowLevel-v0 --gym-packages trajslam_bench "
+                                   "--conf-file \"$(trajslam-bench zoo-hyperparams)\".")
+    p.add_argument("--algo", default="td3", choices=("td3",), help="the algorithm (default td3)")
+    p.set_defaults(func=_cmd_zoo_hyperparams)
 
     p = sub.add_parser("consistency", help="filter consistency (pose NEES, innovation NIS) per noise profile")
     p.add_argument("scenario", nargs="?", default="landmarks-15", help="scenario (default landmarks-15)")

@@ -1,7 +1,9 @@
 # rl-baselines3-zoo hyper-parameters for the suite's two environments (TD3, thesis Table 5.3).
 #
 #   python -m rl_zoo3.train --algo td3 --env trajslam_bench/LowLevel-v0 --gym-packages trajslam_bench \
-#       --conf-file trajslam_bench/training/hyperparams/td3.yml --vec-env subproc
+#       --conf-file trajslam_bench.zoo --vec-env subproc
+#
+# (from any folder: trajslam_bench.zoo serves this file; `trajslam-bench zoo-hyperparams` prints its path)
 #
 # The policy is the suite's own (trajslam_bench.agents.td3_policy): 1-D convolutions over
 # the LIDAR, a small CNN over the uint8 occupancy grid, the landmark slots in the robot's
