@@ -197,3 +197,34 @@ def test_ctrl_c_stops_the_leaderboard_pool_and_the_next_run_resumes(tmp_path):
     assert again.returncode == 0, again.stderr
     assert "wrote the leaderboard of 30 episodes" in again.stdout
     assert len(store.read_text().splitlines()) == 30  # the kept ones were not scored twice
+
+
+def test_register_then_run_in_a_fresh_folder_finds_the_agent(tmp_path):
+    """``register`` writes ./baselines/NAME-LEVEL and ``run --low NAME`` in the same folder loads it."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    env = {k: v for k, v in os.environ.items() if k != "TRAJSLAM_BENCH_BASELINES"}
+    env["PYTHONPATH"] = os.pathsep.join([str(root), env.get("PYTHONPATH", "")])
+
+    def cli(*args):
+        return subprocess.run([sys.executable, "-m", "trajslam_bench.cli", *args], cwd=tmp_path, env=env,
+                              capture_output=True, text=True, timeout=300)
+
+    before = cli("run", "landmarks-15", "--low", "mine", "--seeds", "12", "--trajectories", "1", "--quiet")
+    assert before.returncode == 2 and "unknown low-level agent 'mine'" in before.stderr
+    reg = cli("register", "mine", "--level", "low", "--checkpoint", str(root / "baselines" / "td3-low" / "model.zip"))
+    assert reg.returncode == 0, reg.stderr
+    assert (tmp_path / "baselines" / "mine-low" / "manifest.json").is_file() and "note:" not in reg.stdout
+    listed = cli("agents", "--level", "low")
+    assert listed.returncode == 0 and "mine" in listed.stdout
+    run = cli("run", "landmarks-15", "--low", "mine", "--seeds", "12", "--trajectories", "1", "--quiet",
+              "--json", "out.json")
+    assert run.returncode == 0, run.stderr
+    assert json.loads((tmp_path / "out.json").read_text())["episodes"][0]["low"] == "mine"
+    elsewhere = cli("register", "other", "--level", "low", "--out", str(tmp_path / "shelf"),
+                    "--checkpoint", str(root / "baselines" / "td3-low" / "model.zip"))
+    assert elsewhere.returncode == 0 and "TRAJSLAM_BENCH_BASELINES=" in elsewhere.stdout

@@ -130,7 +130,13 @@ def _cmd_register(args: argparse.Namespace) -> int:
 
     path = register_checkpoint(args.name, args.level, args.checkpoint, algo=args.algo, out=args.out,
                                description=args.description, overwrite=args.overwrite)
+    from trajslam_bench.registry import BASELINES_ENV, baseline_dirs
+
     print(f"registered {args.level}-level agent {args.name!r}: {path}")
+    searched = {d.resolve() for d in baseline_dirs()}
+    if path.parent.parent.resolve() not in searched:
+        print(f"note: {path.parent.parent} is not searched from here; run from its parent folder or set "
+              f"{BASELINES_ENV}={path.parent.parent.resolve()}")
     return 0
 
 
@@ -363,7 +369,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--algo", default="td3", choices=("td3", "sac", "ddpg", "ppo", "a2c"),
                    help="the algorithm that trained it (default td3)")
     p.add_argument("--description", default="", help="one line for listings and the leaderboard")
-    p.add_argument("--out", default="baselines", help="baselines folder (default ./baselines)")
+    p.add_argument("--out", default="baselines", help="baselines folder (default ./baselines, which the registry "
+                   "searches when a command runs in this folder)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing baseline of that name")
     p.set_defaults(func=_cmd_register)
 

@@ -15,7 +15,9 @@ Agents come in four ways, all listed by ``trajslam-bench agents``:
    attributes are the metadata), or a function returning any of those. A plugin that
    fails to load gives a warning naming its distribution; the others still load.
 4. **Learned baselines**: a folder under ``baselines/`` with a ``manifest.json`` (written
-   by ``trajslam-bench register`` or the training command) and its weights.
+   by ``trajslam-bench register`` or the training command) and its weights; the suite's
+   ``baselines/``, ``./baselines`` of the working directory and ``$TRAJSLAM_BENCH_BASELINES``
+   are searched (:func:`baseline_dirs`).
 
 Each :class:`AgentSpec` says what the leaderboard must say about the agent: whether it reads
 privileged ground truth and whether it is learned (then its weights' hash is its version).
@@ -273,9 +275,20 @@ def _plugin_specs() -> Iterable[tuple[AgentSpec, str]]:
 
 
 def baseline_dirs() -> list[Path]:
-    """Folders searched for learned baselines: the suite's ``baselines/`` and ``$TRAJSLAM_BENCH_BASELINES``."""
+    """Folders searched for learned baselines, in this order.
+
+    The suite's own ``baselines/`` (in the package, or next to it in a checkout), then
+    ``./baselines`` of the working directory (where ``trajslam-bench register`` writes by
+    default, so ``register NAME`` and ``run --low NAME`` in one folder agree), then each
+    folder of ``$TRAJSLAM_BENCH_BASELINES`` (``os.pathsep``-separated). A folder that does not
+    exist is skipped, one reached twice counts once.
+    """
     here = Path(__file__).resolve().parent
     dirs = [here / "baselines", here.parent / "baselines"]
+    try:
+        dirs.append(Path.cwd() / "baselines")
+    except OSError:  # the working directory was deleted
+        pass
     dirs += [Path(p) for p in os.environ.get(BASELINES_ENV, "").split(os.pathsep) if p]
     seen, out = set(), []
     for d in dirs:

@@ -1,8 +1,10 @@
 """``trajslam-bench register``: turn a trained Stable-Baselines3 model into a baseline.
 
 The model is loaded and checked against its level's observation and action spaces, then
-copied with a ``manifest.json`` into ``baselines/NAME-LEVEL/``, where the registry finds it
-(``make_agent(level, NAME)``, ``--high NAME`` / ``--low NAME``, the leaderboard).
+copied with a ``manifest.json`` into ``baselines/NAME-LEVEL/`` of the working directory,
+where the registry finds it when a command runs from that folder (``make_agent(level,
+NAME)``, ``--high NAME`` / ``--low NAME``, the leaderboard; see
+:func:`trajslam_bench.registry.baseline_dirs`).
 """
 
 from __future__ import annotations
