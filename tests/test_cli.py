@@ -228,3 +228,40 @@ def test_register_then_run_in_a_fresh_folder_finds_the_agent(tmp_path):
     elsewhere = cli("register", "other", "--level", "low", "--out", str(tmp_path / "shelf"),
                     "--checkpoint", str(root / "baselines" / "td3-low" / "model.zip"))
     assert elsewhere.returncode == 0 and "TRAJSLAM_BENCH_BASELINES=" in elsewhere.stdout
+
+
+def test_python_dash_m_runs_the_command_line(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).resolve().parents[1]),
+                                                        os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.run([sys.executable, "-m", "trajslam_bench", "scenarios"], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and "walls-15" in proc.stdout, proc.stderr
+    bad = subprocess.run([sys.executable, "-m", "trajslam_bench", "no-such-command"], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "invalid choice" in bad.stderr
+
+
+def test_every_command_has_a_plain_text_description(capsys, monkeypatch):
+    from trajslam_bench.cli import build_parser
+
+    monkeypatch.setenv("COLUMNS", "250")
+    parser = build_parser()
+    assert "``" not in parser.description and "benchmark" in parser.description
+    sub = next(a for a in parser._actions if a.dest == "command")
+    assert {"scenarios", "tracks", "zoo-hyperparams"} <= set(sub.choices)
+    for name, command in sub.choices.items():
+        assert command.description and len(command.description) > 40, name
+        assert "``" not in command.description and ":class:" not in command.description, name
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    assert "``" not in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["tracks", "--help"])
+    assert "partner" in capsys.readouterr().out
+    assert main(["zoo-hyperparams"]) == 0
+    assert capsys.readouterr().out.strip().endswith("td3.yml")

@@ -196,3 +196,23 @@ def test_info_keys_keep_their_type_at_every_step_and_without_a_trajectory():
     assert _schema(trajectory_info(None)) == _schema(trajectory_info(env.episode.trajectories[-1]))
     assert _schema(sensing_info({})) == _schema(sensing_info(
         {"distance": 0.3, "angle": 0.1, "angle_snapped": True, "distance_clipped": False, "backed_off": False}))
+
+
+def test_a_longer_horizon_given_to_make_takes_effect():
+    assert gym.spec("trajslam_bench/LowLevel-v0").max_episode_steps == trajslam_bench.MAX_EPISODE_STEPS == 10
+
+    def length(**kwargs):
+        env = gym.make("trajslam_bench/LowLevel-v0", scenario="landmarks-30", stop_when_all_discovered=False,
+                       **kwargs)
+        env.reset(seed=12)
+        steps, done = 0, False
+        while not done:
+            _, _, terminated, truncated, _ = env.step(np.zeros(3, np.float32))
+            steps, done = steps + 1, terminated or truncated
+        assert truncated and not terminated
+        return steps, env.spec.max_episode_steps
+
+    assert length(n_trajectories=12) == (12, 12)  # the registered 10 would cut it at 10
+    assert length() == (10, 10)
+    assert length(n_trajectories=3) == (3, 10)
+    assert length(n_trajectories=12, max_episode_steps=5) == (5, 5)  # an explicit limit stands

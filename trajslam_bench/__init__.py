@@ -13,19 +13,24 @@ MAX_EPISODE_STEPS = 10
 """Steps of an episode at most, at both levels: ``EpisodeConfig.n_trajectories``'s default (thesis 5.2.4).
 
 Registered as ``max_episode_steps`` so wrappers that need it (``TimeLimit``, the zoo's
-evaluation) know the horizon; pass ``max_episode_steps=`` to ``gym.make`` together with a
-larger ``n_trajectories``.
+evaluation) know the horizon. A larger ``n_trajectories`` given to ``gym.make`` lengthens
+that ``TimeLimit`` to it (:class:`trajslam_bench.envs.horizon.FollowHorizon`); a
+``max_episode_steps=`` of ``gym.make`` other than this one is kept as given.
 """
 
 
 def _register_envs() -> None:
     """Register both Gymnasium environments (string entry points: nothing heavy is imported)."""
     import gymnasium as gym
+    from gymnasium.envs.registration import WrapperSpec
 
+    # the same as trajslam_bench.envs.horizon.WRAPPER_SPEC, which would import the environments
+    follow = WrapperSpec(name="FollowHorizon", entry_point="trajslam_bench.envs.horizon:FollowHorizon", kwargs={})
     for name, entry in (("trajslam_bench/LowLevel-v0", "trajslam_bench.envs.low_level:LowLevelEnv"),
                         ("trajslam_bench/HighLevel-v0", "trajslam_bench.envs.high_level:HighLevelEnv")):
         if name not in gym.registry:
-            gym.register(id=name, entry_point=entry, max_episode_steps=MAX_EPISODE_STEPS)
+            gym.register(id=name, entry_point=entry, max_episode_steps=MAX_EPISODE_STEPS,
+                         additional_wrappers=(follow,))
 
 
 _register_envs()

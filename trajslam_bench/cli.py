@@ -23,6 +23,39 @@ __all__ = ["main", "build_parser"]
 
 TEST_SEEDS = "12,1111,98,4321,123"
 
+DESCRIPTION = ("trajslam-bench: a MuJoCo-physics benchmark suite for learned active-SLAM exploration. Run any "
+               "high-level (sensing locations) and low-level (trajectories) agent on a scenario, score agents on "
+               "the benchmark tracks, train TD3 agents, and run the EKF-SLAM filter on recorded logs. "
+               "'trajslam-bench COMMAND --help' describes each command.")
+"""The top-level help text (plain text: argparse prints it as it is)."""
+
+#: each command's --help description, where it says more than its one-line help
+DESCRIPTIONS = {
+    "scenarios": "List the registered scenarios (built-in, registered MJCF files and generators): name, "
+                 "version, whether each seed draws a random arena, and what it contains. Any of them, or the "
+                 "path of an MJCF arena file, goes wherever a scenario is asked for.",
+    "tracks": "List the benchmark tracks: each fixes a scenario, the level scored, the partner agent at the "
+              "other level, the metric that ranks and the protocol (test seeds x episodes).",
+    "agents": "List the registered agents of both levels (or of --level) with their metadata: where each "
+              "comes from (built-in, user code, plugin, learned baseline), whether it reads privileged ground "
+              "truth, and its version.",
+    "arena": "Write the standalone MJCF of one arena (a scenario and a seed), which MuJoCo and the suite load "
+             "as they are, and/or a top-down picture of it.",
+    "run": "Run the closed loop with a high-level and a low-level agent over seeds and episodes and print "
+           "the per-seed metrics; optionally write the episodes as JSON, the filter traces and an animation.",
+    "leaderboard": "Score every registered agent (or --agents) on every track (or --tracks) and write the "
+                   "tables, plots, pictures and records to --out; finished episodes are kept, so an "
+                   "interrupted run resumes.",
+    "register": "Check a trained Stable-Baselines3 model against a level's observation and action spaces and "
+                "copy it with a manifest to ./baselines/NAME-LEVEL (or --out), where the registry finds it "
+                "for commands run from this folder.",
+    "train": "Train a TD3 agent of one level on a scenario with the thesis's Table 5.3 defaults: progress "
+             "bar, held-out evaluations, TensorBoard and CSV logs, checkpoints, resume, and a manifest; "
+             "--seeds trains one run per seed.",
+    "consistency": "Run episodes with each noise profile's filter and print the pose NEES and the innovation "
+                   "NIS, with the share of samples inside their 95 % intervals.",
+}
+
 
 # ---------------------------------------------------------------------------- commands
 def _cmd_scenarios(args: argparse.Namespace) -> int:
@@ -303,7 +336,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``trajslam-bench``."""
     from trajslam_bench import __version__
 
-    parser = argparse.ArgumentParser(prog="trajslam-bench", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="trajslam-bench", description=DESCRIPTION)
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -488,6 +521,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", help="write the metrics, final pose, landmarks and slot_ids here")
     p.add_argument("--trace", help="write the filter's trace (.npz) here (trajslam_bench.estimation.replay reads it)")
     p.set_defaults(func=_cmd_filter)
+    for name, command in sub.choices.items():
+        if command.description is None and name in DESCRIPTIONS:
+            command.description = DESCRIPTIONS[name]
     return parser
 
 
