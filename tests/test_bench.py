@@ -152,6 +152,33 @@ def test_leaderboard_is_generated_and_regenerates_identically(tmp_path):
     assert (out_a / "plots" / "tiny-low.png").stat().st_size > 1000
     rows = load_records(out_a)
     assert len(rows) == 8 and {r["low"] for r in rows} == {"random", "shortest-path"}
+    pd = pytest.importorskip("pandas")
+    table = pd.read_csv(out_a / "records.csv")  # one tidy row per episode, whatever the track's level
+    assert list(table.columns[:3]) == ["agent", "partner", "level"] and len(table) == 8
+    assert (table["agent"] == table["low"]).all() and (table["partner"] == "nearest-landmark").all()
+    assert set(table["level"]) == {"low"} and set(table["agent"]) == {"random", "shortest-path"}
+
+
+def test_tidy_rows_name_the_agent_of_either_level():
+    from trajslam_bench.bench.records import columns, tidy_row, trajectory_rows
+
+    record = {"track": "wall-1-high", "scenario": "wall-1", "high": "frontier", "low": "shortest-path", "seed": 12,
+              "episode": 0, "episode_seed": 12, "coverage": 50.0, "timings_s": {"filter": 1.0},
+              "per_trajectory": [{"index": 0, "rmse_position": 0.02, "collided": False,
+                                  "predicted_collision": {"collides": True, "index": 3, "point": [0.5, -0.25],
+                                                          "cause": "unknown", "clearance": 0.0}},
+                                 {"index": 1, "rmse_position": 0.03, "collided": True, "predicted_collision": None}]}
+    row = tidy_row(record, "high")
+    assert (row["agent"], row["partner"], row["level"]) == ("frontier", "shortest-path", "high")
+    assert "per_trajectory" not in row and "timings_s" not in row and row["high"] == "frontier"
+    assert tidy_row(record, "low")["agent"] == "shortest-path"
+    with pytest.raises(ValueError, match="level"):
+        tidy_row(record, "middle")
+    per = trajectory_rows(record, "high")
+    assert [t["trajectory"] for t in per] == [0, 1] and per[0]["agent"] == "frontier"
+    assert (per[0]["predicted_x"], per[0]["predicted_y"], per[0]["predicted_cause"]) == (0.5, -0.25, "unknown")
+    assert per[1]["predicted_collides"] is None and per[1]["collided"] is True
+    assert columns([{"b": 1, "a": 2}, {"a": 3}], ("a",)) == {"a": [2, 3], "b": [1, None]}
 
 
 PLUGIN = '''

@@ -101,12 +101,24 @@ def test_run_writes_json_traces_and_a_picture(tmp_path, capsys):
     table = capsys.readouterr().out
     assert "coverage" in table and "all" in table
     assert "RMSE of the robot position (m)" in table  # the table explains its columns
-    payload = json.loads(out.read_text(), parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))
+    strict = dict(parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))
+    payload = json.loads(out.read_text(), **strict)
     assert len(payload["episodes"]) == 2
-    assert payload["config"]["scenario"] == "wall-1" and "safety" in payload["config"]  # the whole config
-    for e in payload["episodes"]:
-        assert REQUIRED <= set(e)
-        assert e["high"] == "random" and e["low"] == "shortest-path"
+    run = json.loads((tmp_path / "out.run.json").read_text(), **strict)
+    assert run["config"]["scenario"] == "wall-1" and "safety" in run["config"]  # the whole config
+    assert run["high"] == "random" and run["level"] == "low" and run["seeds"] == [12, 98]
+    for e in payload["episodes"]:  # the earlier layout's episode records, as other tools read them
+        assert REQUIRED <= set(e) and {"collided", "coverage", "rmse_landmarks", "rmse_position"} <= set(e)
+        assert e["high"] == "random" and e["low"] == "shortest-path" and len(e["per_trajectory"]) >= 1
+    pd = pytest.importorskip("pandas")
+    frame = pd.read_json(out)  # one tidy row per episode
+    assert len(frame) == 2 and list(frame.columns[:3]) == ["agent", "partner", "level"]
+    assert frame["agent"].tolist() == ["shortest-path"] * 2 and frame["partner"].tolist() == ["random"] * 2
+    assert frame["seed"].tolist() == [12, 98]
+    np.testing.assert_allclose(frame["rmse_position"], [e["rmse_position"] for e in payload["episodes"]])
+    trajectories = pd.read_json(tmp_path / "out.trajectories.json")
+    assert len(trajectories) == sum(len(e["per_trajectory"]) for e in payload["episodes"])
+    assert {"agent", "seed", "episode", "trajectory", "rmse_position", "predicted_collides"} <= set(trajectories)
     files = sorted(traces.glob("*.npz"))
     assert len(files) == 2
     trace = load_trace(files[0])

@@ -255,7 +255,7 @@ def test_run_scores_through_the_harness_on_ray(tmp_path, ray_cluster):
                              progress=False, backend="ray")
     assert high == "frontier" and [_strip(r) for r in on_ray] == [_strip(r) for r in local]
     saved = json.loads((tmp_path / "run.json").read_text())
-    assert [_strip(r) for r in saved["episodes"]] == [_strip(r) for r in local] and saved["high"] == "frontier"
+    assert [_strip(r) for r in saved["episodes"]] == [_strip(r) for r in local] and saved["high"] == ["frontier"] * 4
     with pytest.raises(ValueError, match="--trace needs the local backend"):
         run_scenario(config, None, "random", [12], 1, trace_dir=str(tmp_path / "t"), backend="ray")
 

@@ -116,9 +116,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
                            n_trajectories=args.trajectories, trajectory=args.trajectory,
                            known_correspondence=args.known_correspondence)
     try:
-        records, _ = run_scenario(config, args.high, args.low, args.seeds, args.episodes, args.json, args.trace,
-                                  args.render, progress=not args.quiet, backend=args.backend,
-                                  ray_address=args.ray_address)
+        # the level under test names the JSON's agent and partner: the low level unless only --high was given
+        level = args.level or ("high" if args.low is None and args.high not in (None, "fixed") else "low")
+        records, _ = run_scenario(config, args.high, args.low or "shortest-path", args.seeds, args.episodes,
+                                  args.json, args.trace, args.render, progress=not args.quiet, backend=args.backend,
+                                  ray_address=args.ray_address, level=level)
     except KeyboardInterrupt as exc:
         records = getattr(exc, "records", [])
         if records:
@@ -133,9 +135,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if failed:
         print(f"{len(failed)} episode(s) failed; first: seed {failed[0].seed} episode {failed[0].episode}: "
               f"{failed[0].error}", file=sys.stderr)
+    from trajslam_bench.bench.scenario_run import run_json_paths
+
     for option, path in (("render", args.render), ("json", args.json), ("trace", args.trace)):
         if path is not None:
-            print(f"wrote {path}")
+            print(f"wrote {', '.join(map(str, run_json_paths(path))) if option == 'json' else path}")
     return 0
 
 
@@ -363,8 +367,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--high", default=None,
                    help=f"high-level agent: fixed (the scenario's sensing sites), {_agent_list('high')} "
                         "(default: fixed where the scenario has sensing sites, else frontier)")
-    p.add_argument("--low", default="shortest-path",
+    p.add_argument("--low", default=None,
                    help=f"low-level agent: {_agent_list('low')} (default shortest-path)")
+    p.add_argument("--level", choices=("high", "low"), default=None,
+                   help="the level under test, whose agent is the 'agent' of --json and the other the 'partner' "
+                        "(default: low, or high when only --high is given)")
     p.add_argument("--seeds", type=_seeds, default=_seeds(TEST_SEEDS),
                    help=f"comma-separated protocol seeds, each >= 0 (default: the five test seeds {TEST_SEEDS})")
     p.add_argument("--episodes", type=_positive, default=1, help="episodes per seed (default 1; the thesis used 20)")
@@ -374,7 +381,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise", default="thesis", help="simulated noise profile (default thesis)")
     p.add_argument("--filter-noise", default="calibrated", help="noise profile the filter assumes (default calibrated)")
     p.add_argument("--known-correspondence", action="store_true", help="give the filter the true landmark ids")
-    p.add_argument("--json", help="write per-episode metrics here (.json), after every episode")
+    p.add_argument("--json", help="write per-episode metrics here (.json; pandas.read_json reads it: one row per "
+                   "episode), the run's settings to NAME.run.json and one row per trajectory to "
+                   "NAME.trajectories.json, after every episode")
     p.add_argument("--trace", help="keep each episode's filter trace (.npz) in this folder")
     p.add_argument("--render", help="animate the first episode top-down (.gif, .mp4, or .png for its last frame)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

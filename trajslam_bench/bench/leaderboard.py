@@ -31,7 +31,7 @@ import numpy as np
 from trajslam_bench.bench import stats
 from trajslam_bench.bench.harness import BACKENDS, evaluate, plan
 from trajslam_bench.bench.outputs import atomic_write_bytes, atomic_write_text
-from trajslam_bench.bench.records import EpisodeRecord, RunManifest, git_commit, strict_json
+from trajslam_bench.bench.records import TIDY_COLUMNS, EpisodeRecord, RunManifest, git_commit, strict_json, tidy_row
 from trajslam_bench.bench.store import ResultStore
 from trajslam_bench.bench.tracks import Track, get_track, tracks as all_tracks
 from trajslam_bench.registry import AgentSpec, agent_spec, agent_specs
@@ -232,10 +232,13 @@ def write_leaderboard(out: str | Path, tracks: Sequence[Track], records: Sequenc
     body = (json.dumps(rows_json, indent=0, allow_nan=False) + "\n").encode("utf-8")
     atomic_write_bytes(out / RECORDS_JSON, gzip.compress(body, mtime=0))
     table = io.StringIO(newline="")
-    w = csv.DictWriter(table, fieldnames=_CSV_FIELDS, extrasaction="ignore", lineterminator="\n")
+    fields = [*TIDY_COLUMNS, *_CSV_FIELDS]
+    w = csv.DictWriter(table, fieldnames=fields, extrasaction="ignore", lineterminator="\n")
     w.writeheader()
+    levels = {t.name: t.level for t in tracks}
     for r in rows_json:
-        w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in _CSV_FIELDS})
+        row = tidy_row(r, levels[r["track"]]) if r.get("track") in levels else r
+        w.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in fields})
     atomic_write_text(out / "records.csv", table.getvalue())
     written += [out / RECORDS_JSON, out / "records.csv"]
     if manifest is not None:

@@ -24,13 +24,14 @@ import math
 import subprocess
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
 from trajslam_bench.metrics import average_metrics, collision_free_trajectories
 
-__all__ = ["EpisodeRecord", "RunManifest", "episode_metrics", "strict_json", "git_commit"]
+__all__ = ["EpisodeRecord", "RunManifest", "episode_metrics", "strict_json", "git_commit", "TIDY_COLUMNS",
+           "tidy_row", "trajectory_rows", "columns"]
 
 _NAN = float("nan")
 
@@ -145,6 +146,55 @@ class EpisodeRecord:
                 v = _NAN
             kwargs[k] = v
         return cls(**kwargs)
+
+
+TIDY_COLUMNS = ("agent", "partner", "level")
+"""The columns that name an episode's agent under test whatever its level: ``agent`` (the
+agent of ``level``), ``partner`` (the agent at the other level) and ``level``."""
+
+_NESTED = ("per_trajectory", "timings_s")
+
+
+def tidy_row(record: Mapping[str, Any], level: str) -> dict[str, Any]:
+    """One flat row of an episode record: ``agent``, ``partner``, ``level``, then its scalar fields.
+
+    ``level`` is the level under test (a track's level). ``high`` and ``low`` stay as they
+    are; the nested ``per_trajectory`` and ``timings_s`` are left out (see
+    :func:`trajectory_rows`).
+    """
+    if level not in ("high", "low"):
+        raise ValueError(f"level must be 'high' or 'low', got {level!r}")
+    partner = "low" if level == "high" else "high"
+    flat = {k: v for k, v in record.items() if k not in _NESTED}
+    return {"agent": record[level], "partner": record[partner], "level": level, **flat}
+
+
+def trajectory_rows(record: Mapping[str, Any], level: str) -> list[dict[str, Any]]:
+    """The trajectories of an episode record, one flat row each.
+
+    Each row has the episode's identity (``agent``, ``partner``, ``level``, ``track``,
+    ``scenario``, ``seed``, ``episode``, ``episode_seed``), ``trajectory`` (its index) and the
+    trajectory's metrics; the predicted collision becomes ``predicted_collides``,
+    ``predicted_index``, ``predicted_x``, ``predicted_y``, ``predicted_cause`` and
+    ``predicted_clearance`` (``None`` where the sweep had no contact or did not run).
+    """
+    ident = {k: v for k, v in tidy_row(record, level).items()
+             if k in (*TIDY_COLUMNS, "track", "scenario", "seed", "episode", "episode_seed")}
+    rows = []
+    for t in record.get("per_trajectory") or []:
+        flat = {k: v for k, v in t.items() if k not in ("index", "predicted_collision")}
+        p = t.get("predicted_collision") or {}
+        point = p.get("point") or [None, None]
+        rows.append({**ident, "trajectory": t.get("index"), **flat, "predicted_collides": p.get("collides"),
+                     "predicted_index": p.get("index"), "predicted_x": point[0], "predicted_y": point[1],
+                     "predicted_cause": p.get("cause"), "predicted_clearance": p.get("clearance")})
+    return rows
+
+
+def columns(rows: Sequence[Mapping[str, Any]], order: Iterable[str] = ()) -> dict[str, list]:
+    """Rows as ``{column: [value per row]}`` (pandas' ``orient="list"``), ``order``'s columns first."""
+    names = list(dict.fromkeys([*order, *(k for r in rows for k in r)]))
+    return {k: [r.get(k) for r in rows] for k in names}
 
 
 def git_commit(path: str | Path | None = None) -> str | None:

@@ -23,13 +23,13 @@ import numpy as np
 
 from trajslam_bench.bench.harness import BACKENDS, EpisodeTask, evaluate
 from trajslam_bench.bench.outputs import atomic_write_text, check_output, check_output_dir
-from trajslam_bench.bench.records import EpisodeRecord, strict_json
+from trajslam_bench.bench.records import TIDY_COLUMNS, EpisodeRecord, columns, strict_json, tidy_row, trajectory_rows
 from trajslam_bench.bench.runner import FIXED, run_protocol
 from trajslam_bench.bench.tracks import Track
 from trajslam_bench.envs.episode import Episode, EpisodeConfig
 from trajslam_bench.registry import agent_spec
 
-__all__ = ["run_scenario", "summary_table", "TABLE_LEGEND", "RUN_JSON_NOTE"]
+__all__ = ["run_scenario", "summary_table", "run_json_paths", "TABLE_LEGEND", "RUN_JSON_NOTE", "RUN_JSON_LAYOUT"]
 
 TABLE_LEGEND = (
     "coverage: % of the arena's landmarks observed; pos / orient / lmk: RMSE of the robot position (m), its\n"
@@ -39,6 +39,29 @@ TABLE_LEGEND = (
 
 RUN_JSON_NOTE = ("Strict JSON: a metric that is undefined for an episode (an RMSE with no completed tick, a landmark "
                  "RMSE before any landmark was mapped) is null.")
+
+RUN_JSON_LAYOUT = """The files of ``run --json PATH`` (all strict JSON; undefined metrics are ``null``):
+
+* ``PATH``: one column per key, one entry per episode (pandas' ``orient="list"``), so
+  ``pandas.read_json(PATH)`` is one tidy row per episode: ``agent``, ``partner``, ``level``
+  (the agent under test, its partner at the other level, that level), ``high``, ``low``,
+  ``scenario``, ``seed``, ``episode``, ``episode_seed``, the metrics, ``status``, ``error``;
+  its ``episodes`` column holds each episode's full record as the earlier layout had it
+  (``json.load(f)["episodes"]``: a list of dicts with ``collided``, ``coverage``,
+  ``rmse_landmarks``, ``rmse_position``, ..., ``per_trajectory``, ``timings_s``);
+* ``PATH`` with ``.run.json`` for ``.json``: the run itself (``scenario``,
+  ``scenario_version``, ``high``, ``low``, ``level``, ``seeds``, ``episodes_per_seed``, the
+  whole ``config``);
+* ``PATH`` with ``.trajectories.json``: a list of rows, one per trajectory
+  (:func:`~trajslam_bench.bench.records.trajectory_rows`), ``pandas.read_json`` reads it too.
+"""
+
+
+def run_json_paths(json_path: str | Path) -> tuple[Path, Path, Path]:
+    """The three files of ``run --json PATH``: the episodes, the run, the trajectories."""
+    path = Path(json_path)
+    stem = path.with_suffix("")
+    return path, stem.with_name(stem.name + ".run.json"), stem.with_name(stem.name + ".trajectories.json")
 
 
 def summary_table(records: Sequence[EpisodeRecord]) -> str:
@@ -75,8 +98,8 @@ def _check_render(path: str) -> None:
 
 def run_scenario(config: EpisodeConfig, high: str | None, low: str, seeds: Sequence[int], episodes: int,
                  json_path: str | None = None, trace_dir: str | None = None, render: str | None = None,
-                 progress: bool = True, backend: str = "local",
-                 ray_address: str | None = None) -> tuple[list[EpisodeRecord], str]:
+                 progress: bool = True, backend: str = "local", ray_address: str | None = None,
+                 level: str = "low") -> tuple[list[EpisodeRecord], str]:
     """Run ``episodes`` episodes per seed of the pair ``(high, low)``; the records and the high-level name used.
 
     Args:
@@ -90,6 +113,8 @@ def run_scenario(config: EpisodeConfig, high: str | None, low: str, seeds: Seque
         backend: ``"local"`` (this process) or ``"ray"`` (Ray tasks through the harness;
             no traces or renders).
         ray_address: the Ray cluster (default ``$RAY_ADDRESS``, else a local Ray instance).
+        level: the level under test: its agent is the JSON's ``agent``, the other one the
+            ``partner`` (see :data:`RUN_JSON_LAYOUT`).
 
     Raises:
         KeyError: unknown agent; ValueError: bad seeds, ``fixed`` on a scenario without
@@ -107,8 +132,11 @@ def run_scenario(config: EpisodeConfig, high: str | None, low: str, seeds: Seque
     if high != FIXED:
         agent_spec("high", high)
     agent_spec("low", low)
+    if level not in ("high", "low"):
+        raise ValueError(f"--level must be 'high' or 'low', got {level!r}")
     if json_path is not None:
-        check_output(json_path, "--json", (".json",))
+        for path in run_json_paths(json_path):
+            check_output(str(path), "--json", (".json",))
     if trace_dir is not None:
         check_output_dir(trace_dir, "--trace")
     if render is not None:
@@ -124,14 +152,22 @@ def run_scenario(config: EpisodeConfig, high: str | None, low: str, seeds: Seque
         import_ray()
 
     payload = {"scenario": scenario.name, "scenario_version": scenario.version, "high": high, "low": low,
-               "seeds": list(seeds), "episodes_per_seed": episodes, "config": strict_json(asdict(config)),
-               "note": RUN_JSON_NOTE}
+               "level": level, "seeds": list(seeds), "episodes_per_seed": episodes,
+               "config": strict_json(asdict(config)), "note": RUN_JSON_NOTE}
     payload["config"]["scenario"] = scenario.name
+    if json_path is not None:
+        json_files = run_json_paths(json_path)
+        atomic_write_text(json_files[1], json.dumps(payload, indent=1, allow_nan=False))
 
     def save(done: Sequence[EpisodeRecord]) -> None:
         if json_path is not None:
-            atomic_write_text(json_path, json.dumps({**payload, "episodes": [r.as_dict() for r in done]},
-                                                    indent=1, allow_nan=False))
+            rows = [r.as_dict() for r in done]
+            table = columns([tidy_row(r, level) for r in rows], TIDY_COLUMNS)
+            # every top-level value is one entry per episode, which is what pandas.read_json reads
+            table["episodes"] = rows
+            atomic_write_text(json_files[0], json.dumps(table, indent=1, allow_nan=False))
+            atomic_write_text(json_files[2], json.dumps([t for r in rows for t in trajectory_rows(r, level)],
+                                                        indent=1, allow_nan=False))
 
     if backend != "local":
         return _run_harness(config, scenario, high, low, seeds, episodes, save, progress, backend, ray_address), high
