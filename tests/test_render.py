@@ -395,3 +395,59 @@ def test_save_mp4_works_or_says_what_to_install(demo, tmp_path):
 if __name__ == "__main__":
     a, ms = run_demo(Path("/tmp"), ticks=60)
     print(f"{a.frame_count} frames of {a.frame_shape}, {ms:.1f} ms per frame -> /tmp/demo.gif, /tmp/demo_last.png")
+
+
+def test_env_rgb_array_draws_the_episode_picture_and_list_mode_one_frame_per_tick():
+    import gymnasium as gym
+
+    import trajslam_bench  # noqa: F401  (registers the environments)
+
+    env = gym.make("trajslam_bench/LowLevel-v0", scenario="wall-1", render_mode="rgb_array", n_trajectories=2)
+    env.reset(seed=12)
+    start = env.render()
+    env.step(np.zeros(3, np.float32))
+    after = env.render()
+    animator = env.unwrapped._video.animator
+    assert start.shape == after.shape == animator.frame_shape and after.dtype == np.uint8
+    assert np.abs(after.astype(int) - start).mean() > 0.5  # the path, the plan and the map moved on
+    assert env.metadata["render_fps"] == 10
+
+    listed = gym.make("trajslam_bench/LowLevel-v0", scenario="wall-1", render_mode="rgb_array_list",
+                      n_trajectories=2)
+    listed.reset(seed=12)
+    assert len(listed.render()) == 1  # the start
+    ticks = listed.unwrapped.episode.tick
+    listed.step(np.zeros(3, np.float32))
+    frames = listed.render()
+    assert len(frames) == listed.unwrapped.episode.tick - ticks >= 25 and listed.render() == []
+    np.testing.assert_array_equal(frames[-1], after)  # the same episode, the same last picture
+
+    plain = gym.make("trajslam_bench/LowLevel-v0", scenario="wall-1", reward="c2+obstacle", n_trajectories=2)
+    plain.reset(seed=12)
+    assert plain.render() is None and plain.unwrapped._video is None
+    assert type(plain.unwrapped.episode.on_tick).__name__ == "ObstacleCost"  # no drawing observer without a mode
+
+
+def test_record_tick_video_keeps_one_frame_per_control_tick(tmp_path):
+    pytest.importorskip("moviepy")
+    pytest.importorskip("imageio_ffmpeg")
+    import gymnasium as gym
+
+    import trajslam_bench  # noqa: F401
+    from trajslam_bench.envs.video import RecordTickVideo
+
+    with pytest.raises(ValueError, match="rgb_array_list"):
+        RecordTickVideo(gym.make("trajslam_bench/LowLevel-v0", render_mode="rgb_array"), str(tmp_path))
+    env = RecordTickVideo(gym.make("trajslam_bench/LowLevel-v0", scenario="landmarks-15", n_trajectories=2,
+                                   render_mode="rgb_array_list"), str(tmp_path / "videos"), disable_logger=True)
+    env.reset(seed=12)
+    done = False
+    while not done:
+        _, _, terminated, truncated, _ = env.step(np.zeros(3, np.float32))
+        done = terminated or truncated
+    ticks = env.unwrapped.episode.tick
+    assert ticks >= 50 and len(env.recorded_frames) == ticks + 1  # the start and every 0.1 s tick
+    env.close()
+    (video,) = (tmp_path / "videos").glob("*.mp4")
+    frames = sum(1 for _ in iio.imiter(video, plugin="FFMPEG"))
+    assert frames >= ticks  # >= 5 s at 10 fps (MoviePy may leave out the very last frame)

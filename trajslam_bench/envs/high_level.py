@@ -40,6 +40,9 @@ class HighLevelEnv(EpisodeEnv):
             or terms joined by ``+`` (see :mod:`trajslam_bench.envs.rewards`).
         reward_weights: weight per reward term (default 1 each).
         config: further :class:`EpisodeConfig` fields.
+        render_mode: ``None``, ``"rgb_array"`` (the picture of the last tick) or
+            ``"rgb_array_list"`` (every tick's frame); see
+            :class:`~trajslam_bench.envs.episode_env.EpisodeEnv`.
 
     Every ``info`` key has the same type and shape at every step (so
     ``gymnasium.make_vec`` can stack them); "none" is a sentinel (see

@@ -45,6 +45,9 @@ class LowLevelEnv(EpisodeEnv):
             (``nearest-landmark`` by default), an :class:`Agent`, or ``"fixed"`` for the
             scenario's prescribed locations (the default where a scenario has them).
         config: further :class:`EpisodeConfig` fields (noise, n_trajectories, ...).
+        render_mode: ``None``, ``"rgb_array"`` (the picture of the last tick) or
+            ``"rgb_array_list"`` (every tick's frame); see
+            :class:`~trajslam_bench.envs.episode_env.EpisodeEnv`.
 
     Every ``info`` key has the same type and shape at every step (so
     ``gymnasium.make_vec`` can stack them); "none" is a sentinel (see
@@ -73,7 +76,7 @@ class LowLevelEnv(EpisodeEnv):
         self._obstacle = None
         if "obstacle" in self.reward_spec.terms:
             self._obstacle = ObstacleCost(self.episode, obstacle_scale, self.config.safety.robot_radius)
-            self.episode.on_tick = self._obstacle
+            self._add_tick_observer(self._obstacle)
         high = high if high is not None else (FIXED if self.episode.world.scenario.has_fixed_locations
                                               else "nearest-landmark")
         self.high = None if high == FIXED else make_agent("high", high)

@@ -33,6 +33,14 @@ class EpisodeVideo:
 
     def on_tick(self, record) -> None:
         """``Episode.on_tick`` observer."""
+        self.track(record)
+        if self.last_only:
+            self._last = record
+            return
+        self._draw(record)
+
+    def track(self, record) -> None:
+        """Follow one tick (the paths drawn) without drawing it; a new arena starts afresh."""
         ep = self.episode
         if self.animator is None or self._arena is not ep.arena:
             self.animator = EpisodeAnimator(ep.arena, ep.spec, px_per_m=self.px_per_m, fps=self.fps, every=self.every)
@@ -40,17 +48,25 @@ class EpisodeVideo:
             self.true_path, self.est_path = [], []
         self.true_path.append(record.pose_true[:2])
         self.est_path.append(record.state[:2])
-        if self.last_only:
-            self._last = record
-            return
-        self._draw(record)
+
+    def restart(self) -> None:
+        """Forget the paths and frames so far (a new episode, even on the same arena)."""
+        self.animator, self._arena, self._last = None, None, None
+        self.true_path, self.est_path = [], []
+
+    def picture(self, record) -> "np.ndarray":
+        """The frame of ``record`` (a tick :meth:`track` followed), drawn but not kept; RGB uint8."""
+        return self.animator.render_frame(**self._frame_args(record))
 
     def _draw(self, record) -> None:
+        self.animator.add_frame(**self._frame_args(record))
+
+    def _frame_args(self, record) -> dict:
         ep = self.episode
         frame = record.frame
         params = ep.trajectory.params if ep.trajectory is not None and ep.trajectory.kind == "bezier" else None
         n_traj = ep.config.n_trajectories
-        self.animator.add_frame(
+        return dict(
             true_pose=record.pose_true, est_state=record.state, est_cov=record.covariance, grid=ep.mapper.grid,
             goals=record.goals, goal_index=record.goal_index, target=record.target,
             scan=(frame.scan_angles, frame.scan_ranges, ep.config.lidar.max_range),
@@ -58,7 +74,8 @@ class EpisodeVideo:
             matches=np.asarray(ep.ekf.slot_ids, float), seen=frame.landmark_ids, control_points=params,
             title=f"{ep.arena.name} (seed {ep.world.episode_seed})",
             info={"tick": record.tick, "trajectory": f"{record.trajectory_index + 1}/{n_traj}",
-                  "goal": f"{record.goal_index + 1}/{len(record.goals)}", "coverage": f"{ep.coverage:.0f}%",
+                  "goal": "-" if record.goals is None else f"{record.goal_index + 1}/{len(record.goals)}",
+                  "coverage": f"{ep.coverage:.0f}%",
                   "collided": "yes" if ep.collided or record.collided else "no"})
 
     def save(self, path: str | Path) -> Path:
