@@ -24,7 +24,7 @@ def _register_envs() -> None:
     import gymnasium as gym
     from gymnasium.envs.registration import WrapperSpec
 
-    # the same as trajslam_bench.envs.horizon.WRAPPER_SPEC, which would import the environments
+    # by name: importing trajslam_bench.envs.horizon here would import the environments
     follow = WrapperSpec(name="FollowHorizon", entry_point="trajslam_bench.envs.horizon:FollowHorizon", kwargs={})
     for name, entry in (("trajslam_bench/LowLevel-v0", "trajslam_bench.envs.low_level:LowLevelEnv"),
                         ("trajslam_bench/HighLevel-v0", "trajslam_bench.envs.high_level:HighLevelEnv")):

@@ -158,7 +158,8 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
               f"run resumes from there", file=sys.stderr)
         return 130
     failed = sum(r.status != "ok" for r in records)
-    print(f"wrote the leaderboard of {len(records)} episodes to {args.out}/" + (f" ({failed} failed)" if failed else ""))
+    print(f"wrote the leaderboard of {len(records)} episodes to {args.out}/"
+          + (f" ({failed} failed)" if failed else ""))
     return 0
 
 
@@ -255,8 +256,8 @@ def _cmd_filter(args: argparse.Namespace) -> int:
         run.recorder.save(args.trace)
         print(f"wrote {args.trace}")
     if args.json is not None:
-        payload = {"log": str(args.log), "options": {k: getattr(v, "tolist", lambda: v)() for k, v in options.items()},
-                   **run.as_dict()}
+        plain = {k: v.tolist() if hasattr(v, "tolist") else v for k, v in options.items()}
+        payload = {"log": str(args.log), "options": plain, **run.as_dict()}
         atomic_write_text(args.json, json.dumps(payload, indent=1, allow_nan=False))
         print(f"wrote {args.json}")
     return 0
@@ -510,12 +511,16 @@ def build_parser() -> argparse.ArgumentParser:
                                    "--q / --q-density and --r (then --cx and --slip default to zero).")
     p.add_argument("log", help="the log: a folder of CSV files or an .npz file")
     p.add_argument("--noise", help="noise profile of the filter (e.g. calibrated; see trajslam_bench.noise)")
-    p.add_argument("--q", type=_noise_matrix, help="odometry noise per step of --dt: var_v,var_w[,cov_vw] in (m/s)^2, (rad/s)^2")
-    p.add_argument("--q-density", type=_noise_matrix, help="odometry noise per second: var_v,var_w[,cov_vw] in m^2/s, rad^2/s")
+    p.add_argument("--q", type=_noise_matrix,
+                   help="odometry noise per step of --dt: var_v,var_w[,cov_vw] in (m/s)^2, (rad/s)^2")
+    p.add_argument("--q-density", type=_noise_matrix,
+                   help="odometry noise per second: var_v,var_w[,cov_vw] in m^2/s, rad^2/s")
     p.add_argument("--r", type=_noise_matrix, help="measurement noise: var_range,var_bearing[,cov] in m^2, rad^2")
-    p.add_argument("--cx", type=_floats(3), help="additive pose noise per step of --dt: var_x,var_y,var_theta in m^2, m^2, rad^2")
-    p.add_argument("--slip", type=_floats(4), help="odometry noise growing with the motion, per step of --dt: a_vv,a_vw,a_wv,a_ww "
-                                  "(var_v += a_vv |v| + a_vw |w|, var_w += a_wv |v| + a_ww |w|)")
+    p.add_argument("--cx", type=_floats(3),
+                   help="additive pose noise per step of --dt: var_x,var_y,var_theta in m^2, m^2, rad^2")
+    p.add_argument("--slip", type=_floats(4),
+                   help="odometry noise growing with the motion, per step of --dt: a_vv,a_vw,a_wv,a_ww "
+                        "(var_v += a_vv |v| + a_vw |w|, var_w += a_wv |v| + a_ww |w|)")
     p.add_argument("--dt", type=float, default=0.1, help="the step --q, --cx and --slip refer to, in s (default 0.1)")
     p.add_argument("--motion", choices=("euler", "midpoint", "arc"),
                    help="unicycle integration (default: the profile's, arc without one)")
@@ -523,7 +528,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="standard EKF or first-estimates Jacobians (default standard)")
     p.add_argument("--known-correspondence", action="store_true",
                    help="associate by the measurements' id column instead of by Mahalanobis distance")
-    p.add_argument("--x0", type=_floats(3), help="start pose x,y,theta (default: the truth at the first odometry stamp, else 0,0,0)")
+    p.add_argument("--x0", type=_floats(3),
+                   help="start pose x,y,theta (default: the truth at the first odometry stamp, else 0,0,0)")
     p.add_argument("--max-range", type=float, help="LIDAR range in m (default: the longest ray in the log)")
     p.add_argument("--resolution", type=float, default=0.005, help="occupancy grid cell size in m (default 0.005)")
     p.add_argument("--png", help="draw the map, paths and landmarks with 95%% covariance ellipses here")

@@ -51,7 +51,7 @@ class GridSpec:
 
     @classmethod
     def covering(cls, xmin: float, ymin: float, xmax: float, ymax: float,
-                 resolution: float = 0.005, margin: float = 0.05) -> "GridSpec":
+                 resolution: float = 0.005, margin: float = 0.05) -> GridSpec:
         """Smallest grid at ``resolution`` covering the box plus ``margin`` on every side."""
         x0, y0 = xmin - margin, ymin - margin
         width = int(np.ceil((xmax - xmin + 2 * margin) / resolution))

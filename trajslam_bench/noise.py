@@ -102,7 +102,7 @@ class NoiseProfile:
         """Filter state noise as a 3x3 matrix (per step of :attr:`dt`)."""
         return np.diag(self.cx).astype(float)
 
-    def scaled(self, factor: float, name: str) -> "NoiseProfile":
+    def scaled(self, factor: float, name: str) -> NoiseProfile:
         """Every variance (simulated and assumed) multiplied by ``factor``."""
         s = lambda v: tuple(float(factor) * np.asarray(v, dtype=float))  # noqa: E731
         return replace(self, name=name, sim_q=s(self.sim_q), sim_r=s(self.sim_r), q=s(self.q),

@@ -35,7 +35,8 @@ import warnings
 from dataclasses import dataclass, field, replace
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any
+from collections.abc import Callable, Iterable, Mapping
 
 from trajslam_bench.contract import LEVELS, Agent, Level
 
@@ -102,7 +103,8 @@ class AgentSpec:
             for part in attr.split("."):
                 obj = getattr(obj, part)
         except (ImportError, AttributeError) as exc:
-            raise RegistryError(f"{self.level}-level agent {self.name!r}: cannot import {self.factory!r}: {exc}") from exc
+            raise RegistryError(f"{self.level}-level agent {self.name!r}: cannot import {self.factory!r}: "
+                                f"{exc}") from exc
         return obj
 
     def build(self, **kwargs: Any) -> Agent:

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from trajslam_bench.contract import Agent, DecisionContext, SensingConfig
-from trajslam_bench.agents.frontier import Frontier, coarsen, find_frontiers, frontier_costs
+from trajslam_bench.agents.frontier import Frontier, coarsen, find_frontiers
 from trajslam_bench.geometry import wrap_angle
 from trajslam_bench.planning import NoValidSensingLocation
 from trajslam_bench.planning.paths import FreeSpacePaths

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import math
 
-import cv2
 import numpy as np
 
 from trajslam_bench.contract import Agent, DecisionContext
@@ -29,7 +28,7 @@ from trajslam_bench.estimation import EKFSLAM
 from trajslam_bench.geometry import wrap_angle
 from trajslam_bench.planning import make_trajectory
 from trajslam_bench.planning.collision import densify_path
-from trajslam_bench.world.robot import ROBOT_RADIUS, RobotSpec
+from trajslam_bench.world.robot import RobotSpec
 
 __all__ = ["RandomTrajectory", "ShortestPath", "GreedyUncertainty", "STRAIGHT"]
 
@@ -415,11 +414,11 @@ class GreedyUncertainty(Agent):
         actions = self.candidates()
         all_goals = np.stack([self.trajectory(context, a) for a in actions])
         all_commands, all_poses, ticks = self.rollout_many(context, all_goals)
-        plans = [(c[:t], p[:t]) for c, p, t in zip(all_commands, all_poses, ticks)]
+        plans = [(c[:t], p[:t]) for c, p, t in zip(all_commands, all_poses, ticks, strict=False)]
         # both the planned curve and where the follower is expected to drive must be clear:
         # a goal behind the robot makes the PD follower sweep a wide arc off the curve
         paths = [np.vstack((self.path_points(context, g), self.path_points(context, p)))
-                 for g, (_, p) in zip(all_goals, plans)]
+                 for g, (_, p) in zip(all_goals, plans, strict=False)]
         low, first = self.path_clearance(context, paths)
         # a robot already closer than the clearance may stay that close (it has to leave
         # somehow), but no path may take it closer still

@@ -38,7 +38,8 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
 
-__all__ = ["TrajSlamExtractor", "SharedEncoderTD3Policy", "DetachedFeatures", "default_policy_kwargs", "count_parameters"]
+__all__ = ["TrajSlamExtractor", "SharedEncoderTD3Policy", "DetachedFeatures", "default_policy_kwargs",
+           "count_parameters"]
 
 
 class TrajSlamExtractor(BaseFeaturesExtractor):

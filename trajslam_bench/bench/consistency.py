@@ -20,14 +20,14 @@ prints the ablation table of the default filter's variants.
 from __future__ import annotations
 
 import argparse
-from typing import Iterable, Mapping
+from collections.abc import Iterable, Mapping
 
 import numpy as np
 from tqdm import tqdm
 
 from trajslam_bench.envs.episode import Episode, EpisodeConfig
 from trajslam_bench.bench.runner import run_episode
-from trajslam_bench.estimation import fit_odometry_noise, fit_odometry_scale, rerun, trace_consistency
+from trajslam_bench.estimation import fit_odometry_noise, fit_odometry_scale, rerun
 from trajslam_bench.metrics import trace_metrics
 from trajslam_bench.noise import MEASURED_ODOMETRY_SCALE, MEASURED_THESIS_Q, MEASURED_THESIS_SLIP
 
@@ -94,12 +94,12 @@ def profile_consistency(scenario: str, profiles: Iterable[str], seeds: Iterable[
 
 # earlier choices of the calibrated profile, uncorrected odometry: a constant Q, then the
 # turn-rate slip fitted to the uncorrected odometry (which absorbed its scale error as noise)
-_CONSTANT_Q = dict(Q=np.diag([0.0101, 0.004]), slip=np.zeros((2, 2)), odometry_scale=(1.0, 1.0))
-_UNCORRECTED_SLIP_Q = dict(Q=np.diag([0.01, 0.00245]), slip=np.array([[0.0, 0.0], [0.0, 0.00119]]),
-                           odometry_scale=(1.0, 1.0))
+_CONSTANT_Q = {"Q": np.diag([0.0101, 0.004]), "slip": np.zeros((2, 2)), "odometry_scale": (1.0, 1.0)}
+_UNCORRECTED_SLIP_Q = {"Q": np.diag([0.01, 0.00245]), "slip": np.array([[0.0, 0.0], [0.0, 0.00119]]),
+                           "odometry_scale": (1.0, 1.0)}
 # the calibrated profile: odometry corrected by the measured scale, the noise fitted after it
-_CALIBRATED = dict(Q=np.diag(MEASURED_THESIS_Q), slip=np.asarray(MEASURED_THESIS_SLIP, float).reshape(2, 2),
-                   odometry_scale=MEASURED_ODOMETRY_SCALE)
+_CALIBRATED = {"Q": np.diag(MEASURED_THESIS_Q), "slip": np.asarray(MEASURED_THESIS_SLIP, float).reshape(2, 2),
+                   "odometry_scale": MEASURED_ODOMETRY_SCALE}
 # the scale correction with the noise fitted before it
 _CORRECTED_UNCORRECTED_Q = {**_UNCORRECTED_SLIP_Q, "odometry_scale": MEASURED_ODOMETRY_SCALE}
 
@@ -160,7 +160,7 @@ def calibrate_odometry_noise(scenario: str = "landmarks-30", seeds: Iterable[int
             odometry.append(tr["odometry"])
     scale_fit = fit_odometry_scale(poses, odometry, 0.1, motion)
     scale = tuple(s if abs(s - 1.0) > significance * se else 1.0
-                  for s, se in zip(scale_fit["scale"], scale_fit["stderr"]))
+                  for s, se in zip(scale_fit["scale"], scale_fit["stderr"], strict=False))
     return {"scale_fit": scale_fit, "odometry_scale": scale,
             "noise": fit_odometry_noise(poses, odometry, 0.1, motion, odometry_scale=scale)}
 

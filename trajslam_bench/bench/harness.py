@@ -21,12 +21,11 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import sys
-import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from typing import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -308,7 +307,7 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
             if pending:
                 pending = _run_pool(pending, workers, finished, partners)
             for batch in pending:
-                for attempt in range(retries + 1):
+                for _attempt in range(retries + 1):
                     if not _run_pool([batch], 1, finished, partners):
                         break
                 else:

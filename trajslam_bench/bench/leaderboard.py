@@ -24,7 +24,7 @@ import json
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
@@ -42,7 +42,8 @@ __all__ = ["run_leaderboard", "write_leaderboard", "load_records", "LEADERBOARD_
 LEADERBOARD_DIR = Path("leaderboard")
 STORE_NAME = ".cache/records.jsonl"
 RECORDS_JSON = "records.json.gz"
-"""Every episode's full record (with its trajectories) as gzipped JSON; ``records.csv`` holds the episode-level columns."""
+"""Every episode's full record (with its trajectories) as gzipped JSON; ``records.csv`` holds the
+episode-level columns."""
 REFERENCE = "random"
 
 METRIC_LABELS = {
@@ -109,7 +110,7 @@ def _table(track: Track, rows: list[_Row]) -> str:
     unit_s = f" ({unit})" if unit else ""
     better = "higher" if track.higher_is_better else "lower"
     head = (["rank", "agent"] + [str(s) for s in track.seeds]
-            + [f"mean [95% CI]", "IQM", f"P(better than {REFERENCE})"]
+            + ["mean [95% CI]", "IQM", f"P(better than {REFERENCE})"]
             + [f"{METRIC_LABELS.get(m, (m, ''))[0]}" for m in track.metrics[1:]] + ["collisions", "failed"])
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * 2 + ["---:"] * (len(head) - 2)) + "|"]
     for i, r in enumerate(rows, 1):
@@ -204,7 +205,7 @@ def write_leaderboard(out: str | Path, tracks: Sequence[Track], records: Sequenc
                 f"level." + (f" Thesis: {track.thesis}." if track.thesis else ""), "",
                 _table(track, rows), f"![per-seed scores](plots/{track.name}.png)", ""]
         if pictures:
-            page.append("One episode (seed %d, episode 0) of each agent, last frame:" % track.seeds[0])
+            page.append(f"One episode (seed {track.seeds[0]:d}, episode 0) of each agent, last frame:")
             page.append("")
             for r in rows:
                 pic = out / "episodes" / f"{track.name}_{r.spec.name}.png"

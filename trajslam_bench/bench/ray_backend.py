@@ -39,7 +39,8 @@ import tempfile
 from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping, Sequence
+from typing import Any
+from collections.abc import Callable, Iterator, Mapping, Sequence
 
 from trajslam_bench.bench.harness import EpisodeTask, _failed, _spec_key, default_workers, run_batch
 from trajslam_bench.bench.records import EpisodeRecord
@@ -256,7 +257,7 @@ def run_batches(batches: Sequence[Sequence[EpisodeTask]], finished: Callable[[li
                             finished([(t.key, _failed(t, f"the worker process running it died {retries + 1} times "
                                                          f"({type(exc).__name__})")) for t in batch])
                         continue
-                    finished([(t.key, r) for t, r in zip(batch, records)])
+                    finished([(t.key, r) for t, r in zip(batch, records, strict=False)])
                 refill()
         except BaseException:
             for ref in pending:

@@ -24,7 +24,8 @@ import math
 import subprocess
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -135,7 +136,7 @@ class EpisodeRecord:
         return strict_json(asdict(self))
 
     @classmethod
-    def from_dict(cls, data: dict) -> "EpisodeRecord":
+    def from_dict(cls, data: dict) -> EpisodeRecord:
         """The inverse of :meth:`as_dict` (``None`` metrics come back as NaN)."""
         names = {f.name: f for f in fields(cls)}
         kwargs = {}

@@ -14,7 +14,8 @@ import hashlib
 import json
 import shutil
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 from trajslam_bench.agents.sb3_policy import check_spaces, load_sb3_model
 from trajslam_bench.bench.outputs import atomic_write_text

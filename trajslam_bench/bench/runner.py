@@ -12,7 +12,7 @@ environment, a process pool or another machine. Metrics follow their definitions
 from __future__ import annotations
 
 import time
-from typing import Callable, Iterable
+from collections.abc import Callable, Iterable
 
 from trajslam_bench.bench.records import EpisodeRecord, episode_metrics
 from trajslam_bench.contract import Agent

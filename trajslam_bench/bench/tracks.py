@@ -16,7 +16,8 @@ exploration, which uses no ground truth and does not get stuck behind walls.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 from trajslam_bench.contract import Level
 from trajslam_bench.envs.episode import EpisodeConfig
@@ -77,7 +78,7 @@ class Track:
         """``(high, low)`` agent names with ``agent`` at the track's level."""
         return (agent, self.partner) if self.level == "high" else (self.partner, agent)
 
-    def shortened(self, episodes: int) -> "Track":
+    def shortened(self, episodes: int) -> Track:
         """The same track with ``episodes`` per seed (smoke runs)."""
         return replace(self, episodes=int(episodes))
 
@@ -94,8 +95,8 @@ TRACK_VERSION = 2
 
 
 def _low(scenario: str, partner: str, description: str, thesis: str = "") -> Track:
-    return Track(f"{scenario}-low", TRACK_VERSION, scenario, "low", partner, _LOW_METRICS, False, description=description,
-                 thesis=thesis)
+    return Track(f"{scenario}-low", TRACK_VERSION, scenario, "low", partner, _LOW_METRICS, False,
+                 description=description, thesis=thesis)
 
 
 def _high(scenario: str, description: str, thesis: str = "") -> Track:

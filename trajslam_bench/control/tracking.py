@@ -61,7 +61,7 @@ class GoalTracker:
 
     Args:
         goals: ``(n, 2)`` or ``(K, n, 2)`` short-term goals.
-        gains: PD gains (Table 5.1).
+        gains: PD gains (default: Table 5.1's, :class:`PDGains`).
         dt: control period (s).
         max_v, max_w: saturation of the commands (m/s, rad/s).
         rotate: :class:`RotateToHeading`, or ``None`` for the thesis's plain PD tracking.
@@ -78,7 +78,7 @@ class GoalTracker:
         ticks: commands issued so far.
     """
 
-    def __init__(self, goals, gains: PDGains = PDGains(), dt: float = 0.1, max_v: float = 0.5,
+    def __init__(self, goals, gains: PDGains | None = None, dt: float = 0.1, max_v: float = 0.5,
                  max_w: float = 4.0, rotate: RotateToHeading | None = None) -> None:
         g = np.asarray(goals, float)
         self.single = g.ndim == 2
@@ -89,6 +89,7 @@ class GoalTracker:
             raise ValueError("goals contain NaN or inf")
         if not (dt > 0 and max_v > 0 and max_w > 0):
             raise ValueError(f"need dt, max_v, max_w > 0, got {dt}, {max_v}, {max_w}")
+        gains = PDGains() if gains is None else gains
         self.gains, self.dt, self.max_v, self.max_w, self.rotate = gains, float(dt), float(max_v), float(max_w), rotate
         k = len(self.goals)
         self.index = np.zeros(k, int)

@@ -46,7 +46,8 @@ class Environment(dm_env.Environment):
 
     def __init__(self, gym_env: EpisodeEnv, seed: int | None = None, flat_observation: bool = False) -> None:
         if not isinstance(gym_env, EpisodeEnv):
-            raise TypeError(f"gym_env must be a trajslam_bench LowLevelEnv or HighLevelEnv, got {type(gym_env).__name__}")
+            raise TypeError(f"gym_env must be a trajslam_bench LowLevelEnv or HighLevelEnv, "
+                            f"got {type(gym_env).__name__}")
         self._env = gym_env
         self._seed = None if seed is None else int(seed)
         self._flat = bool(flat_observation)

@@ -26,7 +26,8 @@ def choose_target(episode: Episode, high: Agent | None) -> dict:
     """
     if high is None:
         if not episode.has_fixed_locations:
-            raise ValueError(f"scenario {episode.arena.name!r} has no fixed sensing locations; choose a high-level agent")
+            raise ValueError(f"scenario {episode.arena.name!r} has no fixed sensing locations; "
+                             "choose a high-level agent")
         episode.set_target_point(episode.next_fixed_location())
         return {}
     obs = high_level_observation(episode, episode.config.max_landmarks)

@@ -11,7 +11,8 @@ explored share of the true free space) are in :mod:`trajslam_bench.envs.rewards`
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 import numpy as np
 from gymnasium import spaces

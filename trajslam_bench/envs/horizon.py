@@ -15,7 +15,7 @@ from typing import Any
 import gymnasium as gym
 from gymnasium.wrappers import TimeLimit
 
-__all__ = ["FollowHorizon", "WRAPPER_SPEC"]
+__all__ = ["FollowHorizon"]
 
 
 class FollowHorizon(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -40,8 +40,3 @@ class FollowHorizon(gym.Wrapper, gym.utils.RecordConstructorArgs):
                     inner._cached_spec = None
                 break
             inner = inner.env
-
-
-WRAPPER_SPEC = gym.envs.registration.WrapperSpec(
-    name="FollowHorizon", entry_point="trajslam_bench.envs.horizon:FollowHorizon", kwargs={})
-"""How the environments register :class:`FollowHorizon` (``additional_wrappers``)."""

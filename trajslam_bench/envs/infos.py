@@ -10,7 +10,8 @@ point, ``""`` for a string, ``False`` for a flag, ``0`` for a count.
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -66,7 +67,7 @@ def trajectory_info(result: TrajectoryResult | None, end: np.ndarray | None = No
     ``predicted_collision`` (:func:`predicted_collision_info`).
     """
     if result is None:
-        info: dict[str, Any] = {"index": NO_INDEX, **{k: 0 for k in _INTS}, **{k: float("nan") for k in _FLOATS},
+        info: dict[str, Any] = {"index": NO_INDEX, **dict.fromkeys(_INTS, 0), **{k: float("nan") for k in _FLOATS},
                                 "collided": False}
     else:
         info = {"index": int(result.index), **{k: int(getattr(result, k)) for k in _INTS},

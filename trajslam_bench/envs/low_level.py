@@ -11,7 +11,8 @@ terms (a ground-truth RMSE term, an obstacle-distance penalty) and their weights
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 import numpy as np
 from gymnasium import spaces
@@ -110,5 +111,6 @@ class LowLevelEnv(EpisodeEnv):
             choose_target(ep, self.high)
         terminated = bool(ep.collided or (ep.done and ep.aborted is None and ep.n_done < self.config.n_trajectories))
         truncated = bool(ep.done and not terminated)
-        info = {**trajectory_info(result, ep.trajectory.goals[-1]), "coverage": float(ep.coverage), "aborted": text(ep.aborted)}
+        info = {**trajectory_info(result, ep.trajectory.goals[-1]), "coverage": float(ep.coverage),
+                "aborted": text(ep.aborted)}
         return self._obs(), float(reward), terminated, truncated, info

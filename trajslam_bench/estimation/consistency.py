@@ -132,7 +132,7 @@ def _pooled_residuals(pose_true, odometry, dt, motion: str, odometry_scale=(1.0,
     scale = np.asarray(odometry_scale, float).reshape(2)
     if isinstance(pose_true, (list, tuple)):
         return np.concatenate([odometry_residuals(p, np.asarray(u, float) * scale, dt, motion)
-                               for p, u in zip(pose_true, odometry)])
+                               for p, u in zip(pose_true, odometry, strict=False)])
     return odometry_residuals(pose_true, np.asarray(odometry, float) * scale, dt, motion)
 
 
@@ -189,7 +189,7 @@ def fit_odometry_noise(pose_true, odometry, dt: float, motion: str = "arc", odom
             c = np.linalg.lstsq(X[:, keep], e * e, rcond=None)[0]
             if np.all(c[1:] >= 0) or len(keep) == 1:
                 break
-            keep = [k for k, ck in zip(keep, c) if k == 0 or ck >= 0]
+            keep = [k for k, ck in zip(keep, c, strict=False) if k == 0 or ck >= 0]
         full = np.zeros(3)
         full[keep] = c
         full[0] = max(full[0], 0.0)

@@ -1050,7 +1050,7 @@ class EKFSLAM(ExtendedKalmanFilter):
             ids = [None] * len(zs)
         self._start_tick()
         self._predict(u, dt)
-        for z, landmark_id in zip(zs, ids):
+        for z, landmark_id in zip(zs, ids, strict=False):
             self._observe(z, landmark_id, None)
         return self.end_tick()
 

@@ -35,7 +35,7 @@ runs had.
 from __future__ import annotations
 
 import os
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -109,7 +109,7 @@ class TraceRecorder:
         self._x_true.append(np.full(3, np.nan) if pose_true is None else np.asarray(pose_true, float)[:3])
         self._odometry.append(np.asarray(odometry, float).reshape(2))
         self._dt.append(float(summary.dt))
-        for z, a in zip(zs, summary.associations):
+        for z, a in zip(zs, summary.associations, strict=False):
             self._obs_tick.append(t)
             self._obs_z.append((z[0], (z[1] + np.pi) % (2 * np.pi) - np.pi))
             self._obs_slot.append(a.slot)
@@ -218,11 +218,12 @@ def filter_from_trace(trace: dict[str, np.ndarray], **options) -> EKFSLAM:
     :class:`EKFSLAM` argument (``motion=``, ``linearization=``, ``Q=``, ``backend=``, ...)."""
     trace = _complete(trace)
     threshold = float(trace["new_landmark_threshold"])
-    kwargs = dict(noise=None, Q=trace["Q"], R=trace["R"], Cx=trace["Cx"], slip=trace["slip"],
-                  odometry_scale=trace["odometry_scale"], dt=float(trace["dt_nominal"]), motion=str(trace["motion"]),
-                  linearization=str(trace["linearization"]),
-                  association_threshold=float(trace["association_threshold"]),
-                  new_landmark_threshold=None if np.isnan(threshold) else threshold)
+    kwargs = {"noise": None, "Q": trace["Q"], "R": trace["R"], "Cx": trace["Cx"], "slip": trace["slip"],
+                  "odometry_scale": trace["odometry_scale"], "dt": float(trace["dt_nominal"]),
+                  "motion": str(trace["motion"]),
+                  "linearization": str(trace["linearization"]),
+                  "association_threshold": float(trace["association_threshold"]),
+                  "new_landmark_threshold": None if np.isnan(threshold) else threshold}
     kwargs.update(options)
     if "Q_density" in options:
         kwargs.pop("Q")

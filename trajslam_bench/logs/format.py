@@ -132,7 +132,7 @@ class RobotLog:
         self.landmarks = stack("landmarks") if "landmarks" in tables else None
 
     @classmethod
-    def _from_tables(cls, tables: dict[str, _Table], source: str) -> "RobotLog":
+    def _from_tables(cls, tables: dict[str, _Table], source: str) -> RobotLog:
         _validate(tables)
         log = cls.__new__(cls)
         log.source = source
@@ -169,7 +169,7 @@ class RobotLog:
             return []
         t = self.measurements[:, 0]
         cuts = np.flatnonzero(np.diff(t) != 0) + 1
-        bounds = zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [len(t)]]))
+        bounds = zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [len(t)]]), strict=False)
         return [(float(t[a]), self.measurements[a:b, 1:].copy(), self.measurement_ids[a:b].copy())
                 for a, b in bounds]
 
@@ -285,8 +285,9 @@ def _read_csv(path: Path, name: str) -> _Table:
         known = required + optional
         for h in header:
             if h not in known:
+                also = f" (and optionally {', '.join(optional)})" if optional else ""
                 raise LogError(f"{path} line 1: unknown column {h!r}; {name}.csv has the columns "
-                               f"{', '.join(required)}" + (f" (and optionally {', '.join(optional)})" if optional else ""))
+                               f"{', '.join(required)}{also}")
         if len(set(header)) != len(header):
             raise LogError(f"{path} line 1: a column is named twice ({header})")
         missing = [c for c in required if c not in header]
@@ -301,7 +302,7 @@ def _read_csv(path: Path, name: str) -> _Table:
             if len(row) != len(header):
                 raise LogError(f"{path} line {line}: {len(row)} fields where the header has {len(header)}")
             parsed = []
-            for column, cell in zip(header, row):
+            for column, cell in zip(header, row, strict=False):
                 cell = cell.strip()
                 if column == "id" and cell == "":
                     parsed.append(-1.0)
@@ -380,6 +381,6 @@ def write_log(log: RobotLog, path: str | os.PathLike) -> Path:
             writer = csv.writer(f)
             writer.writerow(cols)
             data = [columns[f"{name}.{c}"] for c in cols]
-            for row in zip(*data):
-                writer.writerow([str(int(v)) if c == "id" else repr(float(v)) for c, v in zip(cols, row)])
+            for row in zip(*data, strict=False):
+                writer.writerow([str(int(v)) if c == "id" else repr(float(v)) for c, v in zip(cols, row, strict=False)])
     return path

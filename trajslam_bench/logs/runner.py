@@ -216,7 +216,7 @@ def _map(scans, poses: np.ndarray, max_range: float | None, resolution: float, l
     lo = poses[:, :2].min(axis=0) - max_range
     hi = poses[:, :2].max(axis=0) + max_range
     mapper = OccupancyGridMapper(GridSpec.covering(lo[0], lo[1], hi[0], hi[1], resolution=resolution))
-    for (_, angles, ranges), pose in zip(scans, poses):
+    for (_, angles, ranges), pose in zip(scans, poses, strict=False):
         mapper.update(pose, angles, np.minimum(ranges, max_range), max_range)
     return mapper
 
@@ -233,7 +233,7 @@ def _match_landmarks(ekf: EKFSLAM, log: RobotLog, radius: float) -> np.ndarray:
 
     d = np.linalg.norm(ekf.landmarks[:, None, :] - log.landmarks[None, :, 1:], axis=-1)
     rows, cols = linear_sum_assignment(d)
-    for r, c in zip(rows, cols):
+    for r, c in zip(rows, cols, strict=False):
         if d[r, c] <= radius:
             matches[r] = c
     return matches

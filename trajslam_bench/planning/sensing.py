@@ -52,7 +52,7 @@ every hit at the rate ``cos(exit_angle)`` or faster.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -141,7 +141,7 @@ def _clear_stretch(u: np.ndarray, lo: float, hi: float, hits: np.ndarray,
         order = np.argsort(starts)
         starts, ends = starts[order], ends[order]
         # Sorted by start, one pass walks out of the chain of zones covering the start.
-        for a, z in zip(starts.tolist(), ends.tolist()):
+        for a, z in zip(starts.tolist(), ends.tolist(), strict=False):
             if a < s < z:
                 s = z
         later = starts[starts >= s]

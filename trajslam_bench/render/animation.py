@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import importlib.util
 from pathlib import Path
-from typing import Mapping
+from collections.abc import Mapping
 
 import cv2
 import numpy as np
@@ -304,7 +304,7 @@ def draw_path(canvas: Canvas, path, color: tuple[int, int, int], thickness: int 
     # Split into runs of finite rows so a missing sample leaves a gap, not a stray line.
     edges = np.flatnonzero(np.diff(np.concatenate([[0], good.astype(np.int8), [0]])))
     runs = [_fx(canvas.px_float(p[a:b]))
-            for a, b in zip(edges[::2], edges[1::2]) if b - a >= 2]
+            for a, b in zip(edges[::2], edges[1::2], strict=False) if b - a >= 2]
     if runs:
         cv2.polylines(canvas.image, runs, False, color, thickness, cv2.LINE_AA, _SHIFT)
 
@@ -726,7 +726,7 @@ class EpisodeAnimator:
             cv2.circle(out, _fixed(c), int(r * 0.8 * _ONE), PALETTE["estimate"], 2, cv2.LINE_AA, _SHIFT)
         elif key == "truth_lm":
             pts = [(c[0] + rr * np.cos(a), c[1] - rr * np.sin(a)) for a, rr in
-                   zip(np.pi / 2 + np.arange(10) * np.pi / 5, np.tile([5.0, 2.2], 5))]
+                   zip(np.pi / 2 + np.arange(10) * np.pi / 5, np.tile([5.0, 2.2], 5), strict=False)]
             cv2.fillPoly(out, [_fx(np.array(pts))], PALETTE["truth_landmark"],
                          cv2.LINE_AA, _SHIFT)
         elif key == "est_lm":

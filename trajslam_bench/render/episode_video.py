@@ -54,7 +54,7 @@ class EpisodeVideo:
         self.animator, self._arena, self._last = None, None, None
         self.true_path, self.est_path = [], []
 
-    def picture(self, record) -> "np.ndarray":
+    def picture(self, record) -> np.ndarray:
         """The frame of ``record`` (a tick :meth:`track` followed), drawn but not kept; RGB uint8."""
         return self.animator.render_frame(**self._frame_args(record))
 
@@ -66,17 +66,18 @@ class EpisodeVideo:
         frame = record.frame
         params = ep.trajectory.params if ep.trajectory is not None and ep.trajectory.kind == "bezier" else None
         n_traj = ep.config.n_trajectories
-        return dict(
-            true_pose=record.pose_true, est_state=record.state, est_cov=record.covariance, grid=ep.mapper.grid,
-            goals=record.goals, goal_index=record.goal_index, target=record.target,
-            scan=(frame.scan_angles, frame.scan_ranges, ep.config.lidar.max_range),
-            true_path=np.array(self.true_path), est_path=np.array(self.est_path),
-            matches=np.asarray(ep.ekf.slot_ids, float), seen=frame.landmark_ids, control_points=params,
-            title=f"{ep.arena.name} (seed {ep.world.episode_seed})",
-            info={"tick": record.tick, "trajectory": f"{record.trajectory_index + 1}/{n_traj}",
+        return {
+            "true_pose": record.pose_true, "est_state": record.state, "est_cov": record.covariance,
+            "grid": ep.mapper.grid,
+            "goals": record.goals, "goal_index": record.goal_index, "target": record.target,
+            "scan": (frame.scan_angles, frame.scan_ranges, ep.config.lidar.max_range),
+            "true_path": np.array(self.true_path), "est_path": np.array(self.est_path),
+            "matches": np.asarray(ep.ekf.slot_ids, float), "seen": frame.landmark_ids, "control_points": params,
+            "title": f"{ep.arena.name} (seed {ep.world.episode_seed})",
+            "info": {"tick": record.tick, "trajectory": f"{record.trajectory_index + 1}/{n_traj}",
                   "goal": "-" if record.goals is None else f"{record.goal_index + 1}/{len(record.goals)}",
                   "coverage": f"{ep.coverage:.0f}%",
-                  "collided": "yes" if ep.collided or record.collided else "no"})
+                  "collided": "yes" if ep.collided or record.collided else "no"}}
 
     def save(self, path: str | Path) -> Path:
         """Write the animation (``.gif``, ``.mp4``) or its last frame (``.png``)."""

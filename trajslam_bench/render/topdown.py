@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping
+from collections.abc import Mapping
 
 import cv2
 import numpy as np
@@ -149,7 +149,7 @@ def draw_scan(canvas: Canvas, pose, angles, ranges, max_range: float,
         for end in ends_px:
             cv2.line(overlay, tuple(o - off), tuple(end - off), pal["ray"], 1, cv2.LINE_AA)
         cv2.addWeighted(overlay, alpha, roi, 1.0 - alpha, 0, roi)
-    for end, r in zip(ends_px, ranges):
+    for end, r in zip(ends_px, ranges, strict=False):
         if r < max_range - 1e-6:
             cv2.circle(canvas.image, tuple(end), hit_radius, pal["hit"], -1, cv2.LINE_AA)
 

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import shlex
 from dataclasses import asdict, dataclass, field, fields
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 from trajslam_bench.bench.tracks import TEST_SEEDS
 
@@ -171,7 +172,8 @@ class TrainConfig:
     def hyperparameters(self) -> dict[str, Any]:
         """The TD3 settings (for manifests and logs)."""
         keys = ("batch_size", "gamma", "tau", "learning_rate", "learning_starts_episodes", "policy_noise",
-                "noise_clip", "policy_delay", "action_noise", "action_prior", "prior_action", "train_freq", "gradient_steps", "buffer_size",
+                "noise_clip", "policy_delay", "action_noise", "action_prior", "prior_action", "train_freq",
+                "gradient_steps", "buffer_size",
                 "features_dim", "net_arch", "critic_encoder", "n_envs")
         out = {k: getattr(self, k) for k in keys}
         out["net_arch"] = list(self.net_arch)
@@ -188,14 +190,14 @@ class TrainConfig:
         return d
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "TrainConfig":
+    def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"unknown training settings {unknown}")
         return cls(**dict(data))
 
-    def differences(self, other: "TrainConfig", ignore: tuple[str, ...] = ("steps", "out", "max_minutes")
+    def differences(self, other: TrainConfig, ignore: tuple[str, ...] = ("steps", "out", "max_minutes")
                     ) -> dict[str, tuple]:
         """Settings (other than ``ignore``) whose values differ: ``{name: (self's, other's)}``."""
         a, b = self.as_dict(), other.as_dict()

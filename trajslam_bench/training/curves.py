@@ -5,11 +5,12 @@ from __future__ import annotations
 import csv
 import os
 from pathlib import Path
-from typing import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["EPISODE_FIELDS", "EVAL_FIELDS", "CsvLog", "moving_average", "plot_learning_curve", "read_csv", "save_figure"]
+__all__ = ["EPISODE_FIELDS", "EVAL_FIELDS", "CsvLog", "moving_average", "plot_learning_curve", "read_csv",
+           "save_figure"]
 
 EPISODE_FIELDS = ("episode", "step", "worker", "episode_index", "return", "length", "collided", "coverage",
                   "rmse_position", "rmse_orientation", "rmse_landmarks", "wall_time_s")
@@ -98,12 +99,14 @@ def plot_learning_curve(episodes_csv: str | Path, eval_csv: str | Path | None, p
 
     ep = read_csv(episodes_csv)
     ev = read_csv(eval_csv) if eval_csv is not None and Path(eval_csv).exists() else {}
-    metric, label = (("rmse_landmarks", "landmark RMSE (m)") if level == "low" else ("coverage", "landmark coverage (%)"))
+    metric, label = (("rmse_landmarks", "landmark RMSE (m)") if level == "low"
+                     else ("coverage", "landmark coverage (%)"))
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
     x = ep.get("step", np.array([]))
     if len(x):
         a1.plot(x, ep["return"], color="0.8", lw=0.6, label="episode return")
-        a1.plot(x, moving_average(ep["return"], window), color="C0", lw=1.6, label=f"moving average ({window} episodes)")
+        a1.plot(x, moving_average(ep["return"], window), color="C0", lw=1.6,
+                label=f"moving average ({window} episodes)")
         a2.plot(x, ep[metric], color="0.8", lw=0.6, label="training episode")
         a2.plot(x, moving_average(ep[metric], window), color="C0", lw=1.6, label=f"moving average ({window} episodes)")
     if ev and len(ev.get("step", [])):

@@ -9,7 +9,8 @@ held-out seed (never one of the benchmark's test seeds).
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -81,8 +82,8 @@ def _factory(level: str, env_options: dict[str, Any], seed: int, start: int, str
     return build
 
 
-def make_vec_env(level: str, env_options: dict[str, Any], seed: int, n_envs: int, first_episode: list[int] | None = None,
-                 subprocess: bool = True):
+def make_vec_env(level: str, env_options: dict[str, Any], seed: int, n_envs: int,
+                 first_episode: list[int] | None = None, subprocess: bool = True):
     """``n_envs`` environments as one SB3 VecEnv (one process each unless ``subprocess=False``).
 
     ``first_episode[i]`` is the first episode index worker ``i`` plays (default ``i``); it

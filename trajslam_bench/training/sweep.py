@@ -23,7 +23,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -122,7 +122,8 @@ def sweep(config: TrainConfig, seeds: Sequence[int], *, backend: str = "local", 
     return SweepResult(runs, csv_path, json_path, curve)
 
 
-def summarise_sweep(out: str | Path, runs: dict[int, TrainResult], level: str, title: str = "") -> tuple[Path, Path, Path]:
+def summarise_sweep(out: str | Path, runs: dict[int, TrainResult], level: str,
+                    title: str = "") -> tuple[Path, Path, Path]:
     """Write ``sweep.csv`` (per evaluation step: mean, min, max over seeds), ``sweep.json`` and ``sweep.png``.
 
     Only the evaluation steps every run reached are summarised (a run stopped early by
@@ -136,13 +137,15 @@ def summarise_sweep(out: str | Path, runs: dict[int, TrainResult], level: str, t
     for step in common:
         row = {"step": step}
         for key in ("return", metric):
-            values = np.array([float(e[key][np.flatnonzero(e["step"].astype(int) == step)[-1]]) for e in evals.values()])
+            values = np.array([float(e[key][np.flatnonzero(e["step"].astype(int) == step)[-1]])
+                               for e in evals.values()])
             row.update({f"{key}_mean": float(values.mean()), f"{key}_min": float(values.min()),
                         f"{key}_max": float(values.max())})
         rows.append(row)
     fields = ["step"] + [f"{k}_{s}" for k in ("return", metric) for s in ("mean", "min", "max")]
     csv_path = out / "sweep.csv"
-    atomic_write_text(csv_path, "\n".join([",".join(fields)] + [",".join(f"{r[f]:.6g}" for f in fields) for r in rows]) + "\n")
+    lines = [",".join(fields)] + [",".join(f"{r[f]:.6g}" for f in fields) for r in rows]
+    atomic_write_text(csv_path, "\n".join(lines) + "\n")
     summary = {"level": level, "metric": metric, "seeds": sorted(runs),
                "runs": {str(s): {"out": str(r.out), "steps": r.steps, "episodes": r.episodes,
                                  "wall_time_s": r.wall_time_s, "eval": r.eval} for s, r in sorted(runs.items())},
@@ -161,8 +164,8 @@ def _plot(path: Path, evals: dict, rows: list[dict], metric: str, title: str) ->
 
     label = "landmark RMSE (m)" if metric == "rmse_landmarks" else "landmark coverage (%)"
     fig, axes = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
-    for ax, key, ylabel in zip(axes, ("return", metric), ("held-out return per episode", label)):
-        for s, e in sorted(evals.items()):
+    for ax, key, ylabel in zip(axes, ("return", metric), ("held-out return per episode", label), strict=False):
+        for _s, e in sorted(evals.items()):
             if len(e.get("step", [])):
                 ax.plot(e["step"], e[key], color="0.75", lw=0.8)
         if rows:

@@ -37,10 +37,11 @@ import numpy as np
 from trajslam_bench.bench.outputs import atomic_write_text
 from trajslam_bench.bench.records import git_commit, strict_json
 from trajslam_bench.training.config import TrainConfig
-from trajslam_bench.training.curves import EPISODE_FIELDS, EVAL_FIELDS, CsvLog, moving_average, plot_learning_curve
+from trajslam_bench.training.curves import EPISODE_FIELDS, EVAL_FIELDS, CsvLog, plot_learning_curve
 from trajslam_bench.training.envs import held_out_seeds, make_vec_env
 
-__all__ = ["train", "train_from_args", "config_from_args", "TrainingError", "TrainResult", "evaluate_policy", "latest_checkpoint"]
+__all__ = ["train", "train_from_args", "config_from_args", "TrainingError", "TrainResult", "evaluate_policy",
+           "latest_checkpoint"]
 
 CHECKPOINTS = "checkpoints"
 LATEST = "latest.json"
@@ -166,7 +167,7 @@ def _callback_class():
     class TrainingMonitor(BaseCallback):
         """Episode log, progress bar, held-out evaluation, checkpoints, loss guard, throughput."""
 
-        def __init__(self, run: "_Run") -> None:
+        def __init__(self, run: _Run) -> None:
             super().__init__()
             self.run = run
 
@@ -351,7 +352,9 @@ def _now() -> str:
 
 # ---------------------------------------------------------------------------- the run
 def add_action_prior(model, weight: float, prior=None) -> None:
-    """Make TD3's actor maximise ``Q(s, a) - weight * mean|Q| * mean((a - prior)^2)`` (see ``TrainConfig.action_prior``).
+    """Make TD3's actor maximise ``Q(s, a) - weight * mean|Q| * mean((a - prior)^2)``.
+
+    See ``TrainConfig.action_prior``.
 
     SB3's TD3 uses ``critic.q1_forward`` for the actor's loss only, so wrapping it there
     changes the actor's objective and nothing else; the saved model is plain TD3. Installed
@@ -444,8 +447,8 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
         remaining = config.steps - model.num_timesteps
         if remaining > 0:
             try:
-                model.learn(total_timesteps=remaining, callback=_callback_class()(run), reset_num_timesteps=state is None,
-                            tb_log_name="td3", log_interval=10)
+                model.learn(total_timesteps=remaining, callback=_callback_class()(run),
+                            reset_num_timesteps=state is None, tb_log_name="td3", log_interval=10)
             except KeyboardInterrupt:
                 run.close()
                 folder = run.checkpoint(model)
@@ -573,7 +576,8 @@ def config_from_args(args) -> TrainConfig:
         tau=args.tau, learning_rate=args.lr, learning_starts_episodes=args.learning_starts_episodes,
         policy_noise=args.policy_noise, noise_clip=args.noise_clip, policy_delay=args.policy_delay,
         action_noise=args.action_noise, action_prior=args.action_prior,
-        prior_action=tuple(args.prior_action) if args.prior_action is not None else None, train_freq=args.train_freq, gradient_steps=args.gradient_steps,
+        prior_action=tuple(args.prior_action) if args.prior_action is not None else None,
+        train_freq=args.train_freq, gradient_steps=args.gradient_steps,
         buffer_size=args.buffer_size, features_dim=args.features_dim, net_arch=tuple(args.net_arch),
         critic_encoder=not args.separate_extractors, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
         eval_seed=args.eval_seed, checkpoint_every=args.checkpoint_every, torch_threads=args.threads,

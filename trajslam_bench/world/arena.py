@@ -42,7 +42,7 @@ class Box:
     yaw: float = 0.0
 
     @classmethod
-    def wall_between(cls, a, b, thickness: float = WALL_THICKNESS, kind: BoxKind = "wall") -> "Box":
+    def wall_between(cls, a, b, thickness: float = WALL_THICKNESS, kind: BoxKind = "wall") -> Box:
         """A thin wall whose centre line runs from point ``a`` to point ``b``."""
         a, b = np.asarray(a, float), np.asarray(b, float)
         d = b - a

@@ -47,7 +47,7 @@ def boundary_walls(boundary: np.ndarray, thickness: float = WALL_THICKNESS) -> l
     incoming = np.roll(edges, 1, axis=0)
     # counter-clockwise polygon: a left turn at vertex i is a convex corner
     convex = incoming[:, 0] * edges[:, 1] - incoming[:, 1] * edges[:, 0] > 0
-    for i, (a, b) in enumerate(zip(pts, np.roll(pts, -1, axis=0))):
+    for i, (a, b) in enumerate(zip(pts, np.roll(pts, -1, axis=0), strict=False)):
         d = (b - a) / np.linalg.norm(b - a)
         outward = np.array([d[1], -d[0]]) * thickness / 2  # counter-clockwise polygon: right is out
         start = a - d * thickness * convex[i]

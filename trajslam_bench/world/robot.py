@@ -34,7 +34,7 @@ class RobotSpec:
     radius: float = 0.05
 
     @classmethod
-    def from_model(cls, model: mujoco.MjModel, prefix: str) -> "RobotSpec":
+    def from_model(cls, model: mujoco.MjModel, prefix: str) -> RobotSpec:
         """Read the spec off a compiled model that contains the robot under ``prefix``."""
         left = model.geom(f"{prefix}wheel_left")
         lb, rb = model.body(f"{prefix}wheel_left"), model.body(f"{prefix}wheel_right")
@@ -44,7 +44,7 @@ class RobotSpec:
                    radius=float(model.geom(f"{prefix}chassis").size[0]))
 
     @classmethod
-    def default(cls) -> "RobotSpec":
+    def default(cls) -> RobotSpec:
         """The suite's base as ``mjcf/robot.xml`` defines it (compiled once, then cached)."""
         return _default_spec()
 

@@ -220,7 +220,7 @@ class World:
             # mj_step recomputes them from the integration state alone either way
             mujoco.mj_forward(self.model, data)
             data.sensordata[:] = physics["sensordata"]
-            for w, (number, lastinfo) in zip(data.warning, physics["warnings"]):
+            for w, (number, lastinfo) in zip(data.warning, physics["warnings"], strict=False):
                 w.number, w.lastinfo = number, lastinfo
             self.data = data
 

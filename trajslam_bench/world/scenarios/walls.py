@@ -25,7 +25,8 @@ def build(rng: np.random.Generator, n_walls: int, n_landmarks: int, name: str) -
     boxes = boundary_walls(boundary)
     walls = sample_walls(rng, boundary, boxes, n_walls)
     corner_landmarks = np.concatenate([w.landmarks() for w in walls]) if walls else None
-    free = sample_points(rng, boundary, boxes + walls, n_landmarks, avoid=corner_landmarks) if n_landmarks else np.zeros((0, 2))
+    free = (sample_points(rng, boundary, boxes + walls, n_landmarks, avoid=corner_landmarks) if n_landmarks
+            else np.zeros((0, 2)))
     arena = Arena(name, None, boundary, boxes + walls, free, np.zeros(3))
     arena.start_pose = sample_start_pose(rng, arena)
     return arena
