@@ -277,3 +277,16 @@ def test_every_command_has_a_plain_text_description(capsys, monkeypatch):
     assert "partner" in capsys.readouterr().out
     assert main(["zoo-hyperparams"]) == 0
     assert capsys.readouterr().out.strip().endswith("td3.yml")
+
+
+def test_run_json_names_the_high_level_agent_when_only_high_is_given(tmp_path, capsys):
+    pd = pytest.importorskip("pandas")
+    out = tmp_path / "high.json"
+    assert main(["run", "landmarks-15", "--high", "random", "--seeds", "12", "--trajectories", "1", "--json", str(out),
+                 "--quiet"]) == 0
+    row = pd.read_json(out).iloc[0]
+    assert (row["agent"], row["partner"], row["level"]) == ("random", "shortest-path", "high")
+    assert json.loads((tmp_path / "high.run.json").read_text())["level"] == "high"
+    assert main(["run", "landmarks-15", "--high", "random", "--level", "low", "--seeds", "12", "--trajectories", "1",
+                 "--json", str(out), "--quiet"]) == 0
+    assert pd.read_json(out).iloc[0]["agent"] == "shortest-path"
