@@ -109,8 +109,8 @@ class TickRecord:
     tick: int
     trajectory_index: int
     goal_index: int
-    goals: np.ndarray
-    target: np.ndarray
+    goals: np.ndarray | None
+    target: np.ndarray | None
     command: np.ndarray
     pose_true: np.ndarray
     state: np.ndarray

@@ -7,6 +7,7 @@ from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.core import RenderFrame
 
 from trajslam_bench.envs.episode import Episode, EpisodeConfig, TickRecord
 
@@ -54,7 +55,7 @@ class EpisodeEnv(gym.Env):
         self.render_mode = render_mode
         self._episode_count = 0
         self._video: Any = None
-        self._frames: list[np.ndarray] = []
+        self._frames: list[RenderFrame] = []
         self._last_tick: TickRecord | None = None
         if render_mode is not None:
             from trajslam_bench.render.episode_video import EpisodeVideo
@@ -91,10 +92,12 @@ class EpisodeEnv(gym.Env):
         """The tick to draw now: the last one, or the start of the episode before any."""
         if self._last_tick is not None:
             return self._last_tick
-        ep = self.episode
+        ep, ekf = self.episode, self.episode.ekf
+        if ekf is None:
+            raise RuntimeError("render() before reset(): there is no episode to draw")
         goals = ep.trajectory.goals if ep.trajectory is not None else None
-        record = TickRecord(ep.tick, ep.n_done, 0, goals, ep.target, np.zeros(2), ep.world.pose, ep.ekf.state,
-                            ep.ekf.covariance, ep.frame, bool(ep.collided))
+        record = TickRecord(ep.tick, ep.n_done, 0, goals, ep.target, np.zeros(2), ep.world.pose, ekf.state,
+                            ekf.covariance, ep.frame, bool(ep.collided))
         self._video.track(record)
         self._last_tick = record
         return record
@@ -102,7 +105,7 @@ class EpisodeEnv(gym.Env):
     def _picture(self) -> np.ndarray:
         return self._video.picture(self._now())
 
-    def render(self) -> np.ndarray | list[np.ndarray] | None:
+    def render(self) -> RenderFrame | list[RenderFrame] | None:
         """The episode drawn (see the class docstring), RGB uint8.
 
         ``rgb_array``: the picture of now (the last control tick). ``rgb_array_list``: the
