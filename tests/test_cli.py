@@ -101,13 +101,25 @@ def test_run_writes_json_traces_and_a_picture(tmp_path, capsys):
     table = capsys.readouterr().out
     assert "coverage" in table and "all" in table
     assert "RMSE of the robot position (m)" in table  # the table explains its columns
-    payload = json.loads(out.read_text(), parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))
+    strict = dict(parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))
+    payload = json.loads(out.read_text(), **strict)
     assert len(payload["episodes"]) == 2
-    assert payload["config"]["scenario"] == "wall-1" and "safety" in payload["config"]  # the whole config
-    assert payload["environment"]["packages"]["mujoco"] and payload["environment"]["cpu"]["numpy_dispatch"]
-    for e in payload["episodes"]:
-        assert REQUIRED <= set(e)
-        assert e["high"] == "random" and e["low"] == "shortest-path"
+    run = json.loads((tmp_path / "out.run.json").read_text(), **strict)
+    assert run["config"]["scenario"] == "wall-1" and "safety" in run["config"]  # the whole config
+    assert run["high"] == "random" and run["level"] == "low" and run["seeds"] == [12, 98]
+    assert run["environment"]["packages"]["mujoco"] and run["environment"]["cpu"]["numpy_dispatch"]
+    for e in payload["episodes"]:  # the earlier layout's episode records, as other tools read them
+        assert REQUIRED <= set(e) and {"collided", "coverage", "rmse_landmarks", "rmse_position"} <= set(e)
+        assert e["high"] == "random" and e["low"] == "shortest-path" and len(e["per_trajectory"]) >= 1
+    pd = pytest.importorskip("pandas")
+    frame = pd.read_json(out)  # one tidy row per episode
+    assert len(frame) == 2 and list(frame.columns[:3]) == ["agent", "partner", "level"]
+    assert frame["agent"].tolist() == ["shortest-path"] * 2 and frame["partner"].tolist() == ["random"] * 2
+    assert frame["seed"].tolist() == [12, 98]
+    np.testing.assert_allclose(frame["rmse_position"], [e["rmse_position"] for e in payload["episodes"]])
+    trajectories = pd.read_json(tmp_path / "out.trajectories.json")
+    assert len(trajectories) == sum(len(e["per_trajectory"]) for e in payload["episodes"])
+    assert {"agent", "seed", "episode", "trajectory", "rmse_position", "predicted_collides"} <= set(trajectories)
     files = sorted(traces.glob("*.npz"))
     assert len(files) == 2
     trace = load_trace(files[0])
@@ -198,3 +210,84 @@ def test_ctrl_c_stops_the_leaderboard_pool_and_the_next_run_resumes(tmp_path):
     assert again.returncode == 0, again.stderr
     assert "wrote the leaderboard of 30 episodes" in again.stdout
     assert len(store.read_text().splitlines()) == 30  # the kept ones were not scored twice
+
+
+def test_register_then_run_in_a_fresh_folder_finds_the_agent(tmp_path):
+    """``register`` writes ./baselines/NAME-LEVEL and ``run --low NAME`` in the same folder loads it."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    env = {k: v for k, v in os.environ.items() if k != "TRAJSLAM_BENCH_BASELINES"}
+    env["PYTHONPATH"] = os.pathsep.join([str(root), env.get("PYTHONPATH", "")])
+
+    def cli(*args):
+        return subprocess.run([sys.executable, "-m", "trajslam_bench.cli", *args], cwd=tmp_path, env=env,
+                              capture_output=True, text=True, timeout=300)
+
+    before = cli("run", "landmarks-15", "--low", "mine", "--seeds", "12", "--trajectories", "1", "--quiet")
+    assert before.returncode == 2 and "unknown low-level agent 'mine'" in before.stderr
+    reg = cli("register", "mine", "--level", "low", "--checkpoint", str(root / "baselines" / "td3-low" / "model.zip"))
+    assert reg.returncode == 0, reg.stderr
+    assert (tmp_path / "baselines" / "mine-low" / "manifest.json").is_file() and "note:" not in reg.stdout
+    listed = cli("agents", "--level", "low")
+    assert listed.returncode == 0 and "mine" in listed.stdout
+    run = cli("run", "landmarks-15", "--low", "mine", "--seeds", "12", "--trajectories", "1", "--quiet",
+              "--json", "out.json")
+    assert run.returncode == 0, run.stderr
+    assert json.loads((tmp_path / "out.json").read_text())["episodes"][0]["low"] == "mine"
+    elsewhere = cli("register", "other", "--level", "low", "--out", str(tmp_path / "shelf"),
+                    "--checkpoint", str(root / "baselines" / "td3-low" / "model.zip"))
+    assert elsewhere.returncode == 0 and "TRAJSLAM_BENCH_BASELINES=" in elsewhere.stdout
+
+
+def test_python_dash_m_runs_the_command_line(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).resolve().parents[1]),
+                                                        os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.run([sys.executable, "-m", "trajslam_bench", "scenarios"], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and "walls-15" in proc.stdout, proc.stderr
+    bad = subprocess.run([sys.executable, "-m", "trajslam_bench", "no-such-command"], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "invalid choice" in bad.stderr
+
+
+def test_every_command_has_a_plain_text_description(capsys, monkeypatch):
+    from trajslam_bench.cli import build_parser
+
+    monkeypatch.setenv("COLUMNS", "250")
+    parser = build_parser()
+    assert "``" not in parser.description and "benchmark" in parser.description
+    sub = next(a for a in parser._actions if a.dest == "command")
+    assert {"scenarios", "tracks", "zoo-hyperparams"} <= set(sub.choices)
+    for name, command in sub.choices.items():
+        assert command.description and len(command.description) > 40, name
+        assert "``" not in command.description and ":class:" not in command.description, name
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    assert "``" not in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["tracks", "--help"])
+    assert "partner" in capsys.readouterr().out
+    assert main(["zoo-hyperparams"]) == 0
+    assert capsys.readouterr().out.strip().endswith("td3.yml")
+
+
+def test_run_json_names_the_high_level_agent_when_only_high_is_given(tmp_path, capsys):
+    pd = pytest.importorskip("pandas")
+    out = tmp_path / "high.json"
+    assert main(["run", "landmarks-15", "--high", "random", "--seeds", "12", "--trajectories", "1", "--json", str(out),
+                 "--quiet"]) == 0
+    row = pd.read_json(out).iloc[0]
+    assert (row["agent"], row["partner"], row["level"]) == ("random", "shortest-path", "high")
+    assert json.loads((tmp_path / "high.run.json").read_text())["level"] == "high"
+    assert main(["run", "landmarks-15", "--high", "random", "--level", "low", "--seeds", "12", "--trajectories", "1",
+                 "--json", str(out), "--quiet"]) == 0
+    assert pd.read_json(out).iloc[0]["agent"] == "shortest-path"

@@ -11,7 +11,8 @@ Sub-commands:
 * ``register NAME --level L --checkpoint PATH``: a trained Stable-Baselines3 model as a baseline;
 * ``train {low,high} SCENARIO``: train a TD3 agent (weights, manifest, curves, checkpoints);
 * ``consistency SCENARIO``: the filter's NEES / NIS per noise profile;
-* ``filter LOG``: the filter (and the mapper) on a recorded log.
+* ``filter LOG``: the filter (and the mapper) on a recorded log;
+* ``zoo-hyperparams``: the path of the packaged rl-baselines3-zoo hyper-parameter file.
 """
 
 from __future__ import annotations
@@ -23,6 +24,39 @@ import sys
 __all__ = ["main", "build_parser"]
 
 TEST_SEEDS = "12,1111,98,4321,123"
+
+DESCRIPTION = ("trajslam-bench: a MuJoCo-physics benchmark suite for learned active-SLAM exploration. Run any "
+               "high-level (sensing locations) and low-level (trajectories) agent on a scenario, score agents on "
+               "the benchmark tracks, train TD3 agents, and run the EKF-SLAM filter on recorded logs. "
+               "'trajslam-bench COMMAND --help' describes each command.")
+"""The top-level help text (plain text: argparse prints it as it is)."""
+
+#: each command's --help description, where it says more than its one-line help
+DESCRIPTIONS = {
+    "scenarios": "List the registered scenarios (built-in, registered MJCF files and generators): name, "
+                 "version, whether each seed draws a random arena, and what it contains. Any of them, or the "
+                 "path of an MJCF arena file, goes wherever a scenario is asked for.",
+    "tracks": "List the benchmark tracks: each fixes a scenario, the level scored, the partner agent at the "
+              "other level, the metric that ranks and the protocol (test seeds x episodes).",
+    "agents": "List the registered agents of both levels (or of --level) with their metadata: where each "
+              "comes from (built-in, user code, plugin, learned baseline), whether it reads privileged ground "
+              "truth, and its version.",
+    "arena": "Write the standalone MJCF of one arena (a scenario and a seed), which MuJoCo and the suite load "
+             "as they are, and/or a top-down picture of it.",
+    "run": "Run the closed loop with a high-level and a low-level agent over seeds and episodes and print "
+           "the per-seed metrics; optionally write the episodes as JSON, the filter traces and an animation.",
+    "leaderboard": "Score every registered agent (or --agents) on every track (or --tracks) and write the "
+                   "tables, plots, pictures and records to --out; finished episodes are kept, so an "
+                   "interrupted run resumes.",
+    "register": "Check a trained Stable-Baselines3 model against a level's observation and action spaces and "
+                "copy it with a manifest to ./baselines/NAME-LEVEL (or --out), where the registry finds it "
+                "for commands run from this folder.",
+    "train": "Train a TD3 agent of one level on a scenario with the thesis's Table 5.3 defaults: progress "
+             "bar, held-out evaluations, TensorBoard and CSV logs, checkpoints, resume, and a manifest; "
+             "--seeds trains one run per seed.",
+    "consistency": "Run episodes with each noise profile's filter and print the pose NEES and the innovation "
+                   "NIS, with the share of samples inside their 95 % intervals.",
+}
 
 
 # ---------------------------------------------------------------------------- commands
@@ -53,6 +87,13 @@ def _cmd_agents(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_zoo_hyperparams(args: argparse.Namespace) -> int:
+    from trajslam_bench.zoo import hyperparams_path
+
+    print(hyperparams_path(args.algo))
+    return 0
+
+
 def _cmd_arena(args: argparse.Namespace) -> int:
     from trajslam_bench.render.arena_files import write_arena
 
@@ -77,9 +118,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
                            n_trajectories=args.trajectories, trajectory=args.trajectory,
                            known_correspondence=args.known_correspondence)
     try:
-        records, _ = run_scenario(config, args.high, args.low, args.seeds, args.episodes, args.json, args.trace,
-                                  args.render, progress=not args.quiet, backend=args.backend,
-                                  ray_address=args.ray_address)
+        # the level under test names the JSON's agent and partner: the low level unless only --high was given
+        level = args.level or ("high" if args.low is None and args.high not in (None, "fixed") else "low")
+        records, _ = run_scenario(config, args.high, args.low or "shortest-path", args.seeds, args.episodes,
+                                  args.json, args.trace, args.render, progress=not args.quiet, backend=args.backend,
+                                  ray_address=args.ray_address, level=level)
     except KeyboardInterrupt as exc:
         records = getattr(exc, "records", [])
         if records:
@@ -94,9 +137,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if failed:
         print(f"{len(failed)} episode(s) failed; first: seed {failed[0].seed} episode {failed[0].episode}: "
               f"{failed[0].error}", file=sys.stderr)
+    from trajslam_bench.bench.scenario_run import run_json_paths
+
     for option, path in (("render", args.render), ("json", args.json), ("trace", args.trace)):
         if path is not None:
-            print(f"wrote {path}")
+            print(f"wrote {', '.join(map(str, run_json_paths(path))) if option == 'json' else path}")
     return 0
 
 
@@ -161,7 +206,13 @@ def _cmd_register(args: argparse.Namespace) -> int:
     path = register_checkpoint(args.name, args.level, args.checkpoint, algo=args.algo, out=args.out,
                                description=args.description, overwrite=args.overwrite,
                                trust_pickle=args.trust_pickle)
+    from trajslam_bench.registry import BASELINES_ENV, baseline_dirs
+
     print(f"registered {args.level}-level agent {args.name!r}: {path}")
+    searched = {d.resolve() for d in baseline_dirs()}
+    if path.parent.parent.resolve() not in searched:
+        print(f"note: {path.parent.parent} is not searched from here; run from its parent folder or set "
+              f"{BASELINES_ENV}={path.parent.parent.resolve()}")
     return 0
 
 
@@ -243,8 +294,8 @@ def _cmd_filter(args: argparse.Namespace) -> int:
         run.recorder.save(args.trace)
         print(f"wrote {args.trace}")
     if args.json is not None:
-        payload = {"log": str(args.log), "options": {k: getattr(v, "tolist", lambda: v)() for k, v in options.items()},
-                   **run.as_dict()}
+        plain = {k: v.tolist() if hasattr(v, "tolist") else v for k, v in options.items()}
+        payload = {"log": str(args.log), "options": plain, **run.as_dict()}
         atomic_write_text(args.json, json.dumps(payload, indent=1, allow_nan=False))
         print(f"wrote {args.json}")
     return 0
@@ -328,7 +379,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``trajslam-bench``."""
     from trajslam_bench import __version__
 
-    parser = argparse.ArgumentParser(prog="trajslam-bench", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="trajslam-bench", description=DESCRIPTION)
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -355,8 +406,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--high", default=None,
                    help=f"high-level agent: fixed (the scenario's sensing sites), {_agent_list('high')} "
                         "(default: fixed where the scenario has sensing sites, else frontier)")
-    p.add_argument("--low", default="shortest-path",
+    p.add_argument("--low", default=None,
                    help=f"low-level agent: {_agent_list('low')} (default shortest-path)")
+    p.add_argument("--level", choices=("high", "low"), default=None,
+                   help="the level under test, whose agent is the 'agent' of --json and the other the 'partner' "
+                        "(default: low, or high when only --high is given)")
     p.add_argument("--seeds", type=_seeds, default=_seeds(TEST_SEEDS),
                    help=f"comma-separated protocol seeds, each >= 0 (default: the five test seeds {TEST_SEEDS})")
     p.add_argument("--episodes", type=_positive, default=1, help="episodes per seed (default 1; the thesis used 20)")
@@ -366,7 +420,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise", default="thesis", help="simulated noise profile (default thesis)")
     p.add_argument("--filter-noise", default="calibrated", help="noise profile the filter assumes (default calibrated)")
     p.add_argument("--known-correspondence", action="store_true", help="give the filter the true landmark ids")
-    p.add_argument("--json", help="write per-episode metrics here (.json), after every episode")
+    p.add_argument("--json", help="write per-episode metrics here (.json; pandas.read_json reads it: one row per "
+                   "episode), the run's settings to NAME.run.json and one row per trajectory to "
+                   "NAME.trajectories.json, after every episode")
     p.add_argument("--trace", help="keep each episode's filter trace (.npz) in this folder")
     p.add_argument("--render", help="animate the first episode top-down (.gif, .mp4, or .png for its last frame)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -423,7 +479,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--algo", default="td3", choices=("td3", "sac", "ddpg", "ppo", "a2c"),
                    help="the algorithm that trained it (default td3)")
     p.add_argument("--description", default="", help="one line for listings and the leaderboard")
-    p.add_argument("--out", default="baselines", help="baselines folder (default ./baselines)")
+    p.add_argument("--out", default="baselines", help="baselines folder (default ./baselines, which the registry "
+                   "searches when a command runs in this folder)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing baseline of that name")
     _trust_option(p)
     p.set_defaults(func=_cmd_register)
@@ -497,6 +554,14 @@ def build_parser() -> argparse.ArgumentParser:
                    "$RAY_ADDRESS; without either, a local Ray instance is started)")
     p.set_defaults(func=_cmd_train)
 
+    p = sub.add_parser("zoo-hyperparams", help="print the path of the packaged rl-baselines3-zoo hyper-parameter file",
+                       description="Print the path of the rl-baselines3-zoo hyper-parameter file that ships with the "
+                                   "package, for the zoo's --conf-file from any folder: python -m rl_zoo3.train "
+                                   "--algo td3 --env trajslam_bench/LowLevel-v0 --gym-packages trajslam_bench "
+                                   "--conf-file \"$(trajslam-bench zoo-hyperparams)\".")
+    p.add_argument("--algo", default="td3", choices=("td3",), help="the algorithm (default td3)")
+    p.set_defaults(func=_cmd_zoo_hyperparams)
+
     p = sub.add_parser("consistency", help="filter consistency (pose NEES, innovation NIS) per noise profile")
     p.add_argument("scenario", nargs="?", default="landmarks-15", help="scenario (default landmarks-15)")
     p.add_argument("--profiles", default="thesis,thesis-0.8,thesis-0.6,calibrated",
@@ -514,12 +579,16 @@ def build_parser() -> argparse.ArgumentParser:
                                    "--q / --q-density and --r (then --cx and --slip default to zero).")
     p.add_argument("log", help="the log: a folder of CSV files or an .npz file")
     p.add_argument("--noise", help="noise profile of the filter (e.g. calibrated; see trajslam_bench.noise)")
-    p.add_argument("--q", type=_noise_matrix, help="odometry noise per step of --dt: var_v,var_w[,cov_vw] in (m/s)^2, (rad/s)^2")
-    p.add_argument("--q-density", type=_noise_matrix, help="odometry noise per second: var_v,var_w[,cov_vw] in m^2/s, rad^2/s")
+    p.add_argument("--q", type=_noise_matrix,
+                   help="odometry noise per step of --dt: var_v,var_w[,cov_vw] in (m/s)^2, (rad/s)^2")
+    p.add_argument("--q-density", type=_noise_matrix,
+                   help="odometry noise per second: var_v,var_w[,cov_vw] in m^2/s, rad^2/s")
     p.add_argument("--r", type=_noise_matrix, help="measurement noise: var_range,var_bearing[,cov] in m^2, rad^2")
-    p.add_argument("--cx", type=_floats(3), help="additive pose noise per step of --dt: var_x,var_y,var_theta in m^2, m^2, rad^2")
-    p.add_argument("--slip", type=_floats(4), help="odometry noise growing with the motion, per step of --dt: a_vv,a_vw,a_wv,a_ww "
-                                  "(var_v += a_vv |v| + a_vw |w|, var_w += a_wv |v| + a_ww |w|)")
+    p.add_argument("--cx", type=_floats(3),
+                   help="additive pose noise per step of --dt: var_x,var_y,var_theta in m^2, m^2, rad^2")
+    p.add_argument("--slip", type=_floats(4),
+                   help="odometry noise growing with the motion, per step of --dt: a_vv,a_vw,a_wv,a_ww "
+                        "(var_v += a_vv |v| + a_vw |w|, var_w += a_wv |v| + a_ww |w|)")
     p.add_argument("--dt", type=float, default=0.1, help="the step --q, --cx and --slip refer to, in s (default 0.1)")
     p.add_argument("--motion", choices=("euler", "midpoint", "arc"),
                    help="unicycle integration (default: the profile's, arc without one)")
@@ -527,13 +596,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="standard EKF or first-estimates Jacobians (default standard)")
     p.add_argument("--known-correspondence", action="store_true",
                    help="associate by the measurements' id column instead of by Mahalanobis distance")
-    p.add_argument("--x0", type=_floats(3), help="start pose x,y,theta (default: the truth at the first odometry stamp, else 0,0,0)")
+    p.add_argument("--x0", type=_floats(3),
+                   help="start pose x,y,theta (default: the truth at the first odometry stamp, else 0,0,0)")
     p.add_argument("--max-range", type=float, help="LIDAR range in m (default: the longest ray in the log)")
     p.add_argument("--resolution", type=float, default=0.005, help="occupancy grid cell size in m (default 0.005)")
     p.add_argument("--png", help="draw the map, paths and landmarks with 95%% covariance ellipses here")
     p.add_argument("--json", help="write the metrics, final pose, landmarks and slot_ids here")
     p.add_argument("--trace", help="write the filter's trace (.npz) here (trajslam_bench.estimation.replay reads it)")
     p.set_defaults(func=_cmd_filter)
+    for name, command in sub.choices.items():
+        if command.description is None and name in DESCRIPTIONS:
+            command.description = DESCRIPTIONS[name]
     return parser
 
 

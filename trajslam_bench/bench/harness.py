@@ -42,7 +42,7 @@ import traceback
 from collections import deque
 from multiprocessing.connection import wait as wait_ready
 from dataclasses import dataclass
-from typing import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 

@@ -25,14 +25,14 @@ import json
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
 from trajslam_bench.bench import stats
 from trajslam_bench.bench.harness import BACKENDS, DECISION_TIMEOUT_S, evaluate, plan
 from trajslam_bench.bench.outputs import atomic_write_bytes, atomic_write_text
-from trajslam_bench.bench.records import EpisodeRecord, RunManifest, git_commit, strict_json
+from trajslam_bench.bench.records import TIDY_COLUMNS, EpisodeRecord, RunManifest, git_commit, strict_json, tidy_row
 from trajslam_bench.bench.store import ResultStore
 from trajslam_bench.bench.tracks import Track, get_track, tracks as all_tracks
 from trajslam_bench.registry import AgentSpec, agent_spec, agent_specs
@@ -43,7 +43,8 @@ __all__ = ["run_leaderboard", "write_leaderboard", "load_records", "LEADERBOARD_
 LEADERBOARD_DIR = Path("leaderboard")
 STORE_NAME = ".cache/records.jsonl"
 RECORDS_JSON = "records.json.gz"
-"""Every episode's full record (with its trajectories) as gzipped JSON; ``records.csv`` holds the episode-level columns."""
+"""Every episode's full record (with its trajectories) as gzipped JSON; ``records.csv`` holds the
+episode-level columns."""
 REFERENCE = "random"
 
 METRIC_LABELS = {
@@ -110,7 +111,7 @@ def _table(track: Track, rows: list[_Row]) -> str:
     unit_s = f" ({unit})" if unit else ""
     better = "higher" if track.higher_is_better else "lower"
     head = (["rank", "agent"] + [str(s) for s in track.seeds]
-            + [f"mean [95% CI]", "IQM", f"P(better than {REFERENCE})"]
+            + ["mean [95% CI]", "IQM", f"P(better than {REFERENCE})"]
             + [f"{METRIC_LABELS.get(m, (m, ''))[0]}" for m in track.metrics[1:]] + ["collisions", "failed (rate)"])
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * 2 + ["---:"] * (len(head) - 2)) + "|"]
     for i, r in enumerate(rows, 1):
@@ -212,7 +213,7 @@ def write_leaderboard(out: str | Path, tracks: Sequence[Track], records: Sequenc
                 f"level." + (f" Thesis: {track.thesis}." if track.thesis else ""), "",
                 _table(track, rows), f"![per-seed scores](plots/{track.name}.png)", ""]
         if pictures:
-            page.append("One episode (seed %d, episode 0) of each agent, last frame:" % track.seeds[0])
+            page.append(f"One episode (seed {track.seeds[0]:d}, episode 0) of each agent, last frame:")
             page.append("")
             for r in rows:
                 pic = out / "episodes" / f"{track.name}_{r.spec.name}.png"
@@ -240,10 +241,13 @@ def write_leaderboard(out: str | Path, tracks: Sequence[Track], records: Sequenc
     body = (json.dumps(rows_json, indent=0, allow_nan=False) + "\n").encode("utf-8")
     atomic_write_bytes(out / RECORDS_JSON, gzip.compress(body, mtime=0))
     table = io.StringIO(newline="")
-    w = csv.DictWriter(table, fieldnames=_CSV_FIELDS, extrasaction="ignore", lineterminator="\n")
+    fields = [*TIDY_COLUMNS, *_CSV_FIELDS]
+    w = csv.DictWriter(table, fieldnames=fields, extrasaction="ignore", lineterminator="\n")
     w.writeheader()
+    levels = {t.name: t.level for t in tracks}
     for r in rows_json:
-        w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in _CSV_FIELDS})
+        row = tidy_row(r, levels[r["track"]]) if r.get("track") in levels else r
+        w.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in fields})
     atomic_write_text(out / "records.csv", table.getvalue())
     written += [out / RECORDS_JSON, out / "records.csv"]
     if manifest is not None:

@@ -4,8 +4,9 @@ The checkpoint's level and spaces are checked from its plain JSON first, then it
 rebuilt without unpickling anything (:func:`~trajslam_bench.agents.sb3_policy.load_policy`;
 a checkpoint that needs unpickling is refused unless ``trust_pickle``), then it is copied
 with a ``manifest.json`` (the weights' SHA-256, the policy class) into
-``baselines/NAME-LEVEL/``, where the registry finds it (``make_agent(level, NAME)``,
-``--high NAME`` / ``--low NAME``, the leaderboard).
+``baselines/NAME-LEVEL/`` of the working directory, where the registry finds it when a
+command runs from that folder (``make_agent(level, NAME)``, ``--high NAME`` / ``--low
+NAME``, the leaderboard; see :func:`trajslam_bench.registry.baseline_dirs`).
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ import hashlib
 import json
 import shutil
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 import warnings
 

@@ -31,7 +31,7 @@ import json
 import os
 import warnings
 from pathlib import Path
-from typing import Iterable
+from collections.abc import Iterable
 
 from trajslam_bench.bench.records import EpisodeRecord
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -109,8 +109,8 @@ class TickRecord:
     tick: int
     trajectory_index: int
     goal_index: int
-    goals: np.ndarray
-    target: np.ndarray
+    goals: np.ndarray | None
+    target: np.ndarray | None
     command: np.ndarray
     pose_true: np.ndarray
     state: np.ndarray

@@ -11,7 +11,8 @@ terms (a ground-truth RMSE term, an obstacle-distance penalty) and their weights
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 import numpy as np
 from gymnasium import spaces
@@ -21,6 +22,7 @@ from trajslam_bench.envs.episode import EpisodeConfig
 from trajslam_bench.envs.episode_env import EpisodeEnv
 from trajslam_bench.envs.observations import low_level_observation, low_level_space
 from trajslam_bench.envs.decisions import FIXED, choose_target
+from trajslam_bench.envs.infos import text, trajectory_info
 from trajslam_bench.envs.rewards import LOW_TERMS, ObstacleCost, parse_reward
 from trajslam_bench.registry import make_agent
 from trajslam_bench.seeding import agent_seed
@@ -44,10 +46,26 @@ class LowLevelEnv(EpisodeEnv):
             (``nearest-landmark`` by default), an :class:`Agent`, or ``"fixed"`` for the
             scenario's prescribed locations (the default where a scenario has them).
         config: further :class:`EpisodeConfig` fields (noise, n_trajectories, ...).
+        render_mode: ``None``, ``"rgb_array"`` (the picture of the last tick) or
+            ``"rgb_array_list"`` (every tick's frame); see
+            :class:`~trajslam_bench.envs.episode_env.EpisodeEnv`.
 
-    ``info`` after each step holds the trajectory's metrics (RMSEs, traces, collided,
-    target error), the coverage so far and, at the end, ``"aborted"`` if the episode was
-    cut short by a fault or by no valid sensing location.
+    Every ``info`` key has the same type and shape at every step (so
+    ``gymnasium.make_vec`` can stack them); "none" is a sentinel (see
+    :mod:`trajslam_bench.envs.infos`):
+
+    * ``reset``: ``episode_seed`` (int), ``coverage`` (float, % of landmarks seen),
+      ``aborted`` (str, ``""`` unless the episode is over already: no valid sensing location);
+    * ``step``: the trajectory's metrics: ``index`` (int), ``steps``, ``turn_ticks``,
+      ``backoff_ticks``, ``landmarks_discovered``, ``new_landmarks`` (ints),
+      ``rmse_position``, ``rmse_orientation``, ``rmse_landmarks`` (m or rad; nan when
+      undefined), ``sum_trace_K``, ``sum_trace_P``, ``target_error`` (m) (floats),
+      ``collided`` (bool); ``predicted_collision``, the footprint swept along the planned
+      goals before driving: ``collides`` (bool), ``index`` (int, -1 when none), ``point``
+      (float64 ``(2,)``, the first contact, else the plan's last goal), ``cause`` (str ``"occupied"`` / ``"unknown"`` /
+      ``"outside"``, ``""`` when none), ``clearance`` (float, m); then ``coverage`` (float)
+      and ``aborted`` (str: why a fault or no valid sensing location cut the episode short,
+      ``""`` otherwise).
     """
 
     def __init__(self, scenario: str = "landmarks-30", reward: str = "c2", high: str | Agent | None = None,
@@ -59,7 +77,7 @@ class LowLevelEnv(EpisodeEnv):
         self._obstacle = None
         if "obstacle" in self.reward_spec.terms:
             self._obstacle = ObstacleCost(self.episode, obstacle_scale, self.config.safety.robot_radius)
-            self.episode.on_tick = self._obstacle
+            self._add_tick_observer(self._obstacle)
         high = high if high is not None else (FIXED if self.episode.world.scenario.has_fixed_locations
                                               else "nearest-landmark")
         self.high = None if high == FIXED else make_agent("high", high)
@@ -77,7 +95,8 @@ class LowLevelEnv(EpisodeEnv):
             self.high.reset(agent_seed(self.episode.world.episode_seed, "high"))
         self.episode.follow_fixed = self.high is None
         choose_target(self.episode, self.high)
-        return self._obs(), {"episode_seed": self.episode.world.episode_seed, "aborted": self.episode.aborted}
+        return self._obs(), {"episode_seed": int(self.episode.world.episode_seed),
+                             "coverage": float(self.episode.coverage), "aborted": text(self.episode.aborted)}
 
     def step(self, action):
         ep = self.episode
@@ -92,5 +111,6 @@ class LowLevelEnv(EpisodeEnv):
             choose_target(ep, self.high)
         terminated = bool(ep.collided or (ep.done and ep.aborted is None and ep.n_done < self.config.n_trajectories))
         truncated = bool(ep.done and not terminated)
-        info = {**result.as_dict(), "coverage": ep.coverage, "aborted": ep.aborted}
+        info = {**trajectory_info(result, ep.trajectory.goals[-1]), "coverage": float(ep.coverage),
+                "aborted": text(ep.aborted)}
         return self._obs(), float(reward), terminated, truncated, info
