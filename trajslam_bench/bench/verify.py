@@ -26,7 +26,8 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -141,7 +142,7 @@ def compare_records(stored: dict, rescored: dict, rtol: float = RTOL) -> tuple[s
         elif isinstance(a, list) and isinstance(b, list):
             if len(a) != len(b):
                 diffs.append(f"{path}: {len(a)} entries stored, {len(b)} re-scored")
-            for i, (x, y) in enumerate(zip(a, b)):
+            for i, (x, y) in enumerate(zip(a, b, strict=False)):
                 walk(x, y, f"{path}[{i}]")
         elif isinstance(a, bool) or isinstance(b, bool) or isinstance(a, int) and isinstance(b, int):
             if a != b:
@@ -265,13 +266,14 @@ def verify_leaderboard(folder: str | Path = "leaderboard", sample: int = 100, wo
     rescored = evaluate(tasks, store=None, workers=workers, progress=progress)
 
     checks = []
-    for r, new in zip(picked, rescored):
+    for r, new in zip(picked, rescored, strict=True):
         verdict, rel, diffs = compare_records(r, new.as_dict())
         checks.append(EpisodeCheck(r["track"], _agent_of(r, levels[r["track"]]), int(r["seed"]), int(r["episode"]),
                                    verdict, rel, diffs))
 
     means = []
-    replaced = {(r["track"], r["high"], r["low"], r["seed"], r["episode"]): new for r, new in zip(picked, rescored)}
+    replaced = {(r["track"], r["high"], r["low"], r["seed"], r["episode"]): new
+                for r, new in zip(picked, rescored, strict=True)}
     for name, track in tracks.items():
         stored: dict[str, list[EpisodeRecord]] = {}
         now: dict[str, list[EpisodeRecord]] = {}
