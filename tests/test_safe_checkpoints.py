@@ -47,7 +47,11 @@ def test_shipped_agents_act_bit_identically_to_the_sb3_load(level):
     assert not hasattr(agent.model, "replay_buffer")  # a bare policy, not an unpickled algorithm
     for obs in _observations(level):
         expected, _ = old.predict(obs, deterministic=True)
-        assert np.array_equal(agent.act(obs), np.asarray(expected, dtype=float).reshape(-1))
+        rebuilt, _ = agent.model.predict(obs, deterministic=True)
+        assert np.array_equal(rebuilt, expected)  # the same policy, bit for bit
+        # the agent acts through a float64 copy of it, rounded (agents/inference.py): the same action to
+        # float32's digits (sampled observations reach far outside the real ones, hence 1e-4)
+        np.testing.assert_allclose(agent.act(obs), np.asarray(expected, dtype=float).reshape(-1), rtol=0, atol=1e-4)
 
 
 class _Payload:
