@@ -199,12 +199,16 @@ def columns(rows: Sequence[Mapping[str, Any]], order: Iterable[str] = ()) -> dic
 
 
 def git_commit(path: str | Path | None = None) -> str | None:
-    """The git commit of the checkout holding ``path`` (the package by default), if any."""
-    where = Path(path) if path is not None else Path(__file__).resolve().parent
+    """The git commit of the checkout holding ``path`` (the package by default), if any.
+
+    ``-dirty`` is appended when tracked files under ``path`` differ from the commit.
+    """
+    where = Path(path) if path is not None else Path(__file__).resolve().parents[1]
     try:
         out = subprocess.run(["git", "-C", str(where), "rev-parse", "HEAD"], capture_output=True, text=True,
                              timeout=5, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(where), "status", "--porcelain", "--untracked-files=no"],
+        # dirty means the scoring code differs from the commit: a regenerated leaderboard/ beside it does not count
+        dirty = subprocess.run(["git", "-C", str(where), "status", "--porcelain", "--untracked-files=no", "--", "."],
                                capture_output=True, text=True, timeout=5).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return None
