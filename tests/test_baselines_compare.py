@@ -17,8 +17,7 @@ import numpy as np
 
 from trajslam_bench.bench import run_episode
 from trajslam_bench.envs import Episode, EpisodeConfig
-
-TEST_SEEDS = (12, 1111, 98, 4321, 123)
+from trajslam_bench.seeding import TEST_SEEDS
 
 
 def test_greedy_uncertainty_maps_better_than_random():

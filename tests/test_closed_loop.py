@@ -8,9 +8,8 @@ import pytest
 from trajslam_bench.agents import agent_names
 from trajslam_bench.bench import run_episode
 from trajslam_bench.envs import Episode, EpisodeConfig
+from trajslam_bench.seeding import TEST_SEEDS as OPEN_SEEDS
 from trajslam_bench.world import scenario_names
-
-OPEN_SEEDS = (12, 1111, 98, 4321, 123)
 
 
 def _ahead(episode, distance):
@@ -139,7 +138,7 @@ def test_classic_pairs_do_not_crash_on_walls_15():
     episode = Episode(EpisodeConfig(scenario="walls-15"))
     crashes = {}
     for high in ("frontier", "nearest-landmark"):
-        records = [run_episode(episode, high, "shortest-path", seed) for seed in (12, 1111, 98, 4321, 123)]
+        records = [run_episode(episode, high, "shortest-path", seed) for seed in OPEN_SEEDS]
         crashes[high] = sum(r.collided for r in records)
         assert all(r.aborted is None for r in records), [r.aborted for r in records]
     assert sum(crashes.values()) <= 1, crashes

@@ -21,9 +21,9 @@ import argparse
 import os
 import sys
 
-__all__ = ["main", "build_parser"]
+from trajslam_bench.seeding import TEST_SEEDS
 
-TEST_SEEDS = "12,1111,98,4321,123"
+__all__ = ["main", "build_parser"]
 
 DESCRIPTION = ("trajslam-bench: a MuJoCo-physics benchmark suite for learned active-SLAM exploration. Run any "
                "high-level (sensing locations) and low-level (trajectories) agent on a scenario, score agents on "
@@ -411,8 +411,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--level", choices=("high", "low"), default=None,
                    help="the level under test, whose agent is the 'agent' of --json and the other the 'partner' "
                         "(default: low, or high when only --high is given)")
-    p.add_argument("--seeds", type=_seeds, default=_seeds(TEST_SEEDS),
-                   help=f"comma-separated protocol seeds, each >= 0 (default: the five test seeds {TEST_SEEDS})")
+    p.add_argument("--seeds", type=_seeds, default=list(TEST_SEEDS),
+                   help="comma-separated protocol seeds, each >= 0 (default: the five test seeds "
+                        f"{','.join(map(str, TEST_SEEDS))})")
     p.add_argument("--episodes", type=_positive, default=1, help="episodes per seed (default 1; the thesis used 20)")
     p.add_argument("--trajectories", type=_positive, default=10, help="trajectories per episode (default 10)")
     p.add_argument("--trajectory", choices=("bezier", "cubic"), default="bezier",
@@ -566,7 +567,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", nargs="?", default="landmarks-15", help="scenario (default landmarks-15)")
     p.add_argument("--profiles", default="thesis,thesis-0.8,thesis-0.6,calibrated",
                    help="comma-separated noise profiles (default: all four)")
-    p.add_argument("--seeds", type=_seeds, default=_seeds(TEST_SEEDS), help="protocol seeds (default: the test seeds)")
+    p.add_argument("--seeds", type=_seeds, default=list(TEST_SEEDS), help="protocol seeds (default: the test seeds)")
     p.add_argument("--trajectories", type=_positive, default=10, help="trajectories per episode (default 10)")
     p.add_argument("--json", help="write the rows here (.json)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

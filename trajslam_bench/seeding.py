@@ -11,7 +11,12 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["episode_seed", "agent_seed", "MAX_SEED"]
+__all__ = ["episode_seed", "agent_seed", "MAX_SEED", "TEST_SEEDS"]
+
+TEST_SEEDS: tuple[int, ...] = (12, 1111, 98, 4321, 123)
+"""The thesis's five test seeds: the protocol seeds of every track and the commands' default.
+
+Training and held-out evaluation never use them."""
 
 MAX_SEED = 2**31 - 1
 """Episode seeds are drawn from ``[0, MAX_SEED)``."""

@@ -30,11 +30,11 @@ from trajslam_bench.bench.runner import run_episode
 from trajslam_bench.estimation import fit_odometry_noise, fit_odometry_scale, rerun
 from trajslam_bench.metrics import trace_metrics
 from trajslam_bench.noise import MEASURED_ODOMETRY_SCALE, MEASURED_THESIS_Q, MEASURED_THESIS_SLIP
+from trajslam_bench.seeding import TEST_SEEDS
 
 __all__ = ["profile_consistency", "format_consistency", "record_traces", "variant_consistency",
            "calibrate_odometry_noise", "DEFAULT_VARIANTS"]
 
-TEST_SEEDS = (12, 1111, 98, 4321, 123)
 
 
 def record_traces(scenario: str, profile: str, seeds: Iterable[int], high: str = "frontier",

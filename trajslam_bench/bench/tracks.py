@@ -21,10 +21,10 @@ from collections.abc import Mapping
 
 from trajslam_bench.contract import Level
 from trajslam_bench.envs.episode import EpisodeConfig
+from trajslam_bench.seeding import TEST_SEEDS
 
 __all__ = ["Track", "TEST_SEEDS", "get_track", "track_names", "register_track", "tracks"]
 
-TEST_SEEDS: tuple[int, ...] = (12, 1111, 98, 4321, 123)
 """The thesis's five test seeds (5.2, 5.3)."""
 
 _LOW_METRICS = ("rmse_landmarks", "rmse_position", "rmse_orientation")

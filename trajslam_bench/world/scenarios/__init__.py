@@ -21,12 +21,12 @@ from collections.abc import Callable
 
 import numpy as np
 
+from trajslam_bench.seeding import TEST_SEEDS
 from trajslam_bench.world.arena import Arena
 from trajslam_bench.world.errors import ArenaError
 
 __all__ = ["Scenario", "register", "register_mjcf", "get_scenario", "scenario_names", "make_arena", "TEST_SEEDS"]
 
-TEST_SEEDS = (12, 1111, 98, 4321, 123)
 """The five test seeds of the thesis protocol."""
 
 _BUILTIN_MODULES = ("fixed_sensing", "reward_compare", "landmarks", "walls", "maze")
