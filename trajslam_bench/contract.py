@@ -30,11 +30,16 @@ from trajslam_bench.planning.safety import SafetyConfig
 from trajslam_bench.planning.sensing import SensingConfig, SensingLocation, place_sensing_location
 from trajslam_bench.world.robot import ROBOT_RADIUS, RobotSpec
 
-__all__ = ["Agent", "DecisionContext", "Truth", "SensingConfig", "Level", "LEVELS", "ACTION_DIMS"]
+__all__ = ["Agent", "DecisionContext", "Truth", "SensingConfig", "Level", "LEVELS", "ACTION_DIMS", "DEFAULT_PARTNER"]
 
 Level = Literal["high", "low"]
 LEVELS: tuple[str, str] = ("high", "low")
 ACTION_DIMS = {"high": 2, "low": 3}
+
+DEFAULT_PARTNER = {"low": "nearest-landmark", "high": "shortest-path"}
+"""The agent at the other level of an agent of each level, unless one is chosen: the
+thesis's (5.2.3, 5.2.4). The Gymnasium environments and training use it; a track names
+its own partner."""
 """Action sizes: a polar sensing location (high), the trajectory's free parameters (low)."""
 
 

@@ -17,7 +17,7 @@ from collections.abc import Mapping
 import numpy as np
 from gymnasium import spaces
 
-from trajslam_bench.contract import Agent
+from trajslam_bench.contract import DEFAULT_PARTNER, Agent
 from trajslam_bench.envs.episode import EpisodeConfig
 from trajslam_bench.envs.episode_env import EpisodeEnv
 from trajslam_bench.envs.observations import high_level_observation, high_level_space
@@ -59,7 +59,7 @@ class HighLevelEnv(EpisodeEnv):
       ``aborted`` (str, ``""`` unless a fault or no valid sensing location ended the episode).
     """
 
-    def __init__(self, scenario: str = "landmarks-15", low: str | Agent = "shortest-path",
+    def __init__(self, scenario: str = "landmarks-15", low: str | Agent = DEFAULT_PARTNER["high"],
                  render_mode: str | None = None, reward: str = "landmarks",
                  reward_weights: Mapping[str, float] | None = None, **config: Any) -> None:
         self.reward_spec = parse_reward(reward, "high", reward_weights)

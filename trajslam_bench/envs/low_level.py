@@ -17,7 +17,7 @@ from collections.abc import Mapping
 import numpy as np
 from gymnasium import spaces
 
-from trajslam_bench.contract import Agent
+from trajslam_bench.contract import DEFAULT_PARTNER, Agent
 from trajslam_bench.envs.episode import EpisodeConfig
 from trajslam_bench.envs.episode_env import EpisodeEnv
 from trajslam_bench.envs.observations import low_level_observation, low_level_space
@@ -79,7 +79,7 @@ class LowLevelEnv(EpisodeEnv):
             self._obstacle = ObstacleCost(self.episode, obstacle_scale, self.config.safety.robot_radius)
             self._add_tick_observer(self._obstacle)
         high = high if high is not None else (FIXED if self.episode.world.scenario.has_fixed_locations
-                                              else "nearest-landmark")
+                                              else DEFAULT_PARTNER["low"])
         self.high = None if high == FIXED else make_agent("high", high)
         n_rays = self.config.lidar.n_rays
         self.observation_space = low_level_space(self.config.max_landmarks, n_rays)

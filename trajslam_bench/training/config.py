@@ -13,12 +13,11 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 from collections.abc import Mapping
 
-from trajslam_bench.bench.tracks import TEST_SEEDS
+from trajslam_bench.contract import DEFAULT_PARTNER
+from trajslam_bench.seeding import TEST_SEEDS
 
 __all__ = ["TrainConfig", "DEFAULT_PARTNER", "DEFAULT_REWARD", "TABLE_5_3"]
 
-DEFAULT_PARTNER = {"low": "nearest-landmark", "high": "shortest-path"}
-"""The agent at the other level while training (the thesis's choice: 5.2.3, 5.2.4)."""
 
 DEFAULT_REWARD = {"low": "c2", "high": "landmarks"}
 

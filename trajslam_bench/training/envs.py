@@ -15,7 +15,7 @@ from collections.abc import Callable
 import gymnasium as gym
 import numpy as np
 
-from trajslam_bench.bench.tracks import TEST_SEEDS
+from trajslam_bench.seeding import TEST_SEEDS
 from trajslam_bench.seeding import MAX_SEED
 
 __all__ = ["EpisodeSequence", "make_env", "make_vec_env", "held_out_seeds"]
