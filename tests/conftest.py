@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from trajslam_bench import registry
@@ -32,3 +34,15 @@ def walls_world() -> World:
     world = World("walls-15")
     world.reset(seed=12)
     return world
+
+
+def pytest_ignore_collect(collection_path, config):
+    """The speed benchmarks run only when asked (``--benchmark-enable`` or ``--benchmark-only``).
+
+    Their bodies are long runs that assert nothing a test does not; with pytest-benchmark
+    disabled (the default here) they would run once each and time nothing.
+    """
+    if collection_path.name == "benchmarks" and collection_path.parent == Path(__file__).parent:
+        asked = config.getoption("benchmark_enable", False) or config.getoption("benchmark_only", False)
+        return None if asked else True
+    return None
