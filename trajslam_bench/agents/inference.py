@@ -47,9 +47,6 @@ class CPUIndependentActor:
     """
 
     def __init__(self, model: Any) -> None:
-        import torch as th
-
-        self._th = th
         policy = getattr(model, "policy", model)
         actor = getattr(policy, "actor", None)
         self.kind = ("td3" if actor is not None and hasattr(actor, "mu") and not hasattr(actor, "latent_pi")
@@ -62,10 +59,10 @@ class CPUIndependentActor:
             self._policy.set_training_mode(False)
 
     def _preprocess(self, obs: Any) -> Any:
+        import torch as th
         from gymnasium import spaces
         from stable_baselines3.common.preprocessing import is_image_space
 
-        th = self._th
         space = self._policy.observation_space
         normalize = getattr(self._policy, "normalize_images", True)
 
@@ -83,7 +80,8 @@ class CPUIndependentActor:
         if self.kind == "predict":
             action, _ = self._model.predict(observation, deterministic=True)
             return round_action(action).reshape(-1)
-        th = self._th
+        import torch as th
+
         policy, actor = self._policy, self._policy.actor
         with th.no_grad():
             obs, _ = policy.obs_to_tensor(observation)
