@@ -42,7 +42,8 @@ DESCRIPTIONS = {
               "comes from (built-in, user code, plugin, learned baseline), whether it reads privileged ground "
               "truth, and its version.",
     "arena": "Write the standalone MJCF of one arena (a scenario and a seed), which MuJoCo and the suite load "
-             "as they are, and/or a top-down picture of it.",
+             "as they are, and/or a top-down picture of it; --from-map imports a ROS map_server map (YAML + "
+             "PGM/PNG) as an arena.",
     "run": "Run the closed loop with a high-level and a low-level agent over seeds and episodes and print "
            "the per-seed metrics; optionally write the episodes as JSON, the filter traces and an animation.",
     "leaderboard": "Score every registered agent (or --agents) on every track (or --tracks) and write the "
@@ -99,7 +100,24 @@ def _cmd_arena(args: argparse.Namespace) -> int:
 
     if args.output is None and args.png is None:
         raise ValueError("nothing to do; give -o FILE.xml and/or --png FILE.png")
-    for line in write_arena(args.scenario, args.seed, args.output, args.png, args.rays, args.resolution, args.range):
+    if (args.scenario is None) == (args.from_map is None):
+        raise ValueError("give a scenario or --from-map MAP.yaml (one of them)")
+    if args.scale is not None and args.from_map is None:
+        raise ValueError("--scale applies to --from-map MAP.yaml")
+    scenario = args.scenario
+    if args.from_map is not None:
+        import time
+
+        from trajslam_bench.world.ros_map import map_scenario
+
+        t0 = time.perf_counter()
+        scenario = map_scenario(args.from_map, scale=args.scale)
+        arena = scenario.make(args.seed)
+        x0, y0, x1, y1 = arena.bounds
+        print(f"imported {args.from_map} in {time.perf_counter() - t0:.2f} s: {scenario.description}, "
+              f"{x1 - x0:.2f} m x {y1 - y0:.2f} m, {len(arena.boxes)} wall boxes, {len(arena.landmarks)} "
+              f"landmarks, boundary of {len(arena.boundary)} vertices")
+    for line in write_arena(scenario, args.seed, args.output, args.png, args.rays, args.resolution, args.range):
         print(line)
     return 0
 
@@ -392,7 +410,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_agents)
 
     p = sub.add_parser("arena", help="write an arena's MJCF and/or a top-down picture")
-    p.add_argument("scenario", help="scenario name or path to an MJCF arena file (.xml or .mjcf)")
+    p.add_argument("scenario", nargs="?", default=None,
+                   help="scenario name or path to an MJCF arena file (.xml or .mjcf) or a ROS map (.yaml)")
+    p.add_argument("--from-map", metavar="MAP.yaml", default=None,
+                   help="import a ROS map_server map (its YAML beside a PGM/PNG): walls, boundary and landmarks "
+                        "from the occupancy image")
+    p.add_argument("--scale", type=float, default=None,
+                   help="with --from-map: map metres to arena metres (default: the YAML's scale key, else 1.0; "
+                        "0.1 turns a 20 m building into 2 m for the 0.6 m sensor)")
     p.add_argument("--seed", type=int, default=12, help="arena seed (default 12)")
     p.add_argument("-o", "--output", help="write the standalone MJCF here (.xml or .mjcf)")
     p.add_argument("--png", help="write a top-down picture here (.png, .jpg or .bmp)")

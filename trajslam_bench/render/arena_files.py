@@ -3,17 +3,22 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from trajslam_bench.world.scenarios import Scenario
 
 __all__ = ["write_arena"]
 
 
-def write_arena(scenario: str, seed: int, output: str | None = None, png: str | None = None, rays: int = 120,
+def write_arena(scenario: str | Scenario, seed: int, output: str | None = None, png: str | None = None, rays: int = 120,
                 resolution_deg: float = 3.0, max_range: float = 0.6) -> list[str]:
     """Write the MJCF (``output``) and/or the picture (``png``) of the arena of ``seed``; lines to print.
 
-    Both paths are checked before the arena is built.
+    ``scenario`` is a name, a file path (MJCF or ROS map) or a scenario object. Both paths are
+    checked before the arena is built.
 
     Raises:
         OutputError: a path that cannot be written or has the wrong suffix.

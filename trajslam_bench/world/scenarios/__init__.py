@@ -93,7 +93,8 @@ def register_mjcf(name: str, path: str | Path, *, version: int = 1, description:
 
 
 def get_scenario(name: str | Path | Scenario) -> Scenario:
-    """A scenario by registry name, or the scenario of an MJCF file path (``*.xml``, ``*.mjcf``)."""
+    """A scenario by registry name, the scenario of an MJCF file path (``*.xml``, ``*.mjcf``), or of a
+    ROS map YAML (``*.yaml``, ``*.yml``; see :mod:`trajslam_bench.world.ros_map`)."""
     if isinstance(name, Scenario):
         return name
     _load_builtins()
@@ -102,10 +103,15 @@ def get_scenario(name: str | Path | Scenario) -> Scenario:
         return _REGISTRY[key]
     from trajslam_bench.world.user_arena import MJCF_SUFFIXES, mjcf_scenario
 
+    from trajslam_bench.world.ros_map import MAP_SUFFIXES, map_scenario
+
     if Path(key).suffix.lower() in MJCF_SUFFIXES:
         return mjcf_scenario(key)
+    if Path(key).suffix.lower() in MAP_SUFFIXES:
+        return map_scenario(key)
     raise ArenaError(f"unknown scenario {key!r}; known: {', '.join(scenario_names())} "
-                     f"(or a path to an MJCF {' / '.join(MJCF_SUFFIXES)} file)")
+                     f"(or a path to an MJCF {' / '.join(MJCF_SUFFIXES)} file or a ROS map "
+                     f"{' / '.join(MAP_SUFFIXES)} file)")
 
 
 def scenario_names() -> list[str]:
