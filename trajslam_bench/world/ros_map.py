@@ -22,9 +22,10 @@ The import:
 * the free region is the largest 4-connected component of free pixels (unknown is not
   free); its outline (the outer edge of the region with its islands filled) is the arena's
   boundary polygon;
-* every pixel of an island inside it (occupied, unknown or an unreachable free pocket) and
-  a ring of pixels around it, at least :data:`~trajslam_bench.world.arena.WALL_THICKNESS`
-  thick, become upright boxes named ``boundary_*``: runs of pixels in one row merged with
+* every pixel of an island inside it (occupied, unknown or an unreachable free pocket), a
+  ring of pixels around it, at least :data:`~trajslam_bench.world.arena.WALL_THICKNESS`
+  thick, and every occupied piece of the map the ring touches (so thick walls stay whole)
+  become upright boxes named ``boundary_*``: runs of pixels in one row merged with
   identical runs in the rows above (or the same by columns, whichever gives fewer boxes).
   Walls that are not there in the map (the region borders unknown space) are closed too,
   so the robot can never leave the mapped free space;
@@ -276,8 +277,14 @@ def _build(m: RosMap) -> _Static:
     outside = (~region).astype(np.uint8)
     cv2.floodFill(outside, None, (0, 0), 2, flags=4)
     filled = outside != 2
-    blocked = (filled & ~region) | (cv2.dilate(filled.astype(np.uint8), np.ones((3, 3), np.uint8),
-                                               iterations=ring).astype(bool) & ~filled)
+    around = cv2.dilate(filled.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=ring).astype(bool) & ~filled
+    blocked = (filled & ~region) | around
+    # the map's own walls stay whole where they are thicker than the ring: every occupied
+    # piece (8-connected) that the ring touches
+    occupied = np.pad(cells[::-1] == OCCUPIED, pad).astype(np.uint8)
+    _, pieces = cv2.connectedComponents(occupied, connectivity=8)
+    touched = np.unique(pieces[around & (occupied > 0)])
+    blocked |= np.isin(pieces, touched[touched > 0])
     shape = _union(_rectangles(filled))
     shape = max(getattr(shape, "geoms", [shape]), key=lambda g: g.area)
     for hole in shape.interiors:  # pockets the region pinches off at a single pixel corner
@@ -346,6 +353,10 @@ def load_map_arena(path: str | Path, rng: np.random.Generator | None = None, *, 
     static = _static(str(Path(path).resolve()), m.scale, _stamp(m))
     arena = Arena(name or Path(path).stem, None, static.boundary.copy(), list(static.boxes),
                   static.landmarks.copy(), np.zeros(3))
+    x0, y0, x1, y1 = arena.bounds
+    if min(x1 - x0, y1 - y0) <= 2 * START_CLEARANCE:
+        raise m.error(f"the robot cannot spawn anywhere in the map's free space: it spans {x1 - x0:.3f} m x "
+                      f"{y1 - y0:.3f} m, and a start keeps {START_CLEARANCE} m from every wall (a larger scale?)")
     try:
         arena.start_pose = sample_start_pose(rng or np.random.default_rng(0), arena, clearance=START_CLEARANCE)
     except LayoutError as exc:
