@@ -59,7 +59,8 @@ from trajslam_bench.world.arena import WALL_THICKNESS, Arena, Box
 from trajslam_bench.world.errors import ArenaError
 from trajslam_bench.world.layout import START_CLEARANCE, LayoutError, sample_start_pose
 
-__all__ = ["RosMap", "read_map", "map_occupancy", "load_map_arena", "map_scenario", "MAP_SUFFIXES",
+__all__ = ["RosMap", "read_map", "map_occupancy", "load_map_arena", "map_scenario", "corner_landmarks",
+           "spawn", "MAP_SUFFIXES",
            "CORNER_TOLERANCE", "CORNER_ANGLE", "LANDMARK_SEPARATION"]
 
 MAP_SUFFIXES = (".yaml", ".yml")
@@ -261,6 +262,25 @@ def _corners(region: Polygon, tolerance: float) -> list[tuple[float, np.ndarray]
     return out
 
 
+def corner_landmarks(region: Polygon, tolerance: float, separation: float) -> np.ndarray:
+    """Landmarks ``(k, 2)`` at the corners of ``region``'s outline (its exterior and its holes).
+
+    The outline is simplified by ``tolerance`` and a vertex is a corner where it turns by more
+    than :data:`CORNER_ANGLE`; corners are taken sharpest first, ``separation`` apart, and
+    each lies on ``region``'s edge (simplifying may cut a corner into a wall: it is moved to
+    the nearest point of the region). Lengths are in ``region``'s units.
+    """
+    kept: list[np.ndarray] = []
+    grown = region.buffer(1e-9)
+    # sorted() is stable: equal turns keep the outline's order, so the result is deterministic
+    for _, p in sorted(_corners(region, tolerance), key=lambda c: -c[0]):
+        if not grown.covers(shapely.Point(p)):
+            p = np.asarray(nearest_points(region, shapely.Point(p))[0].coords[0])
+        if all(np.hypot(*(p - q)) >= separation for q in kept):
+            kept.append(p)
+    return np.array(kept).reshape(-1, 2)
+
+
 def _build(m: RosMap) -> _Static:
     cells = map_occupancy(m)
     px = m.resolution * m.scale  # arena metres per pixel
@@ -312,16 +332,8 @@ def _build(m: RosMap) -> _Static:
                          float(m.origin[2])))
     boundary = to_arena(np.asarray(orient(outline.simplify(0), 1.0).exterior.coords)[:-1])
 
-    tolerance = max(CORNER_TOLERANCE / px, 1.5)
-    kept: list[np.ndarray] = []
-    grown = free_shape.buffer(1e-9)
-    # sharpest first; sorted() is stable, so equal turns keep the outline's order
-    for _, p in sorted(_corners(free_shape, tolerance), key=lambda c: -c[0]):
-        if not grown.covers(shapely.Point(p)):  # simplifying may cut a corner into a wall
-            p = np.asarray(nearest_points(free_shape, shapely.Point(p))[0].coords[0])
-        if all(np.hypot(*(p - q)) * px >= LANDMARK_SEPARATION for q in kept):
-            kept.append(p)
-    landmarks = to_arena(np.array(kept).reshape(-1, 2)) if kept else np.zeros((0, 2))
+    kept = corner_landmarks(free_shape, max(CORNER_TOLERANCE / px, 1.5), LANDMARK_SEPARATION / px)
+    landmarks = to_arena(kept) if len(kept) else np.zeros((0, 2))
     return _Static(boundary, tuple(boxes), landmarks)
 
 
@@ -353,14 +365,19 @@ def load_map_arena(path: str | Path, rng: np.random.Generator | None = None, *, 
     static = _static(str(Path(path).resolve()), m.scale, _stamp(m))
     arena = Arena(name or Path(path).stem, None, static.boundary.copy(), list(static.boxes),
                   static.landmarks.copy(), np.zeros(3))
+    return spawn(arena, rng, m.error)
+
+
+def spawn(arena: Arena, rng: np.random.Generator | None, error) -> Arena:
+    """``arena`` with a start pose drawn by the suite's spawn rule; ``error(message)`` makes the ArenaError."""
     x0, y0, x1, y1 = arena.bounds
     if min(x1 - x0, y1 - y0) <= 2 * START_CLEARANCE:
-        raise m.error(f"the robot cannot spawn anywhere in the map's free space: it spans {x1 - x0:.3f} m x "
-                      f"{y1 - y0:.3f} m, and a start keeps {START_CLEARANCE} m from every wall (a larger scale?)")
+        raise error(f"the robot cannot spawn anywhere in the map's free space: it spans {x1 - x0:.3f} m x "
+                    f"{y1 - y0:.3f} m, and a start keeps {START_CLEARANCE} m from every wall (a larger scale?)")
     try:
         arena.start_pose = sample_start_pose(rng or np.random.default_rng(0), arena, clearance=START_CLEARANCE)
     except LayoutError as exc:
-        raise m.error(f"the robot cannot spawn anywhere in the map's free space: {exc}") from exc
+        raise error(f"the robot cannot spawn anywhere in the map's free space: {exc}") from exc
     return arena
 
 
