@@ -250,3 +250,60 @@ def test_a_map_where_the_robot_cannot_fit_is_an_arena_error(tmp_path):
     path = write_map(tmp_path, img)
     with pytest.raises(ArenaError, match=f"{path}: the robot cannot spawn anywhere"):
         load_map_arena(path)
+
+
+# ---------------------------------------------------------------- HouseExpo-style room polygons
+HOUSE = [[0, 0], [3, 0], [3, 2], [1.8, 2], [1.8, 1.2], [1.5, 1.2], [1.5, 2], [0, 2]]  # a notch: two rooms
+
+
+def write_house(tmp_path: Path, verts=HOUSE, **keys) -> Path:
+    import json
+
+    path = tmp_path / "house.json"
+    path.write_text(json.dumps({"id": "demo", "bbox": {"min": [0, 0], "max": [3, 2]}, "verts": verts, **keys}))
+    return path
+
+
+def test_room_polygon_is_the_boundary_its_corners_the_landmarks(tmp_path):
+    from trajslam_bench.world.polygon_map import load_polygon_arena
+
+    path = write_house(tmp_path, verts=HOUSE[::-1] + [HOUSE[-1]])  # clockwise, closing repeat
+    arena = load_polygon_arena(path, np.random.default_rng(12))
+    assert Polygon(arena.boundary).exterior.is_ccw
+    assert Polygon(arena.boundary).symmetric_difference(Polygon(HOUSE)).area < 1e-9
+    d = np.linalg.norm(arena.landmarks[:, None] - np.array(HOUSE, float)[None], axis=2)
+    assert len(arena.landmarks) == 8 and np.all(d.min(axis=0) < 1e-9)
+    assert not arena.contains(np.array([1.65, 1.6]))  # in the notch, between the rooms
+    world = World(str(path))
+    world.reset(seed=98)
+    for _ in range(10):
+        frame = world.step((0.05, 0.2))
+    assert np.all(np.isfinite(frame.pose_true))
+    # scale from the file, overridden by the argument
+    half = write_house(tmp_path, scale=0.5)
+    assert load_polygon_arena(half).area() == pytest.approx(Polygon(HOUSE).area / 4)
+    assert load_polygon_arena(half, scale=1.0).area() == pytest.approx(Polygon(HOUSE).area)
+
+
+def test_cli_imports_a_room_polygon(tmp_path, capsys):
+    from trajslam_bench.cli import main
+
+    xml = tmp_path / "house.xml"
+    assert main(["arena", "--from-map", str(write_house(tmp_path)), "-o", str(xml)]) == 0
+    assert "8 landmarks" in capsys.readouterr().out
+    assert len(load_arena(xml).landmarks) == 8
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ('{"bbox": [0, 0, 1, 1]}', 'needs "verts"'),
+    ('{"verts": [[0, 0], [1, 0]]}', "has 2 vertices"),
+    ('{"verts": [[0, 0], [1, 1], [1, 0], [0, 1]]}', "not a simple polygon"),
+    ('{"verts": [0, 1, 2]}', r"list of \[x, y\] pairs"),
+    ('{"verts": [[0, 0], [2, 0], [2, 2]], "scale": -1}', "scale must be a number > 0"),
+    ("{not json", "not a valid JSON file"),
+])
+def test_bad_room_polygons_are_arena_errors(tmp_path, text, message):
+    path = tmp_path / "bad.json"
+    path.write_text(text)
+    with pytest.raises(ArenaError, match=f"{path}: .*{message}"):
+        get_scenario(str(path))

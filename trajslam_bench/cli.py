@@ -107,11 +107,16 @@ def _cmd_arena(args: argparse.Namespace) -> int:
     scenario = args.scenario
     if args.from_map is not None:
         import time
+        from pathlib import Path
 
+        from trajslam_bench.world.polygon_map import POLYGON_SUFFIXES, polygon_scenario
         from trajslam_bench.world.ros_map import map_scenario
 
         t0 = time.perf_counter()
-        scenario = map_scenario(args.from_map, scale=args.scale)
+        if Path(args.from_map).suffix.lower() in POLYGON_SUFFIXES:
+            scenario = polygon_scenario(args.from_map, scale=args.scale)
+        else:
+            scenario = map_scenario(args.from_map, scale=args.scale)
         arena = scenario.make(args.seed)
         x0, y0, x1, y1 = arena.bounds
         print(f"imported {args.from_map} in {time.perf_counter() - t0:.2f} s: {scenario.description}, "
@@ -414,7 +419,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="scenario name or path to an MJCF arena file (.xml or .mjcf) or a ROS map (.yaml)")
     p.add_argument("--from-map", metavar="MAP.yaml", default=None,
                    help="import a ROS map_server map (its YAML beside a PGM/PNG): walls, boundary and landmarks "
-                        "from the occupancy image")
+                        "from the occupancy image; or a HouseExpo-style room polygon (.json with \"verts\")")
     p.add_argument("--scale", type=float, default=None,
                    help="with --from-map: map metres to arena metres (default: the YAML's scale key, else 1.0; "
                         "0.1 turns a 20 m building into 2 m for the 0.6 m sensor)")

@@ -94,7 +94,8 @@ def register_mjcf(name: str, path: str | Path, *, version: int = 1, description:
 
 def get_scenario(name: str | Path | Scenario) -> Scenario:
     """A scenario by registry name, the scenario of an MJCF file path (``*.xml``, ``*.mjcf``), or of a
-    ROS map YAML (``*.yaml``, ``*.yml``; see :mod:`trajslam_bench.world.ros_map`)."""
+    ROS map YAML (``*.yaml``, ``*.yml``; see :mod:`trajslam_bench.world.ros_map`), or of a room
+    polygon JSON (``*.json``, HouseExpo's format; see :mod:`trajslam_bench.world.polygon_map`)."""
     if isinstance(name, Scenario):
         return name
     _load_builtins()
@@ -109,9 +110,13 @@ def get_scenario(name: str | Path | Scenario) -> Scenario:
         return mjcf_scenario(key)
     if Path(key).suffix.lower() in MAP_SUFFIXES:
         return map_scenario(key)
+    from trajslam_bench.world.polygon_map import POLYGON_SUFFIXES, polygon_scenario
+
+    if Path(key).suffix.lower() in POLYGON_SUFFIXES:
+        return polygon_scenario(key)
     raise ArenaError(f"unknown scenario {key!r}; known: {', '.join(scenario_names())} "
-                     f"(or a path to an MJCF {' / '.join(MJCF_SUFFIXES)} file or a ROS map "
-                     f"{' / '.join(MAP_SUFFIXES)} file)")
+                     f"(or a path to an MJCF {' / '.join(MJCF_SUFFIXES)} file, a ROS map "
+                     f"{' / '.join(MAP_SUFFIXES)} file or a room polygon {' / '.join(POLYGON_SUFFIXES)} file)")
 
 
 def scenario_names() -> list[str]:
