@@ -307,3 +307,32 @@ def test_bad_room_polygons_are_arena_errors(tmp_path, text, message):
     path.write_text(text)
     with pytest.raises(ArenaError, match=f"{path}: .*{message}"):
         get_scenario(str(path))
+
+
+# ---------------------------------------------------------------- registry, pickling, edges
+def test_register_map_and_a_world_that_pickles(room, monkeypatch):
+    import pickle
+
+    from trajslam_bench.world import register_map, scenario_names, scenarios
+
+    scenario_names()  # the built-ins first, then a registry this test may change and give back
+    monkeypatch.setattr(scenarios, "_REGISTRY", dict(scenarios._REGISTRY))
+    scenario = register_map("test-ros-room", room, scale=1.0)
+    assert "test-ros-room" in scenario_names() and get_scenario("test-ros-room") is scenario
+    assert scenario.make(12).name == "test-ros-room"
+    world = World(str(room))
+    world.reset(seed=4321)
+    clone = pickle.loads(pickle.dumps(world))
+    np.testing.assert_array_equal(clone.arena.start_pose, world.arena.start_pose)
+    np.testing.assert_array_equal(clone.reset(seed=4321).pose_true, World(str(room)).reset(seed=4321).pose_true)
+
+
+def test_free_space_up_to_the_image_edge_is_walled_in(tmp_path):
+    img = np.full((H, W), FREE_V, np.uint8)
+    img[25:35, 30:40] = OCC_V
+    arena = load_map_arena(write_map(tmp_path, img))
+    assert Polygon(arena.boundary).area == pytest.approx(W * H * RES ** 2)
+    # just outside the image on every side is a wall
+    for p in ((-RES / 2, 0.5), (W * RES + RES / 2, 0.5), (0.5, -RES / 2), (0.5, H * RES + RES / 2)):
+        assert arena.clearance(np.array(p)) == 0, p
+    assert arena.clearance(centre(30, 35)) == 0

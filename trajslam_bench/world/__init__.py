@@ -13,14 +13,15 @@ from trajslam_bench.world.layout import LayoutError
 from trajslam_bench.world.mujoco_log import route_mujoco_warnings
 from trajslam_bench.world.robot import ROBOT_RADIUS, RobotSpec
 from trajslam_bench.world.scenarios import (
-    TEST_SEEDS, Scenario, get_scenario, make_arena, register, register_mjcf, scenario_names,
+    TEST_SEEDS, Scenario, get_scenario, make_arena, register, register_map, register_mjcf, scenario_names,
 )
 from trajslam_bench.world.sensors import LidarConfig
 from trajslam_bench.world.world import CONTROL_DT, World
 
 __all__ = [
     "Arena", "Box", "ArenaError", "PhysicsError", "LayoutError", "SensorFrame", "RobotSpec", "ROBOT_RADIUS",
-    "TEST_SEEDS", "Scenario", "get_scenario", "make_arena", "register", "register_mjcf", "scenario_names",
+    "TEST_SEEDS", "Scenario", "get_scenario", "make_arena", "register", "register_map", "register_mjcf",
+    "scenario_names",
     "LidarConfig", "World", "CONTROL_DT",
 ]
 

@@ -307,12 +307,7 @@ def _build(m: RosMap) -> _Static:
     blocked |= np.isin(pieces, touched[touched > 0])
     shape = _union(_rectangles(filled))
     shape = max(getattr(shape, "geoms", [shape]), key=lambda g: g.area)
-    for hole in shape.interiors:  # pockets the region pinches off at a single pixel corner
-        lo = np.floor(np.asarray(hole.bounds[:2])).astype(int)
-        hi = np.ceil(np.asarray(hole.bounds[2:])).astype(int)
-        jj, ii = np.mgrid[lo[1]:hi[1], lo[0]:hi[0]]
-        inside = shapely.contains_xy(Polygon(hole), ii + 0.5, jj + 0.5)
-        blocked[jj[inside], ii[inside]] = True
+    # no holes: the outside, flooded 4-connected, reaches everything that filled does not enclose
     outline = Polygon(shape.exterior)
     free_shape = _union(_rectangles(region))
     free_shape = max(getattr(free_shape, "geoms", [free_shape]), key=lambda g: g.area)

@@ -9,6 +9,7 @@ passing the path of an MJCF arena file wherever a scenario name is expected (see
     from trajslam_bench.world import scenarios
     scenarios.register("my-room", my_build_function, version=1, description="...")
     scenarios.register_mjcf("my-maze", "path/to/maze.xml")
+    scenarios.register_map("my-floor", "path/to/floor.yaml", scale=0.1)  # a ROS map_server map
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ import numpy as np
 from trajslam_bench.world.arena import Arena
 from trajslam_bench.world.errors import ArenaError
 
-__all__ = ["Scenario", "register", "register_mjcf", "get_scenario", "scenario_names", "make_arena", "TEST_SEEDS"]
+__all__ = ["Scenario", "register", "register_mjcf", "register_map", "get_scenario", "scenario_names", "make_arena",
+           "TEST_SEEDS"]
 
 TEST_SEEDS = (12, 1111, 98, 4321, 123)
 """The five test seeds of the thesis protocol."""
@@ -86,6 +88,21 @@ def register_mjcf(name: str, path: str | Path, *, version: int = 1, description:
     from trajslam_bench.world.user_arena import mjcf_scenario
 
     scenario = mjcf_scenario(path, name=name, version=version, description=description)
+    if name in _REGISTRY and not overwrite:
+        raise ValueError(f"scenario {name!r} is already registered")
+    _REGISTRY[name] = scenario
+    return scenario
+
+
+def register_map(name: str, path: str | Path, *, scale: float | None = None, version: int = 1,
+                 description: str = "", overwrite: bool = False) -> Scenario:
+    """Register the arena of a ROS map YAML (see :mod:`trajslam_bench.world.ros_map`) or of a
+    room polygon JSON (see :mod:`trajslam_bench.world.polygon_map`), at ``scale``."""
+    from trajslam_bench.world.polygon_map import POLYGON_SUFFIXES, polygon_scenario
+    from trajslam_bench.world.ros_map import map_scenario
+
+    make = polygon_scenario if Path(path).suffix.lower() in POLYGON_SUFFIXES else map_scenario
+    scenario = make(path, scale=scale, name=name, version=version, description=description)
     if name in _REGISTRY and not overwrite:
         raise ValueError(f"scenario {name!r} is already registered")
     _REGISTRY[name] = scenario
