@@ -9,6 +9,7 @@ passing the path of an MJCF arena file wherever a scenario name is expected (see
     from trajslam_bench.world import scenarios
     scenarios.register("my-room", my_build_function, version=1, description="...")
     scenarios.register_mjcf("my-maze", "path/to/maze.xml")
+    scenarios.register_map("my-floor", "path/to/floor.yaml", scale=0.1)  # a ROS map_server map
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ from trajslam_bench.seeding import TEST_SEEDS
 from trajslam_bench.world.arena import Arena
 from trajslam_bench.world.errors import ArenaError
 
-__all__ = ["Scenario", "register", "register_mjcf", "get_scenario", "scenario_names", "make_arena", "TEST_SEEDS"]
+__all__ = ["Scenario", "register", "register_mjcf", "register_map", "get_scenario", "scenario_names", "make_arena",
+           "TEST_SEEDS"]
 
 """The five test seeds of the thesis protocol."""
 
@@ -92,8 +94,25 @@ def register_mjcf(name: str, path: str | Path, *, version: int = 1, description:
     return scenario
 
 
+def register_map(name: str, path: str | Path, *, scale: float | None = None, version: int = 1,
+                 description: str = "", overwrite: bool = False) -> Scenario:
+    """Register the arena of a ROS map YAML (see :mod:`trajslam_bench.world.ros_map`) or of a
+    room polygon JSON (see :mod:`trajslam_bench.world.polygon_map`), at ``scale``."""
+    from trajslam_bench.world.polygon_map import POLYGON_SUFFIXES, polygon_scenario
+    from trajslam_bench.world.ros_map import map_scenario
+
+    make = polygon_scenario if Path(path).suffix.lower() in POLYGON_SUFFIXES else map_scenario
+    scenario = make(path, scale=scale, name=name, version=version, description=description)
+    if name in _REGISTRY and not overwrite:
+        raise ValueError(f"scenario {name!r} is already registered")
+    _REGISTRY[name] = scenario
+    return scenario
+
+
 def get_scenario(name: str | Path | Scenario) -> Scenario:
-    """A scenario by registry name, or the scenario of an MJCF file path (``*.xml``, ``*.mjcf``)."""
+    """A scenario by registry name, the scenario of an MJCF file path (``*.xml``, ``*.mjcf``), or of a
+    ROS map YAML (``*.yaml``, ``*.yml``; see :mod:`trajslam_bench.world.ros_map`), or of a room
+    polygon JSON (``*.json``, HouseExpo's format; see :mod:`trajslam_bench.world.polygon_map`)."""
     if isinstance(name, Scenario):
         return name
     _load_builtins()
@@ -102,10 +121,19 @@ def get_scenario(name: str | Path | Scenario) -> Scenario:
         return _REGISTRY[key]
     from trajslam_bench.world.user_arena import MJCF_SUFFIXES, mjcf_scenario
 
+    from trajslam_bench.world.ros_map import MAP_SUFFIXES, map_scenario
+
     if Path(key).suffix.lower() in MJCF_SUFFIXES:
         return mjcf_scenario(key)
+    if Path(key).suffix.lower() in MAP_SUFFIXES:
+        return map_scenario(key)
+    from trajslam_bench.world.polygon_map import POLYGON_SUFFIXES, polygon_scenario
+
+    if Path(key).suffix.lower() in POLYGON_SUFFIXES:
+        return polygon_scenario(key)
     raise ArenaError(f"unknown scenario {key!r}; known: {', '.join(scenario_names())} "
-                     f"(or a path to an MJCF {' / '.join(MJCF_SUFFIXES)} file)")
+                     f"(or a path to an MJCF {' / '.join(MJCF_SUFFIXES)} file, a ROS map "
+                     f"{' / '.join(MAP_SUFFIXES)} file or a room polygon {' / '.join(POLYGON_SUFFIXES)} file)")
 
 
 def scenario_names() -> list[str]:
