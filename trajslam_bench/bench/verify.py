@@ -258,10 +258,10 @@ def verify_leaderboard(folder: str | Path = "leaderboard", sample: int = 100, wo
             specs[(track.level, agent)] = spec
             then = recorded_agents.get((track.level, agent))
             if then is not None:
-                for k in ("version", "weights"):
-                    if then.get(k) != spec.as_dict().get(k):
-                        notes.append(f"agent {track.level}:{agent}: {k} {then.get(k)} recorded, "
-                                     f"{spec.as_dict().get(k)} here")
+                # the version is a learned agent's weights hash; paths differ from machine to machine
+                if then.get("version") != spec.version:
+                    notes.append(f"agent {track.level}:{agent}: version {then.get('version')} recorded, "
+                                 f"{spec.version} here")
         tasks.append(EpisodeTask(track, specs[(track.level, agent)], int(r["seed"]), int(r["episode"])))
     rescored = evaluate(tasks, store=None, workers=workers, progress=progress)
 
