@@ -33,7 +33,7 @@ from trajslam_bench.planning import NoValidSensingLocation, Trajectory, make_tra
 from trajslam_bench.planning.collision import ClearanceMap, sweep_footprint
 from trajslam_bench.planning.safety import SafetyConfig
 from trajslam_bench.planning.sensing import place_sensing_location
-from trajslam_bench.world import LidarConfig, PhysicsError, World
+from trajslam_bench.world import Arena, LidarConfig, PhysicsError, World
 from trajslam_bench.world.scenarios import Scenario
 
 __all__ = ["EpisodeConfig", "Episode", "TrajectoryResult", "TickRecord"]
@@ -178,7 +178,7 @@ class Episode:
     def reset(self, seed: int | None = None) -> None:
         """Start a new episode (see :meth:`World.reset` for the seed semantics)."""
         frame = self.world.reset(seed)
-        arena = self.world.arena
+        arena = self._truth_arena
         cfg = self.config
         self.ekf = EKFSLAM(x0=arena.start_pose, noise=self.filter_profile, dt=self.world.dt,
                            known_correspondence=cfg.known_correspondence)
@@ -192,7 +192,7 @@ class Episode:
         self._clearance: tuple[int, ClearanceMap] | None = None
         self._placements: tuple[int, dict] | None = None
         self._backoff: dict | None = None
-        self.discovered = np.zeros(len(arena.landmarks), bool)
+        self.discovered = np.zeros(len(arena.landmarks), np.bool_)
         self.frame = frame
         self.tick = 0
         self.trajectories: list[TrajectoryResult] = []
@@ -212,9 +212,23 @@ class Episode:
 
     # ------------------------------------------------------------------ status
     @property
-    def arena(self):
-        """The current episode's arena (ground truth)."""
+    def arena(self) -> Arena | None:
+        """The current episode's arena (ground truth; ``None`` before :meth:`reset`)."""
         return self.world.arena
+
+    @property
+    def _truth_arena(self) -> Arena:
+        arena = self.world.arena
+        if arena is None:
+            raise RuntimeError("call reset() first: the episode has no arena yet")
+        return arena
+
+    @property
+    def _filter(self) -> EKFSLAM:
+        # ``ekf`` stays public and ``None`` before reset(): the environments test it to know
+        if self.ekf is None:
+            raise RuntimeError("call reset() first: the episode has no filter yet")
+        return self.ekf
 
     @property
     def n_done(self) -> int:
@@ -224,7 +238,7 @@ class Episode:
     @property
     def has_fixed_locations(self) -> bool:
         """The scenario prescribes its sensing locations (S1..Sn)."""
-        return len(self.arena.sensing_locations) > 0
+        return len(self._truth_arena.sensing_locations) > 0
 
     @property
     def all_discovered(self) -> bool:
@@ -237,7 +251,7 @@ class Episode:
         cfg = self.config
         return (self.collided or self.aborted is not None or self.n_done >= cfg.n_trajectories
                 or (cfg.stop_when_all_discovered and self.all_discovered and not self.follow_fixed)
-                or (self.follow_fixed and self.n_done >= len(self.arena.sensing_locations)))
+                or (self.follow_fixed and self.n_done >= len(self._truth_arena.sensing_locations)))
 
     @property
     def coverage(self) -> float:
@@ -246,7 +260,7 @@ class Episode:
 
     def truth(self) -> Truth:
         """Privileged ground truth for oracle heuristics."""
-        return Truth(self.arena.landmarks.copy(), self.discovered.copy(), self.world.pose)
+        return Truth(self._truth_arena.landmarks.copy(), self.discovered.copy(), self.world.pose)
 
     def context(self, level: str, privileged: bool = False) -> DecisionContext:
         """What the robot knows now, for an agent of ``level`` (``"high"`` or ``"low"``).
@@ -255,11 +269,12 @@ class Episode:
         one that declares it reads ground truth and is marked for it on the leaderboard.
         """
         cfg = self.config
+        ekf = self._filter
         return DecisionContext(
-            pose=self.ekf.pose, state=self.ekf.state, covariance=self.ekf.covariance, grid=self.mapper.grid.copy(),
+            pose=ekf.pose, state=ekf.state, covariance=ekf.covariance, grid=self.mapper.grid.copy(),
             grid_spec=self.spec, scan_angles=self.frame.scan_angles, scan_ranges=self.frame.scan_ranges.copy(),
-            sensing=cfg.sensing, Q=self.ekf.control_noise.copy(), R=self.ekf.R.copy(), Cx=self.ekf.state_noise.copy(),
-            dt=self.world.dt, slip=self.ekf.slip.copy(), odometry_scale=self.ekf.odometry_scale.copy(),
+            sensing=cfg.sensing, Q=ekf.control_noise.copy(), R=ekf.R.copy(), Cx=ekf.state_noise.copy(),
+            dt=self.world.dt, slip=ekf.slip.copy(), odometry_scale=ekf.odometry_scale.copy(),
             target=None if level == "high" or self.target is None else self.target.copy(),
             trajectory_kind=cfg.trajectory, n_goals=cfg.n_goals, action_scale=cfg.action_scale,
             max_v=self.max_v, max_w=self.max_w, robot_radius=cfg.safety.robot_radius, robot=self.world.robot,
@@ -313,7 +328,7 @@ class Episode:
 
     def _sensing_location(self, action):
         cfg = self.config
-        return place_sensing_location(self.ekf.pose, action, self.frame.scan_angles, self.frame.scan_ranges,
+        return place_sensing_location(self._filter.pose, action, self.frame.scan_angles, self.frame.scan_ranges,
                                       cfg.sensing, cfg.safety, self.clearance_map(), self._placement_cache())
 
     def back_off(self, max_distance: float = 0.1, step: float = 0.02) -> int:
@@ -327,7 +342,7 @@ class Episode:
         footprint doing so). The ticks are scored with the next trajectory. Returns the
         number of ticks driven (0: no direction gains clearance).
         """
-        pose = self.ekf.pose
+        pose = self._filter.pose
         frame = self.frame
         hit = frame.scan_ranges < self.config.lidar.max_range - 1e-6
         world_angles = pose[2] + frame.scan_angles
@@ -371,7 +386,7 @@ class Episode:
 
     def next_fixed_location(self) -> np.ndarray:
         """The next prescribed sensing location; advances the sequence."""
-        loc = self.arena.sensing_locations[self.fixed_index]
+        loc = self._truth_arena.sensing_locations[self.fixed_index]
         self.fixed_index += 1
         return loc
 
@@ -389,9 +404,9 @@ class Episode:
             raise RuntimeError("the episode is over; call reset()")
         cfg = self.config
         t0 = time.perf_counter()
-        traj = make_trajectory(cfg.trajectory, self.ekf.pose, self.target, action, n_goals=cfg.n_goals,
+        traj = make_trajectory(cfg.trajectory, self._filter.pose, self.target, action, n_goals=cfg.n_goals,
                                action_scale=cfg.action_scale)
-        predicted = sweep_footprint(self.clearance_map(), np.vstack((self.ekf.pose[:2], traj.goals)),
+        predicted = sweep_footprint(self.clearance_map(), np.vstack((self._filter.pose[:2], traj.goals)),
                                     cfg.safety.robot_radius).as_dict()
         self.timings["planning"] += time.perf_counter() - t0
         self.trajectory = traj
@@ -420,11 +435,11 @@ class Episode:
         if before is not None:
             record["backoff_ticks"] = before["ticks"]
         record.update(collided=False, aborted=None)
-        n_before, discovered_before = self.ekf.n_landmarks, int(self.discovered.sum())
+        n_before, discovered_before = self._filter.n_landmarks, int(self.discovered.sum())
         while not tracker.done:
             g = int(tracker.index[0])
             t0 = time.perf_counter()
-            command = tracker.command(self.ekf.pose)
+            command = tracker.command(self._filter.pose)
             self.timings["planning"] += time.perf_counter() - t0
             try:
                 summary = self._tick(command)
@@ -436,11 +451,11 @@ class Episode:
             record["sum_k"] += summary.trace_K
             record["sum_p"] += summary.trace_P
             record["true"].append(self.frame.pose_true)
-            record["est"].append(self.ekf.pose)
-            record["lm"].append(self.ekf.landmarks)
+            record["est"].append(self._filter.pose)
+            record["lm"].append(self._filter.landmarks)
             if self.on_tick is not None:
                 self.on_tick(TickRecord(self.tick, self.n_done, g, goals, self.target, self.frame.command,
-                                        self.frame.pose_true, self.ekf.state, self.ekf.covariance, self.frame,
+                                        self.frame.pose_true, self._filter.state, self._filter.covariance, self.frame,
                                         self.frame.collided, summary))
             if self.frame.collided:
                 record["collided"] = True
@@ -460,11 +475,11 @@ class Episode:
 
     def _filter_and_map(self, frame):
         t0 = time.perf_counter()
-        summary = self.ekf.step_frame(frame)
+        summary = self._filter.step_frame(frame)
         if self.recorder is not None:
             self.recorder.record(summary, frame.odometry, frame.observations, frame.pose_true)
         t1 = time.perf_counter()
-        self.mapper.update(self.ekf.pose, frame.scan_angles, frame.scan_ranges, self.config.lidar.max_range)
+        self.mapper.update(self._filter.pose, frame.scan_angles, frame.scan_ranges, self.config.lidar.max_range)
         self.timings["filter"] += t1 - t0
         self.timings["mapper"] += time.perf_counter() - t1
         return summary
@@ -472,7 +487,7 @@ class Episode:
     def _score(self, record: dict, predicted: dict | None) -> TrajectoryResult:
         steps = len(record["true"])
         if steps:
-            m = self.ekf.n_landmarks
+            m = self._filter.n_landmarks
             padded = np.full((steps, m, 2), np.nan)
             for k, lm in enumerate(record["lm"]):
                 padded[k, : len(lm)] = lm
@@ -486,16 +501,16 @@ class Episode:
             sum_trace_K=float(record["sum_k"]), sum_trace_P=float(record["sum_p"]), collided=bool(record["collided"]),
             target_error=float(np.linalg.norm(self.world.pose[:2] - self.target)),
             landmarks_discovered=int(self.discovered.sum()) - record["discovered_before"],
-            new_landmarks=self.ekf.n_landmarks - record["n_before"], aborted=record["aborted"],
+            new_landmarks=self._filter.n_landmarks - record["n_before"], aborted=record["aborted"],
             turn_ticks=record.get("turn_ticks", 0), backoff_ticks=record.get("backoff_ticks", 0),
             predicted_collision=predicted)
 
     def landmark_truth(self) -> np.ndarray:
         """True position behind each landmark slot of the state ``(n, 2)`` (NaN: no true landmark)."""
-        ids = np.asarray(self.ekf.slot_ids, int)
+        ids = np.asarray(self._filter.slot_ids, int)
         truth = np.full((len(ids), 2), np.nan)
-        ok = (ids >= 0) & (ids < len(self.arena.landmarks))
-        truth[ok] = self.arena.landmarks[ids[ok]]
+        ok = (ids >= 0) & (ids < len(self._truth_arena.landmarks))
+        truth[ok] = self._truth_arena.landmarks[ids[ok]]
         return truth
 
     def save_trace(self, path) -> None:
@@ -506,4 +521,4 @@ class Episode:
 
     def map_quality(self) -> dict:
         """Map quality of the current grid against the arena's ground truth."""
-        return map_quality(self.mapper.grid, self.arena.ground_truth_grid(self.spec), self.spec)
+        return map_quality(self.mapper.grid, self._truth_arena.ground_truth_grid(self.spec), self.spec)

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -73,8 +74,15 @@ class TraceRecorder:
         self.x0 = ekf.state
         self.P0 = ekf.covariance
         self.t0 = float(t0)
-        self._x_true, self._odometry, self._dt, self._x_est, self._p_diag = [], [], [], [], []
-        self._obs_tick, self._obs_z, self._obs_slot, self._obs_id = [], [], [], []
+        self._x_true: list[np.ndarray] = []
+        self._odometry: list[np.ndarray] = []
+        self._dt: list[float] = []
+        self._x_est: list[np.ndarray] = []
+        self._p_diag: list[np.ndarray] = []
+        self._obs_tick: list[int] = []
+        self._obs_z: list[tuple[float, float]] = []
+        self._obs_slot: list[int] = []
+        self._obs_id: list[int] = []
         self.pose_covariances: list[np.ndarray] = []
         self.nis: list[float] = []
         self.trace_K: list[float] = []
@@ -175,7 +183,8 @@ class TraceRecorder:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the trace as a compressed ``.npz``."""
-        np.savez_compressed(path, **self.to_arrays())
+        # numpy's stub lets a ``**`` mapping reach ``allow_pickle``: the keys here are array names
+        np.savez_compressed(path, **self.to_arrays())  # type: ignore[arg-type]
 
 
 def load_trace(path: str | os.PathLike) -> dict[str, np.ndarray]:
@@ -218,7 +227,7 @@ def filter_from_trace(trace: dict[str, np.ndarray], **options) -> EKFSLAM:
     :class:`EKFSLAM` argument (``motion=``, ``linearization=``, ``Q=``, ``backend=``, ...)."""
     trace = _complete(trace)
     threshold = float(trace["new_landmark_threshold"])
-    kwargs = {"noise": None, "Q": trace["Q"], "R": trace["R"], "Cx": trace["Cx"], "slip": trace["slip"],
+    kwargs: dict[str, Any] = {"noise": None, "Q": trace["Q"], "R": trace["R"], "Cx": trace["Cx"], "slip": trace["slip"],
                   "odometry_scale": trace["odometry_scale"], "dt": float(trace["dt_nominal"]),
                   "motion": str(trace["motion"]),
                   "linearization": str(trace["linearization"]),

@@ -33,6 +33,8 @@ def write_arena(scenario: str, seed: int, output: str | None = None, png: str | 
     world = World(scenario, lidar=lidar)
     frame = world.reset(seed=seed)
     arena = world.arena
+    if arena is None:  # reset() always loads one
+        raise RuntimeError("the world has no arena after reset()")
     lines = []
     if output is not None:
         atomic_write_text(output, world.xml)

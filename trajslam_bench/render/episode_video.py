@@ -56,10 +56,16 @@ class EpisodeVideo:
 
     def picture(self, record) -> np.ndarray:
         """The frame of ``record`` (a tick :meth:`track` followed), drawn but not kept; RGB uint8."""
-        return self.animator.render_frame(**self._frame_args(record))
+        return self._animator().render_frame(**self._frame_args(record))
 
     def _draw(self, record) -> None:
-        self.animator.add_frame(**self._frame_args(record))
+        self._animator().add_frame(**self._frame_args(record))
+
+    def _animator(self) -> EpisodeAnimator:
+        # track() creates it on the first tick of an arena
+        if self.animator is None:
+            raise RuntimeError("track() a tick first: there is no animation yet")
+        return self.animator
 
     def _frame_args(self, record) -> dict:
         ep = self.episode

@@ -125,7 +125,8 @@ class LandmarkDetector:
         ids = near[clear]
         return ids, dist[ids], np.arctan2(delta[ids, 1], delta[ids, 0])
 
-    def observe(self, data: mujoco.MjData, origin: np.ndarray, heading: float, r_std: tuple[float, float],
+    def observe(self, data: mujoco.MjData, origin: np.ndarray, heading: float,
+                r_std: np.ndarray | tuple[float, float],
                 rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Noisy ``(ids, ranges, bearings)``; bearings in the robot frame, wrapped.
 

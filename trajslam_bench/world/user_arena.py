@@ -38,6 +38,7 @@ import functools
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import mujoco
 import numpy as np
@@ -46,7 +47,7 @@ from shapely.geometry import Point, Polygon
 from shapely.geometry.polygon import orient
 from shapely.validation import explain_validity
 
-from trajslam_bench.world.arena import Arena, Box
+from trajslam_bench.world.arena import Arena, Box, BoxKind
 from trajslam_bench.world.errors import ArenaError
 from trajslam_bench.world.layout import START_CLEARANCE, LayoutError, sample_start_pose
 from trajslam_bench.world.robot import ROBOT_RADIUS
@@ -106,7 +107,8 @@ def _read(path: Path) -> _ArenaFile:
             raise ArenaError(f"{path}: geom {name!r} is not upright; arena boxes may only turn about z")
         yaw = float(np.arctan2(xmat[1, 0], xmat[0, 0]))
         pos, size = data.geom_xpos[g], model.geom_size[g]
-        boxes.append((name, Box(kind, (float(pos[0]), float(pos[1])), (float(size[0]), float(size[1])), yaw)))
+        box_kind = cast(BoxKind, kind)  # one of _KINDS, checked above
+        boxes.append((name, Box(box_kind, (float(pos[0]), float(pos[1])), (float(size[0]), float(size[1])), yaw)))
     sites = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_SITE, s) or "": s for s in range(model.nsite)}
 
     def named_points(prefix: str) -> list[tuple[str, np.ndarray]]:
@@ -195,10 +197,9 @@ def _gap_hint(f: _ArenaFile) -> str:
     return ""
 
 
-def _numeric_boundary(f: _ArenaFile) -> np.ndarray:
-    """The polygon of ``<numeric name="boundary">``, checked and counter-clockwise."""
+def _numeric_boundary(f: _ArenaFile, data: np.ndarray) -> np.ndarray:
+    """The polygon of ``<numeric name="boundary">`` (``data``, the file's values), checked and counter-clockwise."""
     element = '<numeric name="boundary">'
-    data = f.numeric
     if data.size % 2:
         raise f.error(f"{element} holds {data.size} values; it needs x y pairs (an even count)")
     if not np.all(np.isfinite(data)):
@@ -263,10 +264,10 @@ def _check_points(f: _ArenaFile, arena: Arena) -> None:
         if not inside(p):
             raise f.error(f"site {name!r} at {_fmt(p)} lies outside the boundary polygon; "
                           "a sensing location must lie inside the arena")
-        gap, box = _nearest_box(f, p)
+        gap, nearest = _nearest_box(f, p)
         if gap < ROBOT_RADIUS:
             where = "lies inside" if gap == 0 else f"is {gap:.3f} m from"
-            raise f.error(f"site {name!r} at {_fmt(p)} {where} geom {box!r}: the robot "
+            raise f.error(f"site {name!r} at {_fmt(p)} {where} geom {nearest!r}: the robot "
                           f"(radius {ROBOT_RADIUS} m) cannot reach this sensing location")
 
 
@@ -276,8 +277,8 @@ def _nearest_box(f: _ArenaFile, p) -> tuple[float, str]:
     return gaps[i], f.boxes[i][0]
 
 
-def _check_start(f: _ArenaFile, arena: Arena) -> None:
-    p = f.start[:2]
+def _check_start(f: _ArenaFile, start: np.ndarray, arena: Arena) -> None:
+    p = start[:2]
     if not Polygon(arena.boundary).contains(Point(p)):
         raise f.error(f"the robot cannot spawn at site 'start' {_fmt(p)}: it lies outside the boundary polygon")
     gap, box = _nearest_box(f, p)
@@ -291,7 +292,7 @@ def _check_start(f: _ArenaFile, arena: Arena) -> None:
 # ---------------------------------------------------------------- public API
 def _arena(f: _ArenaFile, name: str) -> Arena:
     """The file's arena with every check passed; the start pose is zero when the file has none."""
-    boundary = _numeric_boundary(f) if f.numeric is not None else _derived_boundary(f)
+    boundary = _numeric_boundary(f, f.numeric) if f.numeric is not None else _derived_boundary(f)
     _check_enclosed(f, boundary)
     landmarks = np.array([p for _, p in f.landmarks]).reshape(-1, 2)
     sensing = np.array([p for _, p in f.sensing]).reshape(-1, 2)
@@ -299,7 +300,7 @@ def _arena(f: _ArenaFile, name: str) -> Arena:
                   np.zeros(3) if f.start is None else f.start, sensing)
     _check_points(f, arena)
     if f.start is not None:
-        _check_start(f, arena)
+        _check_start(f, f.start, arena)
     return arena
 
 

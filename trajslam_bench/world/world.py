@@ -60,7 +60,7 @@ class World:
             raise ValueError(f"control tick dt must be > 0, got {dt}")
         self.dt = float(dt)
         self._master = np.random.default_rng()
-        self._model_key = None
+        self._model_key: tuple[str, int, int | None] | None = None
         self.arena: Arena | None = None
         self.model: mujoco.MjModel | None = None
         self.data: mujoco.MjData | None = None
@@ -95,7 +95,7 @@ class World:
         mujoco.mj_forward(self.model, self.data)
         self._warnings = self._warning_count()
         self.tick = 0
-        self._wheel_angles = self.data.qpos[self._wheel_qpos].copy()
+        self._wheel_angles = self._live.qpos[self._wheel_qpos].copy()
         self.frame = self._sense(np.zeros(2), np.zeros(2), collided=False)
         return self.frame
 
@@ -148,7 +148,7 @@ class World:
 
     def physics_step(self, u: np.ndarray) -> bool:
         """Run the substeps of one tick under command ``u``; return whether a wall was touched."""
-        m, d = self.model, self.data
+        m, d = self.model, self._live
         d.ctrl[:] = self.robot.wheel_speeds(u[0], u[1])
         # the bumper touch sensor sums contact normal forces over the chassis side; reading
         # one float per substep is far cheaper than scanning d.contact from Python
@@ -161,7 +161,7 @@ class World:
         return touched > 0.0
 
     def _check_physics(self) -> None:
-        d = self.data
+        d = self._live
         if not np.all(np.isfinite(d.qpos)) or not np.all(np.isfinite(d.qvel)):
             raise PhysicsError(f"non-finite state at tick {self.tick + 1} (episode seed {self.episode_seed})")
         count = self._warning_count()
@@ -175,11 +175,11 @@ class World:
             raise PhysicsError(f"robot tipped over at tick {self.tick + 1} (tilt {np.degrees(np.arccos(up)):.0f} deg)")
 
     def _warning_count(self) -> int:
-        return int(self.data.warning.number.sum())
+        return int(self._live.warning.number.sum())
 
     def _sense(self, odometry: np.ndarray, command: np.ndarray, collided: bool) -> SensorFrame:
         pose = self.pose
-        origin = np.array([pose[0], pose[1], self.data.qpos[self._free_qpos + 2] + self._lidar_z])
+        origin = np.array([pose[0], pose[1], self._live.qpos[self._free_qpos + 2] + self._lidar_z])
         ranges = self.lidar.scan(self.data, origin, pose[2], self._rng)
         ids, lm_range, lm_bearing = self.detector.observe(self.data, origin, pose[2], self._landmark_std, self._rng)
         return SensorFrame(tick=self.tick, pose_true=pose, odometry=np.asarray(odometry, float),
@@ -226,6 +226,13 @@ class World:
 
     # --- state --------------------------------------------------------------------------
     @property
+    def _live(self) -> mujoco.MjData:
+        # the simulation state exists from the first reset() on
+        if self.data is None:
+            raise RuntimeError("call reset() first: there is no model yet")
+        return self.data
+
+    @property
     def mjspec(self) -> mujoco.MjSpec | None:
         """The editable MuJoCo model of the current arena (``None`` before ``reset``)."""
         if self._mjspec is None and self.arena is not None:
@@ -235,7 +242,7 @@ class World:
     @property
     def pose(self) -> np.ndarray:
         """True planar pose ``(x, y, theta)`` of the robot."""
-        q = self.data.qpos[self._free_qpos: self._free_qpos + 7]
+        q = self._live.qpos[self._free_qpos: self._free_qpos + 7]
         w, x, y, z = q[3:7]
         theta = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
         return np.array([q[0], q[1], theta])
@@ -250,4 +257,6 @@ class World:
     @property
     def landmarks(self) -> np.ndarray:
         """True landmark positions ``(L, 2)`` of the current arena."""
+        if self.arena is None:
+            raise RuntimeError("call reset() first: there is no arena yet")
         return self.arena.landmarks
