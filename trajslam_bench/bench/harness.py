@@ -234,7 +234,14 @@ def run_batch(tasks: Sequence[EpisodeTask],
                 partner = None
             else:
                 partner = _agent(partners[pkey] if partners and pkey in partners else agent_spec(*pkey))
-            high, low = (agent, partner) if track.level == "high" else (partner, agent)
+            high: Agent | None
+            low: Agent
+            if track.level == "low":
+                high, low = partner, agent
+            elif partner is None:  # the fixed planner stands in only for a high-level partner
+                raise ValueError(f"track {track.name!r}: a high-level agent needs a low-level partner")
+            else:
+                high, low = agent, partner
             record = run_episode(_EPISODES[ekey], high, low, task.seed, task.episode, track=track.name)
         except AgentFailure as exc:
             record = _failed(task, f"{task.agent.level}-level agent {task.agent.name!r}: {exc}")
@@ -252,7 +259,7 @@ def partner_specs(tasks: Iterable[EpisodeTask]) -> dict[tuple[str, str], AgentSp
     A partner this registry does not know is left out: its episodes fail with the lookup's
     error where they run.
     """
-    out = {}
+    out: dict[tuple[str, str], AgentSpec] = {}
     for key in {(t.track.partner_level, t.track.partner) for t in tasks}:
         if key == ("high", FIXED):
             continue
@@ -345,11 +352,11 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
         from trajslam_bench.bench import ray_backend
 
         ray_backend.import_ray()  # the install hint before anything runs
-    store = store if store is not None else _MemoryStore()
-    acquire = getattr(store, "acquire", None)
+    results: ResultStore | _MemoryStore = store if store is not None else _MemoryStore()
+    acquire = getattr(results, "acquire", None)
     if acquire is not None:
         acquire()  # a second run on the same store refuses here, before it scores anything
-    todo = [t for t in tasks if t.key not in store]
+    todo = [t for t in tasks if t.key not in results]
     ray_cpus = None if workers is None else max(1, int(workers))
     workers = default_workers() if workers is None else max(1, int(workers))
     bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), unit="ep", desc="scoring", disable=not progress,
@@ -357,7 +364,7 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
 
     def finished(pairs):
         for key, record in pairs:
-            store.add(key, record)
+            results.add(key, record)
             if on_record is not None:
                 on_record(key, record)
         bar.update(len(pairs))
@@ -372,10 +379,10 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
                        retries)
     finally:
         bar.close()
-        release = getattr(store, "release", None)
+        release = getattr(results, "release", None)
         if release is not None:
             release()
-    return store.records([t.key for t in tasks])
+    return results.records([t.key for t in tasks])
 
 
 def _die_with_parent() -> None:
@@ -428,7 +435,7 @@ class _Worker:
         self.proc.start()
         child.close()
         self.task: EpisodeTask | None = None
-        self.batch = deque()  # the rest of the batch this worker is running
+        self.batch: deque[EpisodeTask] = deque()  # the rest of the batch this worker is running
         self.started = 0.0
 
     def send(self, task: EpisodeTask) -> None:
@@ -496,6 +503,8 @@ def _supervise(batches: Sequence[Sequence[EpisodeTask]], workers: int, finished,
             now = time.monotonic()
             for w in busy:
                 task, failure = w.task, None
+                if task is None:  # every busy worker holds one
+                    continue
                 try:
                     if w.conn.poll():
                         pair = w.conn.recv()

@@ -14,6 +14,7 @@ ambiguous.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,7 +71,7 @@ class Association:
 
 
 def mahalanobis_to_landmarks(pose: np.ndarray, landmarks: np.ndarray, P: np.ndarray, R: np.ndarray,
-                             z: np.ndarray) -> np.ndarray:
+                             z: np.ndarray | Sequence[float]) -> np.ndarray:
     """Squared Mahalanobis distances of an observation to every landmark in the state.
 
     Vectorised over the ``m`` landmarks (O(m) work): for each landmark ``j`` the innovation

@@ -311,9 +311,14 @@ class EKFSLAM(ExtendedKalmanFilter):
         to_step = 1.0 if profile is None else profile.dt / dt
         if Q_density is not None:
             self.Q_density = Q_density
-        else:
-            self.Q = Q if Q is not None else profile.Q * to_step
-        self.R = profile.R if R is None else R
+        elif Q is not None:
+            self.Q = Q
+        elif profile is not None:  # the check above: without a profile, Q or Q_density is given
+            self.Q = profile.Q * to_step
+        if R is not None:
+            self.R = R
+        elif profile is not None:  # likewise R
+            self.R = profile.R
         if Cx_density is not None:
             self.Cx_density = Cx_density
         elif Cx is not None:
@@ -797,6 +802,8 @@ class EKFSLAM(ExtendedKalmanFilter):
     def _linearized_jacobians(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
         """``H_r``, ``H_l`` of landmark ``slot`` at the point the filter linearises at."""
         i = 3 + 2 * slot
+        pose: np.ndarray | tuple[float, float, float]
+        lm: np.ndarray | tuple[float, float]
         if self.linearization == "fej":
             pose = (self._fej_position[0], self._fej_position[1], 0.0)
             lm = self._fej_landmarks[slot]
@@ -874,7 +881,7 @@ class EKFSLAM(ExtendedKalmanFilter):
         Hr, Hl = observation_jacobians(pose, lm)
         return i, observation_model(pose, lm), Hr, Hl
 
-    def _update(self, slot: int, z: np.ndarray) -> tuple[float, float]:
+    def _update(self, slot: int, z: np.ndarray | tuple[float, float]) -> tuple[float, float]:
         if self.method == "filterpy":
             return self._update_filterpy(slot, z)
         kernels = self._kernels
@@ -957,7 +964,7 @@ class EKFSLAM(ExtendedKalmanFilter):
         nis = (d * y0 * y0 - 2.0 * b * y0 * y1 + a * y1 * y1) / det
         return trace_k, nis
 
-    def _update_filterpy(self, slot: int, z: np.ndarray) -> tuple[float, float]:
+    def _update_filterpy(self, slot: int, z: np.ndarray | tuple[float, float]) -> tuple[float, float]:
         n = self._dim
         if self._I.shape != (n, n):
             self._I = np.eye(n)
@@ -1035,6 +1042,7 @@ class EKFSLAM(ExtendedKalmanFilter):
         self._ensure_ok()
         u, dt = self._check_control(u, dt)
         zs = self._observation_rows(observations)
+        ids: list[int | None]
         if landmark_ids is not None:
             ids_arr = np.asarray(landmark_ids)
             if ids_arr.shape != (len(zs),):

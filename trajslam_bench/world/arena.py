@@ -113,7 +113,7 @@ class Arena:
         self.sensing_locations = np.asarray(self.sensing_locations, float).reshape(-1, 2)
         if len(self.boundary) < 3:
             raise ValueError(f"arena {self.name!r}: the boundary needs at least 3 vertices")
-        self._landmarks = None
+        self._landmarks: np.ndarray | None = None
 
     # --- ground truth -------------------------------------------------------------------
     @property
