@@ -61,7 +61,7 @@ def landmark_rmse_per_step(landmarks_true, landmarks_est) -> np.ndarray:
         return np.where(n > 0, np.sqrt(total / np.maximum(n, 1)), np.nan)
 
 
-def _mean_or_nan(values: np.ndarray) -> float:
+def _mean_or_nan(values: np.ndarray | Sequence[float]) -> float:
     v = np.asarray(values, float)
     v = v[np.isfinite(v)]
     return float(v.mean()) if v.size else float("nan")

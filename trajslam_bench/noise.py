@@ -16,6 +16,7 @@ converts the variances through their densities (see :class:`~trajslam_bench.esti
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import cast
 
 import numpy as np
 
@@ -168,9 +169,10 @@ def calibrated_profile(base: str | NoiseProfile = "thesis", *, q=None, slip=None
     base = get_profile(base)
     q = base.sim_q if q is None else tuple(float(v) for v in q)
     slip = (0.0, 0.0, 0.0, 0.0) if slip is None else tuple(float(v) for v in np.asarray(slip, float).reshape(4))
-    scale = tuple(float(v) for v in np.asarray(odometry_scale, float).reshape(2))
+    scale = cast("tuple[float, float]", tuple(float(v) for v in np.asarray(odometry_scale, float).reshape(2)))
     corrected = "" if scale == (1.0, 1.0) else f", odometry scaled by {scale}"
-    return replace(base, name=name or f"{base.name}-calibrated", q=tuple(q), r=tuple(base.sim_r),
+    r = cast("tuple[float, float]", tuple(base.sim_r))
+    return replace(base, name=name or f"{base.name}-calibrated", q=tuple(q), r=r,
                    cx=(float(cx_floor),) * 3, q_cov=float(q_cov), slip=slip, motion=motion, odometry_scale=scale,
                    description=f"filter noise = simulated noise of {base.name!r} plus the measured wheel slip"
                                f"{corrected}, {motion} motion, state noise floor {cx_floor}")

@@ -66,7 +66,7 @@ def frontier_mask(coarse: CoarseGrid, close_gaps: bool = True, wall_clearance: i
         wall_clearance: unknown cells within this many cells (Chebyshev) of an occupied cell
             are not frontiers (0 keeps them).
     """
-    free = coarse.free.astype(np.uint8)
+    free: np.ndarray = coarse.free.astype(np.uint8)
     occupied = coarse.occupied
     if close_gaps:
         free = cv2.morphologyEx(free, cv2.MORPH_CLOSE, _SQUARE)

@@ -101,9 +101,9 @@ def score_matrix(records, metric: str, seeds) -> tuple[np.ndarray, int]:
     n = max([c.size for c in columns] + [1])
     out = np.full((n, len(seeds)), worst)
     filled = 0
-    for j, col in enumerate(columns):
-        good = np.isfinite(col)
-        out[: col.size, j] = np.where(good, col, worst)
+    for j, column in enumerate(columns):
+        good = np.isfinite(column)
+        out[: column.size, j] = np.where(good, column, worst)
         filled += n - int(good.sum())
     return out, filled
 

@@ -27,10 +27,13 @@ Integrity:
 from __future__ import annotations
 
 import hashlib
+import importlib
 import json
 import os
 import warnings
 from pathlib import Path
+from types import ModuleType
+from typing import TextIO
 from collections.abc import Iterable
 
 from trajslam_bench.bench.records import EpisodeRecord
@@ -86,7 +89,7 @@ class ResultStore:
     def __init__(self, path: str | Path, fresh: bool = False) -> None:
         self.path = Path(path)
         self._records: dict[str, EpisodeRecord] = {}
-        self._lock = None
+        self._lock: TextIO | None = None
         self._fresh = bool(fresh)
         if not self._fresh:
             self._read()
@@ -155,8 +158,9 @@ class ResultStore:
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fh = open(self.lock_path, "a+", encoding="utf-8")
+        fcntl: ModuleType | None  # absent where the platform has no flock
         try:
-            import fcntl
+            fcntl = importlib.import_module("fcntl")
         except ImportError:  # pragma: no cover - no flock: one writer is the user's to ensure
             fcntl = None
         if fcntl is not None:

@@ -31,8 +31,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
+
+from trajslam_bench.geometry import GridSpec
 
 __all__ = ["LOW_TERMS", "HIGH_TERMS", "RewardSpec", "parse_reward", "ObstacleCost", "ExploredShare"]
 
@@ -66,7 +69,7 @@ class RewardSpec:
 
     def as_dict(self) -> dict:
         """JSON-ready: name, terms, every term's weight, the obstacle scale."""
-        out = {"name": self.name, "weights": {t: self.weight(t) for t in self.terms}}
+        out: dict[str, Any] = {"name": self.name, "weights": {t: self.weight(t) for t in self.terms}}
         if "obstacle" in self.terms:
             out["obstacle_scale"] = self.obstacle_scale
         return out
@@ -167,12 +170,12 @@ class ExploredShare:
     """Explored share of the true free space of an episode's arena (the ground-truth mask is cached)."""
 
     def __init__(self) -> None:
-        self._key = None
+        self._key: tuple[int | None, GridSpec] | None = None  # (episode seed, grid) the mask is of
         self._free: np.ndarray | None = None
 
     def __call__(self, episode) -> float:
         key = (episode.world.episode_seed, episode.spec)
-        if key != self._key:
+        if key != self._key or self._free is None:  # the mask and its key are set together
             self._free = episode.arena.ground_truth_grid(episode.spec) >= 128
             self._key = key
         n = int(np.count_nonzero(self._free))

@@ -28,16 +28,20 @@ numba cannot be imported; the filter then uses its numpy path.
 
 from __future__ import annotations
 
+import importlib
 import math
 import time
+from types import ModuleType
 
 import numpy as np
 
 __all__ = ["HAVE_NUMBA", "COMPILE_SECONDS", "mahalanobis_to_landmarks", "UPDATE_OK", "UPDATE_NOT_PD",
            "UPDATE_COINCIDENT", "UPDATE_INFO_SIZE"]
 
+# imported by name so that the module is typed as what it may be: absent (None)
+numba: ModuleType | None
 try:
-    import numba
+    numba = importlib.import_module("numba")
 except ImportError:  # pragma: no cover - exercised only where numba is absent
     numba = None
 
@@ -59,7 +63,7 @@ _COINCIDENT_Q = 1e-18
 
 COMPILE_SECONDS = 0.0
 
-if HAVE_NUMBA:
+if numba is not None:  # HAVE_NUMBA
     _start = time.perf_counter()
     _f8 = numba.float64
     _vec = _f8[::1]

@@ -146,9 +146,17 @@ class RobotLog:
         return log
 
     @property
+    def ids(self) -> np.ndarray:
+        """``(M,)`` landmark ids of the measurements, -1 where unknown (:attr:`measurement_ids`,
+        which construction always fills)."""
+        if self.measurement_ids is None:
+            raise LogError(f"{self.source}: the log has no measurement ids")
+        return self.measurement_ids
+
+    @property
     def has_ids(self) -> bool:
         """Whether any measurement carries a landmark id."""
-        return bool(np.any(self.measurement_ids >= 0))
+        return bool(np.any(self.ids >= 0))
 
     @property
     def start(self) -> float:
@@ -170,7 +178,7 @@ class RobotLog:
         t = self.measurements[:, 0]
         cuts = np.flatnonzero(np.diff(t) != 0) + 1
         bounds = zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [len(t)]]), strict=False)
-        return [(float(t[a]), self.measurements[a:b, 1:].copy(), self.measurement_ids[a:b].copy())
+        return [(float(t[a]), self.measurements[a:b, 1:].copy(), self.ids[a:b].copy())
                 for a, b in bounds]
 
 
@@ -366,10 +374,11 @@ def write_log(log: RobotLog, path: str | os.PathLike) -> Path:
         for i, c in enumerate(TABLES[name][0]):
             columns[f"{name}.{c}"] = np.asarray(rows, float)[:, i]
         if name == "measurements" and log.has_ids:
-            columns["measurements.id"] = log.measurement_ids.astype(np.int64)
+            columns["measurements.id"] = log.ids.astype(np.int64)
     if path.suffix.lower() == ".npz":
         path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(path, **columns)
+        # numpy's stub lets a ``**`` mapping reach ``allow_pickle``: the keys here are column names
+        np.savez_compressed(path, **columns)  # type: ignore[arg-type]
         return path
     path.mkdir(parents=True, exist_ok=True)
     by_table: dict[str, list[str]] = {}

@@ -124,7 +124,7 @@ def run_log(log: RobotLog, *, x0=None, P0=None, max_range: float | None = None, 
         EstimationError: bad filter options, or the filter failing on the data.
         LogError: ``known_correspondence`` on a log whose measurements have no ids.
     """
-    if filter_options.get("known_correspondence") and np.any(log.measurement_ids < 0):
+    if filter_options.get("known_correspondence") and np.any(log.ids < 0):
         raise LogError(f"{log.source}: known_correspondence needs an id for every measurement")
     t0 = log.start
     truth = log.truth
@@ -191,7 +191,7 @@ def run_log(log: RobotLog, *, x0=None, P0=None, max_range: float | None = None, 
                 metrics["nees"] = float(np.nanmean(values))
     matches = np.full(ekf.n_landmarks, -1, np.int64)
     if log.landmarks is not None and ekf.n_landmarks:
-        matches = _match_landmarks(ekf, log, match_radius)
+        matches = _match_landmarks(ekf, log, log.landmarks, match_radius)
         ok = matches >= 0
         if ok.any():
             err = ekf.landmarks[ok] - log.landmarks[matches[ok], 1:]
@@ -203,7 +203,7 @@ def run_log(log: RobotLog, *, x0=None, P0=None, max_range: float | None = None, 
 
 def _pose_at(ekf: EKFSLAM, stamped: StampedFilter, t: float) -> np.ndarray:
     """The pose estimate at ``t`` >= the filter's time, predicted without changing the filter."""
-    if t == stamped.time or stamped.velocity is None:
+    if t == stamped.time or stamped.velocity is None or stamped.time is None:
         return ekf.pose
     return motion_model(ekf.pose, ekf.corrected_odometry(stamped.velocity), t - stamped.time, ekf.motion)
 
@@ -221,8 +221,8 @@ def _map(scans, poses: np.ndarray, max_range: float | None, resolution: float, l
     return mapper
 
 
-def _match_landmarks(ekf: EKFSLAM, log: RobotLog, radius: float) -> np.ndarray:
-    true_ids = log.landmarks[:, 0].astype(np.int64)
+def _match_landmarks(ekf: EKFSLAM, log: RobotLog, landmarks: np.ndarray, radius: float) -> np.ndarray:
+    true_ids = landmarks[:, 0].astype(np.int64)
     matches = np.full(ekf.n_landmarks, -1, np.int64)
     if log.has_ids:
         index = {int(i): k for k, i in enumerate(true_ids)}
@@ -231,7 +231,7 @@ def _match_landmarks(ekf: EKFSLAM, log: RobotLog, radius: float) -> np.ndarray:
         return matches
     from scipy.optimize import linear_sum_assignment
 
-    d = np.linalg.norm(ekf.landmarks[:, None, :] - log.landmarks[None, :, 1:], axis=-1)
+    d = np.linalg.norm(ekf.landmarks[:, None, :] - landmarks[None, :, 1:], axis=-1)
     rows, cols = linear_sum_assignment(d)
     for r, c in zip(rows, cols, strict=False):
         if d[r, c] <= radius:

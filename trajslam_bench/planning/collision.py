@@ -103,9 +103,15 @@ class ClearanceMap:
         # from a cell's centre to its corner, so a point anywhere in the cell is not closer
         return np.minimum(np.maximum(d * cell - cell * np.sqrt(0.5), 0.0), cap).astype(np.float32)
 
+    def _region(self) -> tuple[tuple[int, int, int, int], np.ndarray]:
+        # _ensure() sets both together
+        if self._roi is None or self._occupied is None:
+            raise RuntimeError("no distance tables yet: _ensure() comes first")
+        return self._roi, self._occupied
+
     def _unknown_table(self) -> np.ndarray:
         if self._unknown is None:
-            c0, r0, c1, r1 = self._roi
+            (c0, r0, c1, r1), _ = self._region()
             roi = self.grid[r0:r1, c0:c1]
             occupied, free = roi == _OCCUPIED, roi == _FREE
             if self.gap_px:
@@ -122,8 +128,8 @@ class ClearanceMap:
         out = np.zeros(len(pts))
         if inside.any():
             self._ensure(cells[inside])
-            c0, r0 = self._roi[:2]
-            table = self._occupied if which == "occupied" else self._unknown_table()
+            (c0, r0, _, _), occupied = self._region()
+            table = occupied if which == "occupied" else self._unknown_table()
             c = cells[inside]
             out[inside] = table[c[:, 1] - r0, c[:, 0] - c0]
         return out

@@ -81,7 +81,7 @@ class FreeSpacePaths:
         n = int(passable.sum())
         graph = coo_matrix((np.concatenate(w), (np.concatenate(src), np.concatenate(dst))), shape=(n, n)).tocsr()
         dist, pred = dijkstra(graph, directed=False, indices=int(ids[r, c]), return_predecessors=True)
-        self.distance = np.full(occupied.shape, np.inf)
+        self.distance: np.ndarray = np.full(occupied.shape, np.inf)
         self.distance[passable] = dist
         self._ids, self._pred = ids, pred
         self._cells = np.argwhere(passable)  # (row, col) per node id
