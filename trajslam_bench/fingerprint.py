@@ -83,7 +83,8 @@ def _numba_cpu() -> str | None:
         from llvmlite import binding
     except ImportError:
         return None
-    return numba.config.CPU_NAME or binding.get_host_cpu_name()
+    # numba.config sets CPU_NAME at import (from NUMBA_CPU_NAME); its type information leaves it out
+    return numba.config.CPU_NAME or binding.get_host_cpu_name()  # type: ignore[attr-defined]
 
 
 def environment_fingerprint() -> dict[str, Any]:

@@ -20,12 +20,14 @@ prints the ablation table of the default filter's variants.
 from __future__ import annotations
 
 import argparse
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
 from trajslam_bench.envs.episode import Episode, EpisodeConfig
+from trajslam_bench.bench.records import EpisodeRecord
 from trajslam_bench.bench.runner import run_episode
 from trajslam_bench.estimation import fit_odometry_noise, fit_odometry_scale, rerun
 from trajslam_bench.metrics import trace_metrics
@@ -39,15 +41,18 @@ TEST_SEEDS = (12, 1111, 98, 4321, 123)
 
 def record_traces(scenario: str, profile: str, seeds: Iterable[int], high: str = "frontier",
                   low: str = "shortest-path", n_trajectories: int = 10, noise: str = "thesis",
-                  progress: bool = False) -> list[tuple[dict, np.ndarray, dict]]:
+                  progress: bool = False) -> list[tuple[dict[str, np.ndarray], np.ndarray, EpisodeRecord]]:
     """Closed-loop episodes with the filter assuming ``profile``: ``(trace, true landmarks,
-    episode metrics)`` per seed."""
+    episode record)`` per seed."""
     out = []
     episode = Episode(EpisodeConfig(scenario=scenario, noise=noise, filter_noise=profile,
                                     n_trajectories=n_trajectories), record_trace=True)
     for seed in tqdm(list(seeds), desc=profile, unit="episode", disable=not progress, leave=False):
         result = run_episode(episode, high, low, seed)
-        out.append((episode.recorder.to_arrays(), episode.arena.landmarks.copy(), result))
+        recorder, arena = episode.recorder, episode.arena
+        if recorder is None or arena is None:  # record_trace=True and reset() give both
+            raise RuntimeError("the episode kept no trace")
+        out.append((recorder.to_arrays(), arena.landmarks.copy(), result))
     return out
 
 
@@ -121,8 +126,9 @@ DEFAULT_VARIANTS: dict[str, dict] = {
 }
 
 
-def variant_consistency(runs: list[tuple[dict, np.ndarray, dict]], variants: Mapping[str, dict] | None = None,
-                        known_correspondence: bool = False, progress: bool = False) -> list[dict]:
+def variant_consistency(runs: Sequence[tuple[dict[str, np.ndarray], np.ndarray, Any]],
+                        variants: Mapping[str, dict] | None = None, known_correspondence: bool = False,
+                        progress: bool = False) -> list[dict]:
     """Re-filter recorded runs (from :func:`record_traces`) with each variant's
     :class:`~trajslam_bench.estimation.EKFSLAM` options; one row per variant with the pooled
     NEES / NIS, duplicates and the RMSEs of the re-filtered traces."""

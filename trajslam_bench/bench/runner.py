@@ -62,8 +62,11 @@ def run_episode(config: EpisodeConfig | Episode, high: Agent | str | None, low: 
         episode.run_trajectory(choose_trajectory_action(episode, low_agent))
     wall = time.perf_counter() - t0
     timings = {k: v - timings_before[k] for k, v in {**episode.timings, **episode.world.timings}.items()}
+    arena = episode.arena
+    if arena is None:  # reset() above loaded one
+        raise RuntimeError("the episode has no arena after reset()")
     return EpisodeRecord(
-        track=track, scenario=episode.arena.name, high=FIXED if high_agent is None else high_agent.name,
+        track=track, scenario=arena.name, high=FIXED if high_agent is None else high_agent.name,
         low=low_agent.name, seed=int(seed), episode=int(episode_index), episode_seed=world_seed,
         **episode_metrics(episode), per_trajectory=[t.as_dict() for t in episode.trajectories],
         wall_time_s=wall, timings_s=timings)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import dm_env
 import numpy as np
@@ -55,7 +55,8 @@ class Environment(dm_env.Environment):
         self._need_reset = True
         self._info: dict = {}
         self._last: dict[str, np.ndarray] | None = None
-        entries = gym_env.observation_space.spaces
+        # every entry of the levels' observation spaces is a Box
+        entries = cast("dict[str, spaces.Box]", gym_env.observation_space.spaces)
         if self._flat:
             low = flatten_observation({k: box.low for k, box in entries.items()})[FLAT_OBSERVATION_KEY]
             high = flatten_observation({k: box.high for k, box in entries.items()})[FLAT_OBSERVATION_KEY]

@@ -31,7 +31,9 @@ def choose_target(episode: Episode, high: Agent | None) -> dict:
     """
     if high is None:
         if not episode.has_fixed_locations:
-            raise ValueError(f"scenario {episode.arena.name!r} has no fixed sensing locations; "
+            arena = episode.arena
+            name = "?" if arena is None else arena.name  # has_fixed_locations raised without one
+            raise ValueError(f"scenario {name!r} has no fixed sensing locations; "
                              "choose a high-level agent")
         episode.set_target_point(episode.next_fixed_location())
         return {}

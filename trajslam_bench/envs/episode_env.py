@@ -7,6 +7,7 @@ from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 from gymnasium.core import RenderFrame
 
 from trajslam_bench.envs.episode import Episode, EpisodeConfig, TickRecord
@@ -46,6 +47,9 @@ class EpisodeEnv(gym.Env):
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 10}
+    # the levels' spaces: a Dict of Boxes observed, a Box of actions
+    observation_space: spaces.Dict
+    action_space: spaces.Box
 
     def __init__(self, config: EpisodeConfig, render_mode: str | None = None) -> None:
         if render_mode is not None and render_mode not in RENDER_MODES:

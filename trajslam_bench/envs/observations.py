@@ -15,6 +15,8 @@ image in ``[0, 255]``, which SB3 recognises as an image and feeds to its CNN.
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 from gymnasium import spaces
 
@@ -41,6 +43,11 @@ def _common(max_landmarks: int, n_rays: int) -> dict[str, spaces.Space]:
         "mask": spaces.Box(0.0, 1.0, (max_landmarks,), np.float32),
         "lidar": spaces.Box(0.0, 1.0, (n_rays,), np.float32),
     }
+
+
+def _boxes(space: spaces.Dict) -> dict[str, spaces.Box]:
+    # every entry of the levels' observation spaces is a Box
+    return cast("dict[str, spaces.Box]", space.spaces)
 
 
 def low_level_space(max_landmarks: int, n_rays: int) -> spaces.Dict:
@@ -93,7 +100,7 @@ def observation_layout(level: str, config) -> dict:
     lidar = config.lidar
     space = (high_level_space if level == "high" else low_level_space)(config.max_landmarks, lidar.n_rays)
     entries = {k: {"shape": list(b.shape), "dtype": str(b.dtype), "low": float(np.min(b.low)),
-                   "high": float(np.max(b.high))} for k, b in space.spaces.items()}
+                   "high": float(np.max(b.high))} for k, b in _boxes(space).items()}
     return {"level": level, "observation": entries, "action_dim": 2 if level == "high" else 3,
             "lidar": {"n_rays": int(lidar.n_rays), "resolution": round(float(lidar.resolution), 9),
                       "max_range": float(lidar.max_range)},

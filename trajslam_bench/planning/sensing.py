@@ -249,9 +249,10 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
     else:
         spacing = 2 * np.pi
 
-    def map_stretch(u_world: np.ndarray, s: float, e: float) -> tuple[float, float] | None:
+    def map_stretch(clear: Callable[[np.ndarray], np.ndarray], u_world: np.ndarray, s: float,
+                    e: float) -> tuple[float, float] | None:
         k = _samples(0.0, e, path_step)
-        c = np.asarray(clearance(p[:2] + k[:, None] * u_world), float)
+        c = np.asarray(clear(p[:2] + k[:, None] * u_world), float)
         if c[0] < map_margin:  # inside the zone of a mapped wall: leave it at once
             out = np.flatnonzero(c >= map_margin)
             if not out.size:
@@ -295,7 +296,7 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
             return None  # inside the margin zone of a hit: only a way straight out
         if clearance is not None:
             world = p[2] + phi
-            stretch = map_stretch(np.array([np.cos(world), np.sin(world)]), s, e)
+            stretch = map_stretch(clearance, np.array([np.cos(world), np.sin(world)]), s, e)
             if stretch is None:
                 return None
             s, e = stretch
