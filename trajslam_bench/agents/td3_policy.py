@@ -30,7 +30,7 @@ Inference needs only these classes importable: ``TD3.load`` finds them by their 
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import torch as th
 from gymnasium import spaces
@@ -65,7 +65,7 @@ class TrajSlamExtractor(BaseFeaturesExtractor):
         self.low = "sensing" in keys
         self.has_grid = "grid" in keys
         self.length_scale = float(length_scale)
-        n_rays = observation_space["lidar"].shape[0]
+        n_rays = _shape(observation_space["lidar"])[0]
         c1, c2 = lidar_channels
         self.lidar = nn.Sequential(
             nn.Conv1d(1, c1, 5, stride=2, padding=2, padding_mode="circular"), nn.ReLU(),
@@ -79,9 +79,9 @@ class TrajSlamExtractor(BaseFeaturesExtractor):
         n += 2 * landmark_dim + 1
         n += 4  # pose: position / scale and heading as cos, sin
         if self.low:
-            n += 6 + observation_space["prev_action"].shape[0]  # start and target in the robot frame (x, y, r)
+            n += 6 + _shape(observation_space["prev_action"])[0]  # start and target in the robot frame (x, y, r)
         if self.has_grid:
-            g = observation_space["grid"].shape
+            g = _shape(observation_space["grid"])
             k1, k2, k3 = grid_channels
             self.grid = nn.Sequential(
                 nn.Conv2d(g[0], k1, 8, stride=4), nn.ReLU(),
@@ -124,8 +124,15 @@ class TrajSlamExtractor(BaseFeaturesExtractor):
                   self.lidar(obs["lidar"][:, None, :])]
         if self.has_grid:
             # the weights' dtype, not float32: evaluation runs a float64 copy (agents/inference.py)
-            parts.append(self.grid(obs["grid"].to(self.join[0].weight.dtype)))
+            parts.append(self.grid(obs["grid"].to(cast(nn.Linear, self.join[0]).weight.dtype)))
         return self.join(th.cat(parts, -1))
+
+
+def _shape(space: spaces.Space) -> tuple[int, ...]:
+    # the extractor's entries are Boxes, which always have one
+    if space.shape is None:
+        raise ValueError(f"observation entry {space} has no shape")
+    return space.shape
 
 
 class DetachedFeatures(nn.Module):
@@ -173,11 +180,16 @@ class SharedEncoderTD3Policy(TD3Policy):
         self.critic = self.make_critic(features_extractor=None)
         self.critic_target = self.make_critic(features_extractor=None)
         self.critic_target.load_state_dict(self.critic.state_dict())
-        self.actor = self.make_actor(features_extractor=DetachedFeatures(self.critic.features_extractor))
-        self.actor_target = self.make_actor(features_extractor=DetachedFeatures(self.critic_target.features_extractor))
+        # a DetachedFeatures stands in for the extractor it wraps (forward and features_dim)
+        shared = cast(BaseFeaturesExtractor, DetachedFeatures(self.critic.features_extractor))
+        shared_target = cast(BaseFeaturesExtractor, DetachedFeatures(self.critic_target.features_extractor))
+        self.actor = self.make_actor(features_extractor=shared)
+        self.actor_target = self.make_actor(features_extractor=shared_target)
         self.actor_target.load_state_dict(self.actor.state_dict())
-        self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
-        self.critic.optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1),
+        # torch's Optimizer base takes (params, defaults); its subclasses (Adam, ...) take lr (as in SB3)
+        self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1),  # type: ignore[call-arg]
+                                                    **self.optimizer_kwargs)
+        self.critic.optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1),  # type: ignore[call-arg]
                                                      **self.optimizer_kwargs)
         self.actor_target.set_training_mode(False)
         self.critic_target.set_training_mode(False)
