@@ -37,7 +37,7 @@ import warnings
 from dataclasses import dataclass, field, replace
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 from collections.abc import Callable, Iterable, Mapping
 
 from trajslam_bench.contract import LEVELS, Agent, Level
@@ -101,7 +101,7 @@ class AgentSpec:
             return self.factory
         module, _, attr = self.factory.partition(":")
         try:
-            obj = importlib.import_module(module)
+            obj: Any = importlib.import_module(module)
             for part in attr.split("."):
                 obj = getattr(obj, part)
         except (ImportError, AttributeError) as exc:
@@ -266,7 +266,7 @@ def _specs_of(obj, source: str, entry_name: str) -> list[AgentSpec]:
     if isinstance(obj, (list, tuple)):
         return [s for o in obj for s in _specs_of(o, source, entry_name)]
     if inspect.isclass(obj) and issubclass(obj, Agent):
-        level = getattr(obj, "level", None)
+        level = cast(Level, getattr(obj, "level", None))  # whatever the class says: AgentSpec checks it
         name = obj.__dict__.get("name") or entry_name
         return [AgentSpec(name, level, obj, getattr(obj, "description", "") or _first_line(obj),
                           bool(getattr(obj, "privileged", False)), source=source)]

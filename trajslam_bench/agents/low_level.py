@@ -217,12 +217,13 @@ class GreedyUncertainty(Agent):
                 raise ValueError(f"slip must be 'filter', None or two finite non-negative numbers, got {slip!r}")
         elif slip is not None:
             try:
-                slip = tuple(float(x) for x in slip)
+                values = tuple(float(x) for x in slip)
             except (TypeError, ValueError):
                 raise ValueError(f"slip must be 'filter', None or two finite non-negative numbers, "
                                  f"got {slip!r}") from None
-            if len(slip) != 2 or min(slip) < 0 or not np.all(np.isfinite(slip)):
-                raise ValueError(f"slip must be 'filter', None or two finite non-negative numbers, got {slip!r}")
+            if len(values) != 2 or min(values) < 0 or not np.all(np.isfinite(values)):
+                raise ValueError(f"slip must be 'filter', None or two finite non-negative numbers, got {values!r}")
+            slip = (values[0], values[1])
         self.slip = slip
         if not (turn_cost >= 0 and gain_threshold >= 0 and math.isfinite(turn_cost) and math.isfinite(gain_threshold)):
             raise ValueError(f"turn_cost and gain_threshold must be finite and >= 0, got {turn_cost}, {gain_threshold}")
@@ -427,7 +428,8 @@ class GreedyUncertainty(Agent):
         scores = np.full(len(actions), np.inf)
         ekf = self.scratch_filter(context)
         for i in np.flatnonzero(ok).tolist():
-            scores[i] = self.uncertainty(context, *plans[i], ekf)
+            commands, poses = plans[i]
+            scores[i] = self.uncertainty(context, commands, poses, ekf)
         turning = np.abs(all_commands[:, :, 1]).sum(axis=1) * float(context.dt) * float(
             np.asarray(context.odometry_scale, float).reshape(2)[1])
         costs = self.decision_costs(scores, turning)

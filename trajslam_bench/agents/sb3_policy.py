@@ -28,11 +28,14 @@ import re
 import warnings
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from trajslam_bench.contract import ACTION_DIMS, Agent, DecisionContext
+from trajslam_bench.contract import ACTION_DIMS, Agent, DecisionContext, Level
+
+if TYPE_CHECKING:  # imported where first used: it pulls in torch
+    from trajslam_bench.agents.inference import CPUIndependentActor
 
 __all__ = ["SB3Policy", "CheckpointError", "load_sb3_model", "load_policy", "checkpoint_json", "check_json_spaces",
            "check_sha256", "ALGORITHMS", "POLICY_CLASSES", "KWARG_CLASSES", "TRUST_PICKLE_ENV"]
@@ -338,9 +341,10 @@ class SB3Policy(Agent):
         info: dict[str, Any] = {}
         if manifest is not None:
             info = json.loads(Path(manifest).read_text())
-        self.level = level or info.get("level")
-        if self.level not in ("high", "low"):
+        played = level or info.get("level")
+        if played not in ("high", "low"):
             raise CheckpointError(f"{weights}: say which level the model plays (level='high' or 'low')")
+        self.level = cast(Level, played)
         self.name = info.get("name", Path(weights).stem)
         self.algo = algo or info.get("algo", "td3")
         self.manifest = info
@@ -357,7 +361,7 @@ class SB3Policy(Agent):
             self.model = load_sb3_model(weights, self.algo)
             check_spaces(self.model, self.level, weights)
         self.deterministic = bool(deterministic)
-        self._actor = None
+        self._actor: CPUIndependentActor | None = None
 
     def _check_fingerprint(self, weights, info: dict) -> None:
         trained_on = info.get("observation_fingerprint")

@@ -71,6 +71,13 @@ class EpisodeEnv(gym.Env):
         current = self.episode.on_tick
         self.episode.on_tick = observer if current is None else _Both(current, observer)
 
+    @property
+    def _episode_seed(self) -> int:
+        seed = self.episode.world.episode_seed
+        if seed is None:
+            raise RuntimeError("reset() first: no episode has started")
+        return seed
+
     def _start_episode(self, seed: int | None) -> None:
         if seed is None and self._episode_count == 0:
             seed = int(self.np_random.integers(0, 2**31 - 1))

@@ -76,8 +76,8 @@ class HighLevelEnv(EpisodeEnv):
         super().reset(seed=seed)
         self._start_episode(seed)
         self.episode.follow_fixed = False
-        self.low.reset(agent_seed(self.episode.world.episode_seed, "low"))
-        return self._obs(), {"episode_seed": int(self.episode.world.episode_seed),
+        self.low.reset(agent_seed(self._episode_seed, "low"))
+        return self._obs(), {"episode_seed": int(self._episode_seed),
                              "coverage": float(self.episode.coverage), "aborted": text(self.episode.aborted)}
 
     def step(self, action):

@@ -92,10 +92,10 @@ class LowLevelEnv(EpisodeEnv):
         super().reset(seed=seed)
         self._start_episode(seed)
         if self.high is not None:
-            self.high.reset(agent_seed(self.episode.world.episode_seed, "high"))
+            self.high.reset(agent_seed(self._episode_seed, "high"))
         self.episode.follow_fixed = self.high is None
         choose_target(self.episode, self.high)
-        return self._obs(), {"episode_seed": int(self.episode.world.episode_seed),
+        return self._obs(), {"episode_seed": int(self._episode_seed),
                              "coverage": float(self.episode.coverage), "aborted": text(self.episode.aborted)}
 
     def step(self, action):

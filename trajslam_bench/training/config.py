@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import shlex
 from dataclasses import asdict, dataclass, field, fields
-from typing import Any
+from typing import Any, TypedDict
 from collections.abc import Mapping
 
 from trajslam_bench.bench.tracks import TEST_SEEDS
@@ -22,9 +22,23 @@ DEFAULT_PARTNER = {"low": "nearest-landmark", "high": "shortest-path"}
 
 DEFAULT_REWARD = {"low": "c2", "high": "landmarks"}
 
-TABLE_5_3 = {"batch_size": 256, "gamma": 0.99, "tau": 0.005, "learning_rate": 0.0004375,
-             "learning_starts_episodes": 50, "policy_noise": 0.2, "noise_clip": 0.5, "policy_delay": 2,
-             "action_noise": 0.1}
+
+class _Table53(TypedDict):
+    # the keys and types of TABLE_5_3 (its integers stay integers)
+    batch_size: int
+    gamma: float
+    tau: float
+    learning_rate: float
+    learning_starts_episodes: int
+    policy_noise: float
+    noise_clip: float
+    policy_delay: int
+    action_noise: float
+
+
+TABLE_5_3: _Table53 = {"batch_size": 256, "gamma": 0.99, "tau": 0.005, "learning_rate": 0.0004375,
+                       "learning_starts_episodes": 50, "policy_noise": 0.2, "noise_clip": 0.5, "policy_delay": 2,
+                       "action_noise": 0.1}
 """Thesis Table 5.3 (start episodes 50 = random actions for the first 50 episodes' worth of steps)."""
 
 

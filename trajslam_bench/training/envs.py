@@ -41,6 +41,8 @@ class _SeedStream:
         while self._k <= k:
             self._last = int(self._rng.integers(0, MAX_SEED))
             self._k += 1
+        if self._last is None:  # only a negative k draws nothing
+            raise IndexError(f"episode {k}: episodes count from 0")
         return self._last
 
 
@@ -103,7 +105,8 @@ def make_vec_env(level: str, env_options: dict[str, Any], seed: int, n_envs: int
 
 def held_out_seeds(seed: int, n: int, exclude: tuple[int, ...] = ()) -> list[int]:
     """The first ``n`` episode seeds of ``seed``'s sequence that are not test seeds or in ``exclude``."""
-    stream, out, k = _SeedStream(seed), [], 0
+    stream, k = _SeedStream(seed), 0
+    out: list[int] = []
     banned = set(TEST_SEEDS) | set(exclude)
     while len(out) < n:
         s = stream[k]
