@@ -35,6 +35,7 @@ from trajslam_bench.bench.outputs import atomic_write_bytes, atomic_write_text
 from trajslam_bench.bench.records import TIDY_COLUMNS, EpisodeRecord, RunManifest, git_commit, strict_json, tidy_row
 from trajslam_bench.bench.store import ResultStore
 from trajslam_bench.bench.tracks import Track, get_track, tracks as all_tracks
+from trajslam_bench.contract import Level
 from trajslam_bench.registry import AgentSpec, agent_spec, agent_specs
 
 __all__ = ["run_leaderboard", "write_leaderboard", "load_records", "LEADERBOARD_DIR", "RECORDS_JSON", "track_rows",
@@ -245,8 +246,8 @@ def write_leaderboard(out: str | Path, tracks: Sequence[Track], records: Sequenc
     w = csv.DictWriter(table, fieldnames=fields, extrasaction="ignore", lineterminator="\n")
     w.writeheader()
     levels = {t.name: t.level for t in tracks}
-    for r in rows_json:
-        row = tidy_row(r, levels[r["track"]]) if r.get("track") in levels else r
+    for entry in rows_json:
+        row = tidy_row(entry, levels[entry["track"]]) if entry.get("track") in levels else entry
         w.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in fields})
     atomic_write_text(out / "records.csv", table.getvalue())
     written += [out / RECORDS_JSON, out / "records.csv"]
@@ -335,7 +336,7 @@ def run_leaderboard(track_names: Iterable[str] | None = None, agent_names: Itera
     return records
 
 
-def _known(level: str, name: str) -> bool:
+def _known(level: Level, name: str) -> bool:
     try:
         agent_spec(level, name)
         return True

@@ -39,7 +39,7 @@ import tempfile
 from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, overload
 from collections.abc import Callable, Iterator, Mapping, Sequence
 
 from trajslam_bench.bench.harness import EpisodeTask, _failed, _spec_key, default_workers, run_batch
@@ -148,6 +148,10 @@ def ship_agent(ray, spec: AgentSpec | None):
 _LOCALISED: dict[tuple, AgentSpec] = {}
 
 
+@overload
+def _localised(spec: AgentSpec, payload: dict | None) -> AgentSpec: ...
+@overload
+def _localised(spec: None, payload: dict | None) -> None: ...
 def _localised(spec: AgentSpec | None, payload: dict | None) -> AgentSpec | None:
     """``spec`` reading the shipped files from this node's copy of them (written once)."""
     if spec is None or payload is None:
@@ -179,7 +183,8 @@ def _score(track: Track, spec: AgentSpec, pairs: Sequence[tuple[int, int]], part
                            f"{code_fingerprint()}) than the driver ({fingerprint}); install the same version on every "
                            f"node")
     spec = _localised(spec, agent_files)
-    partners = None if partner is None else {(partner.level, partner.name): _localised(partner, partner_files)}
+    partners: dict[tuple[str, str], AgentSpec] | None = (
+        None if partner is None else {(partner.level, partner.name): _localised(partner, partner_files)})
     return [r for _, r in run_batch([EpisodeTask(track, spec, int(s), int(k)) for s, k in pairs], partners)]
 
 

@@ -26,7 +26,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -162,7 +162,7 @@ def compare_records(stored: dict, rescored: dict, rtol: float = RTOL) -> tuple[s
     return verdict, worst, diffs
 
 
-def sample_records(records: Sequence[dict], n: int, levels: dict[str, str], seed: int = 0) -> list[dict]:
+def sample_records(records: Sequence[dict], n: int, levels: Mapping[str, str], seed: int = 0) -> list[dict]:
     """A stratified sample of ``n`` records: every (track, agent), the seeds spread over each track.
 
     ``levels`` maps each track to its level (which names the agent under test). The
@@ -181,7 +181,7 @@ def sample_records(records: Sequence[dict], n: int, levels: dict[str, str], seed
         per_track_rank[k] = sum(1 for j in keys if j[0] == k[0] and j < k)
     base, extra = divmod(n, len(keys))
     order = list(rng.permutation(len(keys)))
-    out = []
+    out: list[dict] = []
     for pos, i in enumerate(order):
         key = keys[i]
         seeds = sorted(strata[key])

@@ -15,7 +15,7 @@ from trajslam_bench.world.scenarios import get_scenario, scenario_names
 
 __all__ = ["LEVELS", "ALL_TASKS", "load", "seed_from_random"]
 
-_GYM_ENVS = {"low": LowLevelEnv, "high": HighLevelEnv}
+_GYM_ENVS: dict[str, type[LowLevelEnv] | type[HighLevelEnv]] = {"low": LowLevelEnv, "high": HighLevelEnv}
 LEVELS = tuple(_GYM_ENVS)
 """The domains: ``"low"`` (trajectory policy) and ``"high"`` (sensing-location policy)."""
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import importlib.util
 from pathlib import Path
+from typing import cast
 from collections.abc import Mapping
 
 import cv2
@@ -264,10 +265,11 @@ def draw_estimate(canvas: Canvas, state, P, *, n_sigma: float = SIGMA_95,
     pairs = _match_pairs(matches, n, landmarks_true)
     lt = None if landmarks_true is None else np.asarray(landmarks_true, dtype=float)
 
-    if draw_landmarks and n:
-        for i, j in pairs:
-            p0, p1 = canvas.px_float(lms[i]), canvas.px_float(lt[j])
-            cv2.line(canvas.image, _fixed(p0), _fixed(p1), match_color, 1, cv2.LINE_AA, _SHIFT)
+    if draw_landmarks and n and blocks is not None:  # n > 0 gives the blocks
+        if lt is not None:  # there are pairs only with the true landmarks
+            for i, j in pairs:
+                p0, p1 = canvas.px_float(lms[i]), canvas.px_float(lt[j])
+                cv2.line(canvas.image, _fixed(p0), _fixed(p1), match_color, 1, cv2.LINE_AA, _SHIFT)
         arm = max(3.0, 0.025 * canvas.px_per_m)
         for i in range(n):
             draw_covariance_ellipse(canvas, lms[i], blocks[i], n_sigma, landmark_color, 1)
@@ -291,7 +293,7 @@ def _match_pairs(matches, n: int, landmarks_true) -> list[tuple[int, int]]:
     ok = np.isfinite(m) & (m >= 0)
     if (m[ok] != np.round(m[ok])).any() or (m[ok] >= len(lt)).any():
         raise ValueError(f"matches must be integer ids below {len(lt)} (or negative / NaN)")
-    return [(i, int(m[i])) for i in np.flatnonzero(ok) if np.isfinite(lt[int(m[i])]).all()]
+    return [(i, int(m[i])) for i in np.flatnonzero(ok).tolist() if np.isfinite(lt[int(m[i])]).all()]
 
 
 def draw_path(canvas: Canvas, path, color: tuple[int, int, int], thickness: int = 1) -> None:
@@ -411,7 +413,7 @@ def draw_grid_panel(grid, spec: GridSpec, bounds: tuple[float, float, float, flo
     if bounds is None:
         bounds = (spec.x0, spec.y0, spec.x0 + spec.width * spec.resolution,
                   spec.y0 + spec.height * spec.resolution)
-    canvas = Canvas(tuple(float(b) for b in bounds), px_per_m, margin)
+    canvas = Canvas(cast("tuple[float, float, float, float]", tuple(float(b) for b in bounds)), px_per_m, margin)
     h, w = canvas.image.shape[:2]
     xmin, _, _, ymax = canvas.bounds
     s = 1.0 / (px_per_m * spec.resolution)  # grid cells per canvas pixel
@@ -783,7 +785,8 @@ class EpisodeAnimator:
             with iio2.get_writer(path, format="FFMPEG", mode="I", fps=self.fps, codec="libx264",
                                  pixelformat="yuv420p", macro_block_size=16, quality=8) as writer:
                 for f in self.frames:
-                    writer.append_data(f)
+                    # imageio annotates get_writer with its v3 plugin type; the v2 writer it returns has append_data
+                    writer.append_data(f)  # type: ignore[attr-defined]
         return path
 
     def _save_gif(self, path: Path) -> None:
