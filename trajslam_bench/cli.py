@@ -20,6 +20,10 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the package itself is imported late, to keep --help fast
+    from trajslam_bench.contract import Level
 
 __all__ = ["main", "build_parser"]
 
@@ -357,7 +361,7 @@ def _names(text: str) -> list[str]:
     return names
 
 
-def _agent_list(level: str) -> str:
+def _agent_list(level: Level) -> str:
     try:
         from trajslam_bench.registry import agent_names
 

@@ -13,6 +13,7 @@ import pytest
 
 from trajslam_bench.bench.harness import evaluate, plan
 from trajslam_bench.bench.leaderboard import STORE_NAME
+from trajslam_bench.bench.pytest_plugin import session_state
 from trajslam_bench.bench.stats import interval_estimates, score_matrix
 from trajslam_bench.bench.store import ResultStore
 from trajslam_bench.bench.tracks import get_track, tracks
@@ -47,7 +48,7 @@ def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
 
 @pytest.fixture(scope="session")
 def bench_store(pytestconfig: pytest.Config) -> ResultStore:
-    state = pytestconfig._trajslam_bench
+    state = session_state(pytestconfig)
     if "store" not in state:
         path = Path(pytestconfig.getoption("bench_out")) / STORE_NAME
         # emptied only once this session holds the store's lock, never under another run
@@ -75,7 +76,7 @@ def test_track(benchmark, bench_case, bench_store, bench_backend, pytestconfig: 
     workers = pytestconfig.getoption("bench_workers")
     records = benchmark.pedantic(evaluate, args=(tasks, bench_store), kwargs={"workers": workers, **bench_backend},
                                  rounds=1, iterations=1)
-    pytestconfig._trajslam_bench["ran"].append((track, spec))
+    session_state(pytestconfig)["ran"].append((track, spec))
     matrix, _ = score_matrix(records, track.metric, track.seeds)
     est = interval_estimates({spec.name: matrix})[spec.name]
     benchmark.extra_info.update(track=track.name, agent=spec.name, level=spec.level, metric=track.metric,

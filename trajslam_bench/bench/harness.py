@@ -200,7 +200,7 @@ def _agent(spec: AgentSpec) -> Agent:
 
 def _failed(task: EpisodeTask, error: str) -> EpisodeRecord:
     high, low = task.track.pair(task.agent.name)
-    return EpisodeRecord(track=task.track.name, scenario=task.track.scenario, high=high, low=low, seed=task.seed,
+    return EpisodeRecord(track=task.track.name, scenario=task.track.scenario_name, high=high, low=low, seed=task.seed,
                          episode=task.episode, episode_seed=episode_seed(task.seed, task.episode), status="failed",
                          error=error)
 

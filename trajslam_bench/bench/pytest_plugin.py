@@ -17,6 +17,7 @@ Without ``--benchmark`` nothing changes: plain ``pytest`` runs the test suite al
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any, Protocol, cast
 
 import pytest
 
@@ -72,7 +73,18 @@ def pytest_configure(config: pytest.Config) -> None:
         out = Path(config.getoption("bench_out"))
         out.mkdir(parents=True, exist_ok=True)
         config.option.benchmark_json = benchmark_json_option(out / "pytest-benchmark.json")
-    config._trajslam_bench = {"ran": []}
+    cast(_BenchConfig, config)._trajslam_bench = {"ran": []}
+
+
+class _BenchConfig(Protocol):
+    # the pytest config as this plugin extends it: the benchmark session's state rides on it
+    _trajslam_bench: dict[str, Any]
+
+
+def session_state(config: pytest.Config) -> dict[str, Any]:
+    """The ``--bench`` session's state: ``"ran"``, the ``(track, spec)`` pairs scored, and
+    ``"store"``, the session's :class:`~trajslam_bench.bench.store.ResultStore` once opened."""
+    return cast(_BenchConfig, config)._trajslam_bench
 
 
 def benchmark_json_option(path: Path):

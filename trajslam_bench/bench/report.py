@@ -19,7 +19,7 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
 
 def format_tracks(tracks: Sequence[Track]) -> str:
     """One line per track: name, version, level, scenario, partner, ranking metric, protocol."""
-    rows = [[t.name, f"v{t.version}", t.level, t.scenario, t.partner,
+    rows = [[t.name, f"v{t.version}", t.level, t.scenario_name, t.partner,
              f"{t.metric} ({'max' if t.higher_is_better else 'min'})", f"{len(t.seeds)}x{t.episodes}",
              t.thesis or "-", t.description] for t in tracks]
     return _table(["track", "ver", "level", "scenario", "partner", "ranked by", "seeds x eps", "thesis",

@@ -192,7 +192,7 @@ def run_scenario(config: EpisodeConfig, high: str | None, low: str, seeds: Seque
         records.append(record)
         if trace_dir is not None:
             ep.save_trace(Path(trace_dir) / f"{scenario.name}_seed{record.seed}_ep{record.episode}.npz")
-        if video is not None and len(records) == 1:
+        if video is not None and render is not None and len(records) == 1:  # a video is made for render only
             video.save(render)
         bar.set_postfix(coverage=f"{record.coverage:.0f}%", rmse=f"{record.rmse_position:.3f}")
         bar.update(1)

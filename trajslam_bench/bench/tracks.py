@@ -21,6 +21,7 @@ from collections.abc import Mapping
 
 from trajslam_bench.contract import Level
 from trajslam_bench.envs.episode import EpisodeConfig
+from trajslam_bench.world.scenarios import Scenario
 
 __all__ = ["Track", "TEST_SEEDS", "get_track", "track_names", "register_track", "tracks"]
 
@@ -38,7 +39,8 @@ class Track:
     Attributes:
         name: how it is selected (``--bench-tracks``, ``trajslam-bench leaderboard --tracks``).
         version: bumped whenever its numbers would change.
-        scenario: the registered scenario it runs.
+        scenario: the registered scenario it runs (a :class:`Scenario` itself on a one-off
+            track, such as ``trajslam-bench run`` builds for an arena file).
         level: the level the agent under test plays (``"low"`` or ``"high"``).
         partner: the agent at the other level.
         metric: the metric that ranks (the first of ``metrics``).
@@ -51,7 +53,7 @@ class Track:
 
     name: str
     version: int
-    scenario: str
+    scenario: str | Scenario
     level: Level
     partner: str
     metrics: tuple[str, ...]
@@ -65,6 +67,11 @@ class Track:
     @property
     def metric(self) -> str:
         return self.metrics[0]
+
+    @property
+    def scenario_name(self) -> str:
+        """The scenario's name: :attr:`scenario` itself, or the name of a :class:`Scenario`."""
+        return self.scenario if isinstance(self.scenario, str) else self.scenario.name
 
     @property
     def partner_level(self) -> Level:

@@ -520,6 +520,8 @@ def _write_manifest(config: TrainConfig, out: Path, model_path: Path, model, run
     from trajslam_bench.envs.rewards import parse_reward
 
     sha = hashlib.sha256(model_path.read_bytes()).hexdigest()
+    if config.reward is None:  # TrainConfig fills in the level's default
+        raise ValueError("the training config names no reward")
     spec = parse_reward(config.reward, config.level, config.reward_weights, config.obstacle_scale)
     penalty = config.collision_penalty
     if penalty is None:
