@@ -7,6 +7,7 @@ from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 from gymnasium.core import RenderFrame
 
 from trajslam_bench.envs.episode import Episode, EpisodeConfig, TickRecord
@@ -46,6 +47,9 @@ class EpisodeEnv(gym.Env):
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 10}
+    # the levels' spaces: a Dict of Boxes observed, a Box of actions
+    observation_space: spaces.Dict
+    action_space: spaces.Box
 
     def __init__(self, config: EpisodeConfig, render_mode: str | None = None) -> None:
         if render_mode is not None and render_mode not in RENDER_MODES:
@@ -66,6 +70,13 @@ class EpisodeEnv(gym.Env):
     def _add_tick_observer(self, observer: Callable[[TickRecord], None]) -> None:
         current = self.episode.on_tick
         self.episode.on_tick = observer if current is None else _Both(current, observer)
+
+    @property
+    def _episode_seed(self) -> int:
+        seed = self.episode.world.episode_seed
+        if seed is None:
+            raise RuntimeError("reset() first: no episode has started")
+        return seed
 
     def _start_episode(self, seed: int | None) -> None:
         if seed is None and self._episode_count == 0:

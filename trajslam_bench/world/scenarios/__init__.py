@@ -29,7 +29,6 @@ from trajslam_bench.world.errors import ArenaError
 __all__ = ["Scenario", "register", "register_mjcf", "register_map", "get_scenario", "scenario_names", "make_arena",
            "TEST_SEEDS"]
 
-"""The five test seeds of the thesis protocol."""
 
 _BUILTIN_MODULES = ("fixed_sensing", "reward_compare", "landmarks", "walls", "maze")
 
