@@ -14,12 +14,14 @@ reused across seeds and agents).
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from trajslam_bench.bench import run_episode
 from trajslam_bench.envs import Episode, EpisodeConfig
 from trajslam_bench.seeding import TEST_SEEDS
 
 
+@pytest.mark.slow
 def test_greedy_uncertainty_maps_better_than_random():
     ratios = []
     for scenario in ("landmarks-15", "wall-1"):

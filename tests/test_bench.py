@@ -90,6 +90,7 @@ def test_tracks_cover_the_thesis_and_harder_arenas():
         get_track("nope")
 
 
+@pytest.mark.slow
 def test_failing_agents_are_recorded_and_the_others_still_run(tmp_path):
     specs = [AgentSpec(f"flaky-{m}", "low", Flaky, kwargs={"mode": m, "when": 2}) for m in ("raise", "nan", "shape")]
     specs.append(agent_spec("low", "shortest-path"))
@@ -108,6 +109,7 @@ def test_failing_agents_are_recorded_and_the_others_still_run(tmp_path):
     assert len(ResultStore(tmp_path / "records.jsonl")) == 16
 
 
+@pytest.mark.slow
 def test_pool_equals_one_process_and_resume_reruns_nothing(tmp_path):
     tasks = plan([TINY], ["random", "shortest-path"])
     solo = evaluate(tasks, None, workers=1, progress=False)
@@ -137,6 +139,7 @@ def test_a_dying_worker_costs_only_its_batch(tmp_path):
     assert all(r.status == "ok" for r in by["shortest-path"])
 
 
+@pytest.mark.slow
 def test_leaderboard_is_generated_and_regenerates_identically(tmp_path):
     specs = [agent_spec("low", "random"), agent_spec("low", "shortest-path")]
     records = evaluate(plan([TINY], specs), None, workers=1, progress=False)
@@ -206,6 +209,7 @@ def _fake_install(site: Path, dist: str, module: str, code: str, entry: str) -> 
     (info / "entry_points.txt").write_text(f"[trajslam_bench.agents]\n{entry}\n")
 
 
+@pytest.mark.slow
 def test_a_plugin_package_is_listed_scored_and_ranked(tmp_path):
     site = tmp_path / "site"
     site.mkdir()
@@ -233,6 +237,7 @@ def test_a_plugin_package_is_listed_scored_and_ranked(tmp_path):
     assert sum(r["low"] == "plugin-straight" and r["status"] == "ok" for r in records) == 5
 
 
+@pytest.mark.slow
 def test_pytest_benchmark_writes_a_leaderboard(tmp_path):
     out = tmp_path / "lb"
     run = subprocess.run([sys.executable, "-m", "pytest", "--benchmark", "--bench-tracks", "wall-1-low",
@@ -261,6 +266,7 @@ def test_pytest_benchmark_writes_a_leaderboard(tmp_path):
     assert run.returncode == 0 and "1 passed" in run.stdout and "deselected" in run.stdout, run.stdout
 
 
+@pytest.mark.slow
 def test_register_checks_the_model_and_the_registry_finds_it(tmp_path):
     from stable_baselines3 import TD3
 
@@ -300,6 +306,7 @@ def test_register_checks_the_model_and_the_registry_finds_it(tmp_path):
         register_checkpoint("mine2", "low", tmp_path / "high.zip", out=tmp_path / "baselines")
 
 
+@pytest.mark.slow
 def test_bootstrap_intervals_repeat_whatever_the_global_random_state():
     from trajslam_bench.bench import stats
 

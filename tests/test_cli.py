@@ -137,6 +137,7 @@ def _sigint_as_in_a_terminal() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+@pytest.mark.slow
 def test_ctrl_c_keeps_finished_episodes_and_exits_130(tmp_path):
     import os
     import signal
@@ -179,6 +180,7 @@ def test_consistency_prints_nees_and_nis_per_profile(tmp_path, capsys):
     assert 0.5 < by_name["calibrated"]["nis"]["mean"] < 4.0
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_the_leaderboard_pool_and_the_next_run_resumes(tmp_path):
     import os
     import signal
@@ -212,6 +214,7 @@ def test_ctrl_c_stops_the_leaderboard_pool_and_the_next_run_resumes(tmp_path):
     assert len(store.read_text().splitlines()) == 30  # the kept ones were not scored twice
 
 
+@pytest.mark.slow
 def test_register_then_run_in_a_fresh_folder_finds_the_agent(tmp_path):
     """``register`` writes ./baselines/NAME-LEVEL and ``run --low NAME`` in the same folder loads it."""
     import os
@@ -243,6 +246,7 @@ def test_register_then_run_in_a_fresh_folder_finds_the_agent(tmp_path):
     assert elsewhere.returncode == 0 and "TRAJSLAM_BENCH_BASELINES=" in elsewhere.stdout
 
 
+@pytest.mark.slow
 def test_python_dash_m_runs_the_command_line(tmp_path):
     import os
     import subprocess

@@ -39,6 +39,7 @@ def test_bezier_followed_by_pd_ends_near_its_sensing_location(action, tolerance)
     assert max(errors) < tolerance, errors
 
 
+@pytest.mark.slow
 def test_valid_region_keeps_every_sensing_location_clear_of_lidar_hits():
     episode = Episode(EpisodeConfig(scenario="walls-15", n_trajectories=8))
     rng = np.random.default_rng(0)
@@ -80,6 +81,7 @@ def test_fixed_scenarios_visit_every_prescribed_location():
 
 
 @pytest.mark.parametrize("scenario", sorted(scenario_names()))
+@pytest.mark.slow
 def test_every_scenario_runs_with_every_baseline_pair(scenario):
     config = EpisodeConfig(scenario=scenario, n_trajectories=2)
     episode = Episode(config)
@@ -128,6 +130,7 @@ def test_an_episode_scores_the_same_through_the_env_and_the_runner(level):
             assert a[key] == b[key] or (a[key] != a[key] and b[key] != b[key]), key
 
 
+@pytest.mark.slow
 def test_classic_pairs_do_not_crash_on_walls_15():
     """The tracks a scorer can trust: the classic pairs over the five test seeds on 15 random walls.
 

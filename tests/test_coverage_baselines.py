@@ -23,6 +23,7 @@ def coverage_by_agent(request):
 
 
 @pytest.mark.parametrize("planner", ["frontier", "nearest-landmark"])
+@pytest.mark.slow
 def test_classic_planner_beats_random_sensing_locations(coverage_by_agent, planner):
     scenario, coverage = coverage_by_agent
     assert coverage[planner] > coverage["random"] + 5.0, (scenario, coverage)

@@ -81,6 +81,7 @@ def _dm_rollout(env, actions):
     ("low", "landmarks-30", lambda: LowLevelEnv("landmarks-30", **FAST)),
     ("high", "walls-5", lambda: HighLevelEnv("walls-5", **FAST)),
 ])
+@pytest.mark.slow
 def test_dm_and_gym_agree_step_for_step_over_episodes(level, scenario, gym_env):
     env = dm.load(level, scenario, task_kwargs={"random": 4321, **FAST})
     actions = list(np.random.default_rng(1).uniform(-1, 1, (9, env.action_spec().shape[0])).astype(np.float32))

@@ -19,6 +19,7 @@ FAST = dict(n_trajectories=3)
     ("trajslam_bench/LowLevel-v0", dict(scenario="fixed-sensing", reward="c1")),
     ("trajslam_bench/HighLevel-v0", dict(scenario="wall-1")),
 ])
+@pytest.mark.slow
 def test_envs_pass_both_checkers(env_id, kwargs):
     env = gym.make(env_id, **kwargs, **FAST)
     gym_check_env(env.unwrapped, skip_render_check=True)
@@ -198,6 +199,7 @@ def test_info_keys_keep_their_type_at_every_step_and_without_a_trajectory():
         {"distance": 0.3, "angle": 0.1, "angle_snapped": True, "distance_clipped": False, "backed_off": False}))
 
 
+@pytest.mark.slow
 def test_a_longer_horizon_given_to_make_takes_effect():
     assert gym.spec("trajslam_bench/LowLevel-v0").max_episode_steps == trajslam_bench.MAX_EPISODE_STEPS == 10
 

@@ -248,6 +248,7 @@ def test_known_correspondence_converges_to_true_landmarks():
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.slow
 def test_covariance_stays_symmetric_pd_over_10000_ticks(backend):
     lm = np.array([[np.cos(a) * 1.0, 1.0 + np.sin(a) * 1.0] for a in np.linspace(0, 2 * np.pi, 13)[:-1]]) * 1.2
     stream = KinematicStream(lm, noise="thesis", seed=2)

@@ -20,6 +20,7 @@ from trajslam_bench.estimation.synthetic import two_rings
 pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba is not importable")
 
 
+@pytest.mark.slow
 def test_numba_backend_equals_numpy_backend_over_2000_ticks():
     stream = KinematicStream(two_rings(), noise="calibrated", seed=0)
     frame = stream.reset()

@@ -22,6 +22,7 @@ CLOSED_FORMS = [pytest.param(mahalanobis_to_landmarks, id="numpy"),
                              marks=pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba is not importable"))]
 
 
+@pytest.mark.slow
 def test_distances_and_associations_match_batched_form_along_a_stream(monkeypatch):
     """30 landmarks on two rings around a 1 m circle, ~4 observations per tick, 400 ticks."""
     checked = []

@@ -186,6 +186,7 @@ def test_gated_nis_mean_is_the_truncated_chi2_mean():
     assert gated_nis_mean(5.991464547107979) == pytest.approx(1.6847, abs=1e-4)
 
 
+@pytest.mark.slow
 def test_true_nis_of_a_consistent_filter_is_chi2_and_untruncated():
     """A calibrated filter on the kinematic stream (arc motion, the injected noise): the NIS
     against the true landmark averages 2, while the gated updates' NIS averages near 1.69."""
@@ -239,6 +240,7 @@ def test_fit_odometry_noise_recovers_noise_that_grows_with_the_turn_rate():
     assert e.shape == (3000, 4)
 
 
+@pytest.mark.slow
 def test_fit_odometry_scale_recovers_an_over_read_turn_rate_and_its_noise():
     """Odometry that over-reads the turn rate by 2 %: the fitted scale undoes it, and the
     noise fitted after the correction is the injected noise, while the uncorrected fit

@@ -49,6 +49,7 @@ class OnlyGoodEpisodes(Agent):
         return np.zeros(3)
 
 
+@pytest.mark.slow
 def test_failing_on_bad_episodes_ranks_below_finishing_them():
     honest = evaluate(plan([TINY], [agent_spec("low", "shortest-path")]), None, workers=1, progress=False)
     best = min(honest, key=lambda r: r.rmse_landmarks)
@@ -95,6 +96,7 @@ class ReadsTruth(Agent):
         return np.zeros(3)
 
 
+@pytest.mark.slow
 def test_exit_hang_and_os_exit_become_failed_records_with_one_worker():
     specs = [AgentSpec("exits", "low", Exits), AgentSpec("hangs", "low", Hangs),
              AgentSpec("dies", "low", Flaky, kwargs={"mode": "die"}), AgentSpec("peeks", "low", ReadsTruth),
@@ -112,6 +114,7 @@ def test_exit_hang_and_os_exit_become_failed_records_with_one_worker():
     assert all(r.status == "ok" for r in by["peeks"] + by["shortest-path"]), by["peeks"][0].error
 
 
+@pytest.mark.slow
 def test_an_episode_time_limit_is_a_failure_too():
     records = evaluate(plan([ONE], [AgentSpec("hangs", "low", Hangs)]), None, workers=2, progress=False,
                        decision_timeout=None, episode_timeout=2.0)
@@ -165,6 +168,7 @@ def rogue_env(tmp_path):
 
 
 @pytest.mark.parametrize("workers", ["1", "2"])
+@pytest.mark.slow
 def test_a_leaderboard_with_exiting_and_dying_agents_completes(tmp_path, rogue_env, workers):
     out = tmp_path / "lb"
     cmd = [sys.executable, "-m", "trajslam_bench.cli", "leaderboard", "--tracks", "wall-1-low", "--agents",
@@ -192,6 +196,7 @@ def _children(pid: int) -> list[int]:
 
 
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads /proc")
+@pytest.mark.slow
 def test_workers_end_when_the_leaderboard_is_killed(tmp_path, rogue_env):
     out = tmp_path / "lb"
     cmd = [sys.executable, "-m", "trajslam_bench.cli", "leaderboard", "--tracks", "wall-1-low", "--agents",

@@ -79,6 +79,7 @@ ENVS = {
 @pytest.mark.parametrize("how", sorted(COPIES))
 @pytest.mark.parametrize("point", ["before-reset", "after-reset", "mid-episode", "ended"])
 @pytest.mark.parametrize("name", sorted(ENVS))
+@pytest.mark.slow
 def test_env_copy_continues_bit_for_bit(name, point, how):
     env = ENVS[name]()
     actions = list(np.random.default_rng(7).uniform(-1, 1, (6, env.action_space.shape[0])))
@@ -169,6 +170,7 @@ def test_unpickled_filter_updates_its_own_buffers():
 
 
 @pytest.mark.parametrize("level,name", [(lv, n) for lv in ("high", "low") for n in agent_names(lv)])
+@pytest.mark.slow
 def test_agent_and_episode_copy_together(level, name):
     """Every registered agent, copied with its episode mid-run, decides as the original would."""
     config = EpisodeConfig(scenario="wall-1", n_trajectories=4)

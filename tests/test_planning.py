@@ -321,6 +321,7 @@ def _no_location_exists(pose, ranges) -> bool:
     return not any(_ray_has_clear_point(pose, ranges, k) for k in range(len(ANGLES)))
 
 
+@pytest.mark.slow
 def test_random_rooms_never_within_margin_of_any_hit():
     rng = np.random.default_rng(7)
     checked = raised = 0
@@ -348,6 +349,7 @@ def test_random_rooms_never_within_margin_of_any_hit():
     assert checked > 100
 
 
+@pytest.mark.slow
 def test_random_noise_scans_never_within_margin_of_any_hit():
     rng = np.random.default_rng(11)
     for _ in range(150):

@@ -95,6 +95,7 @@ def ray_cluster():
     ray.shutdown()
 
 
+@pytest.mark.slow
 def test_without_ray_the_backend_says_how_to_install_it(tmp_path):
     script = f"""
 import sys
@@ -136,6 +137,7 @@ def test_ray_address_needs_the_ray_backend(tmp_path, capsys):
         evaluate(plan([TINY], ["random"]), backend="dask")
 
 
+@pytest.mark.slow
 def test_a_shortened_leaderboard_is_the_same_on_ray(tmp_path, ray_cluster):
     # two other drivers on the same cluster at once: the command line, which finds it through the standard
     # variable, and pytest --benchmark, told its address. Their workers import the package the way the
@@ -166,6 +168,7 @@ def test_a_shortened_leaderboard_is_the_same_on_ray(tmp_path, ray_cluster):
     assert [_strip(r) for r in scored] == [_strip(r) for r in local if r.low == "shortest-path"]
 
 
+@pytest.mark.slow
 def test_a_killed_worker_is_retried_and_nothing_is_lost_or_counted_twice(tmp_path, ray_cluster):
     marker, calls = tmp_path / "died", tmp_path / "calls.txt"
     dies_once = AgentSpec("dies-once", "low", DiesOnce, kwargs={"marker": str(marker)})
@@ -193,6 +196,7 @@ def test_a_killed_worker_is_retried_and_nothing_is_lost_or_counted_twice(tmp_pat
     assert seen == []
 
 
+@pytest.mark.slow
 def test_a_worker_that_always_dies_costs_only_its_own_episode(tmp_path, ray_cluster):
     tasks = plan([TINY.shortened(1)], [AgentSpec("always-dies", "low", AlwaysDies), agent_spec("low", "shortest-path")])
     records = evaluate(tasks, ResultStore(tmp_path / "r.jsonl"), batch_size=2, progress=False, backend="ray",
@@ -220,6 +224,7 @@ def _learned_agent(tmp_path: Path) -> AgentSpec:
                      kwargs={"weights": m["_weights_path"], "manifest": str(manifest_path)})
 
 
+@pytest.mark.slow
 def test_learned_weights_are_shipped_once_and_score_the_same(tmp_path, ray_cluster, monkeypatch):
     import ray
 
@@ -248,6 +253,7 @@ def test_learned_weights_are_shipped_once_and_score_the_same(tmp_path, ray_clust
     assert _strip(shipped[0]) == _strip(local[0])
 
 
+@pytest.mark.slow
 def test_run_scores_through_the_harness_on_ray(tmp_path, ray_cluster):
     config = EpisodeConfig(scenario="wall-1", n_trajectories=2)
     local, high = run_scenario(config, None, "random", [12, 98], 2, progress=False)
@@ -260,6 +266,7 @@ def test_run_scores_through_the_harness_on_ray(tmp_path, ray_cluster):
         run_scenario(config, None, "random", [12], 1, trace_dir=str(tmp_path / "t"), backend="ray")
 
 
+@pytest.mark.slow
 def test_a_two_seed_training_sweep_runs_on_ray_with_the_local_numbers(tmp_path, ray_cluster):
     from trajslam_bench.training import TrainConfig
     from trajslam_bench.training.curves import read_csv

@@ -315,6 +315,7 @@ def demo(tmp_path_factory):
     return anim, out, ms
 
 
+@pytest.mark.slow
 def test_demo_frames_and_gif(demo):
     anim, out, _ = demo
     assert anim.frame_count == 30
@@ -377,6 +378,7 @@ def test_add_frame_rejects_bad_input():
         anim.save("/tmp/never.gif")  # no frames
 
 
+@pytest.mark.slow
 def test_save_mp4_works_or_says_what_to_install(demo, tmp_path):
     anim, _, _ = demo
     path = tmp_path / "demo.mp4"
@@ -397,6 +399,7 @@ if __name__ == "__main__":
     print(f"{a.frame_count} frames of {a.frame_shape}, {ms:.1f} ms per frame -> /tmp/demo.gif, /tmp/demo_last.png")
 
 
+@pytest.mark.slow
 def test_env_rgb_array_draws_the_episode_picture_and_list_mode_one_frame_per_tick():
     import gymnasium as gym
 
@@ -428,6 +431,7 @@ def test_env_rgb_array_draws_the_episode_picture_and_list_mode_one_frame_per_tic
     assert type(plain.unwrapped.episode.on_tick).__name__ == "ObstacleCost"  # no drawing observer without a mode
 
 
+@pytest.mark.slow
 def test_record_tick_video_keeps_one_frame_per_control_tick(tmp_path):
     pytest.importorskip("moviepy")
     pytest.importorskip("imageio_ffmpeg")

@@ -31,6 +31,7 @@ def _env(**extra: str) -> dict:
 
 
 # ---------------------------------------------------------------------------- fingerprint
+@pytest.mark.slow
 def test_the_fingerprint_names_the_stack_and_the_cpu_and_sees_an_emulated_one():
     from importlib.metadata import version
 
@@ -93,6 +94,7 @@ print(json.dumps(out))
 """
 
 
+@pytest.mark.slow
 def test_learned_actions_are_the_same_under_other_cpu_kernels():
     host = json.loads(subprocess.run([sys.executable, "-c", _ACTIONS], env=_env(), capture_output=True, text=True,
                                      check=True, timeout=300).stdout)

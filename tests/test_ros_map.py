@@ -152,6 +152,7 @@ def test_world_from_a_map_yaml_steps(room):
     assert world.arena.contains(world.pose[:2])
 
 
+@pytest.mark.slow
 def test_cli_writes_an_mjcf_that_loads_back_and_a_picture(room, tmp_path):
     xml, png = tmp_path / "out" / "room.xml", tmp_path / "out" / "room.png"
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).resolve().parent.parent),

@@ -40,6 +40,7 @@ def _observations(level: str, n: int = 6) -> list[dict]:
 
 
 @pytest.mark.parametrize("level", ["high", "low"])
+@pytest.mark.slow
 def test_shipped_agents_act_bit_identically_to_the_sb3_load(level):
     folder = BASELINES / f"td3-{level}"
     agent = SB3Policy(folder / "model.zip", folder / "manifest.json")
@@ -126,6 +127,7 @@ def test_a_checkpoint_that_needs_unpickling_is_refused_unless_trusted(tmp_path, 
     assert marker.exists()
 
 
+@pytest.mark.slow
 def test_weights_that_are_not_the_manifests_are_refused(tmp_path, tiny_low):
     folder = tmp_path / "td3-low"
     folder.mkdir()

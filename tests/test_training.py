@@ -59,6 +59,7 @@ def _copy(result, tmp_path) -> TrainConfig:
 
 
 @pytest.mark.parametrize("level", ["low", "high"])
+@pytest.mark.slow
 def test_train_writes_a_loadable_agent_that_acts_like_the_saved_model(trained, tmp_path, level):
     result = trained(level)
     out = result.out
@@ -93,6 +94,7 @@ def test_train_writes_a_loadable_agent_that_acts_like_the_saved_model(trained, t
             break
 
 
+@pytest.mark.slow
 def test_resume_continues_the_step_count_the_logs_and_the_episode_sequence(tmp_path):
     cfg = _config(tmp_path, "low", steps=6, n_envs=2, eval_every=100)
     train(cfg, progress=False)
@@ -122,6 +124,7 @@ def test_resume_refuses_other_settings_and_a_missing_checkpoint(trained, tmp_pat
         train(cfg, resume=True, progress=False)
 
 
+@pytest.mark.slow
 def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path):
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "trajslam_bench.cli", "train", "low", "landmarks-15", "--steps", "400", "--out",
@@ -235,6 +238,7 @@ def test_the_zoo_hyperparameters_are_a_packaged_resource():
         hyperparams_path("sac")
 
 
+@pytest.mark.slow
 def test_rl_zoo_train_enjoy_and_record_video_run_from_any_folder(tmp_path):
     """The README's zoo commands, run from a folder that is not the checkout."""
     pytest.importorskip("rl_zoo3")

@@ -11,6 +11,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow
 def test_mypy_finds_nothing_in_the_package():
     pytest.importorskip("mypy", reason="mypy is not installed (pip install mypy, or the test extra)")
     proc = subprocess.run([sys.executable, "-m", "mypy", "--config-file", "pyproject.toml", "trajslam_bench"],

@@ -73,6 +73,7 @@ def test_l_room_without_numeric_gets_its_true_polygon(tmp_path):
     assert arena.ground_truth_grid(spec)[row, col] == 0
 
 
+@pytest.mark.slow
 def test_robot_never_leaves_an_l_room_without_numeric(tmp_path):
     """Random starts and random driving (collisions allowed): the true pose stays in the L."""
     world = World(str(arena_file(tmp_path, extra=L_SITES)))
