@@ -36,7 +36,6 @@ import multiprocessing as mp
 import os
 import signal
 import sys
-import threading
 import time
 import traceback
 from collections import deque
@@ -44,13 +43,14 @@ from multiprocessing.connection import wait as wait_ready
 from dataclasses import dataclass
 from collections.abc import Callable, Iterable, Mapping, Sequence
 
-import numpy as np
 
+from trajslam_bench.bench.agent_process import (AgentDied, AgentFailure, Guarded, IsolatedAgent, Timed, contained,
+                                                die_with_parent, enter_worker, exit_reason)
 from trajslam_bench.bench.records import EpisodeRecord
 from trajslam_bench.bench.runner import FIXED, run_episode
 from trajslam_bench.bench.store import ResultStore, episode_key
 from trajslam_bench.bench.tracks import Track
-from trajslam_bench.contract import ACTION_DIMS, Agent
+from trajslam_bench.contract import Agent
 from trajslam_bench.envs.episode import Episode
 from trajslam_bench.registry import AgentSpec, agent_spec
 from trajslam_bench.seeding import episode_seed
@@ -67,10 +67,6 @@ change it (``--decision-timeout``)."""
 
 BACKENDS = ("local", "ray")
 """Where :func:`evaluate` runs episodes: a local process pool, or Ray tasks."""
-
-
-class AgentFailure(RuntimeError):
-    """The agent under test misbehaved (raised, or returned NaN or a wrongly shaped action)."""
 
 
 @dataclass(frozen=True)
@@ -118,67 +114,6 @@ def plan(tracks: Iterable[Track], agents: Iterable[AgentSpec | str], episodes: i
     return out
 
 
-# In a supervised worker: the monotonic time the agent under test entered its current call
-# (0.0 outside one), in memory the parent reads to enforce the time limit.
-_CLOCK = None
-_IN_WORKER = False
-
-
-def _contained(exc: BaseException) -> bool:
-    # the user's Ctrl-C must still stop an in-process run; a worker ignores SIGINT, so there
-    # any KeyboardInterrupt is the agent's own
-    return _IN_WORKER or not isinstance(exc, KeyboardInterrupt)
-
-
-class _Timed:
-    """Marks the agent's call in the shared clock the supervising parent watches."""
-
-    def __enter__(self):
-        if _CLOCK is not None:
-            _CLOCK.value = time.monotonic()
-
-    def __exit__(self, *exc):
-        if _CLOCK is not None:
-            _CLOCK.value = 0.0
-        return False
-
-
-class _Guarded(Agent):
-    """The agent under test, with its actions checked before the loop uses them."""
-
-    def __init__(self, inner: Agent, privileged: bool = False) -> None:
-        self.inner, self.level, self.name = inner, inner.level, inner.name
-        self.privileged = bool(privileged)  # the registry's declaration, not the agent's own say
-
-    def reset(self, seed: int | None = None) -> None:
-        try:
-            with _Timed():
-                self.inner.reset(seed)
-        except BaseException as exc:
-            if not _contained(exc):
-                raise
-            raise AgentFailure(f"reset() raised {type(exc).__name__}: {exc}") from exc
-
-    def act(self, observation, context=None) -> np.ndarray:
-        try:
-            with _Timed():
-                action = self.inner.act(observation, context)
-        except BaseException as exc:
-            if not _contained(exc):
-                raise
-            raise AgentFailure(f"act() raised {type(exc).__name__}: {exc}") from exc
-        try:
-            a = np.asarray(action, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise AgentFailure(f"act() returned {type(action).__name__}, not a numeric array") from exc
-        n = ACTION_DIMS[self.level]
-        if a.shape != (n,):
-            raise AgentFailure(f"act() returned an action of shape {a.shape}; a {self.level}-level action is ({n},)")
-        if not np.all(np.isfinite(a)):
-            raise AgentFailure(f"act() returned a non-finite action {a.tolist()}")
-        return a
-
-
 # per worker process: built once per run
 _EPISODES: dict[tuple, Episode] = {}
 _AGENTS: dict[tuple, Agent] = {}
@@ -191,10 +126,10 @@ def _spec_key(spec: AgentSpec) -> tuple:
     return (spec.level, spec.name, spec.version, spec.source, factory, repr(sorted(spec.kwargs.items())))
 
 
-def _agent(spec: AgentSpec) -> Agent:
-    key = _spec_key(spec)
+def _agent(spec: AgentSpec, isolated: bool = False, timeout: float | None = None) -> Agent:
+    key = (_spec_key(spec), isolated)
     if key not in _AGENTS:
-        _AGENTS[key] = spec.build()
+        _AGENTS[key] = IsolatedAgent(spec, timeout) if isolated else spec.build()
     return _AGENTS[key]
 
 
@@ -205,8 +140,9 @@ def _failed(task: EpisodeTask, error: str) -> EpisodeRecord:
                          error=error)
 
 
-def run_batch(tasks: Sequence[EpisodeTask],
-              partners: Mapping[tuple[str, str], AgentSpec] | None = None) -> list[tuple[str, EpisodeRecord]]:
+def run_batch(tasks: Sequence[EpisodeTask], partners: Mapping[tuple[str, str], AgentSpec] | None = None, *,
+              isolation: bool = True, decision_timeout: float | None = DECISION_TIMEOUT_S,
+              retries: int = 2) -> list[tuple[str, EpisodeRecord]]:
     """Run tasks in this process (what a worker does): ``(key, record)`` per task, in order.
 
     Args:
@@ -214,43 +150,75 @@ def run_batch(tasks: Sequence[EpisodeTask],
         partners: the specs of the tracks' partner agents by ``(level, name)``; a partner
             not given is looked up in this process's registry. ``"fixed"`` as a high-level
             partner follows the scenario's prescribed sensing locations.
+        isolation: run an agent under test that is not privileged in a process of its own
+            (:mod:`~trajslam_bench.bench.agent_process`). ``False`` runs it here, where it
+            could reach the episode's ground truth: for measurements, never for scores
+            anyone else relies on.
+        decision_timeout: seconds one call into an isolated agent may take (``None``: no
+            limit); an agent run here is timed by the supervising parent, if any.
+        retries: times an episode whose isolated agent's process dies is run again before
+            it is recorded as failed.
     """
     out = []
     for task in tasks:
-        track = task.track
-        ekey = (track.name, track.version, str(track.scenario), repr(sorted(track.config.items())))
-        try:
-            if ekey not in _EPISODES:
-                _EPISODES[ekey] = Episode(track.episode_config())
+        deaths = 0
+        while True:
             try:
-                with _Timed():
-                    agent = _Guarded(_agent(task.agent), task.agent.privileged)
-            except BaseException as exc:
-                if not _contained(exc):
-                    raise
-                raise AgentFailure(f"could not be built: {type(exc).__name__}: {exc}") from exc
-            pkey = (track.partner_level, track.partner)
-            if pkey == ("high", FIXED):
-                partner = None
-            else:
-                partner = _agent(partners[pkey] if partners and pkey in partners else agent_spec(*pkey))
-            high: Agent | None
-            low: Agent
-            if track.level == "low":
-                high, low = partner, agent
-            elif partner is None:  # the fixed planner stands in only for a high-level partner
-                raise ValueError(f"track {track.name!r}: a high-level agent needs a low-level partner")
-            else:
-                high, low = agent, partner
-            record = run_episode(_EPISODES[ekey], high, low, task.seed, task.episode, track=track.name)
-        except AgentFailure as exc:
-            record = _failed(task, f"{task.agent.level}-level agent {task.agent.name!r}: {exc}")
-        except BaseException as exc:  # the harness keeps going whatever an episode does
-            if not _contained(exc):
-                raise
-            record = _failed(task, f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}")
+                record = _run_task(task, partners, isolation and not task.agent.privileged, decision_timeout)
+            except AgentDied as exc:
+                deaths += 1
+                if deaths <= retries:
+                    continue
+                record = _failed(task, f"{task.agent.level}-level agent {task.agent.name!r}: the process running it "
+                                       f"died {deaths} times (last: {exc}; os._exit, a crash of the interpreter, or a "
+                                       f"kill)")
+            break
         out.append((task.key, record))
     return out
+
+
+def _run_task(task: EpisodeTask, partners: Mapping[tuple[str, str], AgentSpec] | None, isolated: bool,
+              decision_timeout: float | None) -> EpisodeRecord:
+    """One episode's record; raises :class:`AgentDied` only (to be retried)."""
+    track = task.track
+    ekey = (track.name, track.version, str(track.scenario), repr(sorted(track.config.items())))
+    try:
+        if ekey not in _EPISODES:
+            _EPISODES[ekey] = Episode(track.episode_config())
+        try:
+            if isolated:  # it times its own start and build
+                agent = Guarded(_agent(task.agent, True, decision_timeout), False)
+            else:
+                with Timed():
+                    agent = Guarded(_agent(task.agent), task.agent.privileged)
+        except AgentFailure:
+            raise
+        except BaseException as exc:
+            if not contained(exc):
+                raise
+            raise AgentFailure(f"could not be built: {type(exc).__name__}: {exc}") from exc
+        pkey = (track.partner_level, track.partner)
+        if pkey == ("high", FIXED):
+            partner = None
+        else:
+            partner = _agent(partners[pkey] if partners and pkey in partners else agent_spec(*pkey))
+        high: Agent | None
+        low: Agent
+        if track.level == "low":
+            high, low = partner, agent
+        elif partner is None:  # the fixed planner stands in only for a high-level partner
+            raise ValueError(f"track {track.name!r}: a high-level agent needs a low-level partner")
+        else:
+            high, low = agent, partner
+        return run_episode(_EPISODES[ekey], high, low, task.seed, task.episode, track=track.name)
+    except AgentDied:
+        raise
+    except AgentFailure as exc:
+        return _failed(task, f"{task.agent.level}-level agent {task.agent.name!r}: {exc}")
+    except BaseException as exc:  # the harness keeps going whatever an episode does
+        if not contained(exc):
+            raise
+        return _failed(task, f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}")
 
 
 def partner_specs(tasks: Iterable[EpisodeTask]) -> dict[tuple[str, str], AgentSpec]:
@@ -311,7 +279,7 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
              batch_size: int = 5, progress: bool = True, retries: int = 2,
              on_record: Callable[[str, EpisodeRecord], None] | None = None, backend: str = "local",
              ray_address: str | None = None, decision_timeout: float | None = DECISION_TIMEOUT_S,
-             episode_timeout: float | None = None) -> list[EpisodeRecord]:
+             episode_timeout: float | None = None, isolation: bool = True) -> list[EpisodeRecord]:
     """Score every task not already in ``store``; the records of all tasks, in task order.
 
     Args:
@@ -334,6 +302,10 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
             ``None``: no limit). Local backend only.
         episode_timeout: seconds one whole episode may take (default ``None``: no limit).
             Local backend only.
+        isolation: run each agent under test that is not privileged in a process of its
+            own (the default; see :mod:`~trajslam_bench.bench.agent_process`). ``False``
+            runs it in the worker beside the episode, where it could reach the ground
+            truth: for measuring what isolation costs, never for leaderboard scores.
 
     Raises:
         ValueError: an unknown backend.
@@ -376,7 +348,7 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
                                     num_cpus=ray_cpus, retries=retries)
         elif todo:
             _supervise(_batches(todo, batch_size), workers, finished, partners, decision_timeout, episode_timeout,
-                       retries)
+                       retries, isolation)
     finally:
         bar.close()
         release = getattr(results, "release", None)
@@ -385,33 +357,10 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
     return results.records([t.key for t in tasks])
 
 
-def _die_with_parent() -> None:
-    """End this worker when the process that started it ends, however it ends."""
-    start_ppid = os.getppid()
-    if sys.platform.startswith("linux"):
-        try:
-            import ctypes
-
-            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
-        except (OSError, AttributeError):
-            pass
-
-    # PR_SET_PDEATHSIG is Linux-only and misses a parent that died before it was set; a
-    # reparented worker has lost its parent either way
-    def watch():
-        while True:
-            if os.getppid() != start_ppid:
-                os._exit(1)
-            time.sleep(1.0)
-
-    threading.Thread(target=watch, name="trajslam-bench parent watchdog", daemon=True).start()
-
-
-def _worker_main(conn, clock, partners) -> None:
+def _worker_main(conn, clock, partners, settings) -> None:
     """A supervised worker: run the episodes the parent sends, one at a time, until told to stop."""
-    global _CLOCK, _IN_WORKER
-    _CLOCK, _IN_WORKER = clock, True
-    _die_with_parent()
+    enter_worker(clock, settings["decision_timeout"])
+    die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends its workers
     _one_thread_per_worker()
     while True:
@@ -421,16 +370,18 @@ def _worker_main(conn, clock, partners) -> None:
             os._exit(1)
         if task is None:
             return
-        conn.send(run_batch([task], partners)[0])
+        conn.send(run_batch([task], partners, **settings)[0])
 
 
 class _Worker:
     """One supervised worker process, its pipe, and the clock of its agent's current call."""
 
-    def __init__(self, ctx, partners) -> None:
+    def __init__(self, ctx, partners, settings) -> None:
         self.conn, child = ctx.Pipe()
         self.clock = ctx.RawValue("d", 0.0)
-        self.proc = ctx.Process(target=_worker_main, args=(child, self.clock, partners), daemon=True,
+        # not a daemon: a daemon may not start the agents' own processes; it ends with this
+        # process all the same (die_with_parent) and is stopped or killed when the run ends
+        self.proc = ctx.Process(target=_worker_main, args=(child, self.clock, partners, settings), daemon=False,
                                 name="trajslam-bench worker")
         self.proc.start()
         child.close()
@@ -458,19 +409,9 @@ class _Worker:
         self.kill()
 
 
-def _exit_reason(code: int | None) -> str:
-    if code is None:
-        return "no exit status"
-    if code < 0:
-        try:
-            return f"killed by signal {signal.Signals(-code).name}"
-        except ValueError:
-            return f"killed by signal {-code}"
-    return f"exit code {code}"
-
-
 def _supervise(batches: Sequence[Sequence[EpisodeTask]], workers: int, finished, partners,
-               decision_timeout: float | None, episode_timeout: float | None, retries: int) -> None:
+               decision_timeout: float | None, episode_timeout: float | None, retries: int,
+               isolation: bool = True) -> None:
     """Run ``batches`` on ``workers`` supervised processes (see the module docstring).
 
     A worker takes a whole batch (one track and agent: it reuses what it built) and is sent
@@ -483,7 +424,8 @@ def _supervise(batches: Sequence[Sequence[EpisodeTask]], workers: int, finished,
     ctx = _pool_context()
     queue = deque(deque(b) for b in batches if b)
     deaths: Counter = Counter()
-    pool: list[_Worker] = [_Worker(ctx, partners) for _ in range(min(workers, len(queue)))]
+    settings = {"isolation": isolation, "decision_timeout": decision_timeout, "retries": retries}
+    pool: list[_Worker] = [_Worker(ctx, partners, settings) for _ in range(min(workers, len(queue)))]
     clean = False
     try:
         while queue or any(w.task is not None or w.batch for w in pool):
@@ -517,13 +459,13 @@ def _supervise(batches: Sequence[Sequence[EpisodeTask]], workers: int, finished,
                 if not w.proc.is_alive() or w.conn.closed:
                     w.proc.join(5)
                     deaths[task.key] += 1
-                    reason = _exit_reason(w.proc.exitcode)
+                    reason = exit_reason(w.proc.exitcode)
                     if deaths[task.key] <= retries:
                         w.batch.appendleft(task)
                     else:
                         failure = (f"{agent}: the worker process running it died {deaths[task.key]} times "
                                    f"(last: {reason}; os._exit, a crash of the interpreter, or a kill)")
-                elif decision_timeout is not None and w.clock.value and now - w.clock.value > decision_timeout:
+                elif w.clock.value and now > w.clock.value:  # the deadline of the agent's current call
                     failure = (f"{agent}: one call into it (build, reset or act) ran over the decision time limit "
                                f"of {decision_timeout:g} s; its worker was killed")
                 elif episode_timeout is not None and now - w.started > episode_timeout:
@@ -537,7 +479,7 @@ def _supervise(batches: Sequence[Sequence[EpisodeTask]], workers: int, finished,
                 if failure is not None:
                     finished([(task.key, _failed(task, failure))])
                 if rest or queue:
-                    fresh = _Worker(ctx, partners)
+                    fresh = _Worker(ctx, partners, settings)
                     fresh.batch = rest
                     pool.append(fresh)
         clean = True

@@ -88,10 +88,39 @@ class ClearanceMap:
             extra = int(np.ceil(self.reach / spec.resolution))
             c0, r0 = max(c0 - extra, 0), max(r0 - extra, 0)
             c1, r1 = min(c1 + extra, spec.width), min(r1 + extra, spec.height)
+        self._compute(int(c0), int(r0), int(c1), int(r1))
+
+    def _compute(self, c0: int, r0: int, c1: int, r1: int) -> None:
         roi = self.grid[r0:r1, c0:c1]
         self._occupied = self._distance(roi == _OCCUPIED)
         self._unknown = None  # computed on the first unknown query: most queries ask for walls only
-        self._roi = (int(c0), int(r0), int(c1), int(r1))
+        self._roi = (c0, r0, c1, r1)
+
+    @property
+    def region(self) -> tuple[int, int, int, int] | None:
+        """The grid box ``(c0, r0, c1, r1)`` (columns, rows; end exclusive) the distance tables
+        cover now; ``None`` before the first query."""
+        return self._roi
+
+    def cover(self, region) -> None:
+        """Compute the distance tables over ``region`` too (the :attr:`region` of a copy of this map).
+
+        The tables over a box depend only on the grid and the box, so a copy queried
+        elsewhere (in an agent's process) and this map give the same numbers afterwards.
+        A malformed box, or one outside the grid, is ignored.
+        """
+        try:
+            c0, r0, c1, r1 = (int(v) for v in region)
+        except (TypeError, ValueError):
+            return
+        if not (0 <= c0 < c1 <= self.spec.width and 0 <= r0 < r1 <= self.spec.height):
+            return
+        if self._roi is not None:
+            a0, b0, a1, b1 = self._roi
+            if a0 <= c0 and b0 <= r0 and c1 <= a1 and r1 <= b1:
+                return
+            c0, r0, c1, r1 = min(a0, c0), min(b0, r0), max(a1, c1), max(b1, r1)
+        self._compute(c0, r0, c1, r1)
 
     def _distance(self, blocked: np.ndarray) -> np.ndarray:
         """Conservative metres from each cell to the nearest ``blocked`` cell, capped past the horizon."""
