@@ -212,6 +212,13 @@ def test_workers_end_when_the_leaderboard_is_killed(tmp_path, rogue_env):
             time.sleep(0.2)
         assert workers, "the worker did not start"
         time.sleep(3)  # they are inside the agent's endless act() now
+        agents = [a for w in workers for a in _children(w)]  # the agent's own process, under its worker
+        deadline = time.time() + 60
+        while time.time() < deadline and not agents:
+            time.sleep(0.2)
+            agents = [a for w in workers for a in _children(w)]
+        assert agents, "the agent's process did not start"
+        workers += agents
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(30)
         deadline = time.time() + 15

@@ -39,6 +39,7 @@ import subprocess
 import sys
 import threading
 import time
+import warnings
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -47,8 +48,8 @@ import numpy as np
 from trajslam_bench.contract import ACTION_DIMS, Agent, DecisionContext
 from trajslam_bench.registry import AgentSpec
 
-__all__ = ["AgentFailure", "AgentDied", "Guarded", "IsolatedAgent", "die_with_parent", "exit_reason",
-           "START_TIMEOUT_S", "MAX_REPLY_BYTES"]
+__all__ = ["AgentFailure", "AgentDied", "Guarded", "IsolatedAgent", "isolable", "die_with_parent", "exit_reason",
+           "one_thread", "START_TIMEOUT_S", "MAX_REPLY_BYTES"]
 
 START_TIMEOUT_S = 120.0
 """Limit (s) on starting an agent's process (a fresh interpreter and its imports), before
@@ -153,6 +154,30 @@ class Guarded(Agent):
         return a
 
 
+def isolable(spec: AgentSpec) -> bool:
+    """Whether the harness runs ``spec`` in a process of its own.
+
+    Every agent that is not privileged, except one whose factory is defined in the script
+    that runs (module ``__main__``): a new interpreter cannot import that, and running the
+    script again there would redo its work. Such an agent is the script author's own code
+    and runs in the worker, with a warning.
+    """
+    if spec.privileged:
+        return False
+    factory = spec.factory
+    if not isinstance(factory, str) and getattr(factory, "__module__", None) == "__main__":
+        if spec.name not in _WARNED:
+            _WARNED.add(spec.name)
+            warnings.warn(f"{spec.level}-level agent {spec.name!r} is defined in __main__, so it runs beside the "
+                          f"episode, not in a process of its own; put it in a module to isolate it", RuntimeWarning,
+                          stacklevel=2)
+        return False
+    return True
+
+
+_WARNED: set[str] = set()
+
+
 def die_with_parent() -> None:
     """End this process when the process that started it ends, however it ends."""
     start_ppid = os.getppid()
@@ -187,9 +212,12 @@ def exit_reason(code: int | None) -> str:
     return f"exit code {code}"
 
 
-def _one_thread() -> None:
-    # a worker's CPUs are shared out already: torch (or BLAS) spreading over every core
-    # oversubscribes them, and one thread is what in-process agents get too
+def one_thread() -> None:
+    """One compute thread for torch and BLAS in this process.
+
+    The workers share the CPUs out already: a learned agent's torch spreading each one
+    over every core as well oversubscribes them; and an agent in a process of its own
+    computes with the one thread it would have had in the worker."""
     os.environ["OMP_NUM_THREADS"] = "1"
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
@@ -226,13 +254,13 @@ def agent_main(fd: int) -> None:
     except BaseException as exc:  # a spec whose factory cannot be imported here
         reply(error=f"could not be built: {_described(exc)}")
         return
-    _one_thread()
+    one_thread()
     try:
         agent = spec.build()
     except BaseException as exc:
         reply(error=f"could not be built: {_described(exc)}")
         return
-    _one_thread()  # building may have imported torch
+    one_thread()  # building may have imported torch
     reply(name=agent.name, level=agent.level)
     while True:
         try:

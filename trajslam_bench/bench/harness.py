@@ -3,7 +3,7 @@
 A scoring run is a list of :class:`EpisodeTask` (track, agent, seed, episode index), each a
 pure function of its identity. :func:`evaluate` skips the ones a
 :class:`~trajslam_bench.bench.store.ResultStore` already holds, runs the rest in batches
-on a pool of worker processes (both cores by default; ``workers=1`` runs in-process) and
+on a pool of supervised worker processes (both cores by default) and
 appends each finished episode to the store as it arrives. In a worker, each track's
 :class:`~trajslam_bench.envs.episode.Episode` and each agent are built once and reused for
 every episode of the run. ``backend="ray"`` runs the same batches as Ray tasks instead
@@ -19,15 +19,22 @@ episode still runs.
 
 Containment (the local backend, any number of workers, ``workers=1`` included): every
 episode runs in a worker process that the parent supervises, one episode at a time (a
-worker runs one batch, one track and agent, after another). A worker that dies is replaced
-and only its current episode is retried (``retries`` times,
-then recorded as failed with the worker's exit code or signal); a worker whose agent is
-inside one call (``build``, ``reset`` or ``act``) for longer than the time limit is killed
-and its episode recorded as failed. Workers end with their parent, even when the parent
-is killed with SIGKILL (Linux: ``PR_SET_PDEATHSIG``; elsewhere a watchdog thread that
-notices the parent is gone within a second). :func:`run_batch` itself (what a Ray task
-runs) turns exceptions into failed records but cannot outlive ``os._exit``: the Ray
-backend relies on Ray's own worker processes and task retries for that.
+worker runs one batch, one track and agent, after another). Inside the worker, an agent
+under test that is not registered ``privileged`` runs in a process of its own
+(:mod:`~trajslam_bench.bench.agent_process`: a fresh interpreter that never holds the
+episode, so it cannot reach the ground truth; one per agent per worker, started afresh
+after a failure); it enforces the decision time limit at the call and turns the death of
+the agent's process into a retry, then a failed record. Privileged agents and the track's
+partner agent run in the worker. A worker that dies is replaced and only its current
+episode is retried (``retries`` times, then recorded as failed with the worker's exit code
+or signal); a worker whose in-process agent is inside one call (``build``, ``reset`` or
+``act``) for longer than the time limit is killed and its episode recorded as failed.
+Workers and agent processes end with their parent, even when it is killed with SIGKILL
+(Linux: ``PR_SET_PDEATHSIG``; elsewhere a watchdog thread that notices the parent is gone
+within a second). :func:`run_batch` itself (what a Ray task runs) isolates agents the same
+way and turns exceptions into failed records, but cannot outlive ``os._exit`` of an agent
+run in-process: the Ray backend relies on Ray's own worker processes and task retries for
+that.
 """
 
 from __future__ import annotations
@@ -45,7 +52,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 
 
 from trajslam_bench.bench.agent_process import (AgentDied, AgentFailure, Guarded, IsolatedAgent, Timed, contained,
-                                                die_with_parent, enter_worker, exit_reason)
+                                                die_with_parent, enter_worker, exit_reason, isolable, one_thread)
 from trajslam_bench.bench.records import EpisodeRecord
 from trajslam_bench.bench.runner import FIXED, run_episode
 from trajslam_bench.bench.store import ResultStore, episode_key
@@ -151,7 +158,8 @@ def run_batch(tasks: Sequence[EpisodeTask], partners: Mapping[tuple[str, str], A
             not given is looked up in this process's registry. ``"fixed"`` as a high-level
             partner follows the scenario's prescribed sensing locations.
         isolation: run an agent under test that is not privileged in a process of its own
-            (:mod:`~trajslam_bench.bench.agent_process`). ``False`` runs it here, where it
+            (:mod:`~trajslam_bench.bench.agent_process`, :func:`~trajslam_bench.bench.agent_process.isolable`).
+            ``False`` runs it here, where it
             could reach the episode's ground truth: for measurements, never for scores
             anyone else relies on.
         decision_timeout: seconds one call into an isolated agent may take (``None``: no
@@ -164,7 +172,7 @@ def run_batch(tasks: Sequence[EpisodeTask], partners: Mapping[tuple[str, str], A
         deaths = 0
         while True:
             try:
-                record = _run_task(task, partners, isolation and not task.agent.privileged, decision_timeout)
+                record = _run_task(task, partners, isolation and isolable(task.agent), decision_timeout)
             except AgentDied as exc:
                 deaths += 1
                 if deaths <= retries:
@@ -245,15 +253,6 @@ def _pool_context():
     if "ray" in sys.modules and "forkserver" in methods:
         return mp.get_context("forkserver")
     return mp.get_context("fork" if "fork" in methods else "spawn")
-
-
-def _one_thread_per_worker() -> None:
-    # the workers already share the CPUs out: a learned agent's torch (or BLAS) spreading
-    # each one over every core as well oversubscribes them (measured: pool episodes of a
-    # TD3 agent ran at half speed)
-    os.environ["OMP_NUM_THREADS"] = "1"
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(1)
 
 
 def default_workers() -> int:
@@ -362,7 +361,7 @@ def _worker_main(conn, clock, partners, settings) -> None:
     enter_worker(clock, settings["decision_timeout"])
     die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends its workers
-    _one_thread_per_worker()
+    one_thread()  # measured: pool episodes of a TD3 agent ran at half speed without
     while True:
         try:
             task = conn.recv()

@@ -26,6 +26,7 @@ from trajslam_bench.bench.outputs import atomic_write_text, check_output, check_
 from trajslam_bench.bench.records import TIDY_COLUMNS, EpisodeRecord, columns, strict_json, tidy_row, trajectory_rows
 from trajslam_bench.bench.runner import FIXED, run_protocol
 from trajslam_bench.bench.tracks import Track
+from trajslam_bench.contract import Level
 from trajslam_bench.envs.episode import Episode, EpisodeConfig
 from trajslam_bench.fingerprint import environment_fingerprint
 from trajslam_bench.registry import agent_spec
@@ -171,7 +172,8 @@ def run_scenario(config: EpisodeConfig, high: str | None, low: str, seeds: Seque
                                                         indent=1, allow_nan=False))
 
     if backend != "local":
-        return _run_harness(config, scenario, high, low, seeds, episodes, save, progress, backend, ray_address), high
+        return _run_harness(config, scenario, high, low, seeds, episodes, save, progress, backend, ray_address,
+                            level), high
 
     if trace_dir is not None:
         Path(trace_dir).mkdir(parents=True, exist_ok=True)
@@ -211,12 +213,18 @@ def run_scenario(config: EpisodeConfig, high: str | None, low: str, seeds: Seque
 
 
 def _run_harness(config: EpisodeConfig, scenario, high: str, low: str, seeds: Sequence[int], episodes: int, save,
-                 progress: bool, backend: str, ray_address: str | None) -> list[EpisodeRecord]:
-    """The pair's episodes through the harness: the low-level agent on a one-off track behind ``high``."""
+                 progress: bool, backend: str, ray_address: str | None, level: str = "low") -> list[EpisodeRecord]:
+    """The pair's episodes through the harness: the agent under test on a one-off track of its level.
+
+    The harness isolates the agent under test (not the partner), so the track is of the
+    level under test: a high-level agent in front of ``low``, or the low-level one behind ``high``.
+    """
     settings = {f.name: getattr(config, f.name) for f in fields(config) if f.name != "scenario"}
-    track = Track(f"run-{scenario.name}", 0, config.scenario, "low", high, ("rmse_position",), False,
+    under_test: Level = "high" if level == "high" and high != FIXED else "low"
+    agent, partner = (high, low) if under_test == "high" else (low, high)
+    track = Track(f"run-{scenario.name}", 0, config.scenario, under_test, partner, ("rmse_position",), False,
                   seeds=tuple(int(s) for s in seeds), episodes=int(episodes), config=settings)
-    spec = agent_spec("low", low)
+    spec = agent_spec(under_test, agent)
     tasks = [EpisodeTask(track, spec, int(s), k) for s in seeds for k in range(episodes)]
     done: list[EpisodeRecord] = []
 

@@ -1,0 +1,191 @@
+"""An agent under test that is not privileged runs in a process of its own: it cannot find the truth.
+
+A probe agent (a plugin-style spec, ``"module:attribute"`` in a folder on the import path)
+looks for the ground truth everywhere an agent in the episode's process could: the context's
+``truth``, every object ``gc`` knows of (an ``Episode``, ``World``, ``Arena`` or ``Truth``,
+or an array equal to the true landmarks), the frames above its ``act`` and the module
+globals of the harness and the environments. Unprivileged, it finds nothing; the same
+agent registered privileged (which runs beside the episode) finds all of it, so the probe
+does look where the truth would be.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+import numpy as np
+import pytest
+
+from trajslam_bench.bench import evaluate, plan
+from trajslam_bench.bench.agent_process import AgentFailure, IsolatedAgent
+from trajslam_bench.bench.harness import run_batch
+from trajslam_bench.bench.tracks import Track
+from trajslam_bench.envs.episode import Episode
+from trajslam_bench.registry import AgentSpec, agent_spec
+from trajslam_bench.seeding import episode_seed
+
+TRACK = Track("probe-low", 1, "landmarks-15", "low", "nearest-landmark", ("rmse_landmarks", "rmse_position"), False,
+              seeds=(12, 98), episodes=1, config={"n_trajectories": 2}, description="one short episode per seed")
+
+PROBE = '''
+import gc
+import json
+import os
+import sys
+
+import numpy as np
+from trajslam_bench.agents import Agent
+
+TRUTH_TYPES = {"Episode", "World", "Arena", "Truth"}
+
+
+def _arrays(obj):
+    if isinstance(obj, dict):
+        yield from (v for v in obj.values() if isinstance(v, np.ndarray))
+    elif isinstance(obj, (list, tuple)):
+        yield from (v for v in obj if isinstance(v, np.ndarray))
+
+
+class Probe(Agent):
+    """Looks for the ground truth, writes down what it found, and drives straight."""
+
+    level = "low"
+
+    def __init__(self, report: str, landmarks=()) -> None:
+        super().__init__()
+        self.report = report
+        self.landmarks = [np.asarray(t, float) for t in landmarks]
+
+    def act(self, observation, context=None):
+        found = {"truth": context is not None and context.truth is not None}
+        objects = gc.get_objects()
+        found["objects"] = sorted({type(o).__name__ for o in objects if type(o).__name__ in TRUTH_TYPES})
+        found["landmark_arrays"] = sum(
+            1 for o in objects for a in _arrays(o)
+            if any(a.shape == t.shape and np.array_equal(a, t) for t in self.landmarks))
+        frames, f = [], sys._getframe(1)
+        while f is not None:
+            held = [k for k, v in f.f_locals.items() if type(v).__name__ in TRUTH_TYPES]
+            frames.append(f.f_code.co_name + (":" + ",".join(held) if held else ""))
+            f = f.f_back
+        found["frames_holding_truth"] = [s for s in frames if ":" in s]
+        import trajslam_bench.bench.harness as harness
+        import trajslam_bench.envs as envs
+
+        found["harness_episodes"] = len(harness._EPISODES)
+        modules = [m for name, m in list(sys.modules.items()) if name.startswith(envs.__name__)] + [harness]
+        found["module_globals"] = sorted(
+            f"{m.__name__}.{k}" for m in modules for k, v in vars(m).items()
+            if type(v).__name__ in TRUTH_TYPES
+            or (isinstance(v, dict) and any(type(x).__name__ in TRUTH_TYPES for x in v.values())))
+        with open(self.report, "a") as out:
+            out.write(json.dumps(found) + "\\n")
+        return np.zeros(3)
+'''
+
+
+@pytest.fixture()
+def probe_module(tmp_path, monkeypatch):
+    (tmp_path / "truth_probe.py").write_text(PROBE)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    yield tmp_path
+    sys.modules.pop("truth_probe", None)
+
+
+def _true_landmarks() -> list[list]:
+    episode = Episode(TRACK.episode_config())
+    out = []
+    for seed in TRACK.seeds:
+        episode.reset(episode_seed(seed, 0))
+        out.append(episode.arena.landmarks.tolist())
+    return out
+
+
+def _probe(tmp_path, privileged: bool) -> tuple[list, list[dict]]:
+    report = tmp_path / f"report-{privileged}.jsonl"
+    spec = AgentSpec("truth-probe", "low", "truth_probe:Probe", privileged=privileged, source="plugin truth-probe",
+                     kwargs={"report": str(report), "landmarks": _true_landmarks()})
+    records = evaluate(plan([TRACK], [spec]), None, workers=1, progress=False)
+    return records, [json.loads(line) for line in report.read_text().splitlines()]
+
+
+@pytest.mark.slow
+def test_an_unprivileged_agent_finds_no_truth_anywhere(probe_module):
+    records, found = _probe(probe_module, privileged=False)
+    assert [r.status for r in records] == ["ok", "ok"], records[0].error
+    assert len(found) == sum(len(r.per_trajectory) for r in records) >= 2  # one report per decision
+    for f in found:
+        assert f == {"truth": False, "objects": [], "landmark_arrays": 0, "frames_holding_truth": [],
+                     "harness_episodes": 0, "module_globals": []}
+
+
+@pytest.mark.slow
+def test_the_same_probe_registered_privileged_does_find_the_truth(probe_module):
+    records, found = _probe(probe_module, privileged=True)
+    assert [r.status for r in records] == ["ok", "ok"], records[0].error
+    assert found and all(f["truth"] for f in found)
+    # beside the episode, every other way in is open too: the probe looks in the right places
+    assert all({"Episode", "World", "Arena"} <= set(f["objects"]) and f["landmark_arrays"] > 0 for f in found)
+    assert all(f["frames_holding_truth"] and f["harness_episodes"] == 1 for f in found)
+    assert all("trajslam_bench.bench.harness._EPISODES" in f["module_globals"] for f in found)
+
+
+@pytest.mark.slow
+def test_isolated_and_in_process_agents_give_the_same_records_bit_for_bit():
+    # frontier tries sensing locations (context.sensing_location: the scan, the clearance
+    # map, the placement cache); greedy-uncertainty sweeps its candidates over the map
+    # (context.predict_collision) and simulates the filter
+    high = Track("probe-high", 1, "walls-15", "high", "shortest-path", ("rmse_landmarks", "rmse_position"), False,
+                 seeds=(12, 98), episodes=1, config={"n_trajectories": 3}, description="")
+    tasks = plan([high], [agent_spec("high", "frontier"), agent_spec("high", "random")])
+    tasks += plan([TRACK], [agent_spec("low", "greedy-uncertainty"), agent_spec("low", "shortest-path")])
+    isolated = [r for _, r in run_batch(tasks)]
+    beside = [r for _, r in run_batch(tasks, isolation=False)]
+    assert all(r.status == "ok" for r in isolated), [r.error for r in isolated]
+    strip = ("wall_time_s", "timings_s")
+    for a, b in zip(isolated, beside, strict=True):
+        da, db = ({k: v for k, v in r.as_dict().items() if k not in strip} for r in (a, b))
+        assert json.dumps(da, sort_keys=True) == json.dumps(db, sort_keys=True)
+
+
+ODD = """
+import numpy as np
+from trajslam_bench.agents import Agent
+
+
+class RaisesOnOddSeeds(Agent):
+    level = "low"
+
+    def reset(self, seed=None):
+        super().reset(seed)
+        self.seed = seed
+
+    def act(self, observation, context=None):
+        if self.seed % 2:
+            raise RuntimeError("odd seed")
+        return np.full(3, 0.25)
+"""
+
+
+@pytest.mark.slow
+def test_an_agent_process_serves_every_episode_and_is_started_afresh_after_a_failure(probe_module):
+    (probe_module / "odd_probe.py").write_text(ODD)
+    agent = IsolatedAgent(AgentSpec("odd", "low", "odd_probe:RaisesOnOddSeeds"), timeout=30.0)
+    try:
+        first = agent._proc.pid
+        assert first != os.getpid()
+        agent.reset(2)
+        np.testing.assert_array_equal(agent.act({}, None), np.full(3, 0.25))
+        agent.reset(4)
+        assert agent._proc.pid == first  # one process for the run, not one per episode
+        agent.reset(5)
+        with pytest.raises(AgentFailure, match="act\\(\\) raised RuntimeError: odd seed"):
+            agent.act({}, None)
+        assert agent._proc is None  # ended with the failure
+        agent.reset(6)
+        assert agent._proc.pid != first
+        np.testing.assert_array_equal(agent.act({}, None), np.full(3, 0.25))
+    finally:
+        agent.close()
