@@ -42,10 +42,18 @@ TRUTH_TYPES = {"Episode", "World", "Arena", "Truth"}
 
 
 def _arrays(obj):
+    """The arrays a container or an object's attributes hold (arrays are not tracked by gc)."""
     if isinstance(obj, dict):
-        yield from (v for v in obj.values() if isinstance(v, np.ndarray))
+        values = list(obj.values())
     elif isinstance(obj, (list, tuple)):
-        yield from (v for v in obj if isinstance(v, np.ndarray))
+        values = list(obj)
+    else:
+        try:
+            values = list(vars(obj).values())
+        except Exception:
+            values = []
+        values += [getattr(obj, k, None) for k in getattr(type(obj), "__slots__", ())]
+    return [v for v in values if isinstance(v, np.ndarray)]
 
 
 class Probe(Agent):
@@ -62,9 +70,10 @@ class Probe(Agent):
         found = {"truth": context is not None and context.truth is not None}
         objects = gc.get_objects()
         found["objects"] = sorted({type(o).__name__ for o in objects if type(o).__name__ in TRUTH_TYPES})
+        own = {id(t) for t in self.landmarks}  # the probe's own copies, to compare with
         found["landmark_arrays"] = sum(
             1 for o in objects for a in _arrays(o)
-            if any(a.shape == t.shape and np.array_equal(a, t) for t in self.landmarks))
+            if id(a) not in own and any(a.shape == t.shape and np.array_equal(a, t) for t in self.landmarks))
         frames, f = [], sys._getframe(1)
         while f is not None:
             held = [k for k, v in f.f_locals.items() if type(v).__name__ in TRUTH_TYPES]
