@@ -40,12 +40,14 @@ import sys
 import threading
 import time
 import warnings
+from dataclasses import replace
 from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
 
 from trajslam_bench.contract import ACTION_DIMS, Agent, DecisionContext
+from trajslam_bench.planning.collision import ClearanceMap
 from trajslam_bench.registry import AgentSpec
 
 __all__ = ["AgentFailure", "AgentDied", "Guarded", "IsolatedAgent", "isolable", "die_with_parent", "exit_reason",
@@ -227,6 +229,27 @@ def _described(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}"[:_MESSAGE_CHARS]
 
 
+def _packed(context: DecisionContext | None) -> tuple[DecisionContext | None, dict | None]:
+    """The context to send, its clearance map's state apart: without the map's copy of the grid.
+
+    The map's grid is the context's grid (both copies of the mapper's grid at this tick),
+    so it is sent once; the distance tables the map holds travel with it.
+    """
+    cmap = None if context is None else context.clearance_map
+    if context is None or cmap is None:
+        return context, None
+    return replace(context, clearance_map=None), {k: v for k, v in vars(cmap).items() if k != "grid"}
+
+
+def _unpacked(context: DecisionContext | None, cmap_state: dict | None) -> DecisionContext | None:
+    if context is None or cmap_state is None:
+        return context
+    cmap = ClearanceMap.__new__(ClearanceMap)
+    vars(cmap).update(cmap_state)
+    cmap.grid = context.grid.copy()  # the map's own copy, as in the worker
+    return replace(context, clearance_map=cmap)
+
+
 _CHILD = "import sys; from trajslam_bench.bench.agent_process import agent_main; agent_main(int(sys.argv[1]))"
 
 
@@ -275,7 +298,7 @@ def agent_main(fd: int) -> None:
                 agent.reset(*args)
                 reply()
                 continue
-            observation, context = args
+            observation, context = args[0], _unpacked(*args[1:])
             action = agent.act(observation, context)
         except BaseException as exc:
             reply(error=f"{what}() raised {_described(exc)}")
@@ -330,24 +353,28 @@ class IsolatedAgent(Agent):
         built = self._reply("build", self.timeout)
         self.name = str(built.get("name", self.spec.name))
 
-    def close(self) -> None:
-        """End the agent's process (a fresh one starts on the next :meth:`reset`)."""
+    def close(self, kill: bool = False) -> None:
+        """End the agent's process (a fresh one starts on the next :meth:`reset`).
+
+        Args:
+            kill: at once, rather than asking it to stop and waiting a second.
+        """
         if self._proc is None:
             return
-        try:
-            self._conn.send(None)
-        except OSError:
-            pass
-        try:
-            self._proc.wait(1)
-        except subprocess.TimeoutExpired:
+        if not kill:
+            try:
+                self._conn.send(None)
+                self._proc.wait(1)
+            except (OSError, subprocess.TimeoutExpired):
+                pass
+        if self._proc.poll() is None:
             self._proc.kill()
             self._proc.wait(5)
         self._conn.close()
         self._proc = self._conn = None
 
     def _fail(self, error: AgentFailure) -> AgentFailure:
-        self.close()  # whatever state the agent was left in, the next episode starts afresh
+        self.close(kill=True)  # whatever state the agent was left in, the next episode starts afresh
         return error
 
     def _reply(self, what: str, limit: float | None) -> dict:
@@ -397,7 +424,7 @@ class IsolatedAgent(Agent):
     def act(self, observation: dict[str, np.ndarray], context: DecisionContext | None = None) -> np.ndarray:
         if context is not None and context.truth is not None:
             raise ValueError("an isolated agent is never sent the truth")
-        self._send(("act", observation, context))
+        self._send(("act", observation, *_packed(context)))
         fields = self._reply("act", self.timeout)
         shape = tuple(int(n) for n in fields.get("shape", ()))
         if fields.get("action") is None:

@@ -298,7 +298,7 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
             local Ray instance is started and shut down after the run).
         decision_timeout: seconds one call into the agent under test (build, reset, act) may
             take before its episode is recorded as failed (default :data:`DECISION_TIMEOUT_S`;
-            ``None``: no limit). Local backend only.
+            ``None``: no limit). Under Ray: the isolated agents' calls only.
         episode_timeout: seconds one whole episode may take (default ``None``: no limit).
             Local backend only.
         isolation: run each agent under test that is not privileged in a process of its
@@ -344,7 +344,8 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
     try:
         if todo and backend == "ray":
             ray_backend.run_batches(_batches(todo, batch_size), finished, partners, address=ray_address,
-                                    num_cpus=ray_cpus, retries=retries)
+                                    num_cpus=ray_cpus, retries=retries, isolation=isolation,
+                                    decision_timeout=decision_timeout)
         elif todo:
             _supervise(_batches(todo, batch_size), workers, finished, partners, decision_timeout, episode_timeout,
                        retries, isolation)

@@ -19,6 +19,9 @@ so each worker builds each track's episode and each agent once, as a pool worker
   object store: the driver puts its files' bytes there once per run (``ray.put``), every
   task of that agent references them, and a worker writes them to a content-addressed
   folder under its node's temporary directory and builds the agent from there, once.
+* **Isolation**: a task runs the agent under test in a process of its own, as a local
+  worker does (:mod:`~trajslam_bench.bench.agent_process`), with the run's decision time
+  limit on each call; the episode time limit is the local backend's only.
 * **Failures**: records are appended to the store in the driver as tasks finish, so an
   interrupted run resumes as with the local backend. An agent that raises (or returns NaN,
   or a wrongly shaped action) is a ``"failed"`` record, not a retry. A worker process that
@@ -42,7 +45,7 @@ from pathlib import Path
 from typing import Any, overload
 from collections.abc import Callable, Iterator, Mapping, Sequence
 
-from trajslam_bench.bench.harness import EpisodeTask, _failed, _spec_key, default_workers, run_batch
+from trajslam_bench.bench.harness import DECISION_TIMEOUT_S, EpisodeTask, _failed, _spec_key, default_workers, run_batch
 from trajslam_bench.bench.records import EpisodeRecord
 from trajslam_bench.bench.tracks import Track
 from trajslam_bench.registry import AgentSpec
@@ -174,7 +177,8 @@ def _localised(spec: AgentSpec | None, payload: dict | None) -> AgentSpec | None
 
 
 def _score(track: Track, spec: AgentSpec, pairs: Sequence[tuple[int, int]], partner: AgentSpec | None,
-           agent_files: dict | None, partner_files: dict | None, fingerprint: str) -> list[EpisodeRecord]:
+           agent_files: dict | None, partner_files: dict | None, fingerprint: str,
+           settings: dict | None = None) -> list[EpisodeRecord]:
     """What a Ray task runs: the episodes ``pairs`` of ``spec`` on ``track`` (their records, in order)."""
     if fingerprint != code_fingerprint():
         import socket
@@ -185,13 +189,15 @@ def _score(track: Track, spec: AgentSpec, pairs: Sequence[tuple[int, int]], part
     spec = _localised(spec, agent_files)
     partners: dict[tuple[str, str], AgentSpec] | None = (
         None if partner is None else {(partner.level, partner.name): _localised(partner, partner_files)})
-    return [r for _, r in run_batch([EpisodeTask(track, spec, int(s), int(k)) for s, k in pairs], partners)]
+    return [r for _, r in run_batch([EpisodeTask(track, spec, int(s), int(k)) for s, k in pairs], partners,
+                                    **(settings or {}))]
 
 
 # ---------------------------------------------------------------------------- the driver
 def run_batches(batches: Sequence[Sequence[EpisodeTask]], finished: Callable[[list[tuple[str, EpisodeRecord]]], None],
                 partners: Mapping[tuple[str, str], AgentSpec] | None = None, *, address: str | None = None,
-                num_cpus: int | None = None, retries: int = 2) -> None:
+                num_cpus: int | None = None, retries: int = 2, isolation: bool = True,
+                decision_timeout: float | None = DECISION_TIMEOUT_S) -> None:
     """Run ``batches`` (each of one track and agent) as Ray tasks; ``finished(pairs)`` as each one ends.
 
     Args:
@@ -202,6 +208,8 @@ def run_batches(batches: Sequence[Sequence[EpisodeTask]], finished: Callable[[li
             up by name in the worker.
         address, num_cpus: where to run (:func:`ray_session`).
         retries: times Ray runs a batch again after its worker died.
+        isolation, decision_timeout: as :func:`~trajslam_bench.bench.harness.run_batch`
+            (the agent under test in a process of its own, with the time limit of one call).
 
     Raises:
         CodeMismatch: a worker runs other trajslam-bench code than this process.
@@ -213,6 +221,7 @@ def run_batches(batches: Sequence[Sequence[EpisodeTask]], finished: Callable[[li
         from ray.exceptions import RayError, RayTaskError
 
         remote = ray.remote(_score)
+        settings = {"isolation": isolation, "decision_timeout": decision_timeout, "retries": retries}
         fingerprint = code_fingerprint()
         shipped: dict[tuple, Any] = {}
         partners = dict(partners or {})
@@ -233,7 +242,8 @@ def run_batches(batches: Sequence[Sequence[EpisodeTask]], finished: Callable[[li
             track, spec = batch[0].track, batch[0].agent
             partner = partners.get((track.partner_level, track.partner))
             ref = remote.options(num_cpus=1, max_retries=max(0, int(retries)), retry_exceptions=False).remote(
-                track, spec, [(t.seed, t.episode) for t in batch], partner, ship(spec), ship(partner), fingerprint)
+                track, spec, [(t.seed, t.episode) for t in batch], partner, ship(spec), ship(partner), fingerprint,
+                settings)
             pending[ref] = batch
 
         def refill():
