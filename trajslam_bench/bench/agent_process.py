@@ -225,6 +225,14 @@ def one_thread() -> None:
         sys.modules["torch"].set_num_threads(1)
 
 
+def _fingerprint() -> str:
+    # a fresh interpreter imports the package from disk: one edited or reinstalled since the
+    # worker started would answer with other code (and other numbers)
+    from trajslam_bench.bench.ray_backend import code_fingerprint
+
+    return code_fingerprint()
+
+
 def _described(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}"[:_MESSAGE_CHARS]
 
@@ -267,9 +275,13 @@ def agent_main(fd: int) -> None:
         conn.send_bytes(json.dumps(fields).encode())
 
     try:
-        path, cwd = conn.recv()  # the worker's import path first: the spec may name modules only it finds
+        path, cwd, fingerprint = conn.recv()  # the worker's import path first: the spec may name modules only it finds
         sys.path[:] = path
         os.chdir(cwd)
+        if fingerprint != _fingerprint():
+            reply(error=f"could not be built: its process imported other trajslam-bench code (fingerprint "
+                        f"{_fingerprint()}) than its worker ({fingerprint}): the package changed during the run")
+            return
         spec = conn.recv()  # imports a factory given as a class: start-up, not building
         reply(ready=True)
     except (EOFError, OSError):  # the worker is gone
@@ -347,7 +359,7 @@ class IsolatedAgent(Agent):
             theirs.close()
         self._conn = Connection(os.dup(ours.fileno()))
         ours.close()
-        self._conn.send((list(sys.path), os.getcwd()))
+        self._conn.send((list(sys.path), os.getcwd(), _fingerprint()))
         self._conn.send(self.spec)
         self._reply("start-up", START_TIMEOUT_S if self.timeout is not None else None)
         built = self._reply("build", self.timeout)
