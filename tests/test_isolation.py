@@ -13,13 +13,15 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import sys
 
 import numpy as np
 import pytest
 
 from trajslam_bench.bench import evaluate, plan
-from trajslam_bench.bench.agent_process import AgentFailure, IsolatedAgent
+from trajslam_bench.agents import Agent
+from trajslam_bench.bench.agent_process import AgentFailure, Guarded, IsolatedAgent, isolable
 from trajslam_bench.bench.harness import run_batch
 from trajslam_bench.bench.tracks import Track
 from trajslam_bench.envs.episode import Episode
@@ -33,6 +35,7 @@ PROBE = '''
 import gc
 import json
 import os
+import pickle
 import sys
 
 import numpy as np
@@ -198,3 +201,76 @@ def test_an_agent_process_serves_every_episode_and_is_started_afresh_after_a_fai
         np.testing.assert_array_equal(agent.act({}, None), np.full(3, 0.25))
     finally:
         agent.close()
+
+
+def test_a_copy_of_a_clearance_map_queried_elsewhere_gives_its_box_back_to_the_same_numbers():
+    from trajslam_bench.geometry import GridSpec
+    from trajslam_bench.planning.collision import ClearanceMap
+
+    rng = np.random.default_rng(3)
+    spec = GridSpec(0.0, 0.0, 0.01, 300, 200)
+    grid = np.full(spec.shape, 255, np.uint8)
+    grid[rng.random(spec.shape) < 0.01] = 0
+    grid[:, 250:] = 127
+    here = ClearanceMap(grid, spec)
+    here.clearance(np.array([[0.5, 0.5]]))
+    there = pickle.loads(pickle.dumps(here))  # what the agent's process gets
+    queries = np.array([[2.2, 1.5], [0.3, 1.8], [2.9, 0.1]])
+    expected_occupied, expected_unknown = there.clearance(queries), there.unknown_clearance(queries)
+    assert there.region != here.region
+    here.cover(there.region)
+    assert here.region == there.region
+    np.testing.assert_array_equal(here._occupied, there._occupied)
+    np.testing.assert_array_equal(here.clearance(queries), expected_occupied)
+    np.testing.assert_array_equal(here.unknown_clearance(queries), expected_unknown)
+    # a copy sent with its box but not its tables computes them over that box: the same numbers
+    bare = pickle.loads(pickle.dumps(here))
+    bare._occupied = bare._unknown = None
+    np.testing.assert_array_equal(bare.unknown_clearance(queries), expected_unknown)
+    assert bare.region == here.region
+    np.testing.assert_array_equal(bare._occupied, here._occupied)
+    before = here.region
+    here.cover([0, 0, 10**6, 5])  # outside the grid: ignored
+    here.cover("nonsense")
+    assert here.region == before
+
+
+def test_an_agent_defined_in_the_running_script_is_not_isolated_and_says_so():
+    main_agent = type("InMain", (Agent,), {"level": "low", "__module__": "__main__",
+                                           "act": lambda self, observation, context=None: np.zeros(3)})
+    with pytest.warns(RuntimeWarning, match="defined in __main__, so it runs beside the episode"):
+        assert not isolable(AgentSpec("in-main-probe", "low", main_agent))
+    assert isolable(AgentSpec("module-probe", "low", "truth_probe:Probe"))
+    assert not isolable(AgentSpec("privileged-probe", "low", "truth_probe:Probe", privileged=True))
+
+
+BAD_REPLIES = """
+import numpy as np
+from trajslam_bench.agents import Agent
+
+
+class Returns(Agent):
+    level = "low"
+
+    def __init__(self, what="huge"):
+        super().__init__()
+        self.what = what
+
+    def act(self, observation, context=None):
+        return {"huge": np.zeros(10**6), "object": object(), "nan": np.array([np.nan, 0, 0])}[self.what]
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("what,message", [("huge", r"action of shape \(1000000,\)"),
+                                          ("object", "returned object, not a numeric array"),
+                                          ("nan", "non-finite action")])
+def test_an_isolated_agents_bad_actions_are_failures_naming_them(probe_module, what, message):
+    (probe_module / "bad_replies.py").write_text(BAD_REPLIES)
+    agent = Guarded(IsolatedAgent(AgentSpec("bad", "low", "bad_replies:Returns", kwargs={"what": what}), 30.0))
+    try:
+        agent.reset(1)
+        with pytest.raises(AgentFailure, match=message):
+            agent.act({}, None)
+    finally:
+        agent.inner.close()
