@@ -223,12 +223,6 @@ def test_a_copy_of_a_clearance_map_queried_elsewhere_gives_its_box_back_to_the_s
     np.testing.assert_array_equal(here._occupied, there._occupied)
     np.testing.assert_array_equal(here.clearance(queries), expected_occupied)
     np.testing.assert_array_equal(here.unknown_clearance(queries), expected_unknown)
-    # a copy sent with its box but not its tables computes them over that box: the same numbers
-    bare = pickle.loads(pickle.dumps(here))
-    bare._occupied = bare._unknown = None
-    np.testing.assert_array_equal(bare.unknown_clearance(queries), expected_unknown)
-    assert bare.region == here.region
-    np.testing.assert_array_equal(bare._occupied, here._occupied)
     before = here.region
     here.cover([0, 0, 10**6, 5])  # outside the grid: ignored
     here.cover("nonsense")

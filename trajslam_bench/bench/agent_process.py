@@ -238,20 +238,17 @@ def _described(exc: BaseException) -> str:
 
 
 def _packed(context: DecisionContext | None) -> tuple[DecisionContext | None, dict | None]:
-    """The context to send, its clearance map's state apart: without the map's grid and tables.
+    """The context to send, its clearance map's state apart: without the map's copy of the grid.
 
     The map's grid is the context's grid (both copies of the mapper's grid at this tick),
-    so it is sent once. Its distance tables are not sent, only the box they cover: the
-    agent's process computes them over that box if it queries the map (the same numbers,
-    :meth:`~trajslam_bench.planning.collision.ClearanceMap.cover`); most agents never do,
-    and the tables are most of the bytes.
+    so it is sent once. The distance tables the map holds travel with it: an agent that
+    queries the map would otherwise compute them again (measured: 26 ms a decision of
+    ``greedy-uncertainty`` on a loaded machine, against well under 1 ms to send them).
     """
     cmap = None if context is None else context.clearance_map
     if context is None or cmap is None:
         return context, None
-    state = {k: v for k, v in vars(cmap).items() if k != "grid"}
-    state["_occupied"] = state["_unknown"] = None
-    return replace(context, clearance_map=None), state
+    return replace(context, clearance_map=None), {k: v for k, v in vars(cmap).items() if k != "grid"}
 
 
 def _unpacked(context: DecisionContext | None, cmap_state: dict | None) -> DecisionContext | None:

@@ -81,8 +81,7 @@ class ClearanceMap:
         c1, r1 = np.minimum(cells.max(axis=0) + pad + 1, (spec.width, spec.height))
         if self._roi is not None:
             a0, b0, a1, b1 = self._roi
-            # a copy sent without its tables (see cover) computes them over its box first
-            if self._occupied is not None and a0 <= c0 and b0 <= r0 and c1 <= a1 and r1 <= b1:
+            if a0 <= c0 and b0 <= r0 and c1 <= a1 and r1 <= b1:
                 return
             c0, r0, c1, r1 = min(a0, c0), min(b0, r0), max(a1, c1), max(b1, r1)
         else:
@@ -107,9 +106,7 @@ class ClearanceMap:
         """Compute the distance tables over ``region`` too (the :attr:`region` of a copy of this map).
 
         The tables over a box depend only on the grid and the box, so a copy queried
-        elsewhere (in an agent's process) and this map give the same numbers afterwards; a
-        copy made without the tables but with the box (``_occupied`` and ``_unknown`` left
-        ``None``) computes them over that box on its first query, to the same numbers too.
+        elsewhere (in an agent's process) and this map give the same numbers afterwards.
         A malformed box, or one outside the grid, is ignored.
         """
         try:
