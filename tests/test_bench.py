@@ -135,7 +135,8 @@ def test_a_dying_worker_costs_only_its_batch(tmp_path):
     by = {r.low: [] for r in records}
     for r in records:
         by[r.low].append(r)
-    assert all(r.status == "failed" and "worker process" in r.error for r in by["dies"])
+    # the agent runs in a process of its own, under its worker: that process is the one that dies
+    assert all(r.status == "failed" and "process running it died 2 times" in r.error for r in by["dies"])
     assert all(r.status == "ok" for r in by["shortest-path"])
 
 
