@@ -16,6 +16,23 @@ Metrics (the thesis's definitions, :mod:`trajslam_bench.metrics`):
   one (the robot's chassis touched a wall: MuJoCo contacts).
 * ``explored_share``, ``explored_area_m2``, ``map_accuracy``: the occupancy grid against
   the arena's ground truth.
+
+Exploration efficiency (:mod:`trajslam_bench.envs.progress`; records written before these
+fields existed lack them, and load with their defaults: NaN, ``None``, empty):
+
+* ``distance_m`` (m): the true path length of the robot's base, summed over control ticks
+  from the simulator's base position.
+* ``ticks_to_50``, ``ticks_to_90``: the first tick at which at least 50 % (90 %) of the
+  arena's landmarks had been observed; ``distance_to_50_m``, ``distance_to_90_m``: the
+  distance travelled by then. ``null`` when the episode never got there.
+* ``discoveries``: columns ``tick``, ``distance_m``, ``landmarks``, one entry for tick 0
+  and one per tick at which the count of observed landmarks rose: the coverage against
+  ticks and against distance, exact to the tick (a step function; after the episode's last
+  tick it stays at its final value).
+* ``progress``: columns ``tick``, ``distance_m``, ``coverage`` (%), ``explored_share`` and
+  ``rmse_landmarks`` (m, the trajectory's own, ``null`` at tick 0), one entry for tick 0
+  and one at the end of each trajectory: the explored share and the landmark RMSE along
+  the episode. Its last entry holds the episode's final coverage and explored share.
 """
 
 from __future__ import annotations
@@ -31,8 +48,8 @@ import numpy as np
 
 from trajslam_bench.metrics import average_metrics, collision_free_trajectories
 
-__all__ = ["EpisodeRecord", "RunManifest", "episode_metrics", "strict_json", "git_commit", "TIDY_COLUMNS",
-           "tidy_row", "trajectory_rows", "columns"]
+__all__ = ["EpisodeRecord", "RunManifest", "episode_metrics", "efficiency_metrics", "strict_json", "git_commit",
+           "TIDY_COLUMNS", "tidy_row", "trajectory_rows", "columns"]
 
 _NAN = float("nan")
 
@@ -76,7 +93,21 @@ def episode_metrics(episode) -> dict:
         "explored_area_m2": float(quality["explored_area_m2"]),
         "explored_share": float(quality["explored_share"]),
         "sum_trace_P": float(sum(t["sum_trace_P"] for t in per)),
+        **efficiency_metrics(episode),
     }
+
+
+def efficiency_metrics(episode) -> dict:
+    """The efficiency fields of a finished episode (see the module docstring)."""
+    progress = episode.progress
+    out: dict[str, Any] = {"distance_m": float(progress.distance)}
+    for percent in (50, 90):
+        tick, distance = progress.first_reaching(percent)
+        out[f"ticks_to_{percent}"] = tick
+        out[f"distance_to_{percent}_m"] = distance
+    out["discoveries"] = progress.discoveries()
+    out["progress"] = progress.samples()
+    return out
 
 
 @dataclass
@@ -86,8 +117,10 @@ class EpisodeRecord:
     Identity: ``track``, ``high``, ``low``, ``seed`` (protocol seed) and ``episode`` (its
     index ``k``); ``episode_seed`` is the world seed they define. ``status`` is ``"ok"`` or
     ``"failed"`` (the agent raised, or returned NaN or a wrongly shaped action; ``error``
-    says what, and the metrics are ``None``). The metric fields are described in the
-    module docstring; ``per_trajectory`` holds each trajectory's own metrics.
+    says what, and the metrics are ``None``). The metric fields, the efficiency ones
+    included, are described in the module docstring; ``per_trajectory`` holds each
+    trajectory's own metrics. :attr:`has_efficiency` tells a record written before the
+    efficiency fields existed.
     """
 
     track: str | None
@@ -112,7 +145,14 @@ class EpisodeRecord:
     explored_area_m2: float = _NAN
     explored_share: float = _NAN
     sum_trace_P: float = _NAN
+    distance_m: float = _NAN
+    ticks_to_50: int | None = None
+    ticks_to_90: int | None = None
+    distance_to_50_m: float | None = None
+    distance_to_90_m: float | None = None
     per_trajectory: list = field(default_factory=list)
+    discoveries: dict = field(default_factory=dict)
+    progress: dict = field(default_factory=dict)
     wall_time_s: float = 0.0
     timings_s: dict = field(default_factory=dict)
     status: str = "ok"
@@ -125,6 +165,11 @@ class EpisodeRecord:
 
     def __contains__(self, key: object) -> bool:
         return isinstance(key, str) and key in self.__dataclass_fields__
+
+    @property
+    def has_efficiency(self) -> bool:
+        """The record carries the efficiency fields (a finished episode scored by this version)."""
+        return self.status == "ok" and bool(self.discoveries)
 
     @property
     def key(self) -> tuple:
@@ -153,15 +198,15 @@ TIDY_COLUMNS = ("agent", "partner", "level")
 """The columns that name an episode's agent under test whatever its level: ``agent`` (the
 agent of ``level``), ``partner`` (the agent at the other level) and ``level``."""
 
-_NESTED = ("per_trajectory", "timings_s")
+_NESTED = ("per_trajectory", "timings_s", "discoveries", "progress")
 
 
 def tidy_row(record: Mapping[str, Any], level: str) -> dict[str, Any]:
     """One flat row of an episode record: ``agent``, ``partner``, ``level``, then its scalar fields.
 
     ``level`` is the level under test (a track's level). ``high`` and ``low`` stay as they
-    are; the nested ``per_trajectory`` and ``timings_s`` are left out (see
-    :func:`trajectory_rows`).
+    are; the nested ``per_trajectory``, ``timings_s``, ``discoveries`` and ``progress`` are
+    left out (see :func:`trajectory_rows`).
     """
     if level not in ("high", "low"):
         raise ValueError(f"level must be 'high' or 'low', got {level!r}")

@@ -29,6 +29,7 @@ from trajslam_bench.estimation import EKFSLAM, EstimationError, TraceRecorder
 from trajslam_bench.mapping import OccupancyGridMapper, map_quality
 from trajslam_bench.metrics import coverage, trajectory_rmse
 from trajslam_bench.noise import get_profile
+from trajslam_bench.envs.progress import ExplorationProgress
 from trajslam_bench.planning import NoValidSensingLocation, Trajectory, make_trajectory
 from trajslam_bench.planning.collision import ClearanceMap, sweep_footprint
 from trajslam_bench.planning.safety import SafetyConfig
@@ -209,6 +210,7 @@ class Episode:
         # predict + updates, so it replays exactly
         self._filter_and_map(frame)
         self.discovered[frame.landmark_ids] = True
+        self.progress = ExplorationProgress(self)
 
     # ------------------------------------------------------------------ status
     @property
@@ -372,6 +374,7 @@ class Episode:
             self.target = end.copy()
             result = self._score(record, None)
             self.trajectories.append(result)
+            self.progress.sample(result.rmse_landmarks)
             self.collided |= record["collided"]
             self.aborted = record["aborted"] or self.aborted
             self._backoff = None
@@ -414,6 +417,7 @@ class Episode:
         record = self._follow(traj.goals, before=backoff)
         result = self._score(record, predicted)
         self.trajectories.append(result)
+        self.progress.sample(result.rmse_landmarks)
         self.collided |= record["collided"]
         if record["aborted"]:
             self.aborted = record["aborted"]
@@ -471,6 +475,7 @@ class Episode:
         self.discovered[frame.landmark_ids] = True
         self.frame = frame
         self.tick += 1
+        self.progress.tick(frame.pose_true)
         return summary
 
     def _filter_and_map(self, frame):
