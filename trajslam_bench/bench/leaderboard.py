@@ -29,7 +29,7 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from trajslam_bench.bench import stats
+from trajslam_bench.bench import efficiency, stats
 from trajslam_bench.bench.harness import BACKENDS, DECISION_TIMEOUT_S, evaluate, plan
 from trajslam_bench.bench.outputs import atomic_write_bytes, atomic_write_text
 from trajslam_bench.bench.records import TIDY_COLUMNS, EpisodeRecord, RunManifest, git_commit, strict_json, tidy_row
@@ -56,7 +56,8 @@ METRIC_LABELS = {
 _CSV_FIELDS = ["track", "scenario", "high", "low", "seed", "episode", "episode_seed", "status", "coverage",
                "rmse_position", "rmse_orientation", "rmse_landmarks", "trajectories", "collision_free", "collided",
                "aborted", "ticks", "landmarks", "landmarks_in_state", "map_accuracy", "explored_area_m2",
-               "explored_share", "sum_trace_P", "wall_time_s", "error"]
+               "explored_share", "sum_trace_P", "distance_m", "ticks_to_50", "ticks_to_90", "distance_to_50_m",
+               "distance_to_90_m", "wall_time_s", "error"]
 
 
 def _fmt(v: float, metric: str) -> str:
@@ -76,6 +77,7 @@ class _Row:
     collision_rate: float
     failed: int
     filled: int
+    efficiency: dict | None = None  # per efficiency metric its estimate (high-level tracks)
 
 
 def track_rows(track: Track, records: Sequence[EpisodeRecord], specs: Sequence[AgentSpec]) -> list[_Row]:
@@ -89,6 +91,8 @@ def track_rows(track: Track, records: Sequence[EpisodeRecord], specs: Sequence[A
         matrices[s.name], filled[s.name] = stats.score_matrix(by_agent[s.name], track.metric, track.seeds)
     estimates = stats.interval_estimates(matrices)
     ref = matrices.get(REFERENCE)
+    eff = (efficiency.efficiency_estimates(track, {s.name: by_agent[s.name] for s in specs})
+           if track.level == "high" else None)
     rows = []
     for s in specs:
         recs = by_agent[s.name]
@@ -100,7 +104,8 @@ def track_rows(track: Track, records: Sequence[EpisodeRecord], specs: Sequence[A
              else stats.probability_of_improvement(matrices[s.name], ref, track.higher_is_better))
         rows.append(_Row(s, recs, per_seed, estimates[s.name], p, others,
                          float(np.mean([r.collided for r in ok])) if ok else float("nan"),
-                         len(recs) - len(ok), filled[s.name]))
+                         len(recs) - len(ok), filled[s.name],
+                         {m: eff[m][s.name] for m in eff} if eff is not None else None))
     sign = -1.0 if track.higher_is_better else 1.0
     rows.sort(key=lambda r: (not np.isfinite(r.estimate["mean"]), sign * r.estimate["mean"]
                              if np.isfinite(r.estimate["mean"]) else 0.0, r.spec.name))
@@ -113,7 +118,8 @@ def _table(track: Track, rows: list[_Row]) -> str:
     better = "higher" if track.higher_is_better else "lower"
     head = (["rank", "agent"] + [str(s) for s in track.seeds]
             + ["mean [95% CI]", "IQM", f"P(better than {REFERENCE})"]
-            + [f"{METRIC_LABELS.get(m, (m, ''))[0]}" for m in track.metrics[1:]] + ["collisions", "failed (rate)"])
+            + [f"{METRIC_LABELS.get(m, (m, ''))[0]}" for m in track.metrics[1:]]
+            + (list(efficiency.EFFICIENCY_HEADER) if track.level == "high" else []) + ["collisions", "failed (rate)"])
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * 2 + ["---:"] * (len(head) - 2)) + "|"]
     for i, r in enumerate(rows, 1):
         e = r.estimate
@@ -124,6 +130,8 @@ def _table(track: Track, rows: list[_Row]) -> str:
         cells = ([str(i), f"`{r.spec.name}`{mark}{learned}"] + [_fmt(v, track.metric) for v in r.per_seed]
                  + [ci, _fmt(e["iqm"], track.metric), "-" if not np.isfinite(r.p_improve) else f"{r.p_improve:.2f}"]
                  + [_fmt(r.others[m], m) for m in track.metrics[1:]]
+                 + ([efficiency.format_estimate(r.efficiency[m], m) for m in efficiency.EFFICIENCY_METRICS]
+                    if track.level == "high" and r.efficiency is not None else [])
                  + [f"{100 * r.collision_rate:.0f} %" if np.isfinite(r.collision_rate) else "-",
                     f"{r.failed} ({100 * r.failed / max(1, len(r.records)):.0f} %)"])
         lines.append("| " + " | ".join(cells) + " |")
@@ -136,6 +144,8 @@ def _table(track: Track, rows: list[_Row]) -> str:
         f"seed. Other metrics are means over episodes. *collisions*: share of episodes that ended on one.",
         f"{len(track.seeds)} seeds x {track.episodes} episodes ({n_eps} per agent in these records).",
     ]
+    if track.level == "high":
+        notes.append(efficiency.table_note(track))
     if any(r.spec.privileged for r in rows):
         notes.append("\u2020 reads privileged ground truth (the true landmark positions); no real robot has it.")
     worst = _fmt(stats.worst_score(track.metric), track.metric)
@@ -179,6 +189,19 @@ def _plot(track: Track, rows: list[_Row], path: Path) -> None:
     plt.close(fig)
 
 
+def _efficiency_plot(track: Track, rows: list[_Row], folder: Path) -> Path | None:
+    """Coverage curves (high-level tracks) or the landmark RMSE along the episode (low-level); the path, if drawn."""
+    agents = {r.spec.name: r.records for r in rows}
+    labels = {r.spec.name: r.spec.name + (" \u2020" if r.spec.privileged else "") for r in rows}
+    if track.level == "high":
+        path = folder / f"{track.name}_coverage.png"
+        drawn = efficiency.plot_coverage_curves(track, agents, path, labels)
+    else:
+        path = folder / f"{track.name}_rmse.png"
+        drawn = efficiency.plot_rmse_along(track, agents, path, labels)
+    return path if drawn else None
+
+
 def _episode_picture(track: Track, spec: AgentSpec, path: Path) -> None:
     """The last frame of episode 0 of the track's first seed, with this agent."""
     from trajslam_bench.bench.runner import run_episode
@@ -213,6 +236,11 @@ def write_leaderboard(out: str | Path, tracks: Sequence[Track], records: Sequenc
                 f"agent plays the **{track.level}** level, the partner `{track.partner}` the {track.partner_level} "
                 f"level." + (f" Thesis: {track.thesis}." if track.thesis else ""), "",
                 _table(track, rows), f"![per-seed scores](plots/{track.name}.png)", ""]
+        extra = _efficiency_plot(track, rows, out / "plots") if rows else None
+        if extra is not None:
+            written.append(extra)
+            what = "coverage curves" if track.level == "high" else "landmark RMSE along the episode"
+            page += [f"![{what}](plots/{extra.name})", ""]
         if pictures:
             page.append(f"One episode (seed {track.seeds[0]:d}, episode 0) of each agent, last frame:")
             page.append("")
