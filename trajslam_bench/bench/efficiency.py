@@ -26,11 +26,13 @@ Plots (:func:`plot_coverage_curves`, :func:`plot_rmse_along`): the coverage curv
 agent against distance and against ticks, the mean over seeds of the per-seed mean curves
 with a 95 % bootstrap band over seeds (failed episodes count as 0 % throughout), and for
 low-level tracks the landmark RMSE of each trajectory along the episode (finished episodes
-only: the 10 m worst case would flatten every curve).
+only, as the 10 m worst case would flatten every curve; a trajectory index is averaged over
+the seeds whose episodes got to it: one that ended on a collision stops there).
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -149,17 +151,21 @@ def mean_curve_band(curves: dict[int, np.ndarray], reps: int = BAND_REPS) -> tup
     """Mean over seeds of the per-seed mean curves, with a 95 % percentile-bootstrap band over seeds.
 
     Args:
-        curves: per seed, an ``(episodes, points)`` array of curves.
+        curves: per seed, an ``(episodes, points)`` array of curves. NaN marks a point an
+            episode did not reach; a point's mean is over the seeds with a value there.
 
     Returns:
-        ``(mean, low, high)``, each ``(points,)``. One seed gives a band of zero width.
+        ``(mean, low, high)``, each ``(points,)`` (NaN where no seed has a value). One seed
+        gives a band of zero width.
     """
-    per_seed = np.stack([np.asarray(c, float).mean(axis=0) for c in curves.values()])
-    mean = per_seed.mean(axis=0)
-    rng = np.random.RandomState(_SEED)
-    picks = rng.randint(0, per_seed.shape[0], size=(reps, per_seed.shape[0]))
-    boot = per_seed[picks].mean(axis=1)
-    return mean, np.percentile(boot, 2.5, axis=0), np.percentile(boot, 97.5, axis=0)
+    with warnings.catch_warnings():  # points no episode reached are NaN on purpose
+        warnings.simplefilter("ignore", RuntimeWarning)
+        per_seed = np.stack([np.nanmean(np.asarray(c, float), axis=0) for c in curves.values()])
+        mean = np.nanmean(per_seed, axis=0)
+        rng = np.random.RandomState(_SEED)
+        picks = rng.randint(0, per_seed.shape[0], size=(reps, per_seed.shape[0]))
+        boot = np.nanmean(per_seed[picks], axis=1)
+        return mean, np.nanpercentile(boot, 2.5, axis=0), np.nanpercentile(boot, 97.5, axis=0)
 
 
 def _by_seed(records: Sequence[EpisodeRecord]) -> dict[int, list[EpisodeRecord]]:
@@ -228,23 +234,21 @@ def plot_rmse_along(track: Track, agents: dict[str, list[EpisodeRecord]], path: 
     drawn = False
     x = np.arange(1, n_traj + 1)
     for name, recs in agents.items():
-        per_seed: dict[int, np.ndarray] = {}
+        curves: dict[int, np.ndarray] = {}
         for s, rs in _by_seed([r for r in recs if r.status == "ok" and r.has_efficiency]).items():
-            rows = np.full((len(rs), n_traj), np.nan)
+            rows = np.full((len(rs), n_traj), np.nan)  # NaN: a trajectory the episode did not get to
             for i, r in enumerate(rs):
                 values = [np.nan if v is None else float(v) for v in r.progress.get("rmse_landmarks", [])[1:]]
                 rows[i, : min(n_traj, len(values))] = values[:n_traj]
-            with np.errstate(all="ignore"):
-                per_seed[s] = np.nanmean(rows, axis=0)
-        if not per_seed:
+            curves[s] = rows
+        if not curves:
             continue
-        m = np.stack(list(per_seed.values()))
-        ok = np.all(np.isfinite(m), axis=0)  # a trajectory index every seed reached
+        mean, lo, hi = mean_curve_band(curves)
+        ok = np.isfinite(mean)
         if not ok.any():
             continue
-        mean, lo, hi = mean_curve_band({s: v[None, ok] for s, v in per_seed.items()})
-        (line,) = ax.plot(x[ok], mean, marker="o", ms=3, label=(labels or {}).get(name, name))
-        ax.fill_between(x[ok], lo, hi, alpha=0.2, color=line.get_color(), lw=0)
+        (line,) = ax.plot(x[ok], mean[ok], marker="o", ms=3, label=(labels or {}).get(name, name))
+        ax.fill_between(x[ok], lo[ok], hi[ok], alpha=0.2, color=line.get_color(), lw=0)
         drawn = True
     if not drawn:
         plt.close(fig)
@@ -254,8 +258,8 @@ def plot_rmse_along(track: Track, agents: dict[str, list[EpisodeRecord]], path: 
     ax.set_xticks(x)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
-    ax.set_title(f"{track.name} v{track.version}: landmark RMSE along the episode, mean over seeds, "
-                 f"95 % bootstrap band", fontsize=10)
+    ax.set_title(f"{track.name} v{track.version}: landmark RMSE per trajectory, mean over the seeds that got "
+                 f"there, 95 % bootstrap band", fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
