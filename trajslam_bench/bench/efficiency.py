@@ -183,7 +183,8 @@ def plot_coverage_curves(track: Track, agents: dict[str, list[EpisodeRecord]], p
                          labels: dict[str, str] | None = None) -> bool:
     """Coverage against distance and against ticks per agent, with 95 % bands over seeds; ``False`` if nothing to plot.
 
-    Agents whose records lack the efficiency fields are left out.
+    Agents whose records lack the efficiency fields are left out; nothing is drawn when no
+    finished episode has them.
     """
     import matplotlib
 
@@ -191,7 +192,7 @@ def plot_coverage_curves(track: Track, agents: dict[str, list[EpisodeRecord]], p
     import matplotlib.pyplot as plt
 
     plotted = {a: recs for a, recs in agents.items() if _usable(recs)}
-    if not plotted:
+    if not any(r.has_efficiency for recs in plotted.values() for r in recs):  # old records, or only failures
         return False
     d_max, t_max = distance_budget(track), tick_budget(track)
     longest = max((float(r.distance_m) for recs in plotted.values() for r in recs if r.status == "ok"), default=d_max)
