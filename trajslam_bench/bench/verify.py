@@ -6,7 +6,9 @@ the run that produced them, with the software stack and the CPU that scored
 the records (every track and agent, the seeds spread over each track), scores those
 episodes again on this machine, and compares:
 
-* **per episode**: ``exact`` (every metric, per-trajectory ones included, bit for bit),
+* **per episode**: ``exact`` (every metric, per-trajectory ones and the efficiency fields
+  ``distance_m``, ``discoveries``, ``progress``, ... included, bit for bit; a record written
+  before those fields existed is compared on the fields it has),
   ``last-digits`` (every number within a relative :data:`RTOL` = 1e-9, every flag and
   count equal), or ``diverged`` (named, with the fields that differ). A record edited by
   hand shows up as diverged;
