@@ -5,6 +5,7 @@ from __future__ import annotations
 import gzip
 import json
 import math
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -13,10 +14,11 @@ import pytest
 
 from trajslam_bench.agents import Agent
 from trajslam_bench.bench import Track, efficiency, write_leaderboard
-from trajslam_bench.bench.harness import EpisodeTask, run_batch
+from trajslam_bench.bench.harness import EpisodeTask, evaluate, run_batch
 from trajslam_bench.bench.leaderboard import RECORDS_JSON, load_records, track_rows
 from trajslam_bench.bench.records import EpisodeRecord
 from trajslam_bench.bench.runner import run_episode
+from trajslam_bench.bench.store import ResultStore, _digest
 from trajslam_bench.bench.tracks import get_track
 from trajslam_bench.bench.verify import compare_records, verify_leaderboard
 from trajslam_bench.envs.episode import Episode
@@ -239,3 +241,24 @@ def test_verify_rescoring_checks_new_fields_and_passes_old_records(tmp_path):
     report = verify_leaderboard(tmp_path, sample=1, workers=1, progress=False)
     assert report.counts()["diverged"] == 1 and not report.passed
     assert any(d.startswith("distance_m:") for d in report.episodes[0].differences)
+
+
+@pytest.mark.slow
+def test_a_store_of_records_without_efficiency_runs_those_episodes_again(tmp_path):
+    path = tmp_path / "records.jsonl"
+    tasks = [EpisodeTask(LOW, agent_spec("low", "shortest-path"), 12, 0)]
+    (first,) = evaluate(tasks, ResultStore(path), workers=1, progress=False)
+    row = json.loads(path.read_text())
+    row["record"] = {k: v for k, v in row["record"].items() if k not in EFFICIENCY_FIELDS}
+    row["sha256"] = _digest(row["key"], row["record"])  # a genuine line of an older version
+    path.write_text(json.dumps(row) + "\n")
+    with pytest.warns(RuntimeWarning, match="scored before records held the efficiency fields"):
+        store = ResultStore(path)
+    assert len(store) == 0
+    (again,) = evaluate(tasks, store, workers=1, progress=False)
+    assert again.has_efficiency and compare_records(first.as_dict(), again.as_dict())[0] == "exact"
+    assert len(path.read_text().splitlines()) == 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the new line supersedes the old one: no conflict, no warning
+        reread = ResultStore(path)
+    assert len(reread) == 1 and reread.records()[0].has_efficiency

@@ -49,7 +49,8 @@ RUN_JSON_LAYOUT = """The files of ``run --json PATH`` (all strict JSON; undefine
   ``scenario``, ``seed``, ``episode``, ``episode_seed``, the metrics, ``status``, ``error``;
   its ``episodes`` column holds each episode's full record as the earlier layout had it
   (``json.load(f)["episodes"]``: a list of dicts with ``collided``, ``coverage``,
-  ``rmse_landmarks``, ``rmse_position``, ..., ``per_trajectory``, ``timings_s``);
+  ``rmse_landmarks``, ``rmse_position``, ..., ``per_trajectory``, ``timings_s`` and the
+  efficiency series ``discoveries`` and ``progress``, see :mod:`trajslam_bench.bench.records`);
 * ``PATH`` with ``.run.json`` for ``.json``: the run itself (``scenario``,
   ``scenario_version``, ``high``, ``low``, ``level``, ``seeds``, ``episodes_per_seed``, the
   whole ``config``);

@@ -19,6 +19,10 @@ Integrity:
   delete the wrong line, or start over (``--fresh``);
 * a last line cut short (a kill mid-write) is cut off the file, with a warning, before
   anything is appended, so the next record starts on a line of its own;
+* a finished episode whose record predates the efficiency fields (``distance_m``,
+  ``discoveries``, ``progress``, ...) is not read back: it runs again, with a warning, and its
+  new line supersedes the old one, so resuming a run that an older version started fills
+  every field in;
 * one writer at a time: :meth:`ResultStore.acquire` takes an exclusive ``flock`` on
   ``records.jsonl.lock`` (POSIX systems), and a second run on the same folder refuses with
   :class:`StoreLocked` before it scores anything.
@@ -68,6 +72,11 @@ def episode_key(track: str, track_version: int, level: str, agent: str, agent_ve
 def _digest(key: str, record: dict) -> str:
     body = json.dumps([key, record], sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(body.encode("utf-8")).hexdigest()
+
+
+def _stale(record: dict) -> bool:
+    """A finished episode's record written before records held the efficiency fields: it is scored again."""
+    return record.get("status", "ok") == "ok" and "discoveries" not in record
 
 
 def _same(a: dict, b: dict) -> bool:
@@ -122,6 +131,10 @@ class ResultStore:
                 continue
             if key in rows:
                 first, kept = rows[key]
+                if _stale(kept) != _stale(record):  # an episode scored again by this version replaces its old record
+                    if _stale(kept):
+                        rows[key] = (number, record)
+                    continue
                 if not _same(kept, record):
                     raise StoreError(f"{self.path}: lines {first} and {number} hold different records of episode "
                                      f"{key}; delete the wrong line, or start over (--fresh)")
@@ -131,7 +144,11 @@ class ResultStore:
             warnings.warn(f"{self.path}: ignored {len(bad)} unreadable or altered line(s) (checksum or JSON): "
                           f"line(s) {', '.join(map(str, bad[:20]))}{' ...' if len(bad) > 20 else ''}; their "
                           f"episodes run again", RuntimeWarning, stacklevel=3)
-        self._records = {k: EpisodeRecord.from_dict(r) for k, (_, r) in rows.items()}
+        stale = [k for k, (_, r) in rows.items() if _stale(r)]
+        if stale:
+            warnings.warn(f"{self.path}: {len(stale)} episode(s) were scored before records held the efficiency "
+                          f"fields (distance, discoveries); they run again", RuntimeWarning, stacklevel=3)
+        self._records = {k: EpisodeRecord.from_dict(r) for k, (_, r) in rows.items() if not _stale(r)}
 
     def __contains__(self, key: str) -> bool:
         return key in self._records
