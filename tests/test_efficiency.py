@@ -255,7 +255,8 @@ def test_a_store_of_records_without_efficiency_runs_those_episodes_again(tmp_pat
     with pytest.warns(RuntimeWarning, match="scored before records held the efficiency fields"):
         store = ResultStore(path)
     assert len(store) == 0
-    (again,) = evaluate(tasks, store, workers=1, progress=False)
+    with pytest.warns(RuntimeWarning, match="1 episode"):  # the writer reads the store again once it holds the lock
+        (again,) = evaluate(tasks, store, workers=1, progress=False)
     assert again.has_efficiency and compare_records(first.as_dict(), again.as_dict())[0] == "exact"
     assert len(path.read_text().splitlines()) == 2
     with warnings.catch_warnings():
