@@ -162,6 +162,9 @@ class Episode:
         on_tick: optional observer called with a :class:`TickRecord` after every tick.
         record_trace: keep a :class:`~trajslam_bench.estimation.TraceRecorder` of the
             filter (see :meth:`save_trace`).
+
+    After :meth:`reset`, ``progress`` (:class:`~trajslam_bench.envs.progress.ExplorationProgress`)
+    follows the distance travelled, the discoveries and a sample per trajectory.
     """
 
     def __init__(self, config: EpisodeConfig | None = None, on_tick: Callable[[TickRecord], None] | None = None,
