@@ -38,7 +38,10 @@ def densify_path(points, step: float) -> np.ndarray:
         return pts.copy()
     seg = np.diff(pts, axis=0)
     n = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / step)).astype(int)
-    t = np.concatenate([np.arange(k) / k for k in n])
+    # i / n_j for i < n_j of every segment j, without a Python loop over the segments
+    first = np.repeat(np.cumsum(n) - n, n)
+    per = np.repeat(n, n)
+    t = (np.arange(per.size) - first) / per
     start = np.repeat(pts[:-1], n, axis=0)
     return np.vstack((start + t[:, None] * np.repeat(seg, n, axis=0), pts[-1:]))
 
