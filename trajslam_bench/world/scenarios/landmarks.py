@@ -17,8 +17,9 @@ from trajslam_bench.world.scenarios import register
 SIZE = 3.0
 
 
-def build(rng: np.random.Generator, n_landmarks: int, name: str) -> Arena:
-    boundary = rectangle(SIZE, SIZE)
+def build(rng: np.random.Generator, n_landmarks: int, name: str, size: float = SIZE) -> Arena:
+    """``n_landmarks`` random landmarks in a ``size`` x ``size`` m box, and a random start."""
+    boundary = rectangle(size, size)
     boxes = boundary_walls(boundary)
     landmarks = sample_points(rng, boundary, boxes, n_landmarks)
     arena = Arena(name, None, boundary, boxes, landmarks, np.zeros(3))
