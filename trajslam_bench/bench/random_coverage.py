@@ -27,7 +27,6 @@ from trajslam_bench.planning.sensing import SensingConfig
 from trajslam_bench.seeding import TEST_SEEDS
 from trajslam_bench.world.scenarios import Scenario
 from trajslam_bench.world.scenarios.landmarks import SIZE, build
-from trajslam_bench.world.sensors import LidarConfig
 
 __all__ = ["CoverageRow", "variants", "random_coverage", "format_table"]
 
