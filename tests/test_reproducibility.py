@@ -177,6 +177,14 @@ def test_verify_confirms_a_leaderboard_and_names_a_record_edited_by_hand(tmp_pat
     assert report.environment == []  # the same stack and CPU
     assert {(m.track, m.agent) for m in report.means} == {("wall-1-low", "shortest-path"), ("wall-1-low", "random")}
     assert all(m.inside and m.committed == m.rescored for m in report.means)
+    assert not any("episode configuration changed" in n for n in report.notes)
+
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["tracks"][0]["config_digest"] == get_track("wall-1-low").config_digest()
+    manifest["tracks"][0]["config_digest"] = "0" * 16  # records written under other settings
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    notes = verify_leaderboard(out, sample=1, workers=1, progress=False).notes
+    assert any("wall-1-low: its episode configuration changed" in n for n in notes), notes
 
     records = load_records(out)
     edited = next(r for r in records if r["low"] == "shortest-path" and r["seed"] == 98)

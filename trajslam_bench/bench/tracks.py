@@ -6,6 +6,13 @@ reported beside it), the protocol (test seeds 12, 1111, 98, 4321, 123 x 20 episo
 any episode settings. Bump a track's ``version`` whenever anything that changes its
 numbers changes; results are stored under it.
 
+A track's :meth:`Track.config_digest` hashes its complete episode configuration: every
+:class:`~trajslam_bench.envs.episode.EpisodeConfig` field with the defaults resolved, the
+scenario's version and the values of both noise profiles. The built-in tracks pin their
+digests (``PINNED_DIGESTS``), so a changed default fails the test suite until the track
+version is bumped; leaderboard manifests record the digest and ``trajslam-bench verify``
+compares it.
+
 The first four are the thesis's experiments (Tables 5.4 to 5.7): low-level RMSE among 30
 landmarks and with one wall, each behind the thesis's nearest-unobserved-landmark
 heuristic; coverage among 15 landmarks and with one wall, each above the straight line.
@@ -15,16 +22,21 @@ exploration, which uses no ground truth and does not get stuck behind walls.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 from typing import Any
 from collections.abc import Mapping
 
 from trajslam_bench.contract import Level
 from trajslam_bench.envs.episode import EpisodeConfig
+from trajslam_bench.noise import get_profile
 from trajslam_bench.seeding import TEST_SEEDS
-from trajslam_bench.world.scenarios import Scenario
+from trajslam_bench.world.mjcf_builder import MJCF_DIR
+from trajslam_bench.world.scenarios import Scenario, get_scenario
 
-__all__ = ["Track", "TEST_SEEDS", "get_track", "track_names", "register_track", "tracks"]
+__all__ = ["Track", "TEST_SEEDS", "get_track", "track_names", "register_track", "tracks", "episode_config_payload",
+           "PINNED_DIGESTS"]
 
 _LOW_METRICS = ("rmse_landmarks", "rmse_position", "rmse_orientation")
 _HIGH_METRICS = ("coverage", "explored_share", "rmse_landmarks")
@@ -87,11 +99,63 @@ class Track:
         """The same track with ``episodes`` per seed (smoke runs)."""
         return replace(self, episodes=int(episodes))
 
+    def config_digest(self) -> str:
+        """16 hex digits of sha256 over everything that fixes the track's episodes.
+
+        The resolved episode configuration (:func:`episode_config_payload`), the level and
+        the partner: what decides each episode's numbers. Not the name, version or wording,
+        nor the seeds and episodes per seed, which choose episodes without changing any (a
+        shortened smoke run keeps the digest).
+        """
+        payload = {"episode": episode_config_payload(self.episode_config()), "level": self.level,
+                   "partner": self.partner}
+        text = json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
     def as_dict(self) -> dict:
-        return {"name": self.name, "version": self.version, "scenario": self.scenario, "level": self.level,
+        return {"name": self.name, "version": self.version, "scenario": self.scenario_name, "level": self.level,
                 "partner": self.partner, "metric": self.metric, "metrics": list(self.metrics),
                 "higher_is_better": self.higher_is_better, "seeds": list(self.seeds), "episodes": self.episodes,
-                "config": dict(self.config), "description": self.description, "thesis": self.thesis}
+                "config": dict(self.config), "config_digest": self.config_digest(),
+                "description": self.description, "thesis": self.thesis}
+
+
+def _plain(value: Any) -> Any:
+    # JSON-ready and deterministic: dataclasses by field, numbers as Python floats
+    if isinstance(value, Scenario):
+        return {"scenario": value.name, "version": value.version}
+    if is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in fields(value)}
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if hasattr(value, "tolist"):  # numpy arrays and scalars
+        return _plain(value.tolist())
+    if isinstance(value, bool) or value is None or isinstance(value, (int, str)):
+        return value
+    if isinstance(value, float):
+        return repr(value)  # exact, and NaN/inf stay representable
+    raise TypeError(f"cannot fingerprint a {type(value).__name__} in a track's configuration")
+
+
+def episode_config_payload(config: EpisodeConfig) -> dict:
+    """Every field of ``config`` as plain data, the scenario and noise profiles resolved.
+
+    The scenario appears as its name and version; ``noise`` and ``filter_noise`` as the
+    profiles' values, so editing a profile changes the payload as much as renaming it.
+    """
+    payload = _plain(config)
+    scenario = config.scenario if isinstance(config.scenario, Scenario) else get_scenario(config.scenario)
+    payload["scenario"] = {"scenario": scenario.name, "version": scenario.version}
+    payload["noise"] = _plain(asdict(get_profile(config.noise)) | {"description": None})
+    filter_profile = get_profile(config.filter_noise or config.noise)
+    payload["filter_noise"] = _plain(asdict(filter_profile) | {"description": None})
+    # the robot and the arena template are files the episodes compile; \r dropped so that a
+    # checkout with Windows line endings hashes the same
+    payload["mjcf"] = {name: hashlib.sha256((MJCF_DIR / name).read_bytes().replace(b"\r", b"")).hexdigest()
+                       for name in ("robot.xml", "arena_base.xml")}
+    return payload
 
 
 #: Version of the built-in tracks. 2: the filter corrects the base's odometry (it over-reads its
@@ -135,6 +199,22 @@ for _t in (
     _high("maze", "landmark coverage in the hand-authored maze"),
 ):
     register_track(_t)
+
+
+#: The built-in tracks' :meth:`Track.config_digest` at ``TRACK_VERSION``. A test compares them:
+#: when a default the episodes use changes, bump ``TRACK_VERSION`` and write the new digests.
+PINNED_DIGESTS: dict[str, str] = {
+    "landmarks-30-low": "5d89561e1e29d1a7",
+    "landmarks-15-high": "49383e32ebe662d6",
+    "wall-1-low": "f55cc20e922b7106",
+    "wall-1-high": "a82ab82ea2c2b1c4",
+    "walls-5-low": "b4e3254ff7f7cc3b",
+    "walls-5-high": "65a31123f9479cc4",
+    "walls-15-low": "dce523777d49a373",
+    "walls-15-high": "8b125e4d22e0262b",
+    "maze-low": "befb720c2edb73cb",
+    "maze-high": "1429248f82279379",
+}
 
 
 def track_names() -> list[str]:

@@ -237,6 +237,7 @@ def verify_leaderboard(folder: str | Path = "leaderboard", sample: int = 100, wo
 
     tracks = {}
     recorded_versions = {t["name"]: t.get("version") for t in manifest.get("tracks", [])}
+    recorded_digests = {t["name"]: t.get("config_digest") for t in manifest.get("tracks", [])}
     for name in sorted({r["track"] for r in records}):
         try:
             tracks[name] = get_track(name)
@@ -245,6 +246,10 @@ def verify_leaderboard(folder: str | Path = "leaderboard", sample: int = 100, wo
         if recorded_versions.get(name) not in (None, tracks[name].version):
             notes.append(f"track {name}: version {recorded_versions[name]} recorded, {tracks[name].version} here "
                          f"(the episodes are expected to differ)")
+        elif recorded_digests.get(name) not in (None, tracks[name].config_digest()):
+            notes.append(f"track {name}: its episode configuration changed since the records were written "
+                         f"(digest {recorded_digests[name]} recorded, {tracks[name].config_digest()} here) "
+                         f"at the same version {tracks[name].version}")
     levels = {n: t.level for n, t in tracks.items()}
     recorded_agents = {(a["level"], a["name"]): a for a in manifest.get("agents", [])}
 
