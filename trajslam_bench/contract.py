@@ -87,6 +87,8 @@ class DecisionContext:
             :meth:`predict_collision` (built by the episode once per decision).
         placement_cache: each direction's clear stretch, shared by every placement of this
             decision (the episode's own included), so trying many actions is cheap.
+        path: ``(k, 2)`` estimated positions driven so far in the episode (the start, then
+            every tick), for agents that draw where the robot has been.
         truth: privileged ground truth (see :class:`Truth`); ``None`` for an agent that is
             not privileged.
     """
@@ -117,6 +119,7 @@ class DecisionContext:
     rotate: RotateToHeading | None = field(default_factory=RotateToHeading)
     clearance_map: ClearanceMap | None = field(default=None, repr=False)
     placement_cache: dict = field(default_factory=dict, repr=False, compare=False)
+    path: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
     truth: Truth | None = field(default=None, repr=False)
 
     @property

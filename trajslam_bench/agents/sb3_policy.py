@@ -27,6 +27,7 @@ import os
 import re
 import warnings
 import zipfile
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
@@ -155,7 +156,28 @@ def _expected_spaces(level: str, config=None):
     from trajslam_bench.envs.observations import high_level_space, low_level_space
 
     cfg = config or EpisodeConfig()
-    return (high_level_space if level == "high" else low_level_space)(cfg.max_landmarks, cfg.lidar.n_rays)
+    if level == "high":
+        return high_level_space(cfg.max_landmarks, cfg.lidar.n_rays, grid_view=cfg.grid_view)
+    return low_level_space(cfg.max_landmarks, cfg.lidar.n_rays)
+
+
+PLAYABLE_GRID_VIEWS = ("egocentric", "maps")
+"""Grid views a learned high level can play any track with: the tracks' own observation
+(``egocentric``), or map channels it draws from its decision context (``maps``)."""
+
+
+def trained_config(manifest: Mapping[str, Any] | None):
+    """The episode settings a checkpoint's observations were built with, as far as they matter here.
+
+    Only the grid view is taken from the manifest's training ``config.env_kwargs``; every
+    other observation setting must be the default, which the layout fingerprint checks.
+    """
+    from trajslam_bench.envs.episode import EpisodeConfig
+
+    env = ((manifest or {}).get("config") or {}).get("env_kwargs") or {}
+    view = env.get("grid_view", "egocentric")
+    return EpisodeConfig(grid_view=view) if isinstance(view, str) and view in PLAYABLE_GRID_VIEWS \
+        else EpisodeConfig()
 
 
 def check_json_spaces(data: dict, level: str, path: str | Path, config=None) -> None:
@@ -250,13 +272,14 @@ def load_policy(path: str | Path, level: str, algo: str = "td3", manifest: dict 
 
     path = Path(path)
     data = checkpoint_json(path)
-    check_json_spaces(data, level, path)
+    config = trained_config(manifest)
+    check_json_spaces(data, level, path, config)
     if algo.lower() not in _SAFE_ALGORITHMS:
         raise _needs_pickle(path, f"a {algo.upper()} policy is not rebuilt from plain values here")
     cls = _policy_class(data, dict(manifest or {}), path)
     kwargs = {k: v for k, v in (data.get("policy_kwargs") or {}).items() if k not in (":type:", ":serialized:")}
     kwargs = _plain(kwargs, path, "policy_kwargs")
-    space = _expected_spaces(level)
+    space = _expected_spaces(level, config)
     from gymnasium import spaces
 
     n = ACTION_DIMS[level]
@@ -294,7 +317,7 @@ def check_spaces(model, level: str, path: str | Path, config=None) -> None:
     from trajslam_bench.envs.observations import high_level_space, low_level_space
 
     cfg = config or EpisodeConfig()
-    expected = (high_level_space if level == "high" else low_level_space)(cfg.max_landmarks, cfg.lidar.n_rays)
+    expected = _expected_spaces(level, cfg)
     got = model.observation_space
     if getattr(got, "spaces", None) is None or set(got.spaces) != set(expected.spaces):
         other = "low" if level == "high" else "high"
@@ -348,6 +371,7 @@ class SB3Policy(Agent):
         self.name = info.get("name", Path(weights).stem)
         self.algo = algo or info.get("algo", "td3")
         self.manifest = info
+        self.grid_view = trained_config(info).grid_view if self.level == "high" else None
         check_sha256(weights, info.get("sha256"))  # before any byte of the weights is interpreted
         self._check_fingerprint(weights, info)
         trust = trust_pickle_default() if trust_pickle is None else bool(trust_pickle)
@@ -359,7 +383,7 @@ class SB3Policy(Agent):
             warnings.warn(f"{weights}: unpickling it as trusted (it can run code): {exc}", RuntimeWarning,
                           stacklevel=2)
             self.model = load_sb3_model(weights, self.algo)
-            check_spaces(self.model, self.level, weights)
+            check_spaces(self.model, self.level, weights, trained_config(info))
         self.deterministic = bool(deterministic)
         self._actor: CPUIndependentActor | None = None
 
@@ -367,13 +391,14 @@ class SB3Policy(Agent):
         trained_on = info.get("observation_fingerprint")
         if trained_on is None:
             return
-        from trajslam_bench.envs.episode import EpisodeConfig
         from trajslam_bench.envs.observations import observation_fingerprint
 
-        now = observation_fingerprint(self.level, EpisodeConfig())
+        config = trained_config(info)
+        now = observation_fingerprint(self.level, config)
         if trained_on != now:
+            view = f" with grid view {config.grid_view!r}" if self.level == "high" else ""
             raise CheckpointError(f"{weights}: trained on observation layout {trained_on}, the {self.level} level's "
-                                  f"layout is now {now}; retrain it (the manifest's config says how)")
+                                  f"layout{view} is now {now}; retrain it (the manifest's config says how)")
 
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
@@ -384,6 +409,13 @@ class SB3Policy(Agent):
 
     def act(self, observation, context: DecisionContext | None = None) -> np.ndarray:
         """The policy's action for ``observation`` (the level's Gymnasium observation)."""
+        if self.grid_view == "maps":
+            if context is None:
+                raise ValueError(f"{self.name} observes map channels it draws from the decision context; "
+                                 f"pass the context")
+            from trajslam_bench.envs.observations import context_grid
+
+            observation = {**observation, "grid": context_grid(context)}
         if self.deterministic:
             if self._actor is None:
                 from trajslam_bench.agents.inference import CPUIndependentActor

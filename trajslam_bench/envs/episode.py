@@ -39,6 +39,10 @@ from trajslam_bench.world.scenarios import Scenario
 __all__ = ["EpisodeConfig", "Episode", "TrajectoryResult", "TickRecord"]
 
 
+GRID_VIEWS = ("egocentric", "arena", "maps")
+"""The high-level grid observations :attr:`EpisodeConfig.grid_view` may name."""
+
+
 @dataclass(frozen=True)
 class EpisodeConfig:
     """Everything that defines an episode besides the agents and the seed.
@@ -64,7 +68,9 @@ class EpisodeConfig:
         known_correspondence: the filter is told the true landmark ids (no association).
         max_landmarks: landmark slots of the padded EKF state in observations.
         grid_resolution: occupancy grid resolution (m/px).
-        grid_view: ``"egocentric"`` or ``"arena"`` 72 x 72 high-level grid view.
+        grid_view: the high-level grid observation: ``"egocentric"`` (the thesis's 72 x 72
+            window), ``"arena"`` (the whole grid at 72 x 72) or ``"maps"`` (eight 72 x 72
+            map channels, :mod:`trajslam_bench.mapping.map_channels`).
         stop_when_all_discovered: end the episode once every landmark was observed.
         collision_penalty_low, collision_penalty_high: thesis 5.3.1 (-2000) and 4.3 (-200).
         max_v, max_w: the PD follower's saturation (clipped to the robot's wheel limits).
@@ -96,8 +102,8 @@ class EpisodeConfig:
             raise ValueError("n_trajectories and n_goals must be >= 1")
         if self.trajectory not in ("bezier", "cubic"):
             raise ValueError(f"trajectory must be 'bezier' or 'cubic', got {self.trajectory!r}")
-        if self.grid_view not in ("egocentric", "arena"):
-            raise ValueError(f"grid_view must be 'egocentric' or 'arena', got {self.grid_view!r}")
+        if self.grid_view not in GRID_VIEWS:
+            raise ValueError(f"grid_view must be one of {', '.join(map(repr, GRID_VIEWS))}, got {self.grid_view!r}")
         if abs(self.sensing.max_range - self.lidar.max_range) > 1e-12:
             object.__setattr__(self, "sensing", replace(self.sensing, max_range=self.lidar.max_range))
 
@@ -197,6 +203,8 @@ class Episode:
         self.tick = 0
         self.trajectories: list[TrajectoryResult] = []
         self.location = arena.start_pose[:2].copy()
+        # the estimated positions driven so far (map channels draw it; an agent's context carries it)
+        self._path: list[np.ndarray] = [np.asarray(self.ekf.pose, float)[:2].copy()]
         self.target: np.ndarray | None = None
         self.trajectory: Trajectory | None = None
         self.prev_action = np.zeros(3)
@@ -258,6 +266,11 @@ class Episode:
         """Percentage of the arena's landmarks observed at least once."""
         return coverage(np.flatnonzero(self.discovered), len(self.discovered)) if len(self.discovered) else 100.0
 
+    @property
+    def path(self) -> np.ndarray:
+        """``(k, 2)`` estimated positions of the robot so far: the start, then every tick."""
+        return np.array(self._path, float).reshape(-1, 2)
+
     def truth(self) -> Truth:
         """Privileged ground truth for oracle heuristics."""
         return Truth(self._truth_arena.landmarks.copy(), self.discovered.copy(), self.world.pose)
@@ -279,7 +292,7 @@ class Episode:
             trajectory_kind=cfg.trajectory, n_goals=cfg.n_goals, action_scale=cfg.action_scale,
             max_v=self.max_v, max_w=self.max_w, robot_radius=cfg.safety.robot_radius, robot=self.world.robot,
             safety=cfg.safety, rotate=cfg.rotate, clearance_map=self.clearance_map(),
-            placement_cache=self._placement_cache(), truth=self.truth() if privileged else None)
+            placement_cache=self._placement_cache(), path=self.path, truth=self.truth() if privileged else None)
 
     def _placement_cache(self) -> dict:
         """Clear stretches of this tick's scan and map, shared by the agent's tries and the placement."""
@@ -436,6 +449,7 @@ class Episode:
             record["backoff_ticks"] = before["ticks"]
         record.update(collided=False, aborted=None)
         n_before, discovered_before = self._filter.n_landmarks, int(self.discovered.sum())
+        first = len(record["est"])
         while not tracker.done:
             g = int(tracker.index[0])
             t0 = time.perf_counter()
@@ -460,6 +474,7 @@ class Episode:
             if self.frame.collided:
                 record["collided"] = True
                 break
+        self._path.extend(pose[:2] for pose in record["est"][first:])
         record["turn_ticks"] = int(tracker.held[0])
         record.setdefault("n_before", n_before)
         record.setdefault("discovered_before", discovered_before)

@@ -66,7 +66,8 @@ class HighLevelEnv(EpisodeEnv):
         super().__init__(EpisodeConfig(scenario=scenario, **config), render_mode)
         self._explored = ExploredShare() if "explored" in self.reward_spec.terms else None
         self.low = make_agent("low", low)
-        self.observation_space = high_level_space(self.config.max_landmarks, self.config.lidar.n_rays)
+        self.observation_space = high_level_space(self.config.max_landmarks, self.config.lidar.n_rays,
+                                                  grid_view=self.config.grid_view)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
 
     def _obs(self) -> dict[str, np.ndarray]:

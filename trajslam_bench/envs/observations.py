@@ -10,7 +10,10 @@ image in ``[0, 255]``, which SB3 recognises as an image and feeds to its CNN.
 * ``lidar`` ``(n_rays,)``: ranges divided by the maximum range, in ``[0, 1]``.
 * low level only: ``sensing`` ``(4,)``, the current and the next sensing location (world
   frame), and ``prev_action`` ``(3,)``.
-* high level only: ``grid`` ``(1, 72, 72)`` uint8, the median-blurred occupancy grid view.
+* high level only: ``grid`` ``(1, 72, 72)`` uint8, the median-blurred occupancy grid view;
+  with ``grid_view="maps"`` ``(8, 72, 72)``, the map channels of
+  :func:`~trajslam_bench.mapping.map_channels.map_channels` (obstacles, explored space, the
+  robot and its path, at the arena's scale and at a local one).
 """
 
 from __future__ import annotations
@@ -20,8 +23,10 @@ from typing import cast
 import numpy as np
 from gymnasium import spaces
 
+from trajslam_bench.mapping.map_channels import MAP_CHANNELS, map_channels
+
 __all__ = ["GRID_SIZE", "low_level_space", "high_level_space", "padded_state", "observation_layout",
-           "observation_fingerprint"]
+           "observation_fingerprint", "grid_channels", "context_grid"]
 
 GRID_SIZE = 72
 _BIG = 1e3  # generous finite bounds: states are metres and radians
@@ -58,11 +63,29 @@ def low_level_space(max_landmarks: int, n_rays: int) -> spaces.Dict:
     return spaces.Dict(entries)
 
 
-def high_level_space(max_landmarks: int, n_rays: int, grid_size: int = GRID_SIZE) -> spaces.Dict:
+def grid_channels(grid_view: str) -> int:
+    """Channels of the high-level ``grid`` observation for a grid view."""
+    return len(MAP_CHANNELS) if grid_view == "maps" else 1
+
+
+def high_level_space(max_landmarks: int, n_rays: int, grid_size: int = GRID_SIZE,
+                     grid_view: str = "egocentric") -> spaces.Dict:
     """Observation space of the high-level (sensing-location) policy."""
     entries = _common(max_landmarks, n_rays)
-    entries["grid"] = spaces.Box(0, 255, (1, grid_size, grid_size), np.uint8)
+    entries["grid"] = spaces.Box(0, 255, (grid_channels(grid_view), grid_size, grid_size), np.uint8)
     return spaces.Dict(entries)
+
+
+def context_grid(context, size: int = GRID_SIZE) -> np.ndarray:
+    """The ``(8, size, size)`` map channels of a :class:`~trajslam_bench.contract.DecisionContext`.
+
+    What ``grid_view="maps"`` observes, built from what every agent is given (the
+    estimated grid, pose and path), so an agent trained on it can play a track whose
+    episodes observe another view.
+    """
+    grid = np.asarray(context.grid)
+    return map_channels(grid, grid == 0, context.grid_spec, context.pose, context.path, context.robot_radius,
+                        size=size)
 
 
 def low_level_observation(episode, max_landmarks: int) -> dict[str, np.ndarray]:
@@ -78,8 +101,12 @@ def high_level_observation(episode, max_landmarks: int) -> dict[str, np.ndarray]
     """The high-level observation of an :class:`~trajslam_bench.envs.episode.Episode` now."""
     state, mask = padded_state(episode.ekf.state, max_landmarks)
     cfg = episode.config
-    view = episode.mapper.policy_view(episode.ekf.pose, size=GRID_SIZE, mode=cfg.grid_view)
-    return {"state": state, "mask": mask, "lidar": _lidar(episode), "grid": view[None].astype(np.uint8)}
+    if cfg.grid_view == "maps":
+        grid = map_channels(episode.mapper.grid, episode.mapper.occupied, episode.spec, episode.ekf.pose,
+                            episode.path, cfg.safety.robot_radius, size=GRID_SIZE)
+    else:
+        grid = episode.mapper.policy_view(episode.ekf.pose, size=GRID_SIZE, mode=cfg.grid_view)[None]
+    return {"state": state, "mask": mask, "lidar": _lidar(episode), "grid": grid.astype(np.uint8)}
 
 
 def _lidar(episode) -> np.ndarray:
@@ -98,7 +125,8 @@ def observation_layout(level: str, config) -> dict:
     if level not in ("high", "low"):
         raise ValueError(f"level must be 'high' or 'low', got {level!r}")
     lidar = config.lidar
-    space = (high_level_space if level == "high" else low_level_space)(config.max_landmarks, lidar.n_rays)
+    space = (high_level_space(config.max_landmarks, lidar.n_rays, grid_view=config.grid_view) if level == "high"
+             else low_level_space(config.max_landmarks, lidar.n_rays))
     entries = {k: {"shape": list(b.shape), "dtype": str(b.dtype), "low": float(np.min(b.low)),
                    "high": float(np.max(b.high))} for k, b in _boxes(space).items()}
     return {"level": level, "observation": entries, "action_dim": 2 if level == "high" else 3,
