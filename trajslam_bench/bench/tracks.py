@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
+from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Any
 from collections.abc import Mapping
 
@@ -139,6 +139,14 @@ def _plain(value: Any) -> Any:
     raise TypeError(f"cannot fingerprint a {type(value).__name__} in a track's configuration")
 
 
+#: What a noise profile decides, read by name: how the profile class stores them does not matter.
+_PROFILE_VALUES = ("sim_q", "sim_r", "q", "r", "cx", "q_cov", "slip", "dt", "motion", "odometry_scale")
+
+
+def _profile_values(profile: Any) -> dict:
+    return {"name": profile.name, **{k: _plain(getattr(profile, k)) for k in _PROFILE_VALUES}}
+
+
 def episode_config_payload(config: EpisodeConfig) -> dict:
     """Every field of ``config`` as plain data, the scenario and noise profiles resolved.
 
@@ -148,9 +156,8 @@ def episode_config_payload(config: EpisodeConfig) -> dict:
     payload = _plain(config)
     scenario = config.scenario if isinstance(config.scenario, Scenario) else get_scenario(config.scenario)
     payload["scenario"] = {"scenario": scenario.name, "version": scenario.version}
-    payload["noise"] = _plain(asdict(get_profile(config.noise)) | {"description": None})
-    filter_profile = get_profile(config.filter_noise or config.noise)
-    payload["filter_noise"] = _plain(asdict(filter_profile) | {"description": None})
+    payload["noise"] = _profile_values(get_profile(config.noise))
+    payload["filter_noise"] = _profile_values(get_profile(config.filter_noise or config.noise))
     # the robot and the arena template are files the episodes compile; \r dropped so that a
     # checkout with Windows line endings hashes the same
     payload["mjcf"] = {name: hashlib.sha256((MJCF_DIR / name).read_bytes().replace(b"\r", b"")).hexdigest()
@@ -204,16 +211,16 @@ for _t in (
 #: The built-in tracks' :meth:`Track.config_digest` at ``TRACK_VERSION``. A test compares them:
 #: when a default the episodes use changes, bump ``TRACK_VERSION`` and write the new digests.
 PINNED_DIGESTS: dict[str, str] = {
-    "landmarks-30-low": "5d89561e1e29d1a7",
-    "landmarks-15-high": "49383e32ebe662d6",
-    "wall-1-low": "f55cc20e922b7106",
-    "wall-1-high": "a82ab82ea2c2b1c4",
-    "walls-5-low": "b4e3254ff7f7cc3b",
-    "walls-5-high": "65a31123f9479cc4",
-    "walls-15-low": "dce523777d49a373",
-    "walls-15-high": "8b125e4d22e0262b",
-    "maze-low": "befb720c2edb73cb",
-    "maze-high": "1429248f82279379",
+    "landmarks-30-low": "089b78b061b810b2",
+    "landmarks-15-high": "4aa99a083e18a294",
+    "wall-1-low": "192ca2f07ef362c4",
+    "wall-1-high": "6b0712f205d36be0",
+    "walls-5-low": "d52d4650a3282004",
+    "walls-5-high": "1ff4c61ad648343b",
+    "walls-15-low": "483bf3c4536c9b3e",
+    "walls-15-high": "6785df1cc9b6f29e",
+    "maze-low": "9e6eaa53d02a9f22",
+    "maze-high": "79f1bd3562c0f731",
 }
 
 
