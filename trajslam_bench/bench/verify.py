@@ -6,7 +6,9 @@ the run that produced them, with the software stack and the CPU that scored
 the records (every track and agent, the seeds spread over each track), scores those
 episodes again on this machine, and compares:
 
-* **per episode**: ``exact`` (every metric, per-trajectory ones included, bit for bit),
+* **per episode**: ``exact`` (every metric, per-trajectory ones and the efficiency fields
+  ``distance_m``, ``discoveries``, ``progress``, ... included, bit for bit; a record written
+  before those fields existed is compared on the fields it has),
   ``last-digits`` (every number within a relative :data:`RTOL` = 1e-9, every flag and
   count equal), or ``diverged`` (named, with the fields that differ). A record edited by
   hand shows up as diverged;
@@ -237,6 +239,7 @@ def verify_leaderboard(folder: str | Path = "leaderboard", sample: int = 100, wo
 
     tracks = {}
     recorded_versions = {t["name"]: t.get("version") for t in manifest.get("tracks", [])}
+    recorded_digests = {t["name"]: t.get("config_digest") for t in manifest.get("tracks", [])}
     for name in sorted({r["track"] for r in records}):
         try:
             tracks[name] = get_track(name)
@@ -245,6 +248,10 @@ def verify_leaderboard(folder: str | Path = "leaderboard", sample: int = 100, wo
         if recorded_versions.get(name) not in (None, tracks[name].version):
             notes.append(f"track {name}: version {recorded_versions[name]} recorded, {tracks[name].version} here "
                          f"(the episodes are expected to differ)")
+        elif recorded_digests.get(name) not in (None, tracks[name].config_digest()):
+            notes.append(f"track {name}: its episode configuration changed since the records were written "
+                         f"(digest {recorded_digests[name]} recorded, {tracks[name].config_digest()} here) "
+                         f"at the same version {tracks[name].version}")
     levels = {n: t.level for n, t in tracks.items()}
     recorded_agents = {(a["level"], a["name"]): a for a in manifest.get("agents", [])}
 
