@@ -203,7 +203,8 @@ def test_a_worker_that_always_dies_costs_only_its_own_episode(tmp_path, ray_clus
                        retries=0)
     assert len(records) == len(tasks) == 4
     dead = [r for r in records if r.low == "always-dies"]
-    assert all(r.status == "failed" and "worker process running it died 1 times" in r.error for r in dead)
+    # the agent runs in a process of its own inside the Ray task: that process is the one that dies
+    assert all(r.status == "failed" and "process running it died 1 times" in r.error for r in dead)
     assert all(r.status == "ok" for r in records if r.low == "shortest-path")
 
 
