@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import signal
 import socket
 import subprocess
@@ -225,6 +226,21 @@ def one_thread() -> None:
         sys.modules["torch"].set_num_threads(1)
 
 
+def _spec_bytes(spec: AgentSpec) -> bytes:
+    """The spec pickled for the agent's process: by reference, or by value where it must be.
+
+    A class that reached this process by value (a Ray task's agent from a module its
+    workers cannot import) cannot be pickled by reference; cloudpickle (a dependency of
+    Stable-Baselines3 and Ray) sends it by value, and plain ``pickle`` loads that.
+    """
+    try:
+        return pickle.dumps(spec, protocol=pickle.HIGHEST_PROTOCOL)
+    except (pickle.PicklingError, AttributeError, TypeError):
+        import cloudpickle  # type: ignore[import-untyped]
+
+        return cloudpickle.dumps(spec, protocol=pickle.HIGHEST_PROTOCOL)
+
+
 def _fingerprint() -> str:
     # a fresh interpreter imports the package from disk: one edited or reinstalled since the
     # worker started would answer with other code (and other numbers)
@@ -284,7 +300,7 @@ def agent_main(fd: int) -> None:
             reply(error=f"could not be built: its process imported other trajslam-bench code (fingerprint "
                         f"{_fingerprint()}) than its worker ({fingerprint}): the package changed during the run")
             return
-        spec = conn.recv()  # imports a factory given as a class: start-up, not building
+        spec = pickle.loads(conn.recv_bytes())  # imports a factory given as a class: start-up, not building
         reply(ready=True)
     except (EOFError, OSError):  # the worker is gone
         os._exit(1)
@@ -362,7 +378,7 @@ class IsolatedAgent(Agent):
         self._conn = Connection(os.dup(ours.fileno()))
         ours.close()
         self._conn.send((list(sys.path), os.getcwd(), _fingerprint()))
-        self._conn.send(self.spec)
+        self._conn.send_bytes(_spec_bytes(self.spec))
         self._reply("start-up", START_TIMEOUT_S if self.timeout is not None else None)
         built = self._reply("build", self.timeout)
         self.name = str(built.get("name", self.spec.name))
