@@ -379,9 +379,7 @@ class _Worker:
     def __init__(self, ctx, partners, settings) -> None:
         self.conn, child = ctx.Pipe()
         self.clock = ctx.RawValue("d", 0.0)
-        # not a daemon: a daemon may not start the agents' own processes; it ends with this
-        # process all the same (die_with_parent) and is stopped or killed when the run ends
-        self.proc = ctx.Process(target=_worker_main, args=(child, self.clock, partners, settings), daemon=False,
+        self.proc = ctx.Process(target=_worker_main, args=(child, self.clock, partners, settings), daemon=True,
                                 name="trajslam-bench worker")
         self.proc.start()
         child.close()
