@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from trajslam_bench.estimation import EKFSLAM, EstimationError, KinematicStream, NotPositiveDefiniteError, ekf_slam
+from trajslam_bench.estimation import EKFSLAM, EstimationError, KinematicStream, NotPositiveDefiniteError, corrections
 from trajslam_bench.estimation.kernels import HAVE_NUMBA
 
 DT = 0.1
@@ -124,7 +124,7 @@ def test_posterior_matches_independent_dense_ekf(method, backend, motion):
     P0 = np.diag([1e-3, 2e-3, 1e-3])
     ekf = EKFSLAM(x0, P0, noise=None, Q=Q, R=R, Cx=CX, dt=DT, motion=motion, method=method, backend=backend,
                   capacity=2)
-    assert ekf.backend == backend and ekf.motion == motion
+    assert ekf.backend == (backend if method == "fast" else "filterpy") and ekf.motion == motion
     x, P = x0.copy(), P0.copy()
     for u, obs in scripted_run():
         ekf.predict(u)
@@ -276,7 +276,7 @@ def test_capacity_growth_keeps_estimate_and_hides_unused_slots():
     assert ekf.x.shape == (13, 1) and ekf.P.shape == (13, 13)
     ekf.set_state(ekf.state[:7], ekf.covariance[:7, :7])
     assert ekf.n_landmarks == 2
-    assert not np.any(ekf._xbuf[7:]) and not np.any(ekf._Pbuf[7:]) and not np.any(ekf._Pbuf[:, 7:])
+    assert not np.any(ekf._state.xbuf[7:]) and not np.any(ekf._state.Pbuf[7:]) and not np.any(ekf._state.Pbuf[:, 7:])
 
 
 def test_max_landmarks_is_enforced():
@@ -371,7 +371,7 @@ def test_backend_selection(monkeypatch):
     with pytest.raises(EstimationError, match="numpy backend"):
         EKFSLAM(noise="calibrated", linearization="fej", backend="numba")
     # without numba, "auto" falls back to numpy and an explicit "numba" is refused
-    monkeypatch.setattr(ekf_slam._load_kernels(), "HAVE_NUMBA", False)
+    monkeypatch.setattr(corrections.load_kernels(), "HAVE_NUMBA", False)
     assert EKFSLAM(noise="calibrated", backend="auto").backend == "numpy"
     with pytest.raises(EstimationError, match="needs numba"):
         EKFSLAM(noise="calibrated", backend="numba")

@@ -166,7 +166,7 @@ def test_fej_gains_no_information_along_the_unobservable_rotation():
         for _ in range(300):
             ekf.step_frame(frame)
             if linearization == "fej":
-                p, lms = ekf._fej_position, np.array(ekf._fej_landmarks).reshape(-1, 2)
+                p, lms = ekf.correction.fej_position, np.array(ekf.correction.fej_landmarks).reshape(-1, 2)
             else:
                 p, lms = ekf.pose[:2], ekf.landmarks
             N = np.concatenate([[-p[1], p[0], 1.0], np.stack([-lms[:, 1], lms[:, 0]], -1).reshape(-1)])

@@ -160,7 +160,7 @@ def test_unpickled_filter_updates_its_own_buffers():
     ekf.step((0.2, 0.1), np.array([[0.4, 0.2], [0.5, -1.0]]))
     for how, copier in COPIES.items():
         clone, reference = copier(ekf), copy.deepcopy(ekf)
-        assert np.shares_memory(clone.x, clone._xbuf) and np.shares_memory(clone.P, clone._Pbuf), how
+        assert np.shares_memory(clone.x, clone._state.xbuf) and np.shares_memory(clone.P, clone._state.Pbuf), how
         for filt in (reference, clone):
             filt.step((0.3, -0.2), np.array([[0.45, 0.25]]))
         np.testing.assert_array_equal(reference.state, clone.state)

@@ -15,12 +15,13 @@ converts the variances through their densities (see :class:`~trajslam_bench.esti
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import math
+from dataclasses import dataclass, field, replace
 from typing import cast
 
 import numpy as np
 
-__all__ = ["NoiseProfile", "get_profile", "register_profile", "profile_names"]
+__all__ = ["NoiseProfile", "FilterNoise", "get_profile", "register_profile", "profile_names"]
 
 
 @dataclass(frozen=True)
@@ -102,6 +103,10 @@ class NoiseProfile:
     def Cx(self) -> np.ndarray:
         """Filter state noise as a 3x3 matrix (per step of :attr:`dt`)."""
         return np.diag(self.cx).astype(float)
+
+    def filter_noise(self, dt: float | None = None) -> FilterNoise:
+        """The filter's noise of this profile, per step of ``dt`` (default: :attr:`dt`)."""
+        return FilterNoise.create(self.dt if dt is None else dt, profile=self)
 
     def scaled(self, factor: float, name: str) -> NoiseProfile:
         """Every variance (simulated and assumed) multiplied by ``factor``."""
@@ -210,3 +215,229 @@ MEASURED_THESIS_SLIP = (0.0, 0.0, 0.0, 0.00021)
 
 register_profile(calibrated_profile("thesis", q=MEASURED_THESIS_Q, slip=MEASURED_THESIS_SLIP,
                                     odometry_scale=MEASURED_ODOMETRY_SCALE, name="calibrated"))
+
+
+# ---------------------------------------------------------------- the filter's noise model
+def _noise_matrix(value, n: int, name: str) -> np.ndarray:
+    """A validated, read-only ``n x n`` noise matrix (a length-``n`` vector is its diagonal).
+
+    Pure-Python checks: a planner's simulated rollouts replace the odometry noise once per
+    predict.
+    """
+    m = np.array(value, dtype=float)
+    if m.ndim == 1 and m.shape[0] == n:
+        m = np.diag(m)
+    if m.shape != (n, n):
+        raise ValueError(f"{name} must have shape {(n, n)} (or be its diagonal), got {m.shape}")
+    rows = m.tolist()
+    flat = [v for row in rows for v in row]
+    if not all(math.isfinite(v) for v in flat):
+        raise ValueError(f"{name} must be finite, got {rows}")
+    if any(abs(rows[i][j] - rows[j][i]) > 1e-12 for i in range(n) for j in range(i)):
+        raise ValueError(f"{name} must be symmetric, got {rows}")
+    if n == 2:
+        (a, b), (_, d) = rows
+        psd = a >= 0.0 and d >= 0.0 and a * d - b * b >= -1e-24
+    else:
+        psd = bool(np.linalg.eigvalsh(m).min() >= -1e-12)
+    if not psd:
+        raise ValueError(f"{name} must be positive semi-definite, got {rows}")
+    m = 0.5 * (m + m.T)
+    m.setflags(write=False)
+    return m
+
+
+def _slip_matrix(value) -> np.ndarray:
+    m = np.array(value, dtype=float)
+    if m.shape == (4,):
+        m = m.reshape(2, 2)
+    if m.shape != (2, 2):
+        raise ValueError(f"slip must be 2x2 (or 4 numbers a_vv, a_vw, a_wv, a_ww), got shape {m.shape}")
+    if not (np.all(np.isfinite(m)) and np.all(m >= 0)):
+        raise ValueError(f"slip coefficients must be finite and >= 0, got {m.tolist()}")
+    m.setflags(write=False)
+    return m
+
+
+def _scale_vector(value) -> np.ndarray:
+    try:
+        m = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f"odometry_scale must be two numbers (s_v, s_w), got {value!r}") from None
+    if m.shape != (2,) or not (np.all(np.isfinite(m)) and np.all(m > 0)):
+        raise ValueError(f"odometry_scale must be two finite numbers > 0 (s_v, s_w), got {m.tolist()}")
+    m.setflags(write=False)
+    return m
+
+
+def _step(dt) -> float:
+    try:
+        dt = float(dt)
+    except (TypeError, ValueError):
+        raise ValueError(f"dt must be a number of seconds, got {dt!r}") from None
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be finite and > 0, got {dt}")
+    return dt
+
+
+#: the checks of :meth:`FilterNoise.replace`, by name: ``check(value, dt)``
+_CHECKS = {"Q": lambda v, dt: _noise_matrix(v, 2, "Q"), "R": lambda v, dt: _noise_matrix(v, 2, "R"),
+           "Cx": lambda v, dt: _noise_matrix(v, 3, "Cx"), "slip": lambda v, dt: _slip_matrix(v),
+           "odometry_scale": lambda v, dt: _scale_vector(v),
+           "Q_density": lambda v, dt: _noise_matrix(_noise_matrix(v, 2, "Q_density") / dt, 2, "Q"),
+           "Cx_density": lambda v, dt: _noise_matrix(_noise_matrix(v, 3, "Cx_density") * dt, 3, "Cx")}
+
+
+@dataclass(frozen=True, eq=False)
+class FilterNoise:
+    """The noise model of the filter, per step of ``dt``: one immutable, validated value.
+
+    Build one with :meth:`create` (or :meth:`NoiseProfile.filter_noise`); the constructor
+    takes the fields as they are, already validated. Every array is read-only, so changing
+    one in place raises instead of doing nothing; :meth:`replace` gives a new value.
+
+    Attributes:
+        Q: odometry noise ``2x2`` on the corrected ``(v, w)``, per step of ``dt``: the
+            covariance of the odometry's mean velocity over one step ((m/s)^2, (rad/s)^2).
+        R: observation noise ``2x2`` on ``(range, bearing)`` (m^2, rad^2).
+        Cx: additive pose noise ``3x3`` per step of ``dt`` (m^2, m^2, rad^2).
+        slip: 2x2 ``A`` adding ``A @ (|v|, |w|)`` to the diagonal of ``Q`` (per step of ``dt``;
+            see :attr:`NoiseProfile.slip`).
+        odometry_scale: ``(s_v, s_w)``: a predict with odometry ``(v, w)`` moves by
+            ``(s_v v, s_w w)``.
+        dt: the step (s) the per-step values refer to.
+
+    A prediction over an interval ``t`` uses ``Q dt / t`` and ``Cx t / dt`` (white noise:
+    :attr:`Q_density` and :attr:`Cx_density` are the same noise per second).
+    """
+
+    Q: np.ndarray
+    R: np.ndarray
+    Cx: np.ndarray
+    slip: np.ndarray
+    odometry_scale: np.ndarray
+    dt: float
+    # plain-float copies for the per-predict slip noise (numpy's per-call overhead would
+    # dominate 2x2 arithmetic)
+    _q_entries: list[list[float]] = field(init=False, repr=False)
+    _slip_entries: list[list[float]] = field(init=False, repr=False)
+    has_slip: bool = field(init=False, repr=False)
+    has_scale: bool = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self._derive()
+
+    def _derive(self) -> None:
+        slip = self.slip.tolist()
+        object.__setattr__(self, "_q_entries", self.Q.tolist())
+        object.__setattr__(self, "_slip_entries", slip)
+        object.__setattr__(self, "has_slip", any(v != 0.0 for row in slip for v in row))
+        object.__setattr__(self, "has_scale", any(v != 1.0 for v in self.odometry_scale.tolist()))
+
+    def __setstate__(self, state: dict) -> None:
+        # a copied or unpickled array is writable again; the value keeps its arrays read-only
+        for key in ("Q", "R", "Cx", "slip", "odometry_scale"):
+            state[key] = np.array(state[key], dtype=float)
+            state[key].setflags(write=False)
+        self.__dict__.update(state)
+
+    @classmethod
+    def create(cls, dt: float = 0.1, *, profile: NoiseProfile | str | None = None, Q=None, R=None, Cx=None,
+               Q_density=None, Cx_density=None, slip=None, odometry_scale=None) -> FilterNoise:
+        """Noise at step ``dt`` from a profile and explicit values, each of which overrides it.
+
+        Without a profile ``Q`` (or ``Q_density``) and ``R`` are required, ``Cx`` and ``slip``
+        default to zero and ``odometry_scale`` to ``(1, 1)``. A profile's per-step values
+        refer to its own ``dt`` and are converted.
+
+        Raises:
+            ValueError: a missing, doubly given or invalid value.
+            KeyError: an unknown profile name.
+        """
+        dt = _step(dt)
+        prof = None if profile is None else get_profile(profile)
+        if Q is not None and Q_density is not None:
+            raise ValueError("give Q (per step of dt) or Q_density (per second), not both")
+        if Cx is not None and Cx_density is not None:
+            raise ValueError("give Cx (per step of dt) or Cx_density (per second), not both")
+        if prof is None and ((Q is None and Q_density is None) or R is None):
+            raise ValueError("without a noise profile (noise=...), Q (or Q_density) and R must be given; "
+                             "Cx and slip then default to zero")
+        # a profile's per-step values refer to its own step; the ratio is exactly 1.0 when the
+        # steps agree, so the common case is bit-for-bit the profile's numbers
+        to_step = 1.0 if prof is None else prof.dt / dt
+        if Q_density is not None:
+            q = _noise_matrix(_noise_matrix(Q_density, 2, "Q_density") / dt, 2, "Q")
+        elif Q is not None:
+            q = _noise_matrix(Q, 2, "Q")
+        else:
+            q = _noise_matrix(cast(NoiseProfile, prof).Q * to_step, 2, "Q")
+        r = _noise_matrix(R if R is not None else cast(NoiseProfile, prof).R, 2, "R")
+        if Cx_density is not None:
+            cx = _noise_matrix(_noise_matrix(Cx_density, 3, "Cx_density") * dt, 3, "Cx")
+        elif Cx is not None:
+            cx = _noise_matrix(Cx, 3, "Cx")
+        else:
+            cx = _noise_matrix(np.zeros((3, 3)) if prof is None else prof.Cx / to_step, 3, "Cx")
+        if slip is None:
+            slip = np.zeros((2, 2)) if prof is None else prof.slip_matrix * to_step
+        if odometry_scale is None:
+            odometry_scale = (1.0, 1.0) if prof is None else prof.odometry_scale
+        return cls(q, r, cx, _slip_matrix(slip), _scale_vector(odometry_scale), dt)
+
+    @property
+    def Q_density(self) -> np.ndarray:
+        """:attr:`Q` per second, ``Q dt`` (read-only)."""
+        m = self.Q * self.dt
+        m.setflags(write=False)
+        return m
+
+    @property
+    def Cx_density(self) -> np.ndarray:
+        """:attr:`Cx` per second, ``Cx / dt`` (read-only)."""
+        m = self.Cx / self.dt
+        m.setflags(write=False)
+        return m
+
+    def replace(self, **values) -> FilterNoise:
+        """A copy with some values replaced and validated: any field but ``dt`` (see
+        :meth:`at_step`), or ``Q_density`` / ``Cx_density`` (per second, at this ``dt``).
+
+        Raises:
+            ValueError: an invalid value or an unknown name.
+        """
+        fields = {"Q": self.Q, "R": self.R, "Cx": self.Cx, "slip": self.slip, "odometry_scale": self.odometry_scale}
+        for name, value in values.items():
+            check = _CHECKS.get(name)
+            if check is None:
+                raise ValueError(f"unknown noise value {name!r}; known: {', '.join(_CHECKS)}")
+            fields[name.replace("_density", "")] = check(value, self.dt)
+        # the untouched fields are validated already: only the replaced ones are checked
+        return FilterNoise(dt=self.dt, **fields)
+
+    def at_step(self, dt: float) -> FilterNoise:
+        """The same noise (the same densities) per step of another ``dt``."""
+        dt = _step(dt)
+        q_density, cx_density, slip_density = self.Q_density, self.Cx_density, self.slip * self.dt
+        q = _noise_matrix(_noise_matrix(q_density, 2, "Q_density") / dt, 2, "Q")
+        cx = _noise_matrix(_noise_matrix(cx_density, 3, "Cx_density") * dt, 3, "Cx")
+        return FilterNoise(q, self.R, cx, _slip_matrix(slip_density / dt), self.odometry_scale, dt)
+
+    def corrected(self, u: np.ndarray) -> np.ndarray:
+        """The ``(v, w)`` a predict with odometry ``u`` moves by: ``u`` times :attr:`odometry_scale`."""
+        return u * self.odometry_scale if self.has_scale else u
+
+    def step_noise(self, u: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(Q, Cx)`` of a predict with the corrected odometry ``u`` over ``dt`` seconds: the
+        slip noise at ``u``, both scaled to the interval."""
+        q, cx = self.Q, self.Cx
+        if self.has_slip:
+            v, w = u.tolist()
+            v, w = abs(v), abs(w)
+            (a, b), (c, d) = self._slip_entries
+            (q00, q01), (q10, q11) = self._q_entries
+            q = np.array([[q00 + a * v + b * w, q01], [q10, q11 + c * v + d * w]])
+        if dt != self.dt:
+            ratio = dt / self.dt
+            q, cx = q / ratio, cx * ratio
+        return q, cx
