@@ -21,7 +21,7 @@ from typing import cast
 
 import numpy as np
 
-__all__ = ["NoiseProfile", "FilterNoise", "get_profile", "register_profile", "profile_names"]
+__all__ = ["NoiseProfile", "get_profile", "register_profile", "profile_names"]
 
 
 @dataclass(frozen=True)
@@ -441,3 +441,25 @@ class FilterNoise:
             ratio = dt / self.dt
             q, cx = q / ratio, cx * ratio
         return q, cx
+
+
+class NoiseValue:
+    """An attribute of an object holding a :class:`FilterNoise` in its ``noise`` attribute:
+    reads one value of it and, when assigned, replaces the whole ``noise`` by a copy with
+    that value (validated; an invalid one raises ``error``)."""
+
+    def __init__(self, name: str, doc: str, error: type[Exception] = ValueError) -> None:
+        self.name, self.__doc__, self.error = name, doc, error
+
+    def __get__(self, owner_object, owner=None):
+        return self if owner_object is None else getattr(owner_object.noise, self.name)
+
+    def __set__(self, owner_object, value) -> None:
+        try:
+            noise = owner_object.noise.replace(**{self.name: value})
+        except ValueError as exc:
+            raise self.error(str(exc)) from None
+        owner_object.noise = noise
+
+
+__all__ += ["FilterNoise", "NoiseValue"]

@@ -43,11 +43,13 @@ import numpy as np
 
 from .association import mahalanobis_linearized, mahalanobis_to_landmarks
 from .errors import EstimationError, coincident, not_positive_definite
-from .models import inverse_observation, inverse_observation_jacobians, motion_step, observation_jacobians
+from .models import (inverse_observation, inverse_observation_jacobians, motion_step, observation_jacobians,
+                     observation_model, observation_residual)
 from .state import SlamState
 from .textbook import FilterpyCorrection
 
-__all__ = ["Correction", "NumpyCorrection", "NumbaCorrection", "make_correction", "load_kernels", "CORRECTIONS"]
+__all__ = ["Correction", "NumpyCorrection", "NumbaCorrection", "make_correction", "innovation", "load_kernels",
+           "CORRECTIONS"]
 
 #: the names :func:`make_correction` takes
 CORRECTIONS = ("numba", "numpy", "filterpy")
@@ -136,7 +138,7 @@ class NumpyCorrection:
     def rebase(self, state: SlamState) -> None:
         x = state.xv
         self.fej_position = x[:2].copy()
-        self.fej_landmarks = [tuple(p) for p in x[3:].reshape(-1, 2).tolist()]
+        self.fej_landmarks = [(lx, ly) for lx, ly in x[3:].reshape(-1, 2).tolist()]
 
     def predict(self, state: SlamState, u: np.ndarray, dt: float, q: np.ndarray, cx: np.ndarray,
                 motion: str) -> None:
@@ -311,6 +313,20 @@ def sparse_add_landmark(state: SlamState, R: np.ndarray, z: tuple[float, float],
     cross = Jr @ state.P[:3, :n]
     Pll = Jr @ state.P[:3, :3] @ Jr.T + Jz @ R @ Jz.T
     state.append_landmark(landmark, cross, Pll)
+
+
+def innovation(correction: Correction, state: SlamState, R: np.ndarray, z: tuple[float, float],
+               slot: int) -> tuple[np.ndarray, np.ndarray]:
+    """Innovation ``y = z - h(x)`` (bearing wrapped) and its covariance ``S`` of ``z`` against
+    landmark ``slot``, with the Jacobians where ``correction`` linearises; nothing changes."""
+    i, xv = 3 + 2 * slot, state.xv
+    if (xv[i] - xv[0]) ** 2 + (xv[i + 1] - xv[1]) ** 2 <= 1e-18:
+        raise coincident(slot)
+    z_hat = observation_model(xv[:3], xv[i:i + 2])
+    H = np.hstack(correction.jacobians(state, slot))
+    idx = np.array([0, 1, 2, i, i + 1])
+    S = H @ state.P[np.ix_(idx, idx)] @ H.T + R
+    return observation_residual(np.asarray(z, float), z_hat), 0.5 * (S + S.T)
 
 
 def make_correction(method: str, backend: str, linearization: str) -> Correction:

@@ -17,38 +17,26 @@ versions that compute them in O(n) and O(n^2) are in :mod:`.corrections`, chosen
 from __future__ import annotations
 
 import math
+from typing import NoReturn
 
 import numpy as np
 
-from ..noise import FilterNoise, NoiseProfile, get_profile
+from ..noise import FilterNoise, NoiseProfile, NoiseValue, get_profile
 from .association import CHI2_2DOF_95, CHI2_2DOF_9999, Association, nearest_within_gate
-from .corrections import Correction, make_correction
-from .errors import EstimationError, NotPositiveDefiniteError, TickSummary, coincident
-from .inputs import checked_control, checked_landmark_ids, checked_observation, checked_observations
-from .models import MOTION_MODELS, observation_model, observation_residual
-from .state import SlamState, checked_covariance
+from .corrections import Correction, innovation, make_correction
+from .errors import EstimationError, NotPositiveDefiniteError, TickSummary
+from .inputs import (checked_control, checked_landmark_ids, checked_observation, checked_observations,
+                     frame_observations)
+from .models import MOTION_MODELS
+from .state import SlamState
 
 __all__ = ["EKFSLAM", "EstimationError", "NotPositiveDefiniteError", "TickSummary"]
 
 _LINEARIZATIONS = ("standard", "fej")
 
 
-class _NoiseValue:
-    """An attribute of the filter that reads one value of its :attr:`EKFSLAM.noise` and, when
-    assigned, replaces it (validated; read by the next predict or update)."""
-
-    def __init__(self, name: str, doc: str) -> None:
-        self.name, self.__doc__ = name, doc
-
-    def __get__(self, ekf, owner=None):
-        return self if ekf is None else getattr(ekf._noise, self.name)
-
-    def __set__(self, ekf, value) -> None:
-        try:
-            noise = ekf._noise.replace(**{self.name: value})
-        except ValueError as exc:
-            raise EstimationError(str(exc)) from None
-        ekf.noise = noise
+def _value(name: str, doc: str) -> NoiseValue:
+    return NoiseValue(name, doc, EstimationError)
 
 
 class EKFSLAM:
@@ -61,13 +49,10 @@ class EKFSLAM:
     Units: metres, radians, seconds; poses ``(x, y, theta)``, odometry ``(v, w)`` in m/s
     and rad/s, observations ``(range, bearing)`` in m and rad (bearing in the robot frame).
 
-    Noise: :attr:`noise`, one :class:`~trajslam_bench.noise.FilterNoise`, built from a profile
-    (``noise=``) whose every value an explicit argument overrides. Without a profile ``Q`` (or
-    ``Q_density``) and ``R`` are required, ``Cx`` and ``slip`` default to zero and
-    ``odometry_scale`` to ``(1, 1)``: nothing is taken from a profile the caller did not name.
-    ``Q`` and ``Cx`` are per step of ``dt``; ``Q_density`` and ``Cx_density`` the same noise per
-    second, and a prediction over an interval ``t`` uses ``Q_density / t`` and ``Cx_density t``.
-    Each value (``Q`` alias ``control_noise``, ``Q_density``, ``R``, ``Cx`` alias
+    Noise: :attr:`noise`, one :class:`~trajslam_bench.noise.FilterNoise` (see there for the
+    units and the scaling with the interval), built from a profile (``noise=``) whose every
+    value an explicit argument overrides; nothing is taken from a profile the caller did not
+    name. Each value (``Q`` alias ``control_noise``, ``Q_density``, ``R``, ``Cx`` alias
     ``state_noise``, ``Cx_density``, ``slip``, ``odometry_scale``) is also an attribute that
     can be assigned; the arrays are read-only, so changing one in place raises.
 
@@ -75,17 +60,14 @@ class EKFSLAM:
         x0: initial robot pose ``(x, y, theta)``.
         P0: initial ``3x3`` pose covariance (default zeros: the start pose defines the map frame).
         noise: a :class:`~trajslam_bench.noise.NoiseProfile` or its registry name; ``None``
-            (default): give the values explicitly.
-        Q: odometry noise ``2x2`` on ``(v, w)`` per step of ``dt``, (m/s)^2, (rad/s)^2, m rad/s^2.
-        Q_density: the same noise per second (m^2/s, rad^2/s); not with ``Q``.
-        R: observation noise ``2x2`` on ``(range, bearing)``, in m^2, rad^2 (and m rad).
-        Cx: additive pose noise ``3x3`` per step of ``dt``, in m^2, m^2, rad^2.
-        Cx_density: the same per second (m^2/s, rad^2/s); not with ``Cx``.
-        slip: odometry noise growing with the motion (wheel slip), per step of ``dt``: a 2x2
-            ``A`` (or its four entries row by row) adding ``A @ (|v|, |w|)`` to the diagonal of
-            ``Q``, the odometry error model of Chong and Kleeman (1997), at the corrected odometry.
-        odometry_scale: the odometry's calibration ``(s_v, s_w)``: every predict (and
-            :meth:`step_noise`) uses ``(s_v v, s_w w)`` for the odometry ``(v, w)`` it is given.
+            (default): give ``Q`` (or ``Q_density``) and ``R``; ``Cx`` and ``slip`` are then
+            zero, ``odometry_scale`` ``(1, 1)``.
+        Q, Q_density, R, Cx, Cx_density, slip, odometry_scale: the noise values of
+            :meth:`FilterNoise.create <trajslam_bench.noise.FilterNoise.create>`: ``Q`` (or
+            ``Q_density`` per second) the odometry noise on ``(v, w)``, ``R`` the observation
+            noise, ``Cx`` (or ``Cx_density``) the additive pose noise, ``slip`` the odometry
+            noise that grows with the motion, ``odometry_scale`` the calibration ``(s_v, s_w)``
+            (a predict with odometry ``(v, w)`` uses ``(s_v v, s_w w)``).
         dt: nominal interval in seconds: the default of :meth:`predict` and :meth:`step`, and
             the step ``Q`` and ``Cx`` refer to.
         motion: unicycle integration, ``"euler"`` (thesis eq. 2.15), ``"midpoint"`` or ``"arc"``
@@ -115,13 +97,15 @@ class EKFSLAM:
     ``landmarks[k]``, i.e. ``x[3 + 2k : 5 + 2k]``.
     """
 
-    Q = control_noise = _NoiseValue("Q", "Odometry noise ``2x2`` on ``(v, w)`` per step of :attr:`dt`.")
-    Q_density = _NoiseValue("Q_density", ":attr:`Q` per second, ``Q dt``.")
-    R = _NoiseValue("R", "Observation noise ``2x2`` on ``(range, bearing)``.")
-    Cx = state_noise = _NoiseValue("Cx", "Additive pose noise ``3x3`` per step of :attr:`dt`.")
-    Cx_density = _NoiseValue("Cx_density", ":attr:`Cx` per second, ``Cx / dt``.")
-    slip = _NoiseValue("slip", "2x2 ``A``: a predict adds ``A @ (|v|, |w|)`` to the diagonal of :attr:`Q`.")
-    odometry_scale = _NoiseValue("odometry_scale", "``(s_v, s_w)``: a predict moves by ``(s_v v, s_w w)``.")
+    _noise: FilterNoise
+    _R: np.ndarray
+    Q = control_noise = _value("Q", "Odometry noise ``2x2`` on ``(v, w)`` per step of :attr:`dt`.")
+    Q_density = _value("Q_density", ":attr:`Q` per second, ``Q dt``.")
+    R = _value("R", "Observation noise ``2x2`` on ``(range, bearing)``.")
+    Cx = state_noise = _value("Cx", "Additive pose noise ``3x3`` per step of :attr:`dt`.")
+    Cx_density = _value("Cx_density", ":attr:`Cx` per second, ``Cx / dt``.")
+    slip = _value("slip", "2x2 ``A``: a predict adds ``A @ (|v|, |w|)`` to the diagonal of ``Q``.")
+    odometry_scale = _value("odometry_scale", "``(s_v, s_w)``: a predict moves by ``(s_v v, s_w w)``.")
 
     def __init__(self, x0=(0.0, 0.0, 0.0), P0=None, *, noise: str | NoiseProfile | None = None,
                  Q=None, R=None, Cx=None, Q_density=None, Cx_density=None, slip=None, dt: float = 0.1,
@@ -165,15 +149,8 @@ class EKFSLAM:
     # ------------------------------------------------------------------ state
     def reset(self, x0=(0.0, 0.0, 0.0), P0=None) -> None:
         """Forget the map; start again from pose ``x0`` with pose covariance ``P0``."""
-        x0 = np.asarray(x0, dtype=float).reshape(-1)
-        if x0.shape != (3,) or not np.all(np.isfinite(x0)):
-            raise EstimationError(f"x0 must be a finite (3,) pose, got {x0}")
-        P0 = np.zeros((3, 3)) if P0 is None else checked_covariance(P0, (3, 3), "P0")
-        pose = x0.copy()
-        pose[2] = float(observation_residual((0.0, x0[2]), (0.0, 0.0))[1])
-        self._state = SlamState(pose, P0, self._capacity)
-        self.x0 = pose
-        self.P0 = P0.copy()
+        self._state = SlamState.at_pose(x0, P0, self._capacity)
+        self.x0, self.P0 = self._state.xv.copy(), self._state.P.copy()
         self._id_to_slot: dict[int, int] = {}
         self.slot_ids: list[int] = []
         self._failed: str | None = None
@@ -187,13 +164,7 @@ class EKFSLAM:
         The slots keep their :attr:`slot_ids` where there are as many; with
         ``linearization="fej"`` the new estimate becomes the first estimate of every entry.
         """
-        x = np.asarray(x, dtype=float).reshape(-1)
-        n = x.shape[0]
-        if n < 3 or (n - 3) % 2:
-            raise EstimationError(f"state length must be 3 + 2n, got {n}")
-        if not np.all(np.isfinite(x)):
-            raise EstimationError("state must be finite")
-        self._state.replace(x, checked_covariance(P, (n, n), "P"))
+        self._state.replace(x, P)
         self._failed = None
         self.correction.rebase(self._state)
 
@@ -264,7 +235,7 @@ class EKFSLAM:
         if self._failed is not None:
             raise EstimationError(f"the filter failed earlier ({self._failed}); call reset() or set_state()")
 
-    def _fail(self, message: str) -> None:
+    def _fail(self, message: str) -> NoReturn:
         self._failed = message
         raise NotPositiveDefiniteError(message)
 
@@ -331,15 +302,7 @@ class EKFSLAM:
         n, slot = self.n_landmarks, int(slot)
         if not 0 <= slot < n:
             raise EstimationError(f"slot {slot} out of range for {n} landmarks")
-        i = 3 + 2 * slot
-        xv = self._state.xv
-        if (xv[i] - xv[0]) ** 2 + (xv[i + 1] - xv[1]) ** 2 <= 1e-18:
-            raise coincident(slot)
-        z_hat = observation_model(xv[:3], xv[i:i + 2])
-        H = np.hstack(self.correction.jacobians(self._state, slot))
-        idx = np.array([0, 1, 2, i, i + 1])
-        S = H @ self._state.P[np.ix_(idx, idx)] @ H.T + self.R
-        return observation_residual(np.asarray(z, float), z_hat), 0.5 * (S + S.T)
+        return innovation(self.correction, self._state, self.noise.R, z, slot)
 
     def associate(self, z: tuple[float, float], landmark_id: int | None, slot: int | None) -> tuple[str, int, float]:
         """The association decision for one observation: ``(kind, slot, d2)`` with kind
@@ -396,21 +359,10 @@ class EKFSLAM:
         """
         self._ensure_ok()
         self.correction.end_tick(self._state)
-        P, xv = self._state.P, self._state.xv
-        diag = P.diagonal()
-        trace_p = float(diag.sum())
-        if self.pd_check != "none":
-            # a finite sum proves every term finite; an overflowing one is decided exactly
-            if not (math.isfinite(trace_p) and math.isfinite(float(xv.sum()))) and not (
-                    np.all(np.isfinite(xv)) and np.all(np.isfinite(diag))):
-                self._fail("state or covariance is not finite")
-            if diag.min() < 0.0:
-                self._fail(f"covariance has a negative variance at index {int(np.argmin(diag))}")
-            if self.pd_check == "cholesky":
-                try:
-                    np.linalg.cholesky(P)
-                except np.linalg.LinAlgError:
-                    self._fail("covariance is not positive definite (Cholesky failed)")
+        trace_p = float(self._state.P.diagonal().sum())
+        problem = self._state.problem(self.pd_check, trace_p)
+        if problem is not None:
+            self._fail(problem)
         self._tick_open = False
         return TickSummary(tuple(self._tick_associations), float(self.tick_trace_K), trace_p, self.n_landmarks,
                            float(self._tick_dt), self._tick_predictions)
@@ -442,9 +394,4 @@ class EKFSLAM:
     def step_frame(self, frame, dt: float | None = None) -> TickSummary:
         """:meth:`step` on anything with ``odometry``, ``landmark_ranges``, ``landmark_bearings``
         and ``landmark_ids`` attributes (such as the world's ``SensorFrame``)."""
-        ranges = np.asarray(frame.landmark_ranges, float).reshape(-1)
-        zs = np.empty((ranges.shape[0], 2))
-        zs[:, 0] = ranges
-        zs[:, 1] = np.asarray(frame.landmark_bearings, float).reshape(-1)
-        ids = np.asarray(frame.landmark_ids) if len(zs) else None
-        return self.step(frame.odometry, zs, ids, dt)
+        return self.step(frame.odometry, *frame_observations(frame), dt)

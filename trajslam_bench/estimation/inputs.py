@@ -13,7 +13,8 @@ import numpy as np
 
 from .errors import EstimationError
 
-__all__ = ["checked_control", "checked_observation", "checked_observations", "checked_landmark_ids"]
+__all__ = ["checked_control", "checked_observation", "checked_observations", "checked_landmark_ids",
+           "frame_observations"]
 
 _TWO_PI = 2.0 * math.pi
 
@@ -90,3 +91,13 @@ def checked_landmark_ids(landmark_ids, k: int, required: bool) -> list[int | Non
     if required and k:
         raise EstimationError("known-correspondence mode needs the landmark id of every observation")
     return [None] * k
+
+
+def frame_observations(frame) -> tuple[np.ndarray, np.ndarray | None]:
+    """``(k, 2)`` observations and ``(k,)`` ids (``None`` when ``k = 0``) of anything with
+    ``landmark_ranges``, ``landmark_bearings`` and ``landmark_ids`` (a ``SensorFrame``)."""
+    ranges = np.asarray(frame.landmark_ranges, float).reshape(-1)
+    zs = np.empty((ranges.shape[0], 2))
+    zs[:, 0] = ranges
+    zs[:, 1] = np.asarray(frame.landmark_bearings, float).reshape(-1)
+    return zs, (np.asarray(frame.landmark_ids) if len(zs) else None)

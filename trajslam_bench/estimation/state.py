@@ -7,9 +7,12 @@ a landmark does not copy the whole covariance each time; ``x`` (a column), ``xv`
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .errors import EstimationError
+from .models import observation_residual
 
 __all__ = ["SlamState", "checked_covariance"]
 
@@ -91,10 +94,28 @@ class SlamState:
         self.xbuf, self.Pbuf, self.capacity = xbuf, Pbuf, cap
         self.bind()
 
-    def replace(self, x: np.ndarray, P: np.ndarray) -> None:
-        """Replace the estimate by ``x`` ``(3 + 2n,)`` and ``P`` (validated by the caller);
-        the buffers beyond are cleared."""
+    @classmethod
+    def at_pose(cls, x0, P0, capacity: int) -> SlamState:
+        """The estimate of an empty map at pose ``x0`` (its heading wrapped) with pose
+        covariance ``P0`` (``None``: zeros), validated."""
+        x0 = np.asarray(x0, dtype=float).reshape(-1)
+        if x0.shape != (3,) or not np.all(np.isfinite(x0)):
+            raise EstimationError(f"x0 must be a finite (3,) pose, got {x0}")
+        P0 = np.zeros((3, 3)) if P0 is None else checked_covariance(P0, (3, 3), "P0")
+        pose = x0.copy()
+        pose[2] = float(observation_residual((0.0, x0[2]), (0.0, 0.0))[1])
+        return cls(pose, P0, capacity)
+
+    def replace(self, x, P) -> None:
+        """Replace the estimate by ``x`` ``(3 + 2n,)`` and ``P``; validates shape, symmetry,
+        PSD. The buffers beyond are cleared."""
+        x = np.asarray(x, dtype=float).reshape(-1)
         n = x.shape[0]
+        if n < 3 or (n - 3) % 2:
+            raise EstimationError(f"state length must be 3 + 2n, got {n}")
+        if not np.all(np.isfinite(x)):
+            raise EstimationError("state must be finite")
+        P = checked_covariance(P, (n, n), "P")
         self.ensure_capacity((n - 3) // 2)
         self.xbuf[:n, 0] = x
         self.xbuf[n:, 0] = 0.0
@@ -110,6 +131,27 @@ class SlamState:
         self.xbuf[:n, 0] = np.array(x, dtype=float).reshape(-1)
         self.Pbuf[:n, :n] = np.array(P, dtype=float)
         self.bind()
+
+    def problem(self, pd_check: str, trace_p: float) -> str | None:
+        """What is wrong with the estimate (``None``: nothing) by the check ``pd_check``:
+        ``"diagonal"`` (every variance finite and >= 0, O(n)), ``"cholesky"`` (``P``
+        factorises, O(n^3)) or ``"none"``; ``trace_p`` is ``trace(P)``."""
+        if pd_check == "none":
+            return None
+        P, xv = self.P, self.xv
+        diag = P.diagonal()
+        # a finite sum proves every term finite; an overflowing one is decided exactly
+        if not (math.isfinite(trace_p) and math.isfinite(float(xv.sum()))) and not (
+                np.all(np.isfinite(xv)) and np.all(np.isfinite(diag))):
+            return "state or covariance is not finite"
+        if diag.min() < 0.0:
+            return f"covariance has a negative variance at index {int(np.argmin(diag))}"
+        if pd_check == "cholesky":
+            try:
+                np.linalg.cholesky(P)
+            except np.linalg.LinAlgError:
+                return "covariance is not positive definite (Cholesky failed)"
+        return None
 
     def append_landmark(self, landmark: np.ndarray, cross: np.ndarray, Pll: np.ndarray) -> None:
         """Add a landmark with its ``2 x n`` cross-covariance ``cross`` and ``2 x 2`` covariance
