@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from trajslam_bench.estimation import EKFSLAM, KinematicStream, ekf_slam, mahalanobis_to_landmarks, nearest_within_gate
+from trajslam_bench.estimation import EKFSLAM, KinematicStream, corrections, mahalanobis_to_landmarks, nearest_within_gate
 from trajslam_bench.estimation import kernels
 from trajslam_bench.estimation.synthetic import two_rings
 from trajslam_bench.estimation.association import _mahalanobis_batched
@@ -39,7 +39,7 @@ def test_distances_and_associations_match_batched_form_along_a_stream(monkeypatc
         checked.append(ref.size)
         return fast
 
-    monkeypatch.setattr(ekf_slam, "mahalanobis_to_landmarks", both)
+    monkeypatch.setattr(corrections, "mahalanobis_to_landmarks", both)
     stream = KinematicStream(two_rings(), noise="thesis", seed=0)
     frame = stream.reset()
     ekf = EKFSLAM(frame.pose_true, noise="calibrated", backend="numpy")

@@ -34,3 +34,53 @@ def test_odometry_scale_is_validated(bad):
     with pytest.raises(ValueError, match="odometry_scale"):
         NoiseProfile("z", (0.01, 0.001), (0.001, 0.001), (0.01, 0.001), (0.001, 0.001), (0.0, 0.0, 0.0),
                      odometry_scale=bad)
+
+
+# ---------------------------------------------------------------- the filter's noise value
+def test_filter_noise_of_a_profile_is_the_filters_noise():
+    """The profile's matrices at its own step, converted (same densities) at another."""
+    from trajslam_bench.estimation import EKFSLAM
+
+    prof = get_profile("calibrated")
+    noise = prof.filter_noise()
+    for name in ("Q", "R", "Cx"):
+        np.testing.assert_array_equal(getattr(noise, name), getattr(prof, name))
+    np.testing.assert_array_equal(noise.slip, prof.slip_matrix)
+    np.testing.assert_array_equal(noise.odometry_scale, prof.odometry_scale)
+    ekf = EKFSLAM(noise=prof, dt=0.02)
+    fine = prof.filter_noise(0.02)
+    for name in ("Q", "R", "Cx", "slip", "odometry_scale", "Q_density", "Cx_density"):
+        np.testing.assert_array_equal(getattr(ekf, name), getattr(fine, name))
+    np.testing.assert_allclose(fine.Q_density, noise.Q_density, rtol=1e-15)
+    np.testing.assert_allclose(fine.Cx_density, noise.Cx_density, rtol=1e-15)
+    np.testing.assert_allclose(noise.at_step(0.02).Q, fine.Q, rtol=1e-15)
+
+
+def test_filter_noise_is_immutable_and_validated():
+    import copy
+    import pickle
+
+    from trajslam_bench.noise import FilterNoise
+
+    noise = FilterNoise.create(0.1, Q=np.diag([0.01, 0.002]), R=np.diag([0.002, 0.0002]))
+    np.testing.assert_array_equal(noise.Cx, np.zeros((3, 3)))
+    assert not noise.has_slip and not noise.has_scale
+    for other in (noise, pickle.loads(pickle.dumps(noise)), copy.deepcopy(noise)):
+        for name in ("Q", "R", "Cx", "slip", "odometry_scale", "Q_density", "Cx_density"):
+            with pytest.raises(ValueError, match="read-only"):
+                getattr(other, name)[0] = 1.0
+    with pytest.raises(AttributeError):
+        noise.Q = np.eye(2)  # type: ignore[misc]
+    slipping = noise.replace(slip=[0, 0, 0, 0.01], Q_density=np.diag([0.002, 0.0004]))
+    assert slipping.has_slip and slipping.R is noise.R  # untouched values are shared, not re-made
+    np.testing.assert_allclose(slipping.Q, noise.Q * 2, rtol=1e-15)
+    q, cx = slipping.step_noise(np.array([0.2, -0.5]), 0.05)
+    np.testing.assert_allclose(q, 2 * (slipping.Q + np.diag([0.0, 0.005])), rtol=1e-15)
+    for bad in ({"Q": -np.eye(2)}, {"Cx": np.ones((2, 2))}, {"slip": [-1, 0, 0, 0]}, {"odometry_scale": (1, 0)},
+                {"dt": 0.2}):
+        with pytest.raises(ValueError):
+            noise.replace(**bad)
+    with pytest.raises(ValueError, match="not both"):
+        FilterNoise.create(0.1, Q=np.eye(2), Q_density=np.eye(2), R=np.eye(2))
+    with pytest.raises(ValueError, match="must be given"):
+        FilterNoise.create(0.1, Q=np.eye(2))
