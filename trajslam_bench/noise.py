@@ -287,6 +287,9 @@ _CHECKS = {"Q": lambda v, dt: _noise_matrix(v, 2, "Q"), "R": lambda v, dt: _nois
            "Q_density": lambda v, dt: _noise_matrix(_noise_matrix(v, 2, "Q_density") / dt, 2, "Q"),
            "Cx_density": lambda v, dt: _noise_matrix(_noise_matrix(v, 3, "Cx_density") * dt, 3, "Cx")}
 
+#: the field each name of :data:`_CHECKS` sets
+_FIELD_OF = {name: name.replace("_density", "") for name in _CHECKS}
+
 
 @dataclass(frozen=True, eq=False)
 class FilterNoise:
@@ -325,14 +328,18 @@ class FilterNoise:
     has_scale: bool = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        self._derive()
+        self._derive(("Q", "slip", "odometry_scale"))
 
-    def _derive(self) -> None:
-        slip = self.slip.tolist()
-        object.__setattr__(self, "_q_entries", self.Q.tolist())
-        object.__setattr__(self, "_slip_entries", slip)
-        object.__setattr__(self, "has_slip", any(v != 0.0 for row in slip for v in row))
-        object.__setattr__(self, "has_scale", any(v != 1.0 for v in self.odometry_scale.tolist()))
+    def _derive(self, changed) -> None:
+        """Recompute what is derived from the ``changed`` fields."""
+        if "Q" in changed:
+            object.__setattr__(self, "_q_entries", self.Q.tolist())
+        if "slip" in changed:
+            slip = self.slip.tolist()
+            object.__setattr__(self, "_slip_entries", slip)
+            object.__setattr__(self, "has_slip", any(v != 0.0 for row in slip for v in row))
+        if "odometry_scale" in changed:
+            object.__setattr__(self, "has_scale", any(v != 1.0 for v in self.odometry_scale.tolist()))
 
     def __setstate__(self, state: dict) -> None:
         # a copied or unpickled array is writable again; the value keeps its arrays read-only
@@ -406,14 +413,18 @@ class FilterNoise:
         Raises:
             ValueError: an invalid value or an unknown name.
         """
-        fields = {"Q": self.Q, "R": self.R, "Cx": self.Cx, "slip": self.slip, "odometry_scale": self.odometry_scale}
+        # a planner's rollouts replace Q once per simulated predict: the copy bypasses the
+        # constructor, and only the replaced values are checked and their derivations redone
+        state = self.__dict__.copy()
         for name, value in values.items():
             check = _CHECKS.get(name)
             if check is None:
                 raise ValueError(f"unknown noise value {name!r}; known: {', '.join(_CHECKS)}")
-            fields[name.replace("_density", "")] = check(value, self.dt)
-        # the untouched fields are validated already: only the replaced ones are checked
-        return FilterNoise(dt=self.dt, **fields)
+            state[_FIELD_OF[name]] = check(value, self.dt)
+        new = object.__new__(FilterNoise)
+        object.__setattr__(new, "__dict__", state)
+        new._derive([_FIELD_OF[name] for name in values])
+        return new
 
     def at_step(self, dt: float) -> FilterNoise:
         """The same noise (the same densities) per step of another ``dt``."""

@@ -21,7 +21,8 @@ data, :mod:`.consistency` scores NEES / NIS and fits the odometry noise and scal
 (non-finite odometry or observations, bearings with ``|b| > 2 pi``, observations not shaped
 ``(k, 2)``, negative intervals) and a covariance that stops being positive definite raise
 :class:`EstimationError`. The per-observation work of the filter runs
-in numba-compiled kernels (:mod:`.kernels`) when numba is importable and in numpy otherwise;
+in numba-compiled kernels (:mod:`.kernels`) when numba is importable and in numpy otherwise
+(:mod:`.corrections`; :mod:`.textbook` is the dense reference the versions are checked against);
 ``EKFSLAM(backend=...)`` chooses.
 """
 

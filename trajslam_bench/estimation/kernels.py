@@ -1,14 +1,14 @@
 """Numba-compiled kernels of the filter's two per-observation hot paths.
 
 At the sizes of a closed-loop tick (tens of landmarks, a handful of observations) the numpy
-forms in :mod:`.association` and :meth:`.EKFSLAM._update` spend most of their time in
+forms in :mod:`.association` and :meth:`.NumpyCorrection.update` spend most of their time in
 per-call overhead, not arithmetic. The kernels here do the same maths as scalar loops:
 
 * :func:`mahalanobis_to_landmarks` / :func:`mahalanobis_state`: squared Mahalanobis distance
   of one observation to every landmark (same semantics as
   :func:`.association.mahalanobis_to_landmarks`);
 * :func:`sparse_update`: the robot + one-landmark EKF correction with the ``P -= W W^T``
-  downdate of :meth:`.EKFSLAM._update`.
+  downdate of :meth:`.NumpyCorrection.update`.
 
 The numpy code stays the reference. The backends agree to round-off, not bit for bit: sums
 run in another order than in BLAS, and numpy's vectorised ``arctan2`` (used by the numpy
@@ -163,7 +163,7 @@ if numba is not None:  # HAVE_NUMBA
     def sparse_update(x, P, R, slot, z0, z1, info):
         """EKF correction of the state ``x`` (``(n,)``) and covariance ``P`` in place by one
         observation ``(z0, z1)`` of landmark ``slot`` (the sparse update of
-        :meth:`.EKFSLAM._update`).
+        :meth:`.NumpyCorrection.update`).
 
         ``info`` (length :data:`UPDATE_INFO_SIZE`) receives ``status, s00, s01, s10, s11,
         trace_K, nis``. With status :data:`UPDATE_COINCIDENT` (the landmark estimate is on the
