@@ -64,16 +64,23 @@ class UnicycleEKF(ExtendedKalmanFilter):
     """filterpy's EKF with the unicycle as its state transition: :meth:`predict_x`, the
     method filterpy leaves to be overridden for a nonlinear motion, moves the pose entries.
 
-    Set :attr:`dt` and :attr:`motion` (a :data:`~.models.MOTION_MODELS` name) before
-    :meth:`predict`.
+    :meth:`hold` gives it an estimate (of any size); :func:`predict` and :func:`correct` run
+    filterpy's equations on it, leaving the posterior in ``x`` (a column) and ``P``.
     """
 
-    def __init__(self, x: np.ndarray, P: np.ndarray) -> None:
-        super().__init__(dim_x=x.shape[0], dim_z=2)
-        self.x = np.array(x, dtype=float).reshape(-1, 1)
-        self.P = np.array(P, dtype=float)
+    def __init__(self) -> None:
+        super().__init__(dim_x=3, dim_z=2)
         self.dt = 0.0
         self.motion = "euler"
+
+    def hold(self, x: np.ndarray, P: np.ndarray) -> None:
+        """Take the estimate ``x`` (flat or a column) and ``P``; filterpy replaces both
+        arrays instead of changing them, so they may be views of another estimate."""
+        n = P.shape[0]
+        self.x, self.P = x.reshape(n, 1), P
+        if self._I.shape != (n, n):
+            self._I = np.eye(n)
+        self.dim_x = n
 
     def predict_x(self, u=0) -> None:
         """The pose after driving ``u`` for :attr:`dt`; the landmarks stay."""
@@ -82,20 +89,17 @@ class UnicycleEKF(ExtendedKalmanFilter):
         self.x = x
 
 
-def predict(x: np.ndarray, P: np.ndarray, u, dt: float, Q: np.ndarray, Cx: np.ndarray,
-            motion: str) -> tuple[np.ndarray, np.ndarray]:
+def predict(kf: UnicycleEKF, u, dt: float, Q: np.ndarray, Cx: np.ndarray, motion: str) -> None:
     """The prediction over ``dt`` with corrected odometry ``u``, the interval's odometry noise
-    ``Q`` (2x2) and pose noise ``Cx`` (3x3): ``(X', P')``."""
-    n = x.shape[0]
-    _, G, V = motion_step(x[:3], u, dt, motion)
-    kf = UnicycleEKF(x, P)
+    ``Q`` (2x2) and pose noise ``Cx`` (3x3)."""
+    n = kf.x.shape[0]
+    _, G, V = motion_step(kf.x[:3, 0], u, dt, motion)
     kf.dt, kf.motion = dt, motion
     kf.F = np.eye(n)
     kf.F[:3, :3] = G
     kf.Q = np.zeros((n, n))
     kf.Q[:3, :3] = V @ Q @ V.T + Cx
     kf.predict(u)
-    return kf.x.reshape(-1), kf.P
 
 
 def observation(x: np.ndarray, j: int) -> tuple[np.ndarray, np.ndarray]:
@@ -115,24 +119,22 @@ def observation(x: np.ndarray, j: int) -> tuple[np.ndarray, np.ndarray]:
     return observation_model(pose, landmark), H
 
 
-def correct(x: np.ndarray, P: np.ndarray, z, j: int, R: np.ndarray) -> ExtendedKalmanFilter:
-    """The correction by ``z`` of landmark ``j``: filterpy's filter after its update, with
-    the posterior ``x`` (a column), ``P``, and ``K``, ``S``, ``SI``, ``y``.
+def correct(kf: UnicycleEKF, z, j: int, R: np.ndarray) -> None:
+    """The correction by ``z`` of landmark ``j``; filterpy leaves ``K``, ``S``, ``SI``, ``y``.
 
     Raises:
         EstimationError: the landmark estimate is on the robot.
         NotPositiveDefiniteError: ``S`` is not positive definite (checked before the update).
     """
-    _, H = observation(x, j)
-    S = H @ P @ H.T + R
+    z_hat, H = observation(kf.x.reshape(-1), j)
+    S = H @ kf.P @ H.T + R
     S = 0.5 * (S + S.T)
     if not (S[0, 0] > 0.0 and np.linalg.det(S) > 0.0):
         raise not_positive_definite(j, S.tolist())
-    kf = UnicycleEKF(x, P)
-    kf.update(np.array(z, dtype=float).reshape(2, 1), lambda s: observation(s.reshape(-1), j)[1],
-              lambda s: observation(s.reshape(-1), j)[0].reshape(2, 1), R=R, residual=observation_residual)
+    # both are evaluated at the prior, which is where filterpy evaluates them
+    kf.update(np.array(z, dtype=float).reshape(2, 1), lambda _: H, lambda _: z_hat.reshape(2, 1), R=R,
+              residual=observation_residual)
     kf.x[2, 0] = (kf.x[2, 0] + math.pi) % (2.0 * math.pi) - math.pi
-    return kf
 
 
 def add_landmark(x: np.ndarray, P: np.ndarray, z, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -172,6 +174,7 @@ class FilterpyCorrection:
     linearization = "standard"
 
     def __init__(self) -> None:
+        self.kf = UnicycleEKF()
         self.K = np.zeros((3, 2))
         self.S = self.SI = np.zeros((2, 2))
         self.y = np.zeros(2)
@@ -181,13 +184,17 @@ class FilterpyCorrection:
 
     def predict(self, state: SlamState, u: np.ndarray, dt: float, q: np.ndarray, cx: np.ndarray,
                 motion: str) -> None:
-        state.store(*predict(state.xv, state.P, u, dt, q, cx, motion))
+        self.kf.hold(state.xv, state.P)
+        predict(self.kf, u, dt, q, cx, motion)
+        state.store(self.kf.x, self.kf.P)
 
     def distances(self, state: SlamState, R: np.ndarray, z: tuple[float, float]) -> np.ndarray:
         return mahalanobis(state.xv, state.P, z, R)
 
     def update(self, state: SlamState, R: np.ndarray, slot: int, z: tuple[float, float]) -> tuple[float, float]:
-        kf = correct(state.xv, state.P, z, slot, R)
+        kf = self.kf
+        kf.hold(state.xv, state.P)
+        correct(kf, z, slot, R)
         state.store(kf.x, kf.P)
         self.K, self.S, self.SI, self.y = kf.K, kf.S, kf.SI, kf.y
         y = np.asarray(kf.y, dtype=float).reshape(-1)
