@@ -70,6 +70,7 @@ class UnicycleEKF(ExtendedKalmanFilter):
 
     def __init__(self) -> None:
         super().__init__(dim_x=3, dim_z=2)
+        self.size = 3
         self.dt = 0.0
         self.motion = "euler"
 
@@ -78,9 +79,9 @@ class UnicycleEKF(ExtendedKalmanFilter):
         arrays instead of changing them, so they may be views of another estimate."""
         n = P.shape[0]
         self.x, self.P = x.reshape(n, 1), P
-        if self._I.shape != (n, n):
+        if self.size != n:  # filterpy's identity of the Joseph form, of the state's size
             self._I = np.eye(n)
-        self.dim_x = n
+            self.dim_x = self.size = n
 
     def predict_x(self, u=0) -> None:
         """The pose after driving ``u`` for :attr:`dt`; the landmarks stay."""
