@@ -149,7 +149,15 @@ class NumpyCorrection:
             G[0, 2] = -(new_pose[1] - self.fej_position[1])
             G[1, 2] = new_pose[0] - self.fej_position[0]
             self.fej_position = new_pose[:2].copy()
-        sparse_predict(state, new_pose, G, V @ q @ V.T + cx)
+        # the map block does not change (landmarks are static): O(n)
+        P = state.P
+        Prr = G @ P[:3, :3] @ G.T
+        Prr += V @ q @ V.T + cx
+        P[:3, :3] = 0.5 * (Prr + Prr.T)
+        if state.dim > 3:
+            P[:3, 3:] = G @ P[:3, 3:]
+            P[3:, :3] = P[:3, 3:].T
+        state.xv[:3] = new_pose
 
     def distances(self, state: SlamState, R: np.ndarray, z: tuple[float, float]) -> np.ndarray:
         x = state.xv
@@ -287,19 +295,6 @@ def _restore_numba(K, S, SI, y) -> NumpyCorrection:
     restored = NumbaCorrection() if kernels.HAVE_NUMBA else NumpyCorrection()
     restored.K, restored.S, restored.SI, restored.y = K, S, SI, y
     return restored
-
-
-def sparse_predict(state: SlamState, new_pose: np.ndarray, G: np.ndarray, noise: np.ndarray) -> None:
-    """The predict of the fast versions: the robot block and the robot-map cross covariance
-    (the map block does not change: landmarks are static)."""
-    P = state.P
-    Prr = G @ P[:3, :3] @ G.T
-    Prr += noise
-    P[:3, :3] = 0.5 * (Prr + Prr.T)
-    if state.dim > 3:
-        P[:3, 3:] = G @ P[:3, 3:]
-        P[3:, :3] = P[:3, 3:].T
-    state.xv[:3] = new_pose
 
 
 def sparse_add_landmark(state: SlamState, R: np.ndarray, z: tuple[float, float], Jr: np.ndarray | None = None) -> None:

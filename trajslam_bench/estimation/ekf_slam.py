@@ -205,7 +205,7 @@ class EKFSLAM:
     def step_noise(self, u, dt: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``(Q, Cx)`` a predict with odometry ``u`` over ``dt`` (default :attr:`dt`) uses
         (the slip noise at the corrected odometry, see :attr:`odometry_scale`)."""
-        u, dt = checked_control(u, dt, self.dt)
+        u, dt = checked_control(u, dt, self._noise.dt)
         return self._noise.step_noise(self._noise.corrected(u), dt)
 
     def corrected_odometry(self, u) -> np.ndarray:
@@ -254,7 +254,7 @@ class EKFSLAM:
         Starts a new tick: the per-tick gain accumulator :attr:`tick_trace_K` is reset.
         """
         self._ensure_ok()
-        u, dt = checked_control(u, dt, self.dt)
+        u, dt = checked_control(u, dt, self._noise.dt)
         self._start_tick()
         self._predict(u, dt)
 
@@ -263,8 +263,9 @@ class EKFSLAM:
             return
         self._tick_dt += dt
         self._tick_predictions += 1
-        u = self._noise.corrected(u)
-        q, cx = self._noise.step_noise(u, dt)
+        noise = self._noise
+        u = noise.corrected(u)
+        q, cx = noise.step_noise(u, dt)
         self.correction.predict(self._state, u, dt, q, cx, self.motion)
 
     # ------------------------------------------------------------------ correct
@@ -313,7 +314,7 @@ class EKFSLAM:
         chosen (:func:`~.association.nearest_within_gate`); the tick's earlier decisions are in
         ``_tick_associations``. ``d2`` is ``nan`` where no distance was computed.
         """
-        n = self.n_landmarks
+        n = self._state.n_landmarks
         if slot is not None:
             slot = int(slot)
             if slot < -1 or slot > n:
@@ -329,7 +330,7 @@ class EKFSLAM:
         kind, slot, d2 = self.associate(z, landmark_id, slot)
         lid = -1 if landmark_id is None else int(landmark_id)
         if kind == "new":
-            if self.max_landmarks is not None and self.n_landmarks >= self.max_landmarks:
+            if self.max_landmarks is not None and self._state.n_landmarks >= self.max_landmarks:
                 raise EstimationError(f"the map is full ({self.max_landmarks} landmarks)")
             self.correction.add_landmark(self._state, self._R, z)
             if landmark_id is not None:
@@ -359,12 +360,11 @@ class EKFSLAM:
         """
         self._ensure_ok()
         self.correction.end_tick(self._state)
-        trace_p = float(self._state.P.diagonal().sum())
-        problem = self._state.problem(self.pd_check, trace_p)
+        trace_p, problem = self._state.check(self.pd_check)
         if problem is not None:
             self._fail(problem)
         self._tick_open = False
-        return TickSummary(tuple(self._tick_associations), float(self.tick_trace_K), trace_p, self.n_landmarks,
+        return TickSummary(tuple(self._tick_associations), float(self.tick_trace_K), trace_p, self._state.n_landmarks,
                            float(self._tick_dt), self._tick_predictions)
 
     def step(self, u, observations=(), landmark_ids=None, dt: float | None = None) -> TickSummary:
@@ -382,7 +382,7 @@ class EKFSLAM:
                 observations without a prediction (measurements sharing a timestamp).
         """
         self._ensure_ok()
-        u, dt = checked_control(u, dt, self.dt)
+        u, dt = checked_control(u, dt, self._noise.dt)
         zs = checked_observations(observations, self.max_bearing)
         ids = checked_landmark_ids(landmark_ids, len(zs), self.known_correspondence)
         self._start_tick()

@@ -46,6 +46,7 @@ class SlamState:
         xv: ``(3 + 2n,)`` view of the same entries.
         P: ``(3 + 2n, 3 + 2n)`` view of the covariance.
         dim: ``3 + 2n``.
+        n_landmarks: ``n``.
     """
 
     def __init__(self, pose: np.ndarray, P0: np.ndarray, capacity: int) -> None:
@@ -58,14 +59,10 @@ class SlamState:
         self.Pbuf[:3, :3] = P0
         self.bind()
 
-    @property
-    def n_landmarks(self) -> int:
-        """Landmarks in the state."""
-        return (self.dim - 3) // 2
-
     def bind(self) -> None:
         """Point the views at the buffers' first :attr:`dim` entries."""
         n = self.dim
+        self.n_landmarks = (n - 3) // 2
         self.xv = self.xbuf[:n, 0]
         self.x = self.xbuf[:n]
         self.P = self.Pbuf[:n, :n]
@@ -132,26 +129,27 @@ class SlamState:
         self.Pbuf[:n, :n] = np.array(P, dtype=float)
         self.bind()
 
-    def problem(self, pd_check: str, trace_p: float) -> str | None:
-        """What is wrong with the estimate (``None``: nothing) by the check ``pd_check``:
-        ``"diagonal"`` (every variance finite and >= 0, O(n)), ``"cholesky"`` (``P``
-        factorises, O(n^3)) or ``"none"``; ``trace_p`` is ``trace(P)``."""
-        if pd_check == "none":
-            return None
+    def check(self, pd_check: str) -> tuple[float, str | None]:
+        """``trace(P)`` and what is wrong with the estimate (``None``: nothing) by the check
+        ``pd_check``: ``"diagonal"`` (every variance finite and >= 0, O(n)), ``"cholesky"``
+        (``P`` factorises, O(n^3)) or ``"none"``."""
         P, xv = self.P, self.xv
         diag = P.diagonal()
+        trace_p = float(diag.sum())
+        if pd_check == "none":
+            return trace_p, None
         # a finite sum proves every term finite; an overflowing one is decided exactly
         if not (math.isfinite(trace_p) and math.isfinite(float(xv.sum()))) and not (
                 np.all(np.isfinite(xv)) and np.all(np.isfinite(diag))):
-            return "state or covariance is not finite"
+            return trace_p, "state or covariance is not finite"
         if diag.min() < 0.0:
-            return f"covariance has a negative variance at index {int(np.argmin(diag))}"
+            return trace_p, f"covariance has a negative variance at index {int(np.argmin(diag))}"
         if pd_check == "cholesky":
             try:
                 np.linalg.cholesky(P)
             except np.linalg.LinAlgError:
-                return "covariance is not positive definite (Cholesky failed)"
-        return None
+                return trace_p, "covariance is not positive definite (Cholesky failed)"
+        return trace_p, None
 
     def append_landmark(self, landmark: np.ndarray, cross: np.ndarray, Pll: np.ndarray) -> None:
         """Add a landmark with its ``2 x n`` cross-covariance ``cross`` and ``2 x 2`` covariance
