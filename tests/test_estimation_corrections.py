@@ -85,8 +85,7 @@ def test_update_is_the_dense_textbook_update(version, estimate):
     assert trace_k == pytest.approx(np.trace(K_ref), abs=1e-12)
     y = np.asarray(version.y, float).reshape(-1)
     assert nis == pytest.approx(y @ np.linalg.solve(version.S, y), rel=1e-9) and nis > 0.0
-    if version.name != "filterpy":  # the sparse downdate keeps P bit-symmetric
-        assert np.array_equal(estimate.P, estimate.P.T)
+    assert np.array_equal(estimate.P, estimate.P.T)  # no symmetrisation pass needed after a tick
 
 
 def test_new_landmark_is_the_dense_textbook_initialisation(version, estimate):
@@ -149,7 +148,6 @@ def test_every_version_follows_the_same_scripted_run():
                     versions[n].add_landmark(states[n], R_c, z)
                 else:
                     versions[n].update(states[n], R_c, slot, z)
-            versions[n].end_tick(states[n])
         first = states[names[0]]
         for n in names[1:]:
             np.testing.assert_allclose(states[n].xv, first.xv, rtol=0, atol=1e-10, err_msg=n)

@@ -111,9 +111,6 @@ class Correction(Protocol):
     def jacobians(self, state: SlamState, slot: int) -> tuple[np.ndarray, np.ndarray]:
         """``H_r`` (2x3) and ``H_l`` (2x2) of landmark ``slot`` where this version linearises."""
 
-    def end_tick(self, state: SlamState) -> None:
-        """Close a tick (a version whose updates do not keep ``P`` symmetric makes it so)."""
-
 
 class NumpyCorrection:
     """The sparse equations in numpy; ``linearization="fej"``: the first-estimates Jacobians.
@@ -191,9 +188,6 @@ class NumpyCorrection:
         if (lm[0] - pose[0]) ** 2 + (lm[1] - pose[1]) ** 2 <= 1e-18:
             raise coincident(slot, "linearization point")
         return observation_jacobians(pose, lm)
-
-    def end_tick(self, state: SlamState) -> None:
-        pass
 
     def update(self, state: SlamState, R: np.ndarray, slot: int, z: tuple[float, float]) -> tuple[float, float]:
         xv, P = state.xv, state.P

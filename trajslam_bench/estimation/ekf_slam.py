@@ -264,7 +264,8 @@ class EKFSLAM:
         self._tick_dt += dt
         self._tick_predictions += 1
         noise = self._noise
-        u = noise.corrected(u)
+        if noise.has_scale:
+            u = u * noise.odometry_scale
         q, cx = noise.step_noise(u, dt)
         self.correction.predict(self._state, u, dt, q, cx, self.motion)
 
@@ -359,7 +360,6 @@ class EKFSLAM:
                 (``pd_check="cholesky"``). The filter then refuses to continue until reset.
         """
         self._ensure_ok()
-        self.correction.end_tick(self._state)
         trace_p, problem = self._state.check(self.pd_check)
         if problem is not None:
             self._fail(problem)

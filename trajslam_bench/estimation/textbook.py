@@ -196,7 +196,8 @@ class FilterpyCorrection:
         kf = self.kf
         kf.hold(state.xv, state.P)
         correct(kf, z, slot, R)
-        state.store(kf.x, kf.P)
+        # the Joseph form is symmetric only to round-off
+        state.store(kf.x, 0.5 * (kf.P + kf.P.T))
         self.K, self.S, self.SI, self.y = kf.K, kf.S, kf.SI, kf.y
         y = np.asarray(kf.y, dtype=float).reshape(-1)
         return float(kf.K[0, 0] + kf.K[1, 1]), float(y @ kf.SI @ y)
@@ -210,8 +211,3 @@ class FilterpyCorrection:
         H = observation(state.xv, slot)[1]
         i = 3 + 2 * slot
         return H[:, :3], H[:, i:i + 2]
-
-    def end_tick(self, state: SlamState) -> None:
-        # the Joseph form is symmetric only to round-off
-        P = state.P
-        P[...] = 0.5 * (P + P.T)
