@@ -1,0 +1,103 @@
+"""The filter sub-commands: ``consistency`` (NEES / NIS per noise profile) and ``filter`` (a recorded log)."""
+
+from __future__ import annotations
+
+import argparse
+
+from trajslam_bench.cli.options import _floats, _noise_matrix, _positive, _seeds
+from trajslam_bench.seeding import TEST_SEEDS
+
+
+def _cmd_consistency(args: argparse.Namespace) -> int:
+    import json
+
+    from trajslam_bench.bench.consistency import format_consistency, profile_consistency
+    from trajslam_bench.bench.outputs import atomic_write_text, check_output
+
+    if args.json:
+        check_output(args.json, "--json", (".json",))
+    rows = profile_consistency(args.scenario, [p for p in args.profiles.split(",") if p], args.seeds,
+                               n_trajectories=args.trajectories, progress=not args.quiet)
+    print(format_consistency(rows))
+    if args.json:
+        atomic_write_text(args.json, json.dumps(rows, indent=1))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _cmd_filter(args: argparse.Namespace) -> int:
+    import json
+
+    from trajslam_bench.bench.outputs import IMAGE_SUFFIXES, atomic_write_text, check_output
+    from trajslam_bench.logs import log_picture, read_log, run_log
+
+    for option, path, suffixes in (("--png", args.png, IMAGE_SUFFIXES), ("--json", args.json, (".json",)),
+                                   ("--trace", args.trace, (".npz",))):
+        if path is not None:
+            check_output(path, option, suffixes)
+    options = {k: v for k, v in {"noise": args.noise, "Q": args.q, "Q_density": args.q_density, "R": args.r,
+                                 "Cx": args.cx, "slip": args.slip, "dt": args.dt, "motion": args.motion,
+                                 "linearization": args.linearization,
+                                 "known_correspondence": args.known_correspondence}.items() if v is not None}
+    run = run_log(read_log(args.log), x0=args.x0, max_range=args.max_range, resolution=args.resolution, **options)
+    print(run.summary())
+    if args.png is not None:
+        print(f"wrote {log_picture(run).save(args.png)}")
+    if args.trace is not None:
+        run.recorder.save(args.trace)
+        print(f"wrote {args.trace}")
+    if args.json is not None:
+        plain = {k: v.tolist() if hasattr(v, "tolist") else v for k, v in options.items()}
+        payload = {"log": str(args.log), "options": plain, **run.as_dict()}
+        atomic_write_text(args.json, json.dumps(payload, indent=1, allow_nan=False))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def add_consistency(sub: argparse._SubParsersAction) -> None:
+    """The ``consistency`` sub-command."""
+    p = sub.add_parser("consistency", help="filter consistency (pose NEES, innovation NIS) per noise profile")
+    p.add_argument("scenario", nargs="?", default="landmarks-15", help="scenario (default landmarks-15)")
+    p.add_argument("--profiles", default="thesis,thesis-0.8,thesis-0.6,calibrated",
+                   help="comma-separated noise profiles (default: all four)")
+    p.add_argument("--seeds", type=_seeds, default=list(TEST_SEEDS), help="protocol seeds (default: the test seeds)")
+    p.add_argument("--trajectories", type=_positive, default=10, help="trajectories per episode (default 10)")
+    p.add_argument("--json", help="write the rows here (.json)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_consistency)
+
+
+def add_filter(sub: argparse._SubParsersAction) -> None:
+    """The ``filter`` sub-command."""
+    p = sub.add_parser("filter", help="run the filter (and the mapper, if the log has scans) on a recorded log",
+                       description="Run EKF-SLAM on a log (a folder of odometry.csv, measurements.csv, scans.csv, "
+                                   "truth.csv, landmarks.csv, or an .npz; see trajslam_bench.logs) and print the "
+                                   "pose and landmark RMSE against the log's truth. Noise: --noise PROFILE, or "
+                                   "--q / --q-density and --r (then --cx and --slip default to zero).")
+    p.add_argument("log", help="the log: a folder of CSV files or an .npz file")
+    p.add_argument("--noise", help="noise profile of the filter (e.g. calibrated; see trajslam_bench.noise)")
+    p.add_argument("--q", type=_noise_matrix,
+                   help="odometry noise per step of --dt: var_v,var_w[,cov_vw] in (m/s)^2, (rad/s)^2")
+    p.add_argument("--q-density", type=_noise_matrix,
+                   help="odometry noise per second: var_v,var_w[,cov_vw] in m^2/s, rad^2/s")
+    p.add_argument("--r", type=_noise_matrix, help="measurement noise: var_range,var_bearing[,cov] in m^2, rad^2")
+    p.add_argument("--cx", type=_floats(3),
+                   help="additive pose noise per step of --dt: var_x,var_y,var_theta in m^2, m^2, rad^2")
+    p.add_argument("--slip", type=_floats(4),
+                   help="odometry noise growing with the motion, per step of --dt: a_vv,a_vw,a_wv,a_ww "
+                        "(var_v += a_vv |v| + a_vw |w|, var_w += a_wv |v| + a_ww |w|)")
+    p.add_argument("--dt", type=float, default=0.1, help="the step --q, --cx and --slip refer to, in s (default 0.1)")
+    p.add_argument("--motion", choices=("euler", "midpoint", "arc"),
+                   help="unicycle integration (default: the profile's, arc without one)")
+    p.add_argument("--linearization", choices=("standard", "fej"), default="standard",
+                   help="standard EKF or first-estimates Jacobians (default standard)")
+    p.add_argument("--known-correspondence", action="store_true",
+                   help="associate by the measurements' id column instead of by Mahalanobis distance")
+    p.add_argument("--x0", type=_floats(3),
+                   help="start pose x,y,theta (default: the truth at the first odometry stamp, else 0,0,0)")
+    p.add_argument("--max-range", type=float, help="LIDAR range in m (default: the longest ray in the log)")
+    p.add_argument("--resolution", type=float, default=0.005, help="occupancy grid cell size in m (default 0.005)")
+    p.add_argument("--png", help="draw the map, paths and landmarks with 95%% covariance ellipses here")
+    p.add_argument("--json", help="write the metrics, final pose, landmarks and slot_ids here")
+    p.add_argument("--trace", help="write the filter's trace (.npz) here (trajslam_bench.estimation.replay reads it)")
+    p.set_defaults(func=_cmd_filter)
