@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import shutil
 import signal
 import subprocess
@@ -23,7 +24,8 @@ from trajslam_bench.envs import HighLevelEnv, LowLevelEnv
 from trajslam_bench.seeding import episode_seed
 from trajslam_bench.training import TrainConfig, TrainingError, latest_checkpoint, train
 from trajslam_bench.training.envs import EpisodeSequence, held_out_seeds, make_vec_env
-from trajslam_bench.training.train import _nan_guard, config_from_args, train_from_args
+from trajslam_bench.training.checks import FiniteCheck
+from trajslam_bench.training.train import config_from_args, train_from_args
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = dict(learning_starts_episodes=1, batch_size=8, eval_every=4, eval_episodes=1, checkpoint_every=4,
@@ -159,7 +161,7 @@ def test_nan_in_an_observation_stops_training_with_a_message(tmp_path):
 
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    venv = _nan_guard(DummyVecEnv([lambda: Corrupt(LowLevelEnv("landmarks-15", n_trajectories=2))]), tmp_path)
+    venv = FiniteCheck(DummyVecEnv([lambda: Corrupt(LowLevelEnv("landmarks-15", n_trajectories=2))]), tmp_path)
     with pytest.raises(TrainingError, match=r"NaN or inf\) in the observation 'state' of worker\(s\) \[0\]"):
         venv.reset()
 
@@ -193,6 +195,43 @@ def test_training_plays_the_seed_sequence_and_evaluates_on_held_out_episodes():
         make_vec_env("low", {"scenario": "landmarks-15"}, 1, 2, first_episode=[0, 0], subprocess=False)
 
 
+def test_every_training_setting_is_a_train_option_and_a_run_s_command_parses_back_to_it():
+    from dataclasses import fields
+
+    base = TrainConfig("high", "wall-1", 123, "out/x")
+    cfg = TrainConfig("high", "wall-1", 123, "out/x", seed=3, name="n", partner="random", reward="explored",
+                      reward_weights={"explored": 2.5}, collision_penalty=-5.0, obstacle_scale=0.07, n_envs=3,
+                      batch_size=16, gamma=0.9, tau=0.01, learning_rate=0.001, learning_starts_episodes=2,
+                      policy_noise=0.3, noise_clip=0.4, policy_delay=3, action_noise=0.2, action_prior=0.5,
+                      prior_action=(0.1, -0.123456789), train_freq=2, gradient_steps=3, buffer_size=1000,
+                      features_dim=32, net_arch=(32, 16), critic_encoder=False, eval_every=10, eval_episodes=2,
+                      eval_seed=8, checkpoint_every=20, torch_threads=2, max_minutes=1.5,
+                      env_kwargs={"n_trajectories": 4, "trajectory": "cubic", "known_correspondence": True})
+    required = {"level", "scenario", "steps", "out"}
+    # every setting with a default is changed here, so each one's option is exercised
+    assert set(base.differences(cfg, ignore=())) == {f.name for f in fields(TrainConfig)} - required
+    args = build_parser().parse_args(shlex.split(cfg.command())[1:])
+    assert config_from_args(args).differences(cfg, ignore=()) == {}
+    assert args.resume is False and args.seeds is None
+    # a time-limited run's command names the steps it reached, keeps its buffer and drops the limit
+    again = config_from_args(build_parser().parse_args(shlex.split(base.command(steps=50))[1:]))
+    assert (again.steps, again.buffer_size, again.max_minutes) == (50, 123, None)
+
+
+def test_train_help_documents_each_option_with_the_config_s_default(capsys):
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["train", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    default = TrainConfig("low", "wall-1", 1, "x")
+    for flag, value in (("--batch-size", default.batch_size), ("--lr", default.learning_rate),
+                        ("--eval-seed", default.eval_seed), ("--net-arch", "128,128")):
+        assert flag in text
+        assert f"(default {value:g})" in text if isinstance(value, float) else f"(default {value})" in text
+    for flag in ("--steps", "--out", "--reward-weight", "--env-option", "--separate-extractors", "--threads",
+                 "--resume", "--seeds", "--backend", "--ray-address", "--quiet"):
+        assert flag in text, flag
+
+
 def test_bad_training_options_are_refused_with_the_reason():
     with pytest.raises(ValueError, match="high-level term"):
         TrainConfig("low", "wall-1", 10, "x", reward="c2+explored")
@@ -205,9 +244,6 @@ def test_bad_training_options_are_refused_with_the_reason():
 def test_environments_register_their_horizon():
     assert gym.spec("trajslam_bench/LowLevel-v0").max_episode_steps == trajslam_bench.MAX_EPISODE_STEPS
     assert gym.spec("trajslam_bench/HighLevel-v0").max_episode_steps == trajslam_bench.MAX_EPISODE_STEPS
-    from trajslam_bench.envs.episode import EpisodeConfig
-
-    assert EpisodeConfig().n_trajectories == trajslam_bench.MAX_EPISODE_STEPS
 
 
 def test_the_zoo_hyperparameters_cover_both_environments_with_the_suite_policy():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from trajslam_bench.cli.options import _positive, _seeds
+from trajslam_bench.cli.options import _seeds
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -48,66 +48,14 @@ def _with_seed(args: argparse.Namespace, seed: int) -> argparse.Namespace:
 
 
 def add_train(sub: argparse._SubParsersAction) -> None:
-    """The ``train`` sub-command."""
+    """The ``train`` sub-command: one option per :class:`TrainConfig` field, and the run's own."""
+    from trajslam_bench.training.config import TrainConfig
+    from trajslam_bench.training.options import add_arguments
+
     p = sub.add_parser("train", help="train a TD3 agent of one level (Stable-Baselines3) with checkpoints and curves")
-    p.add_argument("level", choices=("low", "high"), help="the level to train: low (trajectories) or high "
-                   "(sensing locations)")
-    p.add_argument("scenario", help="training scenario (see `trajslam-bench scenarios`)")
-    p.add_argument("--steps", type=_positive, required=True, help="environment steps (decisions) to train for")
-    p.add_argument("--seed", type=int, default=1, help="protocol seed whose episodes training plays (default 1, as "
-                   "the thesis; never a test seed)")
-    p.add_argument("--out", required=True, help="output folder: model.zip, manifest.json, curves, logs, checkpoints "
-                   "(baselines/NAME-LEVEL makes it a baseline)")
+    add_arguments(p, TrainConfig)
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint "
                    "(same options; --steps may grow)")
-    p.add_argument("--name", default="td3", help="the agent's registry name (default td3)")
-    p.add_argument("--partner", default=None, help="agent at the other level (default nearest-landmark for low, "
-                   "shortest-path for high)")
-    p.add_argument("--reward", default=None, help="reward terms joined by '+': low c1, c2, rmse, obstacle (default "
-                   "c2); high landmarks, new-landmarks, explored (default landmarks)")
-    p.add_argument("--reward-weight", action="append", default=[], metavar="TERM=W",
-                   help="weight of one reward term (repeatable; default 1 each)")
-    p.add_argument("--collision-penalty", type=float, default=None, help="reward of a collision (default -2000 low, "
-                   "-200 high; 0 turns it off)")
-    p.add_argument("--obstacle-scale", type=float, default=0.05, help="length scale (m) of the obstacle term "
-                   "(default 0.05)")
-    p.add_argument("--n-envs", type=_positive, default=2, help="environments stepped in parallel, one process each "
-                   "(default 2)")
-    p.add_argument("--batch-size", type=_positive, default=256, help="minibatch size (default 256, Table 5.3)")
-    p.add_argument("--gamma", type=float, default=0.99, help="discount (default 0.99, Table 5.3)")
-    p.add_argument("--tau", type=float, default=0.005, help="target update rate (default 0.005, Table 5.3)")
-    p.add_argument("--lr", type=float, default=0.0004375, help="learning rate (default 0.0004375, thesis 5.2)")
-    p.add_argument("--learning-starts-episodes", type=int, default=50, help="episodes of random actions before "
-                   "learning (default 50, Table 5.3)")
-    p.add_argument("--policy-noise", type=float, default=0.2, help="target policy smoothing noise (default 0.2)")
-    p.add_argument("--noise-clip", type=float, default=0.5, help="its clip (default 0.5)")
-    p.add_argument("--policy-delay", type=_positive, default=2, help="critic updates per actor update (default 2)")
-    p.add_argument("--action-noise", type=float, default=0.1, help="Gaussian exploration noise (default 0.1)")
-    p.add_argument("--action-prior", type=float, default=0.0, help="weight of the actor's pull towards "
-                   "--prior-action, scaled by mean |Q| as in TD3+BC (default 0: plain TD3)")
-    p.add_argument("--prior-action", type=lambda t: [float(x) for x in t.split(",")], default=None,
-                   help="the action the prior pulls towards, comma-separated (default zeros)")
-    p.add_argument("--train-freq", type=_positive, default=1, help="steps per environment between gradient phases "
-                   "(default 1)")
-    p.add_argument("--gradient-steps", type=_positive, default=1, help="gradient steps per phase (default 1)")
-    p.add_argument("--buffer-size", type=_positive, default=None, help="replay buffer size (default: --steps)")
-    p.add_argument("--features-dim", type=_positive, default=128, help="width of the extractor's joining layer "
-                   "(default 128)")
-    p.add_argument("--net-arch", type=lambda t: [int(x) for x in t.split(",")], default=[128, 128],
-                   help="hidden layers of the actor and critic heads (default 128,128)")
-    p.add_argument("--separate-extractors", action="store_true", help="give actor and critic their own extractors "
-                   "(default: the actor reads the critic's)")
-    p.add_argument("--eval-every", type=_positive, default=2000, help="steps between held-out evaluations "
-                   "(default 2000)")
-    p.add_argument("--eval-episodes", type=_positive, default=10, help="episodes per evaluation (default 10)")
-    p.add_argument("--eval-seed", type=int, default=7, help="protocol seed of the held-out episodes (default 7)")
-    p.add_argument("--checkpoint-every", type=_positive, default=1000, help="steps between checkpoints "
-                   "(default 1000)")
-    p.add_argument("--threads", type=_positive, default=1, help="torch threads of the learner (default 1)")
-    p.add_argument("--max-minutes", type=float, default=None, help="stop after this much training wall time even "
-                   "if --steps are not done (the manifest records the steps reached)")
-    p.add_argument("--env-option", action="append", default=[], metavar="KEY=VALUE",
-                   help="an EpisodeConfig field for the environments, e.g. n_trajectories=10 (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--seeds", type=_seeds, default=None, help="a sweep: one run per training seed, comma-separated, "
                    "each into OUT/seed-S, summarised in OUT/sweep.csv and OUT/sweep.png (replaces --seed)")

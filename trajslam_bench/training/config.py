@@ -9,12 +9,13 @@ rate its later experiments use, 0.0004375).
 from __future__ import annotations
 
 import shlex
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, TypedDict
 from collections.abc import Mapping
 
 from trajslam_bench.contract import DEFAULT_PARTNER
 from trajslam_bench.seeding import TEST_SEEDS
+from trajslam_bench.training.options import attributes_doc, floats, ints, positive, setting, to_arguments
 
 __all__ = ["TrainConfig", "DEFAULT_PARTNER", "DEFAULT_REWARD", "TABLE_5_3"]
 
@@ -45,79 +46,79 @@ TABLE_5_3: _Table53 = {"batch_size": 256, "gamma": 0.99, "tau": 0.005, "learning
 class TrainConfig:
     """A training run of a TD3 agent at one level.
 
-    Attributes:
-        level: ``"low"`` (trajectories) or ``"high"`` (sensing locations).
-        scenario: the training scenario.
-        steps: environment steps (decisions) to train for, over all environments.
-        seed: the protocol seed whose episode sequence the training draws (the thesis used 1).
-        out: output folder (weights, manifest, curves, logs, checkpoints).
-        name: the agent's name in the registry (``--low NAME`` / ``--high NAME``).
-        partner: the agent at the other level (default :data:`DEFAULT_PARTNER`).
-        reward: reward terms joined by ``+`` (:mod:`trajslam_bench.envs.rewards`).
-        reward_weights: weight per reward term.
-        collision_penalty: reward of a collision (default the level's: -2000 low, -200 high).
-        obstacle_scale: length scale of the low level's ``obstacle`` term (m).
-        n_envs: environments stepped in parallel (one process each).
-        batch_size, gamma, tau, learning_rate, policy_noise, noise_clip, policy_delay:
-            TD3 (Table 5.3).
-        learning_starts_episodes: random-action warm-up, in episodes of ``n_trajectories`` steps.
-        action_noise: standard deviation of the Gaussian exploration noise.
-        action_prior: weight of a pull towards ``prior_action`` in the actor's objective (0:
-            plain TD3). The actor maximises ``Q(s, a) - action_prior * mean|Q| * mean((a - prior)^2)``,
-            TD3+BC's normalised regulariser with a fixed action in place of the data's: early in
-            training, while the critic is still poor, a deterministic actor otherwise runs to a
-            corner of the action box and the data it then collects cannot tell the critic better.
-        prior_action: the action the prior pulls towards (default zeros: the straight line at
-            the low level, straight ahead at mid distance at the high level).
-        train_freq: environment steps (per environment) between gradient phases.
-        gradient_steps: gradient steps per gradient phase.
-        buffer_size: replay buffer capacity (default: ``steps``, everything is kept).
-        features_dim, net_arch, critic_encoder: the networks
-            (:mod:`trajslam_bench.agents.td3_policy`).
-        eval_every, eval_episodes, eval_seed: periodic evaluation on held-out episodes.
-        checkpoint_every: steps between checkpoints (model, replay buffer, logs).
-        torch_threads: threads of the learner process.
-        max_minutes: stop after this much wall time (training time, over all sessions of the
-            run) even if ``steps`` are not done; the manifest then records the steps reached.
-        env_kwargs: further :class:`~trajslam_bench.envs.episode.EpisodeConfig` fields.
+    Each field is declared with its documentation and command-line option
+    (:func:`~trajslam_bench.training.options.setting`): ``trajslam-bench train --help`` prints
+    them, and the ``Attributes`` section below is written from them.
     """
 
-    level: str
-    scenario: str
-    steps: int
-    out: str
-    seed: int = 1
-    name: str = "td3"
-    partner: str | None = None
-    reward: str | None = None
-    reward_weights: dict[str, float] = field(default_factory=dict)
-    collision_penalty: float | None = None
-    obstacle_scale: float = 0.05
-    n_envs: int = 2
-    batch_size: int = TABLE_5_3["batch_size"]
-    gamma: float = TABLE_5_3["gamma"]
-    tau: float = TABLE_5_3["tau"]
-    learning_rate: float = TABLE_5_3["learning_rate"]
-    learning_starts_episodes: int = TABLE_5_3["learning_starts_episodes"]
-    policy_noise: float = TABLE_5_3["policy_noise"]
-    noise_clip: float = TABLE_5_3["noise_clip"]
-    policy_delay: int = TABLE_5_3["policy_delay"]
-    action_noise: float = TABLE_5_3["action_noise"]
-    action_prior: float = 0.0
-    prior_action: tuple[float, ...] | None = None
-    train_freq: int = 1
-    gradient_steps: int = 1
-    buffer_size: int | None = None
-    features_dim: int = 128
-    net_arch: tuple[int, ...] = (128, 128)
-    critic_encoder: bool = True
-    eval_every: int = 2000
-    eval_episodes: int = 10
-    eval_seed: int = 7
-    checkpoint_every: int = 1000
-    torch_threads: int = 1
-    max_minutes: float | None = None
-    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    level: str = setting(doc="the level to train: low (trajectories) or high (sensing locations)",
+                         kind="positional", choices=("low", "high"))
+    scenario: str = setting(doc="the training scenario (see `trajslam-bench scenarios`)", kind="positional")
+    steps: int = setting(doc="environment steps (decisions) to train for, over all environments", type=positive)
+    out: str = setting(doc="output folder: model.zip, manifest.json, curves, logs, checkpoints "
+                           "(baselines/NAME-LEVEL makes it a baseline)")
+    seed: int = setting(1, doc="protocol seed whose episode sequence training plays (the thesis used 1; never a "
+                               "test seed)", type=int, always=True)
+    name: str = setting("td3", doc="the agent's registry name (--low NAME / --high NAME)")
+    partner: str | None = setting(None, doc="the agent at the other level (default: DEFAULT_PARTNER, "
+                                            "nearest-landmark for low, shortest-path for high)")
+    reward: str | None = setting(None, doc="reward terms joined by '+' (trajslam_bench.envs.rewards): low c1, c2, "
+                                           "rmse, obstacle (default c2); high landmarks, new-landmarks, explored "
+                                           "(default landmarks)")
+    reward_weights: dict[str, float] = setting(doc="weight of one reward term (repeatable; default 1 each)",
+                                               flag="--reward-weight", kind="pairs", metavar="TERM=W",
+                                               default_factory=dict)
+    collision_penalty: float | None = setting(None, doc="reward of a collision (default the level's: -2000 low, "
+                                                        "-200 high; 0 turns it off)", type=float)
+    obstacle_scale: float = setting(0.05, doc="length scale (m) of the low level's obstacle term", type=float)
+    n_envs: int = setting(2, doc="environments stepped in parallel, one process each", type=positive)
+    batch_size: int = setting(TABLE_5_3["batch_size"], doc="minibatch size (Table 5.3)", type=positive)
+    gamma: float = setting(TABLE_5_3["gamma"], doc="discount (Table 5.3)", type=float)
+    tau: float = setting(TABLE_5_3["tau"], doc="target update rate (Table 5.3)", type=float)
+    learning_rate: float = setting(TABLE_5_3["learning_rate"], doc="learning rate (thesis 5.2)", flag="--lr",
+                                   type=float)
+    learning_starts_episodes: int = setting(TABLE_5_3["learning_starts_episodes"],
+                                            doc="episodes of random actions (of n_trajectories steps each) before "
+                                                "learning (Table 5.3)", type=int)
+    policy_noise: float = setting(TABLE_5_3["policy_noise"], doc="target policy smoothing noise (Table 5.3)",
+                                  type=float)
+    noise_clip: float = setting(TABLE_5_3["noise_clip"], doc="clip of the target policy smoothing noise",
+                                type=float)
+    policy_delay: int = setting(TABLE_5_3["policy_delay"], doc="critic updates per actor update", type=positive)
+    action_noise: float = setting(TABLE_5_3["action_noise"], doc="standard deviation of the Gaussian exploration "
+                                                                 "noise", type=float)
+    action_prior: float = setting(0.0, doc="weight of the actor's pull towards --prior-action, scaled by mean |Q| "
+                                           "as in TD3+BC (0: plain TD3). The actor maximises Q(s, a) - action_prior "
+                                           "* mean|Q| * mean((a - prior)^2): early in training, while the critic is "
+                                           "still poor, a deterministic actor otherwise runs to a corner of the "
+                                           "action box and the data it then collects cannot tell the critic better",
+                                  type=float)
+    prior_action: tuple[float, ...] | None = setting(None, doc="the action the prior pulls towards, comma-separated "
+                                                               "(default zeros: the straight line at the low level, "
+                                                               "straight ahead at mid distance at the high level)",
+                                                     type=floats, kind="list")
+    train_freq: int = setting(1, doc="environment steps (per environment) between gradient phases", type=positive)
+    gradient_steps: int = setting(1, doc="gradient steps per gradient phase", type=positive)
+    buffer_size: int | None = setting(None, doc="replay buffer capacity (default: --steps, everything is kept)",
+                                      type=positive)
+    features_dim: int = setting(128, doc="width of the extractor's joining layer "
+                                         "(trajslam_bench.agents.td3_policy)", type=positive)
+    net_arch: tuple[int, ...] = setting((128, 128), doc="hidden layers of the actor and critic heads", type=ints,
+                                        kind="list")
+    critic_encoder: bool = setting(True, doc="give actor and critic their own extractors (default: the actor "
+                                             "reads the critic's)", flag="--separate-extractors", kind="off-switch")
+    eval_every: int = setting(2000, doc="steps between held-out evaluations", type=positive)
+    eval_episodes: int = setting(10, doc="episodes per held-out evaluation", type=positive)
+    eval_seed: int = setting(7, doc="protocol seed of the held-out evaluation episodes", type=int)
+    checkpoint_every: int = setting(1000, doc="steps between checkpoints (model, replay buffer, logs)",
+                                    type=positive)
+    torch_threads: int = setting(1, doc="torch threads of the learner process", flag="--threads", type=positive)
+    max_minutes: float | None = setting(None, doc="stop after this much training wall time (over all sessions of "
+                                                  "the run) even if --steps are not done; the manifest then records "
+                                                  "the steps reached", type=float)
+    env_kwargs: dict[str, Any] = setting(doc="an EpisodeConfig field for the environments, e.g. n_trajectories=10 "
+                                             "(repeatable)", flag="--env-option", kind="pairs", metavar="KEY=VALUE",
+                                         default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.level not in ("low", "high"):
@@ -133,6 +134,9 @@ class TrainConfig:
                                  f"{self.prior_action}")
         if self.action_prior < 0:
             raise ValueError(f"action_prior must be >= 0, got {self.action_prior!r}")
+        for term, weight in dict(self.reward_weights).items():
+            if isinstance(weight, bool) or not isinstance(weight, (int, float)):
+                raise ValueError(f"--reward-weight {term}: the weight must be a number, got {weight!r}")
         self.reward_weights = {str(k): float(v) for k, v in dict(self.reward_weights).items()}
         for name in ("steps", "n_envs", "batch_size", "policy_delay", "train_freq", "gradient_steps", "eval_every",
                      "eval_episodes", "checkpoint_every", "torch_threads", "features_dim"):
@@ -220,37 +224,14 @@ class TrainConfig:
         """The ``trajslam-bench train`` command line that runs this configuration.
 
         ``steps`` replaces ``--steps`` (the steps a time-limited run reached), and then the
-        time limit is left out: the command reproduces the run that was made.
+        time limit is left out and the buffer size kept: the command reproduces the run
+        that was made.
         """
-        default = TrainConfig(self.level, self.scenario, self.steps, self.out)
-        args = ["trajslam-bench", "train", self.level, self.scenario, "--steps", str(steps or self.steps),
-                "--seed", str(self.seed), "--out", self.out]
-        flags = {"name": "--name", "partner": "--partner", "reward": "--reward",
-                 "collision_penalty": "--collision-penalty", "obstacle_scale": "--obstacle-scale",
-                 "n_envs": "--n-envs", "batch_size": "--batch-size", "gamma": "--gamma", "tau": "--tau",
-                 "learning_rate": "--lr", "learning_starts_episodes": "--learning-starts-episodes",
-                 "policy_noise": "--policy-noise", "noise_clip": "--noise-clip", "policy_delay": "--policy-delay",
-                 "action_noise": "--action-noise", "action_prior": "--action-prior", "train_freq": "--train-freq",
-                 "gradient_steps": "--gradient-steps", "buffer_size": "--buffer-size",
-                 "features_dim": "--features-dim", "eval_every": "--eval-every",
-                 "eval_episodes": "--eval-episodes", "eval_seed": "--eval-seed",
-                 "checkpoint_every": "--checkpoint-every", "torch_threads": "--threads"}
-        for key, flag in flags.items():
-            value = getattr(self, key)
-            if value != getattr(default, key):
-                args += [flag, str(value)]
-        if self.max_minutes is not None and steps is None:
-            args += ["--max-minutes", f"{self.max_minutes:g}"]
-        if steps is not None and self.buffer_size is None and steps != self.steps:
-            args += ["--buffer-size", str(self.steps)]
-        for term, w in self.reward_weights.items():
-            args += ["--reward-weight", f"{term}={w:g}"]
-        if self.prior_action is not None:
-            args += ["--prior-action", ",".join(f"{a:g}" for a in self.prior_action)]
-        if self.net_arch != default.net_arch:
-            args += ["--net-arch", ",".join(str(n) for n in self.net_arch)]
-        if self.critic_encoder != default.critic_encoder:
-            args += ["--separate-extractors"]
-        for k, v in self.env_kwargs.items():
-            args += ["--env-option", f"{k}={v}"]
-        return shlex.join(args)
+        config = self
+        if steps is not None:
+            buffer = self.buffer_size if self.buffer_size is not None or steps == self.steps else self.steps
+            config = replace(self, steps=steps, max_minutes=None, buffer_size=buffer)
+        return shlex.join(["trajslam-bench", "train", *to_arguments(config)])
+
+
+TrainConfig.__doc__ = (TrainConfig.__doc__ or "").rstrip() + attributes_doc(TrainConfig)

@@ -1,0 +1,111 @@
+"""TD3 whose actor is pulled towards a fixed action: :class:`ActionPriorTD3`.
+
+The actor maximises ``Q(s, a) - action_prior * mean|Q| * mean((a - prior_action)^2)``
+(see ``TrainConfig.action_prior``); the critics learn as in plain TD3. The two settings are
+attributes of the model, so Stable-Baselines3's ``save`` writes them into the checkpoint's
+data and ``ActionPriorTD3.load`` restores them; the policy (``policy.pth``) is a plain TD3
+policy, which the pickle-free loader (:func:`trajslam_bench.agents.sb3_policy.load_policy`)
+rebuilds as it rebuilds any other.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3 import TD3
+from stable_baselines3.common.utils import polyak_update
+from torch.nn import functional as F
+
+__all__ = ["ActionPriorTD3"]
+
+
+class ActionPriorTD3(TD3):
+    """Stable-Baselines3's TD3 with an optional pull of the actor towards ``prior_action``.
+
+    Args:
+        policy, env: as :class:`stable_baselines3.TD3`.
+        action_prior: weight of the pull, scaled by the batch's mean ``|Q|`` as in TD3+BC
+            (0: plain TD3, and :meth:`train` is SB3's own).
+        prior_action: the action the actor is pulled towards (default zeros).
+        **kwargs: the other :class:`stable_baselines3.TD3` arguments.
+    """
+
+    def __init__(self, policy: Any, env: Any, action_prior: float = 0.0,
+                 prior_action: Sequence[float] | None = None, **kwargs: Any) -> None:
+        if action_prior < 0:
+            raise ValueError(f"action_prior must be >= 0, got {action_prior!r}")
+        # plain floats, so that save() writes them as JSON and load() restores them without unpickling
+        self.action_prior = float(action_prior)
+        self.prior_action = None if prior_action is None else [float(a) for a in prior_action]
+        super().__init__(policy, env, **kwargs)
+
+    def _prior_target(self) -> th.Tensor:
+        shape = self.action_space.shape
+        assert shape is not None  # a Box action space
+        target = np.zeros(shape) if self.prior_action is None else np.asarray(self.prior_action, np.float32)
+        return th.as_tensor(target, dtype=th.float32, device=self.device)
+
+    def actor_objective(self, observations: Any, target: th.Tensor) -> th.Tensor:
+        """Per-sample objective the actor maximises: ``Q1(s, pi(s))`` less the prior's pull."""
+        actions = self.actor(observations)
+        q = self.critic.q1_forward(observations, actions)
+        scale = q.abs().mean().detach()
+        return q - self.action_prior * scale * ((actions - target) ** 2).mean(dim=1, keepdim=True)
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        """SB3's ``TD3.train``, with :meth:`actor_objective` as the actor's loss when the prior is on.
+
+        The loop follows ``stable_baselines3.td3.TD3.train`` step for step (the same random
+        draws in the same order), so that only the actor's loss differs from plain TD3.
+        """
+        if self.action_prior == 0:
+            super().train(gradient_steps, batch_size)
+            return
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        target = self._prior_target()
+
+        actor_losses, critic_losses = [], []
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            # n-step replay (SB3 >= 2.6) stores the discounts; older replay data has none
+            discounts = getattr(replay_data, "discounts", None)
+            if discounts is None:
+                discounts = self.gamma
+
+            with th.no_grad():
+                noise = replay_data.actions.clone().data.normal_(0, self.target_policy_noise)
+                noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+                next_actions = (self.actor_target(replay_data.next_observations) + noise).clamp(-1, 1)
+                next_q_values = th.cat(self.critic_target(replay_data.next_observations, next_actions), dim=1)
+                next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
+                target_q_values = replay_data.rewards + (1 - replay_data.dones) * discounts * next_q_values
+
+            current_q_values = self.critic(replay_data.observations, replay_data.actions)
+            critic_loss = sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)
+            assert isinstance(critic_loss, th.Tensor)
+            critic_losses.append(critic_loss.item())
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            self.critic.optimizer.step()
+
+            if self._n_updates % self.policy_delay == 0:
+                actor_loss = -self.actor_objective(replay_data.observations, target).mean()
+                actor_losses.append(actor_loss.item())
+                self.actor.optimizer.zero_grad()
+                actor_loss.backward()
+                self.actor.optimizer.step()
+
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+                polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+                polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
+                polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
+
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        if len(actor_losses) > 0:
+            self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
