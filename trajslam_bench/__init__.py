@@ -10,7 +10,10 @@ __version__ = "0.1.0"
 
 
 MAX_EPISODE_STEPS = 10
-"""Steps of an episode at most, at both levels: ``EpisodeConfig.n_trajectories``'s default (thesis 5.2.4).
+"""Steps of an episode at most, at both levels: trajectories per episode (thesis 5.2.4).
+
+``EpisodeConfig.n_trajectories`` defaults to it, as do the ``--trajectories`` options of
+``run`` and ``consistency``.
 
 Registered as ``max_episode_steps`` so wrappers that need it (``TimeLimit``, the zoo's
 evaluation) know the horizon. A larger ``n_trajectories`` given to ``gym.make`` lengthens

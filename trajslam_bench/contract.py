@@ -25,9 +25,11 @@ import numpy as np
 
 from trajslam_bench.control import RotateToHeading
 from trajslam_bench.geometry import GridSpec
+from trajslam_bench.planning.bezier import ACTION_SCALE
 from trajslam_bench.planning.collision import ClearanceMap, FootprintSweep, sweep_footprint
 from trajslam_bench.planning.safety import SafetyConfig
 from trajslam_bench.planning.sensing import SensingConfig, SensingLocation, place_sensing_location
+from trajslam_bench.planning.trajectory import N_GOALS
 from trajslam_bench.world.robot import ROBOT_RADIUS, RobotSpec
 
 __all__ = ["Agent", "DecisionContext", "Truth", "SensingConfig", "Level", "LEVELS", "ACTION_DIMS", "DEFAULT_PARTNER"]
@@ -78,7 +80,7 @@ class DecisionContext:
             corrected odometry) to the diagonal of ``Q``. Defaults: none (zero slip, unit
             scale).
         trajectory_kind: ``"bezier"`` or ``"cubic"``; n_goals: goals per trajectory.
-        action_scale: scale of the low-level action (0.5 m by default).
+        action_scale: scale of the low-level action (default :data:`~trajslam_bench.planning.bezier.ACTION_SCALE`).
         max_v, max_w: the follower's speed limits (m/s, rad/s); robot_radius: m.
         robot: the base's wheel geometry and limits (``None``: the suite's default base).
         safety: how far the robot keeps from obstacles (clearance from its edge).
@@ -107,8 +109,8 @@ class DecisionContext:
     odometry_scale: np.ndarray = field(default_factory=lambda: np.ones(2))
     target: np.ndarray | None = None
     trajectory_kind: str = "bezier"
-    n_goals: int = 25
-    action_scale: float = 0.5
+    n_goals: int = N_GOALS
+    action_scale: float = ACTION_SCALE
     max_v: float = 0.5
     max_w: float = 4.0
     robot_radius: float = ROBOT_RADIUS

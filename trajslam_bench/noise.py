@@ -20,7 +20,19 @@ from typing import cast
 
 import numpy as np
 
-__all__ = ["NoiseProfile", "get_profile", "register_profile", "profile_names"]
+__all__ = ["NoiseProfile", "get_profile", "register_profile", "profile_names", "THESIS", "CALIBRATED",
+           "DEFAULT_NOISE", "DEFAULT_FILTER_NOISE", "CONSISTENCY_PROFILES"]
+
+THESIS = "thesis"
+"""The profile of thesis Table 5.2."""
+CALIBRATED = "calibrated"
+"""The thesis's simulated noise with the filter's models measured on the MuJoCo base."""
+DEFAULT_NOISE = THESIS
+"""The noise profile of the simulated sensors unless an episode names another."""
+DEFAULT_FILTER_NOISE = CALIBRATED
+"""The noise profile the filter assumes unless an episode names another (it matches the simulated noise)."""
+CONSISTENCY_PROFILES = (THESIS, "thesis-0.8", "thesis-0.6", CALIBRATED)
+"""The filter profiles whose consistency (NEES, NIS) ``trajslam-bench consistency`` compares by default."""
 
 
 @dataclass(frozen=True)
@@ -111,7 +123,7 @@ class NoiseProfile:
 
 
 _THESIS = NoiseProfile(
-    name="thesis",
+    name=THESIS,
     sim_q=(0.01, 0.0017),
     sim_r=(0.002, 0.00017),
     q=(0.01, 0.0017),
@@ -154,7 +166,7 @@ register_profile(NoiseProfile(name="noiseless", sim_q=(0.0, 0.0), sim_r=(0.0, 0.
                               description="no simulated noise; tiny filter noise (for tests)"))
 
 
-def calibrated_profile(base: str | NoiseProfile = "thesis", *, q=None, slip=None, q_cov: float = 0.0,
+def calibrated_profile(base: str | NoiseProfile = THESIS, *, q=None, slip=None, q_cov: float = 0.0,
                        odometry_scale=(1.0, 1.0), motion: str = "euler", name: str | None = None,
                        cx_floor: float = 1e-6) -> NoiseProfile:
     """A profile whose filter noise matches what the simulator injects.
@@ -208,5 +220,5 @@ MEASURED_THESIS_Q = (0.01, 0.00253)
 #: ``slip`` of the ``calibrated`` profile: variance of ``w`` per rad/s of turn rate (see above).
 MEASURED_THESIS_SLIP = (0.0, 0.0, 0.0, 0.00021)
 
-register_profile(calibrated_profile("thesis", q=MEASURED_THESIS_Q, slip=MEASURED_THESIS_SLIP,
-                                    odometry_scale=MEASURED_ODOMETRY_SCALE, name="calibrated"))
+register_profile(calibrated_profile(THESIS, q=MEASURED_THESIS_Q, slip=MEASURED_THESIS_SLIP,
+                                    odometry_scale=MEASURED_ODOMETRY_SCALE, name=CALIBRATED))

@@ -31,7 +31,10 @@ from trajslam_bench.bench.records import EpisodeRecord
 from trajslam_bench.bench.runner import run_episode
 from trajslam_bench.estimation import fit_odometry_noise, fit_odometry_scale, rerun
 from trajslam_bench.metrics import trace_metrics
-from trajslam_bench.noise import MEASURED_ODOMETRY_SCALE, MEASURED_THESIS_Q, MEASURED_THESIS_SLIP
+from trajslam_bench import MAX_EPISODE_STEPS
+from trajslam_bench.noise import (CALIBRATED, DEFAULT_NOISE, MEASURED_ODOMETRY_SCALE, MEASURED_THESIS_Q,
+                                   MEASURED_THESIS_SLIP)
+from trajslam_bench.planning import N_GOALS
 from trajslam_bench.seeding import TEST_SEEDS
 
 __all__ = ["profile_consistency", "format_consistency", "record_traces", "variant_consistency",
@@ -40,7 +43,7 @@ __all__ = ["profile_consistency", "format_consistency", "record_traces", "varian
 
 
 def record_traces(scenario: str, profile: str, seeds: Iterable[int], high: str = "frontier",
-                  low: str = "shortest-path", n_trajectories: int = 10, noise: str = "thesis",
+                  low: str = "shortest-path", n_trajectories: int = MAX_EPISODE_STEPS, noise: str = DEFAULT_NOISE,
                   progress: bool = False) -> list[tuple[dict[str, np.ndarray], np.ndarray, EpisodeRecord]]:
     """Closed-loop episodes with the filter assuming ``profile``: ``(trace, true landmarks,
     episode record)`` per seed."""
@@ -82,7 +85,8 @@ def _duplicates(traces: list[dict]) -> int:
 
 
 def profile_consistency(scenario: str, profiles: Iterable[str], seeds: Iterable[int], high: str = "frontier",
-                        low: str = "shortest-path", n_trajectories: int = 10, progress: bool = False) -> list[dict]:
+                        low: str = "shortest-path", n_trajectories: int = MAX_EPISODE_STEPS,
+                        progress: bool = False) -> list[dict]:
     """One row per profile: NEES / NIS summaries and the mean RMSEs over the seeds' episodes."""
     rows = []
     seeds = list(seeds)
@@ -137,7 +141,7 @@ def variant_consistency(runs: Sequence[tuple[dict[str, np.ndarray], np.ndarray, 
                               disable=not progress):
         traces = [rerun(tr, lm, known_correspondence=known_correspondence, **options).to_arrays()
                   for tr, lm, _ in runs]
-        metrics = [trace_metrics(tr, trajectory_length=25) for tr in traces]
+        metrics = [trace_metrics(tr, trajectory_length=N_GOALS) for tr in traces]
         rmse = np.nanmean([[m["rmse_position"], m["rmse_orientation"], m["rmse_landmarks"]] for m in metrics], axis=0)
         rows.append({"profile": name, **_pooled(traces), "duplicates": _duplicates(traces),
                      "rmse_position": float(rmse[0]), "rmse_orientation": float(rmse[1]),
@@ -147,7 +151,7 @@ def variant_consistency(runs: Sequence[tuple[dict[str, np.ndarray], np.ndarray, 
 
 def calibrate_odometry_noise(scenario: str = "landmarks-30", seeds: Iterable[int] = range(1, 7),
                              lows: Iterable[str] = ("shortest-path", "random"), motion: str = "arc",
-                             noise: str = "thesis", significance: float = 3.0, progress: bool = False) -> dict:
+                             noise: str = DEFAULT_NOISE, significance: float = 3.0, progress: bool = False) -> dict:
     """Measure the odometry calibration and noise of the simulated base: closed-loop
     episodes (frontier sensing locations, each low-level agent of ``lows``), then
     :func:`fit_odometry_scale` and :func:`fit_odometry_noise` of their true poses against
@@ -161,7 +165,7 @@ def calibrate_odometry_noise(scenario: str = "landmarks-30", seeds: Iterable[int
     """
     poses, odometry = [], []
     for low in lows:
-        for tr, _, _ in record_traces(scenario, "calibrated", seeds, low=low, noise=noise, progress=progress):
+        for tr, _, _ in record_traces(scenario, CALIBRATED, seeds, low=low, noise=noise, progress=progress):
             poses.append(tr["x_true"])
             odometry.append(tr["odometry"])
     scale_fit = fit_odometry_scale(poses, odometry, 0.1, motion)
@@ -197,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("scenario", nargs="?", default="landmarks-15", help="scenario (default landmarks-15)")
     parser.add_argument("--seeds", default=",".join(map(str, TEST_SEEDS)),
                         help="comma-separated seeds (default: the five test seeds)")
-    parser.add_argument("--profile", default="calibrated", help="filter profile of the recorded runs")
+    parser.add_argument("--profile", default=CALIBRATED, help="filter profile of the recorded runs")
     parser.add_argument("--known-correspondence", action="store_true",
                         help="re-filter with the true landmark ids instead of Mahalanobis association")
     parser.add_argument("--calibrate", action="store_true",

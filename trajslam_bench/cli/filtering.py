@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 
 from trajslam_bench.cli.options import _floats, _noise_matrix, _positive, _seeds
+from trajslam_bench import MAX_EPISODE_STEPS
+from trajslam_bench.noise import CONSISTENCY_PROFILES
 from trajslam_bench.seeding import TEST_SEEDS
 
 
@@ -58,10 +60,11 @@ def add_consistency(sub: argparse._SubParsersAction) -> None:
     """The ``consistency`` sub-command."""
     p = sub.add_parser("consistency", help="filter consistency (pose NEES, innovation NIS) per noise profile")
     p.add_argument("scenario", nargs="?", default="landmarks-15", help="scenario (default landmarks-15)")
-    p.add_argument("--profiles", default="thesis,thesis-0.8,thesis-0.6,calibrated",
-                   help="comma-separated noise profiles (default: all four)")
+    p.add_argument("--profiles", default=",".join(CONSISTENCY_PROFILES),
+                   help=f"comma-separated noise profiles (default {','.join(CONSISTENCY_PROFILES)})")
     p.add_argument("--seeds", type=_seeds, default=list(TEST_SEEDS), help="protocol seeds (default: the test seeds)")
-    p.add_argument("--trajectories", type=_positive, default=10, help="trajectories per episode (default 10)")
+    p.add_argument("--trajectories", type=_positive, default=MAX_EPISODE_STEPS,
+                   help=f"trajectories per episode (default {MAX_EPISODE_STEPS})")
     p.add_argument("--json", help="write the rows here (.json)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_consistency)

@@ -7,6 +7,8 @@ import sys
 
 from trajslam_bench.cli.options import (_agent_list, _backend_options, _check_backend, _names, _positive, _seeds,
                                      _trust_option)
+from trajslam_bench import MAX_EPISODE_STEPS
+from trajslam_bench.noise import DEFAULT_FILTER_NOISE, DEFAULT_NOISE
 from trajslam_bench.seeding import TEST_SEEDS
 
 
@@ -133,11 +135,13 @@ def add_run(sub: argparse._SubParsersAction) -> None:
                    help="comma-separated protocol seeds, each >= 0 (default: the five test seeds "
                         f"{','.join(map(str, TEST_SEEDS))})")
     p.add_argument("--episodes", type=_positive, default=1, help="episodes per seed (default 1; the thesis used 20)")
-    p.add_argument("--trajectories", type=_positive, default=10, help="trajectories per episode (default 10)")
+    p.add_argument("--trajectories", type=_positive, default=MAX_EPISODE_STEPS,
+                   help=f"trajectories per episode (default {MAX_EPISODE_STEPS})")
     p.add_argument("--trajectory", choices=("bezier", "cubic"), default="bezier",
                    help="trajectory parameterisation (default bezier)")
-    p.add_argument("--noise", default="thesis", help="simulated noise profile (default thesis)")
-    p.add_argument("--filter-noise", default="calibrated", help="noise profile the filter assumes (default calibrated)")
+    p.add_argument("--noise", default=DEFAULT_NOISE, help=f"simulated noise profile (default {DEFAULT_NOISE})")
+    p.add_argument("--filter-noise", default=DEFAULT_FILTER_NOISE,
+                   help=f"noise profile the filter assumes (default {DEFAULT_FILTER_NOISE})")
     p.add_argument("--known-correspondence", action="store_true", help="give the filter the true landmark ids")
     p.add_argument("--json", help="write per-episode metrics here (.json; pandas.read_json reads it: one row per "
                    "episode), the run's settings to NAME.run.json and one row per trajectory to "

@@ -28,8 +28,9 @@ from trajslam_bench.control import GoalTracker, PDGains, RotateToHeading
 from trajslam_bench.estimation import EKFSLAM, EstimationError, TraceRecorder
 from trajslam_bench.mapping import OccupancyGridMapper, map_quality
 from trajslam_bench.metrics import coverage, trajectory_rmse
-from trajslam_bench.noise import get_profile
-from trajslam_bench.planning import NoValidSensingLocation, Trajectory, make_trajectory
+from trajslam_bench import MAX_EPISODE_STEPS
+from trajslam_bench.noise import DEFAULT_FILTER_NOISE, DEFAULT_NOISE, get_profile
+from trajslam_bench.planning import ACTION_SCALE, N_GOALS, NoValidSensingLocation, Trajectory, make_trajectory
 from trajslam_bench.planning.collision import ClearanceMap, sweep_footprint
 from trajslam_bench.planning.safety import SafetyConfig
 from trajslam_bench.planning.sensing import place_sensing_location
@@ -50,10 +51,11 @@ class EpisodeConfig:
             matches the simulated noise; ``thesis`` reproduces the thesis's filter, whose
             state noise Cx (0.25 m^2 per tick) swamps a 0.6 m sensor and makes the map
             unusable; ``None`` uses ``noise`` for both.
-        n_trajectories: trajectories per episode (thesis 5.2.4: 10).
+        n_trajectories: trajectories per episode (thesis 5.2.4: 10, :data:`trajslam_bench.MAX_EPISODE_STEPS`).
         n_goals: short-term goals per trajectory (thesis 4.5: 25).
         trajectory: ``"bezier"`` (eq. 4.13) or ``"cubic"`` (Appendix A.2).
-        action_scale: metres per unit of the low-level Bezier action (0.5).
+        action_scale: metres per unit of the low-level Bezier action (0.5,
+            :data:`~trajslam_bench.planning.bezier.ACTION_SCALE`).
         lidar: the LIDAR fan.
         sensing: how high-level actions become sensing locations.
         safety: how far the robot's edge keeps from obstacles (sensing locations, their
@@ -71,12 +73,12 @@ class EpisodeConfig:
     """
 
     scenario: str | Scenario = "landmarks-15"
-    noise: str = "thesis"
-    filter_noise: str | None = "calibrated"
-    n_trajectories: int = 10
-    n_goals: int = 25
+    noise: str = DEFAULT_NOISE
+    filter_noise: str | None = DEFAULT_FILTER_NOISE
+    n_trajectories: int = MAX_EPISODE_STEPS
+    n_goals: int = N_GOALS
     trajectory: str = "bezier"
-    action_scale: float = 0.5
+    action_scale: float = ACTION_SCALE
     lidar: LidarConfig = field(default_factory=LidarConfig)
     sensing: SensingConfig = field(default_factory=SensingConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)

@@ -1,6 +1,6 @@
 """Planning: sensing locations (high-level action space) and trajectories to them (low level)."""
 
-from trajslam_bench.planning.bezier import bezier_control_points, bezier_points, bezier_trajectory
+from trajslam_bench.planning.bezier import ACTION_SCALE, bezier_control_points, bezier_points, bezier_trajectory
 from trajslam_bench.planning.cubic import (
     cubic_coefficients,
     cubic_points,
@@ -18,6 +18,7 @@ from trajslam_bench.planning.trajectory import N_GOALS, Trajectory, goal_times
 
 __all__ = [
     "N_GOALS",
+    "ACTION_SCALE",
     "Trajectory",
     "goal_times",
     "TRAJECTORY_KINDS",

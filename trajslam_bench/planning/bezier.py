@@ -7,8 +7,8 @@ Control points::
     p2 = p1 + a1 * (cos theta, sin theta)                (4.16)
     p3 = p4 + (a2, a3)                                   (4.17)
 
-``(a1, a2, a3)`` is the policy action in ``[-1, 1]^3`` times ``action_scale`` (0.5 in the
-thesis, so offsets in ``[-0.5, 0.5]`` m). Putting ``p2`` on the heading line fixes the
+``(a1, a2, a3)`` is the policy action in ``[-1, 1]^3`` times ``action_scale``
+(:data:`ACTION_SCALE`, 0.5 in the thesis, so offsets in ``[-0.5, 0.5]`` m). Putting ``p2`` on the heading line fixes the
 start tangent to the robot heading (``B'(0) = 3 a1 (cos theta, sin theta)``), so
 successive trajectories join smoothly; ``a1 < 0`` puts ``p2`` behind the robot.
 ``p3`` is a world-frame offset from the sensing location, as in the thesis.
@@ -27,10 +27,13 @@ from trajslam_bench.planning.trajectory import (
     parse_pose,
 )
 
-__all__ = ["bezier_control_points", "bezier_points", "bezier_trajectory"]
+__all__ = ["ACTION_SCALE", "bezier_control_points", "bezier_points", "bezier_trajectory"]
+
+ACTION_SCALE: float = 0.5
+"""Metres per unit of the low-level Bezier action (thesis 4.4.2: offsets in ``[-0.5, 0.5]`` m)."""
 
 
-def bezier_control_points(pose, target, action, action_scale: float = 0.5) -> np.ndarray:
+def bezier_control_points(pose, target, action, action_scale: float = ACTION_SCALE) -> np.ndarray:
     """The four control points ``(4, 2)`` of eq. 4.14 to 4.17.
 
     ``action`` is clipped to ``[-1, 1]^3`` before scaling; NaN raises ``ValueError``.
@@ -55,7 +58,7 @@ def bezier_points(control_points: np.ndarray, t) -> np.ndarray:
 
 
 def bezier_trajectory(pose, target, action, n_goals: int = N_GOALS,
-                      action_scale: float = 0.5) -> Trajectory:
+                      action_scale: float = ACTION_SCALE) -> Trajectory:
     """Discretised Bezier trajectory from ``pose`` to ``target``.
 
     Args:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from trajslam_bench.planning.bezier import bezier_trajectory
+from trajslam_bench.planning.bezier import ACTION_SCALE, bezier_trajectory
 from trajslam_bench.planning.cubic import cubic_trajectory
 from trajslam_bench.planning.trajectory import N_GOALS, Trajectory
 
@@ -12,7 +12,7 @@ TRAJECTORY_KINDS = ("bezier", "cubic")
 
 
 def make_trajectory(kind: str, pose, target, action, n_goals: int = N_GOALS,
-                    action_scale: float = 0.5, speed_max: float = 1.0) -> Trajectory:
+                    action_scale: float = ACTION_SCALE, speed_max: float = 1.0) -> Trajectory:
     """Build a discretised trajectory of ``kind`` (``"bezier"`` or ``"cubic"``).
 
     ``action_scale`` applies to the Bezier (metres per unit action), ``speed_max`` to the

@@ -18,7 +18,17 @@ import numpy as np
 
 from trajslam_bench.world.robot import ROBOT_RADIUS
 
-__all__ = ["SafetyConfig"]
+__all__ = ["SafetyConfig", "THESIS_CLEARANCE", "EXIT_ANGLE"]
+
+THESIS_CLEARANCE = 0.1
+"""The thesis's safety margin (4.3.2), m: the suite keeps it between the robot's edge and obstacles.
+
+:func:`~trajslam_bench.planning.sensing.sensing_location` on its own (a point robot, as the
+thesis's rule is written) keeps it from the robot's centre; the episodes pass
+:attr:`SafetyConfig.margin` instead."""
+
+EXIT_ANGLE = float(np.radians(60.0))
+"""How far (radians) from straight away from the obstacles a robot inside the margin zone may leave."""
 
 
 @dataclass(frozen=True)
@@ -34,9 +44,9 @@ class SafetyConfig:
             inside the zone, so it leaves the zone at once and never slides along a wall.
     """
 
-    clearance: float = 0.1
+    clearance: float = THESIS_CLEARANCE
     robot_radius: float = ROBOT_RADIUS
-    exit_angle: float = float(np.radians(60.0))
+    exit_angle: float = EXIT_ANGLE
 
     def __post_init__(self) -> None:
         if not (self.clearance >= 0 and self.robot_radius >= 0):

@@ -57,7 +57,7 @@ from collections.abc import Callable
 import numpy as np
 
 from trajslam_bench.geometry import wrap_angle
-from trajslam_bench.planning.safety import SafetyConfig
+from trajslam_bench.planning.safety import EXIT_ANGLE, THESIS_CLEARANCE, SafetyConfig
 from trajslam_bench.planning.trajectory import parse_action, parse_pose
 
 __all__ = ["NoValidSensingLocation", "SensingLocation", "SensingConfig", "sensing_location", "action_to_polar",
@@ -181,10 +181,10 @@ def _samples(lo: float, hi: float, step: float) -> np.ndarray:
 
 
 def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 0.6,
-                     d_min: float = 0.1, d_max: float = 0.5, margin: float = 0.1,
+                     d_min: float = 0.1, d_max: float = 0.5, margin: float = THESIS_CLEARANCE,
                      min_reach: float = 0.0, eps: float = 1e-6,
                      clearance: Callable[[np.ndarray], np.ndarray] | None = None,
-                     exit_angle: float = float(np.radians(60.0)), path_step: float = 0.0025,
+                     exit_angle: float = EXIT_ANGLE, path_step: float = 0.0025,
                      map_tolerance: float = 0.005, range_margin: float | None = None,
                      cache: dict | None = None) -> SensingLocation:
     """World-frame sensing location for a high-level action, inside the valid region.
@@ -196,8 +196,10 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
         scan_ranges: ``(N,)`` ranges; ``>= max_range - eps`` (or inf) means no hit.
         max_range: LIDAR maximum range (0.6 m in this suite).
         d_min, d_max: distance range the action maps to.
-        margin: distance from the robot's centre to any obstacle (the episodes pass
-            ``SafetyConfig.margin``: robot radius + 0.1 m).
+        margin: distance from the robot's centre to any obstacle. The default is the
+            thesis's rule for a point robot (:data:`~trajslam_bench.planning.safety.THESIS_CLEARANCE`,
+            0.1 m); the episodes pass ``SafetyConfig.margin`` (robot radius + that clearance,
+            0.15 m) through :func:`place_sensing_location`.
         min_reach: shortest distance a valid direction must offer (0 = thesis rule: any
             direction whose range reading is at least ``margin``). Raise it to forbid
             sensing locations on top of the robot in cramped spots.

@@ -19,7 +19,7 @@ import time
 import mujoco
 import numpy as np
 
-from trajslam_bench.noise import NoiseProfile, get_profile
+from trajslam_bench.noise import DEFAULT_NOISE, NoiseProfile, get_profile
 from trajslam_bench.world.arena import Arena
 from trajslam_bench.world.errors import ArenaError, PhysicsError
 from trajslam_bench.world.frame import SensorFrame
@@ -48,7 +48,7 @@ class World:
         dt: control tick (s); must be a whole number of physics timesteps.
     """
 
-    def __init__(self, scenario: str | Scenario = "landmarks-15", *, noise: str | NoiseProfile = "thesis",
+    def __init__(self, scenario: str | Scenario = "landmarks-15", *, noise: str | NoiseProfile = DEFAULT_NOISE,
                  lidar: LidarConfig | None = None, dt: float = CONTROL_DT) -> None:
         self.scenario = scenario if isinstance(scenario, Scenario) else get_scenario(scenario)
         self.noise = get_profile(noise)
