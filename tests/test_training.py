@@ -226,7 +226,7 @@ def test_train_help_documents_each_option_with_the_config_s_default(capsys):
     for flag, value in (("--batch-size", default.batch_size), ("--lr", default.learning_rate),
                         ("--eval-seed", default.eval_seed), ("--net-arch", "128,128")):
         assert flag in text
-        assert f"(default {value:g})" in text if isinstance(value, float) else f"(default {value})" in text
+        assert f"default {value:g})" in text if isinstance(value, float) else f"default {value})" in text
     for flag in ("--steps", "--out", "--reward-weight", "--env-option", "--separate-extractors", "--threads",
                  "--resume", "--seeds", "--backend", "--ray-address", "--quiet"):
         assert flag in text, flag

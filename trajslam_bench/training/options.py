@@ -111,7 +111,9 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
     for f, meta in _options(cls):
         default, doc = _default(f), meta["doc"]
         if default not in (dataclasses.MISSING, None, {}) and meta["kind"] in ("value", "list"):
-            doc = f"{doc} (default {_shown(default)})"
+            # "(Table 5.3)" becomes "(Table 5.3; default 256)"
+            doc = f"{doc[:-1]}; default {_shown(default)})" if doc.endswith(")") else \
+                f"{doc} (default {_shown(default)})"
         if meta["kind"] == "positional":
             parser.add_argument(f.name, help=doc, type=meta["type"] or str, choices=meta["choices"])
         elif meta["kind"] == "off-switch":
@@ -121,8 +123,10 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
                                 metavar=meta["metavar"] or "KEY=VALUE")
         else:
             required = default is dataclasses.MISSING
+            # the value is named after the option, not the field (--lr LR, not LEARNING_RATE)
+            metavar = meta["metavar"] or meta["flag"].lstrip("-").replace("-", "_").upper()
             parser.add_argument(meta["flag"], dest=f.name, type=meta["type"] or str, help=doc, required=required,
-                                default=None if required else default, metavar=meta["metavar"],
+                                default=None if required else default, metavar=metavar,
                                 choices=meta["choices"])
 
 
