@@ -23,7 +23,7 @@ from typing import Literal
 
 import numpy as np
 
-from trajslam_bench.control import RotateToHeading
+from trajslam_bench.control import MAX_V, MAX_W, RotateToHeading
 from trajslam_bench.geometry import GridSpec
 from trajslam_bench.planning.bezier import ACTION_SCALE
 from trajslam_bench.planning.collision import ClearanceMap, FootprintSweep, sweep_footprint
@@ -111,8 +111,8 @@ class DecisionContext:
     trajectory_kind: str = "bezier"
     n_goals: int = N_GOALS
     action_scale: float = ACTION_SCALE
-    max_v: float = 0.5
-    max_w: float = 4.0
+    max_v: float = MAX_V
+    max_w: float = MAX_W
     robot_radius: float = ROBOT_RADIUS
     robot: RobotSpec | None = None
     safety: SafetyConfig = field(default_factory=SafetyConfig)

@@ -5,7 +5,7 @@ goal sequence with it, turning on the spot first when the path heads far off the
 heading (:class:`RotateToHeading`).
 """
 
-from trajslam_bench.control.pd import PDFollower, PDGains, pd_law
+from trajslam_bench.control.pd import MAX_V, MAX_W, PDFollower, PDGains, pd_law
 from trajslam_bench.control.tracking import GoalTracker, RotateToHeading
 
-__all__ = ["PDFollower", "PDGains", "pd_law", "GoalTracker", "RotateToHeading"]
+__all__ = ["PDFollower", "PDGains", "pd_law", "MAX_V", "MAX_W", "GoalTracker", "RotateToHeading"]

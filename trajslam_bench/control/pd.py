@@ -28,7 +28,12 @@ import numpy as np
 
 from trajslam_bench.geometry import wrap_angle
 
-__all__ = ["PDGains", "PDFollower", "pd_law"]
+__all__ = ["PDGains", "PDFollower", "pd_law", "MAX_V", "MAX_W"]
+
+MAX_V = 0.5
+"""The follower's default saturation of the forward speed, m/s."""
+MAX_W = 4.0
+"""The follower's default saturation of the turn rate, rad/s."""
 
 
 @dataclass(frozen=True)
@@ -69,8 +74,8 @@ class PDFollower:
             and only speeds up once it faces the goal.
     """
 
-    def __init__(self, gains: PDGains = PDGains(), dt: float = 0.1, max_v: float = 0.5,
-                 max_w: float = 4.0, heading_scaling: bool = False) -> None:
+    def __init__(self, gains: PDGains = PDGains(), dt: float = 0.1, max_v: float = MAX_V,
+                 max_w: float = MAX_W, heading_scaling: bool = False) -> None:
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt}")
         if not (max_v > 0 and max_w > 0):

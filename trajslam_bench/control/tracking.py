@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from trajslam_bench.control.pd import PDGains, pd_law
+from trajslam_bench.control.pd import MAX_V, MAX_W, PDGains, pd_law
 from trajslam_bench.geometry import wrap_angle
 
 __all__ = ["RotateToHeading", "GoalTracker"]
@@ -78,8 +78,8 @@ class GoalTracker:
         ticks: commands issued so far.
     """
 
-    def __init__(self, goals, gains: PDGains | None = None, dt: float = 0.1, max_v: float = 0.5,
-                 max_w: float = 4.0, rotate: RotateToHeading | None = None) -> None:
+    def __init__(self, goals, gains: PDGains | None = None, dt: float = 0.1, max_v: float = MAX_V,
+                 max_w: float = MAX_W, rotate: RotateToHeading | None = None) -> None:
         g = np.asarray(goals, float)
         self.single = g.ndim == 2
         self.goals = g[None] if self.single else g

@@ -24,7 +24,7 @@ from collections.abc import Callable
 import numpy as np
 
 from trajslam_bench.contract import DecisionContext, SensingConfig, Truth
-from trajslam_bench.control import GoalTracker, PDGains, RotateToHeading
+from trajslam_bench.control import MAX_V, MAX_W, GoalTracker, PDGains, RotateToHeading
 from trajslam_bench.estimation import EKFSLAM, EstimationError, TraceRecorder
 from trajslam_bench.mapping import OccupancyGridMapper, map_quality
 from trajslam_bench.metrics import coverage, trajectory_rmse
@@ -90,8 +90,8 @@ class EpisodeConfig:
     stop_when_all_discovered: bool = True
     collision_penalty_low: float = -2000.0
     collision_penalty_high: float = -200.0
-    max_v: float = 0.5
-    max_w: float = 4.0
+    max_v: float = MAX_V
+    max_w: float = MAX_W
 
     def __post_init__(self) -> None:
         if self.n_trajectories < 1 or self.n_goals < 1:
