@@ -31,13 +31,15 @@ from .consistency import (chi2_interval, consistency_summary, estimate_control_n
                           fit_odometry_scale, gated_nis_mean, nees, odometry_residuals, trace_consistency, true_nis)
 from .ekf_slam import EKFSLAM, EstimationError, NotPositiveDefiniteError, TickSummary
 from .models import MOTION_MODELS
+from .stamp_association import ASSOCIATIONS, JointInnovation, StampDecision, exclusive_nearest, jcbb
 from .stamped import StampedFilter
 from .synthetic import KinematicFrame, KinematicStream
 from .trace import TRACE_KEYS, TraceRecorder, filter_from_trace, load_trace, replay, rerun
 
 __all__ = ["EKFSLAM", "EstimationError", "NotPositiveDefiniteError", "TickSummary", "Association", "StampedFilter",
            "MOTION_MODELS", "CHI2_2DOF_95", "CHI2_2DOF_99", "CHI2_2DOF_9999", "mahalanobis_to_landmarks",
-           "mahalanobis_linearized", "nearest_within_gate",
+           "mahalanobis_linearized", "nearest_within_gate", "ASSOCIATIONS", "StampDecision", "exclusive_nearest",
+           "jcbb", "JointInnovation",
            "nees", "chi2_interval", "consistency_summary", "estimate_control_noise", "odometry_residuals",
            "fit_odometry_noise", "fit_odometry_scale", "gated_nis_mean", "true_nis", "trace_consistency",
            "KinematicStream", "KinematicFrame", "TraceRecorder", "load_trace", "replay", "rerun", "filter_from_trace",

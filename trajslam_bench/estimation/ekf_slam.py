@@ -70,6 +70,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from ..noise import NoiseProfile, get_profile
 from .association import (CHI2_2DOF_95, CHI2_2DOF_9999, Association, mahalanobis_linearized,
                           mahalanobis_to_landmarks, nearest_within_gate)
+from .stamp_association import ASSOCIATIONS, JointInnovation, exclusive_nearest, jcbb
 from .models import (MOTION_MODELS, inverse_observation, inverse_observation_jacobians, motion_model, motion_step,
                      observation_jacobians, observation_model, observation_residual)
 
@@ -260,6 +261,13 @@ class EKFSLAM(ExtendedKalmanFilter):
             new landmark; between the two thresholds it is rejected. ``None`` (or the gate's
             value): the thesis's single-threshold rule, every observation is used.
         known_correspondence: associate by the caller's landmark id instead of by distance.
+        association: without known correspondence, how the observations of one tick are
+            associated: ``"nn"`` (default; each on its own, nearest neighbour within the gate,
+            applied one after the other), ``"exclusive"`` (one gated one-to-one assignment
+            of the tick's observations, so two never share a landmark) or ``"jcbb"`` (joint
+            compatibility branch and bound); see :mod:`.stamp_association`. The last two
+            decide from the state before the tick's updates; a tick with one observation
+            is decided as by ``"nn"``.
         method: ``"fast"`` (sparse, default) or ``"filterpy"`` (filterpy's dense predict and
             Joseph-form update, for cross-checking).
         backend: the fast path's per-observation kernels: ``"numba"`` (compiled, raises
@@ -283,7 +291,8 @@ class EKFSLAM(ExtendedKalmanFilter):
                  motion: str | None = None, odometry_scale=None, linearization: str = "standard",
                  association_threshold: float = CHI2_2DOF_95,
                  new_landmark_threshold: float | None = CHI2_2DOF_9999,
-                 known_correspondence: bool = False, method: str = "fast", backend: str = "auto",
+                 known_correspondence: bool = False, association: str = "nn", method: str = "fast",
+                 backend: str = "auto",
                  capacity: int = 32, max_landmarks: int | None = None, pd_check: str = "diagonal",
                  max_bearing: float = _TWO_PI) -> None:
         super().__init__(dim_x=3, dim_z=2)
@@ -348,6 +357,9 @@ class EKFSLAM(ExtendedKalmanFilter):
         if self.new_landmark_threshold is not None and self.new_landmark_threshold < self.association_threshold:
             raise EstimationError("new_landmark_threshold must be >= association_threshold")
         self.known_correspondence = bool(known_correspondence)
+        if association not in ASSOCIATIONS:
+            raise EstimationError(f"association must be one of {ASSOCIATIONS}, got {association!r}")
+        self.association = association
         if method not in ("fast", "filterpy"):
             raise EstimationError(f"method must be 'fast' or 'filterpy', got {method!r}")
         if method == "filterpy" and linearization != "standard":
@@ -443,6 +455,7 @@ class EKFSLAM(ExtendedKalmanFilter):
         return state
 
     def __setstate__(self, state: dict) -> None:
+        state.setdefault("association", "nn")  # pickled before the option existed
         self.__dict__.update(state)
         kernels = _load_kernels() if state["_kernels"] else None
         # a process without numba continues on the numpy path (same maths, to round-off)
@@ -813,26 +826,42 @@ class EKFSLAM(ExtendedKalmanFilter):
             raise EstimationError(f"landmark {slot} linearization point coincides with the robot position")
         return observation_jacobians(pose, lm)
 
-    def _observe(self, z: tuple[float, float], landmark_id, slot) -> Association:
+    def _distances(self, z: tuple[float, float]) -> np.ndarray:
+        """Squared Mahalanobis distances of ``z`` to every landmark in the state."""
+        if self._kernels is not None:
+            return self._kernels.mahalanobis_state(self._xv, self.P, self._R, z[0], z[1])
+        if self.linearization == "fej":
+            return mahalanobis_linearized(self._xv[:3], self._xv[3:].reshape(-1, 2), self.P, self.R, z,
+                                          self._fej_position, np.array(self._fej_landmarks).reshape(-1, 2))
+        return mahalanobis_to_landmarks(self._xv[:3], self._xv[3:].reshape(-1, 2), self.P, self.R, z)
+
+    def _observe_stamp(self, zs: list[tuple[float, float]], ids: list[int | None]) -> None:
+        """Associate a tick's observations together (``association`` "exclusive" or "jcbb"),
+        from the state before any of them, then apply them in order."""
+        d2 = np.array([self._distances(z) for z in zs]).reshape(len(zs), self.n_landmarks)
+        if self.association == "jcbb":
+            joint = JointInnovation(self._xv, self.P, self.R, np.asarray(zs, float))
+            decisions = jcbb(d2, joint, self.association_threshold, self.new_landmark_threshold)
+        else:
+            decisions = exclusive_nearest(d2, self.association_threshold, self.new_landmark_threshold)
+        for z, landmark_id, decision in zip(zs, ids, decisions, strict=True):
+            slot = {"update": decision.slot, "new": self.n_landmarks, "rejected": -1}[decision.kind]
+            self._observe(z, landmark_id, slot, decision.d2)
+
+    def _observe(self, z: tuple[float, float], landmark_id, slot, d2_decided: float = float("nan")) -> Association:
         n = self.n_landmarks
         if slot is not None:
             slot = int(slot)
             if slot < -1 or slot > n:
                 raise EstimationError(f"slot {slot} out of range for {n} landmarks")
             kind = "rejected" if slot == -1 else ("new" if slot == n else "update")
-            d2 = float("nan")
+            d2 = d2_decided
         elif self.known_correspondence:
             known = self._id_to_slot.get(int(landmark_id))
             kind, slot, d2 = ("new", n, float("nan")) if known is None else ("update", known, float("nan"))
         else:
-            if self._kernels is not None:
-                d2s = self._kernels.mahalanobis_state(self._xv, self.P, self._R, z[0], z[1])
-            elif self.linearization == "fej":
-                d2s = mahalanobis_linearized(self._xv[:3], self._xv[3:].reshape(-1, 2), self.P, self.R, z,
-                                             self._fej_position, np.array(self._fej_landmarks).reshape(-1, 2))
-            else:
-                d2s = mahalanobis_to_landmarks(self._xv[:3], self._xv[3:].reshape(-1, 2), self.P, self.R, z)
-            kind, slot, d2 = nearest_within_gate(d2s, self.association_threshold, self.new_landmark_threshold)
+            kind, slot, d2 = nearest_within_gate(self._distances(z), self.association_threshold,
+                                                 self.new_landmark_threshold)
         lid = -1 if landmark_id is None else int(landmark_id)
         if kind == "new":
             self._augment(z)
@@ -1058,8 +1087,11 @@ class EKFSLAM(ExtendedKalmanFilter):
             ids = [None] * len(zs)
         self._start_tick()
         self._predict(u, dt)
-        for z, landmark_id in zip(zs, ids, strict=False):
-            self._observe(z, landmark_id, None)
+        if len(zs) > 1 and self.association != "nn" and not self.known_correspondence:
+            self._observe_stamp(zs, ids)
+        else:
+            for z, landmark_id in zip(zs, ids, strict=False):
+                self._observe(z, landmark_id, None)
         return self.end_tick()
 
     def _observation_rows(self, observations) -> list[tuple[float, float]]:
