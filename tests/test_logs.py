@@ -118,7 +118,8 @@ def test_cli_filter_prints_rmse_and_writes_outputs(world_run, tmp_path, capsys):
     assert main(["filter", str(tmp_path / "log.npz"), "--q-density", "0.001,0.000245", "--r", "0.002,0.00017",
                  "--slip", "0,0,0,0.000119", "--json", str(out_json), "--png", str(png), "--trace", str(trace)]) == 0
     text = capsys.readouterr().out
-    assert "pose RMSE" in text and "landmark RMSE" in text
+    assert "position RMSE" in text and "thesis position error" in text and "orientation RMSE" in text
+    assert f"of {len(landmarks)} true landmarks matched by id" in text
     payload = json.loads(out_json.read_text())
     assert payload["metrics"]["rmse_position"] < 0.05 and len(payload["slot_ids"]) == len(payload["landmarks"])
     assert cv2.imread(str(png)) is not None
@@ -174,7 +175,7 @@ def test_good_csv_log_reads(tmp_path):
     ({"landmarks.csv": "id,x,y\n1,0,0\n1,1,1\n"}, r"landmarks.csv line 3, field 'id': landmark id 1 appears more"),
     ({"odom.csv": "t,v,w\n0,0,0\n"}, r"odom.csv: unknown file in the log"),
     ({"odometry.csv": None}, r"the log has no odometry.csv"),
-    ({"odometry.csv": "t,v,w\n"}, r"the log has no odometry"),
+    ({"odometry.csv": "t,v,w\n"}, r"odometry.csv: no odometry rows"),
 ])
 def test_bad_csv_logs_name_the_row_and_field(tmp_path, files, message):
     folder = write_csv_log(tmp_path / "log", **files)
@@ -209,3 +210,103 @@ def test_a_log_built_in_python_is_validated_too():
         RobotLog(np.array([[0.0, 0, 0]]), np.array([[0.0, 0.5, np.nan]]))
     with pytest.raises(LogError, match=r"must have shape \(n, 3\)"):
         RobotLog(np.zeros((2, 4)))
+
+
+# ---------------------------------------------------------------- metrics, trace, start covariance
+def test_position_metrics_are_the_rmse_and_the_thesis_mean(world_run):
+    frames, landmarks = world_run
+    run = run_log(log_from_frames(frames[:80], landmarks), noise="calibrated")
+    m = run.metrics
+    d = run.truth_poses[:, :2] - run.estimated_at_truth[:, :2]
+    assert m["position_rmse"] == pytest.approx(np.sqrt(np.mean(d[:, 0] ** 2 + d[:, 1] ** 2)), rel=1e-12)
+    assert m["position_error_thesis"] == pytest.approx(np.mean(np.hypot(d[:, 0], d[:, 1]) / np.sqrt(2)), rel=1e-12)
+    assert m["rmse_position"] == m["position_error_thesis"]  # the former name
+    # a mean of per-row errors is below the RMSE (Jensen) unless the error is constant
+    assert m["position_error_thesis"] * np.sqrt(2) < m["position_rmse"]
+    assert m["orientation_error_mean"] <= m["orientation_rmse"] and m["match_radius"] is None
+
+
+@pytest.mark.parametrize("ids", [True, False])
+def test_trace_written_from_a_log_keeps_the_truth(world_run, tmp_path, ids):
+    frames, landmarks = world_run
+    log = log_from_frames(frames[:80], landmarks, seed=2)
+    if not ids:
+        log = RobotLog(log.odometry, log.measurements, None, np.empty((0, 3)), log.truth, log.landmarks)
+    run = run_log(log, noise="calibrated")
+    run.save_trace(tmp_path / "trace.npz")
+    tr = load_trace(tmp_path / "trace.npz")
+    covered = (tr["t"] >= log.truth[0, 0]) & (tr["t"] <= log.truth[-1, 0])
+    assert covered.sum() > 0.9 * covered.size
+    assert np.isfinite(tr["x_true"][covered]).all() and np.isnan(tr["x_true"][~covered]).all()
+    # at a truth stamp the recorded truth is that row
+    rows = np.searchsorted(log.truth[:, 0], tr["t"])
+    exact = (rows < len(log.truth)) & (log.truth[np.minimum(rows, len(log.truth) - 1), 0] == tr["t"])
+    assert exact.sum() > 10
+    np.testing.assert_allclose(tr["x_true"][exact, :2], log.truth[rows[exact], 1:3], atol=1e-12)
+    # every slot's true landmark is the one it was matched to
+    ok = run.matches >= 0
+    assert ok.sum() == run.ekf.n_landmarks >= 3
+    np.testing.assert_array_equal(tr["landmarks_true"][:run.ekf.n_landmarks][ok], log.landmarks[run.matches[ok], 1:])
+    assert np.abs(tr["landmarks_true"][:run.ekf.n_landmarks] - run.ekf.landmarks).max() < 0.1
+
+
+def test_cli_filter_p0_association_and_match_radius(world_run, tmp_path, capsys):
+    frames, landmarks = world_run
+    log = log_from_frames(frames[:60], landmarks, seed=3)
+    log = RobotLog(log.odometry, log.measurements, None, np.empty((0, 3)), log.truth, log.landmarks)
+    write_log(log, tmp_path / "log.npz")
+    base = ["filter", str(tmp_path / "log.npz"), "--noise", "calibrated"]
+    assert main(base + ["--p0", "0.05,0.05,0.02", "--association", "jcbb", "--trace", str(tmp_path / "t.npz"),
+                        "--json", str(tmp_path / "o.json")]) == 0
+    text = capsys.readouterr().out
+    assert "true landmarks matched within 0.5 m" in text
+    P0 = load_trace(tmp_path / "t.npz")["P0"]
+    np.testing.assert_allclose(P0[:3, :3], np.diag([0.05 ** 2, 0.05 ** 2, 0.02 ** 2]))
+    payload = json.loads((tmp_path / "o.json").read_text())
+    assert payload["p0_sigma"] == [0.05, 0.05, 0.02] and payload["options"]["association"] == "jcbb"
+    matched = payload["metrics"]["matched"]
+    assert matched >= 3
+    assert main(base + ["--match-radius", "1e-6"]) == 0
+    text = capsys.readouterr().out
+    assert "landmark RMSE n/a over 0 of" in text and "matched within 1e-06 m" in text
+    assert main(base + ["--match-radius", "0"]) == 2
+    assert "match_radius must be > 0" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- bad inputs, one line each
+def test_empty_npz_is_a_one_line_error(tmp_path, capsys):
+    (tmp_path / "empty.npz").write_bytes(b"")
+    with pytest.raises(LogError, match=r"empty.npz: empty file \(0 bytes\)"):
+        read_log(tmp_path / "empty.npz")
+    (tmp_path / "junk.npz").write_text("not a zip")
+    with pytest.raises(LogError, match=r"junk.npz: not a readable .npz file"):
+        read_log(tmp_path / "junk.npz")
+    assert main(["filter", str(tmp_path / "empty.npz"), "--noise", "calibrated"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "empty.npz: empty file" in err
+
+
+def test_header_only_odometry_names_the_odometry_file(tmp_path):
+    folder = write_csv_log(tmp_path / "log", **{"odometry.csv": "t,v,w\n", "landmarks.csv": "id,x,y\n3,1,1\n"})
+    with pytest.raises(LogError, match=r"odometry.csv: no odometry rows") as info:
+        read_log(folder)
+    assert "landmarks.csv" not in str(info.value)
+
+
+def test_measurement_ids_missing_from_landmarks_are_named(tmp_path):
+    folder = write_csv_log(tmp_path / "log", **{
+        "measurements.csv": "t,range,bearing,id\n0.01,0.5,0.2,3\n0.01,0.4,-0.5,7\n0.02,0.5,0.19,9\n",
+        "landmarks.csv": "id,x,y\n3,1,1\n"})
+    with pytest.raises(LogError, match=r"measurements.csv line 3, field 'id': landmark id\(s\) \[7, 9\] of 2 "
+                                       r"measurement\(s\) are not in .*landmarks.csv"):
+        read_log(folder)
+    with pytest.raises(LogError, match=r"landmark id\(s\) \[5\]"):
+        RobotLog(np.array([[0.0, 0, 0]]), np.array([[0.0, 0.5, 0.1]]), np.array([5]), landmarks=np.array([[3, 1, 1]]))
+
+
+@pytest.mark.parametrize("separator, word", [(" ", "whitespace"), ("\t", "whitespace"), (";", "semicolons")])
+def test_whitespace_separated_csv_gets_a_separator_hint(tmp_path, separator, word):
+    text = separator.join(["t", "v", "w"]) + "\n" + separator.join(["0.0", "0.1", "0.0"]) + "\n"
+    folder = write_csv_log(tmp_path / "log", **{"odometry.csv": text})
+    with pytest.raises(LogError, match=rf"odometry.csv line 1: .* looks separated by {word}; .* comma-separated"):
+        read_log(folder)

@@ -302,6 +302,8 @@ def _cmd_consistency(args: argparse.Namespace) -> int:
 def _cmd_filter(args: argparse.Namespace) -> int:
     import json
 
+    import numpy as np
+
     from trajslam_bench.bench.outputs import IMAGE_SUFFIXES, atomic_write_text, check_output
     from trajslam_bench.logs import log_picture, read_log, run_log
 
@@ -312,17 +314,20 @@ def _cmd_filter(args: argparse.Namespace) -> int:
     options = {k: v for k, v in {"noise": args.noise, "Q": args.q, "Q_density": args.q_density, "R": args.r,
                                  "Cx": args.cx, "slip": args.slip, "dt": args.dt, "motion": args.motion,
                                  "linearization": args.linearization,
-                                 "known_correspondence": args.known_correspondence}.items() if v is not None}
-    run = run_log(read_log(args.log), x0=args.x0, max_range=args.max_range, resolution=args.resolution, **options)
+                                 "known_correspondence": args.known_correspondence,
+                                 "association": args.association}.items() if v is not None}
+    p0 = None if args.p0 is None else np.diag(np.square(args.p0))
+    run = run_log(read_log(args.log), x0=args.x0, P0=p0, max_range=args.max_range, resolution=args.resolution,
+                  match_radius=args.match_radius, **options)
     print(run.summary())
     if args.png is not None:
         print(f"wrote {log_picture(run).save(args.png)}")
     if args.trace is not None:
-        run.recorder.save(args.trace)
+        run.save_trace(args.trace)
         print(f"wrote {args.trace}")
     if args.json is not None:
         plain = {k: v.tolist() if hasattr(v, "tolist") else v for k, v in options.items()}
-        payload = {"log": str(args.log), "options": plain, **run.as_dict()}
+        payload = {"log": str(args.log), "options": plain, "p0_sigma": args.p0, **run.as_dict()}
         atomic_write_text(args.json, json.dumps(payload, indent=1, allow_nan=False))
         print(f"wrote {args.json}")
     return 0
@@ -610,7 +615,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("filter", help="run the filter (and the mapper, if the log has scans) on a recorded log",
                        description="Run EKF-SLAM on a log (a folder of odometry.csv, measurements.csv, scans.csv, "
                                    "truth.csv, landmarks.csv, or an .npz; see trajslam_bench.logs) and print the "
-                                   "pose and landmark RMSE against the log's truth. Noise: --noise PROFILE, or "
+                                   "pose and landmark errors against the log's truth: position RMSE "
+                                   "sqrt(mean(dx^2 + dy^2)) over the truth rows, beside the thesis's position "
+                                   "error mean(sqrt((dx^2 + dy^2) / 2)); orientation RMSE and mean |dtheta|; "
+                                   "landmark RMSE over the landmarks matched (by id, or within --match-radius). "
+                                   "Noise: --noise PROFILE, or "
                                    "--q / --q-density and --r (then --cx and --slip default to zero).")
     p.add_argument("log", help="the log: a folder of CSV files or an .npz file")
     p.add_argument("--noise", help="noise profile of the filter (e.g. calibrated; see trajslam_bench.noise)")
@@ -631,8 +640,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="standard EKF or first-estimates Jacobians (default standard)")
     p.add_argument("--known-correspondence", action="store_true",
                    help="associate by the measurements' id column instead of by Mahalanobis distance")
+    p.add_argument("--association", choices=("nn", "exclusive", "jcbb"), default="nn",
+                   help="without --known-correspondence: nn (each measurement on its own, nearest within the gate), "
+                        "exclusive (one gated one-to-one assignment of a stamp's measurements) or jcbb (joint "
+                        "compatibility branch and bound over a stamp's measurements); default nn")
     p.add_argument("--x0", type=_floats(3),
                    help="start pose x,y,theta (default: the truth at the first odometry stamp, else 0,0,0)")
+    p.add_argument("--p0", type=_floats(3), metavar="SX,SY,STHETA",
+                   help="start pose standard deviations in m, m, rad: P0 = diag(SX^2, SY^2, STHETA^2) "
+                        "(default 0: the start pose defines the map frame)")
+    p.add_argument("--match-radius", type=float, default=0.5, metavar="M",
+                   help="without ids, a mapped landmark counts in the landmark RMSE when its one-to-one partner "
+                        "among the true landmarks is within M metres (default 0.5)")
     p.add_argument("--max-range", type=float, help="LIDAR range in m (default: the longest ray in the log)")
     p.add_argument("--resolution", type=float, default=0.005, help="occupancy grid cell size in m (default 0.005)")
     p.add_argument("--png", help="draw the map, paths and landmarks with 95%% covariance ellipses here")

@@ -24,10 +24,13 @@ table (CSV file)       columns                       meaning of a row
 Each CSV starts with a header naming its columns (any order). In an ``.npz`` the column
 ``c`` of table ``name`` is the 1-D array ``"name.c"`` (``"odometry.t"``,
 ``"measurements.bearing"``, ...). Stamps of measurements and scans must not decrease nor
-come before the first odometry; every number must be finite. Anything else (an unknown
-file, table or column, a missing column, a value that is not a number, NaN or inf, a
-timestamp going backwards, a range <= 0) raises :class:`LogError` naming the file, the row
-and the field, before anything is run.
+come before the first odometry; every number must be finite; the CSV files are
+comma-separated; a log with ``landmarks.csv`` has a row for every id its measurements name.
+Anything else (an unknown file, table or column, a missing column, a value that is not a
+number, NaN or inf, a timestamp going backwards, a range <= 0, odometry with a header and no
+rows, a measurement id missing from ``landmarks.csv``, a whitespace- or semicolon-separated
+file, an empty or unreadable ``.npz``) raises :class:`LogError` naming the file, the row and
+the field where there is one, before anything is run.
 """
 
 from __future__ import annotations
@@ -184,9 +187,11 @@ class RobotLog:
 
 # ---------------------------------------------------------------- validation
 def _validate(tables: dict[str, _Table]) -> None:
-    if "odometry" not in tables or len(tables["odometry"]) == 0:
+    if "odometry" not in tables:
         source = next(iter(tables.values())).source if tables else "log"
         raise LogError(f"{source}: the log has no odometry (odometry.csv / 'odometry.*' with at least one row)")
+    if len(tables["odometry"]) == 0:
+        raise LogError(f"{tables['odometry'].source}: no odometry rows (only a header?); the log needs at least one")
     for table in tables.values():
         for column, values in table.columns.items():
             bad = np.flatnonzero(~np.isfinite(values))
@@ -229,6 +234,14 @@ def _validate(tables: dict[str, _Table]) -> None:
             dup = ids[first[counts > 1][0]]
             i = int(np.flatnonzero(ids == dup)[1])
             raise LogError(f"{lm.where(i, 'id')}: landmark id {int(dup)} appears more than once")
+        if "measurements" in tables and "id" in tables["measurements"].columns:
+            m = tables["measurements"]
+            seen = m.columns["id"]
+            unknown = np.flatnonzero((seen >= 0) & ~np.isin(seen, ids))
+            if unknown.size:
+                names = sorted({int(v) for v in seen[unknown]})
+                raise LogError(f"{m.where(int(unknown[0]), 'id')}: landmark id(s) {names} of {unknown.size} "
+                               f"measurement(s) are not in {lm.source} (ids {sorted(int(v) for v in ids)})")
 
 
 def _check(table: _Table, column: str, ok: np.ndarray, message: str) -> None:
@@ -292,6 +305,10 @@ def _read_csv(path: Path, name: str) -> _Table:
             raise LogError(f"{path}: empty file; the first line must name the columns {', '.join(required)}") from None
         known = required + optional
         for h in header:
+            if h not in known and any(sep in h for sep in (" ", "\t", ";")):
+                raise LogError(f"{path} line 1: the header {h!r} is one field: the file looks separated by "
+                               f"{'semicolons' if ';' in h else 'whitespace'}; the log's CSV files are "
+                               f"comma-separated ({','.join(required)})")
             if h not in known:
                 also = f" (and optionally {', '.join(optional)})" if optional else ""
                 raise LogError(f"{path} line 1: unknown column {h!r}; {name}.csv has the columns "
@@ -326,10 +343,14 @@ def _read_csv(path: Path, name: str) -> _Table:
 
 
 def _read_npz(path: Path) -> RobotLog:
+    if path.stat().st_size == 0:
+        raise LogError(f"{path}: empty file (0 bytes), not an .npz archive")
     try:
         data = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, EOFError) as exc:
         raise LogError(f"{path}: not a readable .npz file ({exc})") from None
+    if not hasattr(data, "files"):  # np.load gives a plain array for a .npy saved under this name
+        raise LogError(f"{path}: a single array (.npy), not an .npz archive of the log's tables")
     with data:
         grouped: dict[str, dict[str, np.ndarray]] = {}
         for key in data.files:
