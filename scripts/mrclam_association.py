@@ -119,7 +119,8 @@ def main() -> None:
     noise["Q_density"] = noise["Q_density"] * args.q_scale
     print(f"noise fitted on robot {args.fit_robot} ({noise['sightings']} sightings, {noise['windows']} windows): "
           f"range sd {noise['range_sd']:.4f} m, bearing sd {noise['bearing_sd']:.4f} rad, Q_density diag "
-          f"{np.diag(noise['Q_density'])}, odometry scale {noise['odometry_scale']}; R x {args.r_scale}, Q x {args.q_scale}")
+          f"{np.diag(noise['Q_density'])}, odometry scale {noise['odometry_scale']}; "
+          f"R x {args.r_scale}, Q x {args.q_scale}")
     log_with_ids = read_utias(args.dataset, args.robot, args.duration).log
     log = read_utias(args.dataset, args.robot, args.duration, ids=False).log
     print(f"robot {args.robot}, first {args.duration:g} s: {len(log.measurements)} sightings, "
