@@ -35,7 +35,7 @@ def sight(t, subject):
 def dataset(tmp_path):
     folder = tmp_path / "MRCLAM_Dataset0"
     folder.mkdir()
-    write(folder / "Barcodes.dat", [(s, b) for s, b in BARCODES.items()])
+    write(folder / "Barcodes.dat", list(BARCODES.items()))
     write(folder / "Landmark_Groundtruth.dat", [(s, x, y, 1e-4, 1e-4) for s, (x, y) in LANDMARKS.items()])
     ts = np.arange(0.0, 10.0, 0.05)
     write(folder / "Robot1_Odometry.dat", [(T0 + t, 0.1, 0.0) for t in ts])
