@@ -260,8 +260,9 @@ def test_cli_filter_p0_association_and_match_radius(world_run, tmp_path, capsys)
                         "--json", str(tmp_path / "o.json")]) == 0
     text = capsys.readouterr().out
     assert "true landmarks matched within 0.5 m" in text
-    P0 = load_trace(tmp_path / "t.npz")["P0"]
-    np.testing.assert_allclose(P0[:3, :3], np.diag([0.05 ** 2, 0.05 ** 2, 0.02 ** 2]))
+    tr = load_trace(tmp_path / "t.npz")
+    np.testing.assert_allclose(tr["P0"][:3, :3], np.diag([0.05 ** 2, 0.05 ** 2, 0.02 ** 2]))
+    np.testing.assert_array_equal(replay(tr)["x_est"], tr["x_est"])  # a JCBB run replays exactly
     payload = json.loads((tmp_path / "o.json").read_text())
     assert payload["p0_sigma"] == [0.05, 0.05, 0.02] and payload["options"]["association"] == "jcbb"
     matched = payload["metrics"]["matched"]
