@@ -65,7 +65,19 @@ def fit_noise(log, window: float = 1.0) -> dict:
             "range_sd": sd[0], "bearing_sd": sd[1], "sightings": len(res), "windows": len(ev)}
 
 
-def run_one(log, log_with_ids, association: str, noise: dict, gate: float, new: float, radius: float) -> dict:
+def pool(fits: list[dict]) -> dict:
+    """Noise fits of several robots pooled: variances and scales weighted by their counts."""
+    ws = np.array([f["sightings"] for f in fits], float)
+    wo = np.array([f["windows"] for f in fits], float)
+    R = sum(w * f["R"] for w, f in zip(ws, fits, strict=True)) / ws.sum()
+    Q = sum(w * f["Q_density"] for w, f in zip(wo, fits, strict=True)) / wo.sum()
+    scale = tuple(np.average([f["odometry_scale"] for f in fits], axis=0, weights=wo).tolist())
+    return {"R": R, "Q_density": Q, "odometry_scale": scale, "range_sd": float(np.sqrt(R[0, 0])),
+            "bearing_sd": float(np.sqrt(R[1, 1])), "sightings": int(ws.sum()), "windows": int(wo.sum())}
+
+
+def run_one(log, log_with_ids, association: str, noise: dict, gate: float, new: float, radius: float,
+            save: str | None = None) -> dict:
     """Run the filter with one association rule and score the map."""
     durations: list[float] = []
     original = EKFSLAM.step
@@ -87,6 +99,9 @@ def run_one(log, log_with_ids, association: str, noise: dict, gate: float, new: 
                       association_threshold=gate, new_landmark_threshold=new)
     finally:
         EKFSLAM.step = original  # type: ignore[method-assign]
+    if save is not None:
+        np.savez(f"{save}-{association}.npz", landmarks=run.ekf.landmarks, obs_landmark=run.recorder.to_arrays()[
+            "obs_landmark"], true=log.landmarks[:, 1:])
     scores = map_scores(run.ekf.landmarks, log.landmarks[:, 1:], radius)
     slots = run.recorder.to_arrays()["obs_landmark"]
     used = slots[slots >= 0]
@@ -104,7 +119,8 @@ def main() -> None:
     parser.add_argument("dataset")
     parser.add_argument("--robot", type=int, default=1)
     parser.add_argument("--duration", type=float, default=600.0)
-    parser.add_argument("--fit-robot", type=int, default=2)
+    parser.add_argument("--fit-robot", default="2",
+                        help="robot(s) the noise is fitted on, comma-separated (pooled); never the scored one")
     parser.add_argument("--associations", default="ids,nn,exclusive,jcbb",
                         help="comma-separated; ids: the known-correspondence reference")
     parser.add_argument("--gate", type=float, default=CHI2_2DOF_95)
@@ -112,9 +128,13 @@ def main() -> None:
     parser.add_argument("--radius", type=float, default=0.3)
     parser.add_argument("--r-scale", type=float, default=1.0, help="multiply the fitted R by this")
     parser.add_argument("--q-scale", type=float, default=1.0, help="multiply the fitted Q_density by this")
+    parser.add_argument("--save", help="write each run's map to SAVE-<association>.npz")
     parser.add_argument("--window", type=float, default=1.0, help="odometry-noise fit window in s (default 1)")
     args = parser.parse_args()
-    noise = fit_noise(read_utias(args.dataset, args.fit_robot).log, args.window)
+    if args.robot in [int(r) for r in args.fit_robot.split(",")]:
+        parser.error("the noise must be fitted on robots other than the one scored")
+    fits = [fit_noise(read_utias(args.dataset, int(r)).log, args.window) for r in args.fit_robot.split(",")]
+    noise = pool(fits)
     noise["R"] = noise["R"] * args.r_scale
     noise["Q_density"] = noise["Q_density"] * args.q_scale
     print(f"noise fitted on robot {args.fit_robot} ({noise['sightings']} sightings, {noise['windows']} windows): "
@@ -127,7 +147,7 @@ def main() -> None:
           f"{len(log.landmarks)} true landmarks; gate {args.gate:.3f}, new-landmark threshold {args.new:.3f}")
     print("association  slots  within  owned  dup+unm (dup, unm)  sightings->dup/used  RMSE[m]  pose err[m]  ms/upd")
     for association in args.associations.split(","):
-        r = run_one(log, log_with_ids, association, noise, args.gate, args.new, args.radius)
+        r = run_one(log, log_with_ids, association, noise, args.gate, args.new, args.radius, args.save)
         print(f"{r['association']:<11}  {r['slots']:>5}  {r['within']:>6}  {r['owned']:>5}  "
               f"{r['dup_or_unmatched']:>7} ({r['duplicates']}, {r['unmatched']})  "
               f"{r['to_duplicate']:>9}/{r['sightings_used']:<9} {r['rmse']:>7.3f}  {r['pose_error']:>11.3f}  "

@@ -12,8 +12,10 @@ shifts the whole map. :func:`map_scores` therefore first fits a rotation and a t
   farther than ``radius`` from its partner is *unmatched*;
 * the landmark RMSE is over the owning slots, after the fit.
 
-The fit alternates between choosing partners and fitting them (an ICP), starting from the
-identity: first with every pair of the one-to-one assignment, then with the owners only.
+The fit alternates between choosing partners and fitting them (an ICP): first with every
+pair of the one-to-one assignment, then with the owners only; it starts from ``starts``
+headings of the map and keeps the fit that owns the most true landmarks, then the one with
+the least error.
 """
 
 from __future__ import annotations
@@ -73,17 +75,14 @@ class MapScores:
         return np.flatnonzero(mask)
 
 
-def map_scores(estimated: np.ndarray, true: np.ndarray, radius: float = 0.3, iterations: int = 10) -> MapScores:
-    """Score estimated landmarks ``(n, 2)`` against true ones ``(L, 2)`` (module docstring)."""
-    est = np.asarray(estimated, float).reshape(-1, 2)
-    true = np.asarray(true, float).reshape(-1, 2)
-    rot, shift = np.eye(2), np.zeros(2)
-    # first on every assigned pair (a map turned by its start heading can be off by more than
-    # the radius everywhere), then on the pairs within the radius only
+def _icp(est: np.ndarray, true: np.ndarray, radius: float, rot: np.ndarray, shift: np.ndarray,
+         iterations: int) -> tuple[np.ndarray, np.ndarray]:
+    """Alternate partners and fits: first with every pair of the one-to-one assignment (a
+    map off by more than the radius everywhere still pulls in), then the owners only."""
     for within_only in (False, True):
         for _ in range(max(int(iterations), 1)):
             moved = est @ rot.T + shift
-            _, owner, _ = _partners(moved, true, np.inf if not within_only else radius)
+            _, owner, _ = _partners(moved, true, radius if within_only else np.inf)
             ok = owner >= 0
             if ok.sum() < 3:
                 break
@@ -91,6 +90,31 @@ def map_scores(estimated: np.ndarray, true: np.ndarray, radius: float = 0.3, ite
             if np.allclose(new_rot, rot) and np.allclose(new_shift, shift):
                 break
             rot, shift = new_rot, new_shift
+    return rot, shift
+
+
+def map_scores(estimated: np.ndarray, true: np.ndarray, radius: float = 0.3, iterations: int = 20,
+               starts: int = 24) -> MapScores:
+    """Score estimated landmarks ``(n, 2)`` against true ones ``(L, 2)`` (module docstring)."""
+    est = np.asarray(estimated, float).reshape(-1, 2)
+    true = np.asarray(true, float).reshape(-1, 2)
+    best: tuple | None = None
+    # an ICP finds the nearest local optimum only: start it from several headings of the
+    # map (about its centroid onto the true centroid) and keep the fit owning the most
+    # landmarks, then with the least error
+    for start in np.linspace(-np.pi, np.pi, starts, endpoint=False):
+        c, s = np.cos(start), np.sin(start)
+        rot = np.array([[c, -s], [s, c]])
+        shift = (true.mean(axis=0) - rot @ est.mean(axis=0)) if len(est) and len(true) else np.zeros(2)
+        rot, shift = _icp(est, true, radius, rot, shift, iterations)
+        moved = est @ rot.T + shift
+        _, owner, _ = _partners(moved, true, radius)
+        ok = owner >= 0
+        err = float(np.sum((moved[owner[ok]] - true[ok]) ** 2))
+        key = (-int(ok.sum()), err)
+        if best is None or key < best[0]:
+            best = (key, rot, shift)
+    rot, shift = (np.eye(2), np.zeros(2)) if best is None else best[1:]
     moved = est @ rot.T + shift
     partner, owner, dist = _partners(moved, true, radius)
     within = dist <= radius
