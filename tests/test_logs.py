@@ -122,6 +122,7 @@ def test_cli_filter_prints_rmse_and_writes_outputs(world_run, tmp_path, capsys):
     assert f"of {len(landmarks)} true landmarks matched by id" in text
     payload = json.loads(out_json.read_text())
     assert payload["metrics"]["rmse_position"] < 0.05 and len(payload["slot_ids"]) == len(payload["landmarks"])
+    assert payload["options"]["association"] == "exclusive"  # the command's default
     assert cv2.imread(str(png)) is not None
     assert load_trace(trace)["dt"].size == payload["metrics"]["ticks"]
     assert main(["filter", str(tmp_path / "log.npz")]) == 2

@@ -640,10 +640,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="standard EKF or first-estimates Jacobians (default standard)")
     p.add_argument("--known-correspondence", action="store_true",
                    help="associate by the measurements' id column instead of by Mahalanobis distance")
-    p.add_argument("--association", choices=("nn", "exclusive", "jcbb"), default="nn",
-                   help="without --known-correspondence: nn (each measurement on its own, nearest within the gate), "
-                        "exclusive (one gated one-to-one assignment of a stamp's measurements) or jcbb (joint "
-                        "compatibility branch and bound over a stamp's measurements); default nn")
+    p.add_argument("--association", choices=("nn", "exclusive", "jcbb"), default="exclusive",
+                   help="without --known-correspondence: exclusive (default: one gated one-to-one assignment of a "
+                        "stamp's measurements, so one reading never puts two on one landmark), nn (each measurement "
+                        "on its own, nearest within the gate: what the benchmark's episodes use) or jcbb (joint "
+                        "compatibility branch and bound over a stamp's measurements)")
     p.add_argument("--x0", type=_floats(3),
                    help="start pose x,y,theta (default: the truth at the first odometry stamp, else 0,0,0)")
     p.add_argument("--p0", type=_floats(3), metavar="SX,SY,STHETA",
