@@ -264,6 +264,12 @@ def test_cli_filter_p0_association_and_match_radius(world_run, tmp_path, capsys)
     tr = load_trace(tmp_path / "t.npz")
     np.testing.assert_allclose(tr["P0"][:3, :3], np.diag([0.05 ** 2, 0.05 ** 2, 0.02 ** 2]))
     np.testing.assert_array_equal(replay(tr)["x_est"], tr["x_est"])  # a JCBB run replays exactly
+    assert main(base + ["--gate", "9.21", "--new-landmark", "30", "--odometry-scale", "0.9,1.1",
+                        "--trace", str(tmp_path / "t2.npz")]) == 0
+    tr = load_trace(tmp_path / "t2.npz")
+    assert (float(tr["association_threshold"]), float(tr["new_landmark_threshold"])) == (9.21, 30.0)
+    np.testing.assert_array_equal(tr["odometry_scale"], [0.9, 1.1])
+    capsys.readouterr()
     payload = json.loads((tmp_path / "o.json").read_text())
     assert payload["p0_sigma"] == [0.05, 0.05, 0.02] and payload["options"]["association"] == "jcbb"
     matched = payload["metrics"]["matched"]

@@ -315,7 +315,9 @@ def _cmd_filter(args: argparse.Namespace) -> int:
                                  "Cx": args.cx, "slip": args.slip, "dt": args.dt, "motion": args.motion,
                                  "linearization": args.linearization,
                                  "known_correspondence": args.known_correspondence,
-                                 "association": args.association}.items() if v is not None}
+                                 "association": args.association, "odometry_scale": args.odometry_scale,
+                                 "association_threshold": args.gate,
+                                 "new_landmark_threshold": args.new_landmark}.items() if v is not None}
     p0 = None if args.p0 is None else np.diag(np.square(args.p0))
     run = run_log(read_log(args.log), x0=args.x0, P0=p0, max_range=args.max_range, resolution=args.resolution,
                   match_radius=args.match_radius, **options)
@@ -645,6 +647,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "stamp's measurements, so one reading never puts two on one landmark), nn (each measurement "
                         "on its own, nearest within the gate: what the benchmark's episodes use) or jcbb (joint "
                         "compatibility branch and bound over a stamp's measurements)")
+    p.add_argument("--gate", type=float, metavar="D2",
+                   help="association gate on the squared Mahalanobis distance (default 5.99, chi-square 95 %% "
+                        "for 2 degrees of freedom)")
+    p.add_argument("--new-landmark", type=float, metavar="D2",
+                   help="squared distance from which an unassociated measurement becomes a new landmark "
+                        "(default 18.42, chi-square 99.99 %%); between --gate and it, it is rejected")
+    p.add_argument("--odometry-scale", type=_floats(2), metavar="SV,SW",
+                   help="the odometry's calibration: true speed per reported speed, for v and w (default 1,1)")
     p.add_argument("--x0", type=_floats(3),
                    help="start pose x,y,theta (default: the truth at the first odometry stamp, else 0,0,0)")
     p.add_argument("--p0", type=_floats(3), metavar="SX,SY,STHETA",
