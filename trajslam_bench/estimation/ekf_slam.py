@@ -17,6 +17,7 @@ versions that compute them in O(n) and O(n^2) are in :mod:`.corrections`, chosen
 from __future__ import annotations
 
 import math
+from functools import partial
 from typing import NoReturn
 
 import numpy as np
@@ -25,18 +26,16 @@ from ..noise import FilterNoise, NoiseProfile, NoiseValue, get_profile
 from .association import CHI2_2DOF_95, CHI2_2DOF_9999, Association, nearest_within_gate
 from .corrections import Correction, innovation, make_correction
 from .errors import EstimationError, NotPositiveDefiniteError, TickSummary
-from .inputs import (checked_control, checked_landmark_ids, checked_observation, checked_observations,
-                     frame_observations)
+from .inputs import (checked_association, checked_control, checked_landmark_ids, checked_observation,
+                     checked_observations, frame_observations)
 from .models import MOTION_MODELS
+from .stamp_association import StampDecision, decide_stamp
 from .state import SlamState
 
 __all__ = ["EKFSLAM", "EstimationError", "NotPositiveDefiniteError", "TickSummary"]
 
 _LINEARIZATIONS = ("standard", "fej")
-
-
-def _value(name: str, doc: str) -> NoiseValue:
-    return NoiseValue(name, doc, EstimationError)
+_value = partial(NoiseValue, error=EstimationError)  # a noise value, refused as an EstimationError
 
 
 class EKFSLAM:
@@ -80,6 +79,8 @@ class EKFSLAM:
             new landmark; between the two thresholds it is rejected. ``None`` (or the gate's
             value): the thesis's single-threshold rule, every observation is used.
         known_correspondence: associate by the caller's landmark id instead of by distance.
+        association: otherwise ``"nn"`` (default: each observation on its own, nearest within
+            the gate), ``"exclusive"`` or ``"jcbb"`` (a tick's together; :mod:`.stamp_association`).
         method: ``"fast"`` (sparse, default) or ``"filterpy"`` (the dense textbook EKF of
             :mod:`.textbook` on filterpy, for cross-checking).
         backend: the fast method's kernels: ``"numba"`` (compiled; raises if numba is not
@@ -112,7 +113,8 @@ class EKFSLAM:
                  motion: str | None = None, odometry_scale=None, linearization: str = "standard",
                  association_threshold: float = CHI2_2DOF_95,
                  new_landmark_threshold: float | None = CHI2_2DOF_9999,
-                 known_correspondence: bool = False, method: str = "fast", backend: str = "auto",
+                 known_correspondence: bool = False, association: str = "nn", method: str = "fast",
+                 backend: str = "auto",
                  capacity: int = 32, max_landmarks: int | None = None, pd_check: str = "diagonal",
                  max_bearing: float = 2.0 * math.pi) -> None:
         try:
@@ -129,12 +131,8 @@ class EKFSLAM:
         if linearization not in _LINEARIZATIONS:
             raise EstimationError(f"linearization must be one of {_LINEARIZATIONS}, got {linearization!r}")
         self.linearization = linearization
-        if not association_threshold > 0:
-            raise EstimationError("association_threshold must be > 0")
-        self.association_threshold = float(association_threshold)
-        self.new_landmark_threshold = (None if new_landmark_threshold is None else float(new_landmark_threshold))
-        if self.new_landmark_threshold is not None and self.new_landmark_threshold < self.association_threshold:
-            raise EstimationError("new_landmark_threshold must be >= association_threshold")
+        self.association, self.association_threshold, self.new_landmark_threshold = checked_association(
+            association, association_threshold, new_landmark_threshold)
         self.known_correspondence = bool(known_correspondence)
         self.method = method
         self.correction: Correction = make_correction(method, backend, linearization)
@@ -327,8 +325,9 @@ class EKFSLAM:
         d2s = self.correction.distances(self._state, self._R, z)
         return nearest_within_gate(d2s, self.association_threshold, self.new_landmark_threshold)
 
-    def _observe(self, z: tuple[float, float], landmark_id, slot) -> Association:
-        kind, slot, d2 = self.associate(z, landmark_id, slot)
+    def _observe(self, z: tuple[float, float], landmark_id, slot, decided: StampDecision | None = None) -> Association:
+        # a decision made with the tick's other observations is applied as it is
+        kind, slot, d2 = self.associate(z, landmark_id, slot) if decided is None else decided.applied(self.n_landmarks)
         lid = -1 if landmark_id is None else int(landmark_id)
         if kind == "new":
             if self.max_landmarks is not None and self._state.n_landmarks >= self.max_landmarks:
@@ -387,8 +386,11 @@ class EKFSLAM:
         ids = checked_landmark_ids(landmark_ids, len(zs), self.known_correspondence)
         self._start_tick()
         self._predict(u, dt)
-        for z, landmark_id in zip(zs, ids, strict=False):
-            self._observe(z, landmark_id, None)
+        together = len(zs) > 1 and self.association != "nn" and not self.known_correspondence
+        decided = decide_stamp(self.association, self.correction, self._state, self._R, zs, self.association_threshold,
+                               self.new_landmark_threshold) if together else [None] * len(zs)
+        for z, landmark_id, decision in zip(zs, ids, decided, strict=False):
+            self._observe(z, landmark_id, None, decision)
         return self.end_tick()
 
     def step_frame(self, frame, dt: float | None = None) -> TickSummary:

@@ -12,11 +12,25 @@ import math
 import numpy as np
 
 from .errors import EstimationError
+from .stamp_association import ASSOCIATIONS
 
-__all__ = ["checked_control", "checked_observation", "checked_observations", "checked_landmark_ids",
-           "frame_observations"]
+__all__ = ["checked_association", "checked_control", "checked_observation", "checked_observations",
+           "checked_landmark_ids", "frame_observations"]
 
 _TWO_PI = 2.0 * math.pi
+
+
+def checked_association(association: str, gate: float, new_landmark: float | None) -> tuple[str, float, float | None]:
+    """``(association, gate, new_landmark)`` checked: a known rule, a gate > 0, a new-landmark
+    threshold that is ``None`` or at least the gate."""
+    if association not in ASSOCIATIONS:
+        raise EstimationError(f"association must be one of {ASSOCIATIONS}, got {association!r}")
+    if not gate > 0:
+        raise EstimationError("association_threshold must be > 0")
+    new = None if new_landmark is None else float(new_landmark)
+    if new is not None and new < gate:
+        raise EstimationError("new_landmark_threshold must be >= association_threshold")
+    return association, float(gate), new
 
 
 def checked_control(u, dt, default_dt: float) -> tuple[np.ndarray, float]:
