@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING
 
+from trajslam_bench.training.options import positive
+
+_positive = positive  # one whole-number parser for every command
+
 if TYPE_CHECKING:  # the package itself is imported late, to keep --help fast
     from trajslam_bench.contract import Level
 
@@ -45,16 +49,6 @@ def _noise_matrix(text: str):
     v = _floats(2, 3)(text)
     c = v[2] if len(v) == 3 else 0.0
     return np.array([[v[0], c], [c, v[1]]])
-
-
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
 
 
 def _names(text: str) -> list[str]:
