@@ -94,9 +94,11 @@ def test_auc_is_the_mean_of_the_coverage_step_function_over_d_max():
     assert efficiency.coverage_at(failed, grid).tolist() == [0.0] * len(grid)
 
 
-def test_committed_records_without_efficiency_still_load():
-    raw = load_records(ROOT / "leaderboard")[:20]
-    assert all("discoveries" not in r for r in raw)  # written before the fields existed
+def test_records_written_before_the_efficiency_fields_still_load():
+    committed = load_records(ROOT / "leaderboard")[:20]
+    assert all("discoveries" in r for r in committed)  # the committed leaderboard has them
+    # a record as the suite wrote it before the fields existed
+    raw = [{k: v for k, v in r.items() if k not in EFFICIENCY_FIELDS} for r in committed]
     for r in map(EpisodeRecord.from_dict, raw):
         assert not r.has_efficiency and math.isnan(r.distance_m) and r.ticks_to_50 is None
         track = get_track(r.track)

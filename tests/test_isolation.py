@@ -140,7 +140,8 @@ def test_the_same_probe_registered_privileged_does_find_the_truth(probe_module):
     assert found and all(f["truth"] for f in found)
     # beside the episode, every other way in is open too: the probe looks in the right places
     assert all({"Episode", "World", "Arena"} <= set(f["objects"]) and f["landmark_arrays"] > 0 for f in found)
-    assert all(f["frames_holding_truth"] and f["harness_episodes"] == 1 for f in found)
+    # (the harness's episode cache may hold other tests' episodes too when the worker is this process)
+    assert all(f["frames_holding_truth"] and f["harness_episodes"] >= 1 for f in found)
     assert all("trajslam_bench.bench.harness._EPISODES" in f["module_globals"] for f in found)
 
 
