@@ -31,7 +31,7 @@ def _grid_with(points):
 @pytest.mark.parametrize("theta, ahead, left", [(0.0, (1.3, 1.0), (1.0, 1.3)), (np.pi / 2, (1.0, 1.3), (0.7, 1.0))])
 def test_the_local_view_puts_the_heading_up_and_the_left_left(theta, ahead, left):
     grid = _grid_with([ahead, left])
-    m = map_channels(grid, grid == 0, SPEC, [1.0, 1.0, theta], np.zeros((0, 2)), 0.05)
+    m = map_channels(grid, SPEC, [1.0, 1.0, theta], np.zeros((0, 2)), 0.05)
     assert m.shape == (len(MAP_CHANNELS), 72, 72) and m.dtype == np.uint8
     # 0.3 m at 1.44 m / 72 px is 15 px from the centre (35.5)
     rows, cols = np.argwhere(m[4] > 0).T
@@ -46,7 +46,7 @@ def test_one_cell_walls_and_the_path_survive_the_arena_scale():
     grid = _grid_with([(2.9, 2.9)])  # one cell, far from the robot
     grid[100:110, 100:110] = 255
     path = np.array([[0.3, 0.3], [2.5, 0.3], [2.5, 2.5]])
-    m = map_channels(grid, grid == 0, SPEC, [1.0, 1.0, 0.4], path, 0.05)
+    m = map_channels(grid, SPEC, [1.0, 1.0, 0.4], path, 0.05)
     assert (m[0] > 0).sum() >= 1 and (m[4] > 0).sum() == 0  # at the arena's scale only: out of the local window
     assert (m[1] > 0).sum() >= 1 and (m[3] > 0).sum() > 10 and (m[2] > 0).sum() >= 1
     assert set(np.unique(m)) <= {0, 255}
@@ -55,9 +55,9 @@ def test_one_cell_walls_and_the_path_survive_the_arena_scale():
 def test_bad_inputs_are_refused():
     grid = _grid_with([])
     with pytest.raises(ValueError, match="pose"):
-        map_channels(grid, grid == 0, SPEC, [np.nan, 0, 0], [], 0.05)
-    with pytest.raises(ValueError, match="must both be"):
-        map_channels(grid[:10], grid == 0, SPEC, [1, 1, 0], [], 0.05)
+        map_channels(grid, SPEC, [np.nan, 0, 0], [], 0.05)
+    with pytest.raises(ValueError, match="the spec"):
+        map_channels(grid[:10], SPEC, [1, 1, 0], [], 0.05)
     with pytest.raises(ValueError, match="grid_view"):
         EpisodeConfig(grid_view="top")
 

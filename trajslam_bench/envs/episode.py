@@ -203,6 +203,7 @@ class Episode:
         self.tracker: GoalTracker | None = None
         self._clearance: tuple[int, ClearanceMap] | None = None
         self._placements: tuple[int, dict] | None = None
+        self._ground_truth: np.ndarray | None = None
         self._backoff: dict | None = None
         self.discovered = np.zeros(len(arena.landmarks), np.bool_)
         self.frame = frame
@@ -544,6 +545,12 @@ class Episode:
             raise RuntimeError("the episode was not recording; create it with record_trace=True")
         self.recorder.save(path)
 
+    def ground_truth_grid(self) -> np.ndarray:
+        """The arena's true occupancy at the mapper's resolution (computed once per episode)."""
+        if self._ground_truth is None:
+            self._ground_truth = self._truth_arena.ground_truth_grid(self.spec)
+        return self._ground_truth
+
     def map_quality(self) -> dict:
         """Map quality of the current grid against the arena's ground truth."""
-        return map_quality(self.mapper.grid, self._truth_arena.ground_truth_grid(self.spec), self.spec)
+        return map_quality(self.mapper.grid, self.ground_truth_grid(), self.spec)

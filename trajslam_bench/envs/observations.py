@@ -84,7 +84,7 @@ def context_grid(context, size: int = GRID_SIZE) -> np.ndarray:
     episodes observe another view.
     """
     grid = np.asarray(context.grid)
-    return map_channels(grid, grid == 0, context.grid_spec, context.pose, context.path, context.robot_radius,
+    return map_channels(grid, context.grid_spec, context.pose, context.path, context.robot_radius,
                         size=size)
 
 
@@ -102,7 +102,7 @@ def high_level_observation(episode, max_landmarks: int) -> dict[str, np.ndarray]
     state, mask = padded_state(episode.ekf.state, max_landmarks)
     cfg = episode.config
     if cfg.grid_view == "maps":
-        grid = map_channels(episode.mapper.grid, episode.mapper.occupied, episode.spec, episode.ekf.pose,
+        grid = map_channels(episode.mapper.grid, episode.spec, episode.ekf.pose,
                             episode.path, cfg.safety.robot_radius, size=GRID_SIZE)
     else:
         grid = episode.mapper.policy_view(episode.ekf.pose, size=GRID_SIZE, mode=cfg.grid_view)[None]

@@ -47,7 +47,6 @@ class ExplorationProgress:
 
     def __init__(self, episode: Episode) -> None:
         self._episode = episode
-        self._ground_truth: np.ndarray | None = None
         self.distance = 0.0
         self._position = np.asarray(episode.frame.pose_true, float)[:2].copy()
         self._count = int(episode.discovered.sum())
@@ -68,11 +67,7 @@ class ExplorationProgress:
     def sample(self, rmse_landmarks: float) -> None:
         """Record the state at the end of a trajectory whose landmark RMSE was ``rmse_landmarks``."""
         ep = self._episode
-        if self._ground_truth is None:  # the arena does not change within an episode
-            if ep.arena is None:
-                raise RuntimeError("call reset() first: the episode has no arena yet")
-            self._ground_truth = ep.arena.ground_truth_grid(ep.spec)
-        share = map_quality(ep.mapper.grid, self._ground_truth, ep.spec)["explored_share"]
+        share = map_quality(ep.mapper.grid, ep.ground_truth_grid(), ep.spec)["explored_share"]
         self._samples.append((int(ep.tick), self.distance, float(ep.coverage), float(share), float(rmse_landmarks)))
 
     def samples(self) -> dict[str, list[Any]]:

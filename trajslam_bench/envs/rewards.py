@@ -176,7 +176,7 @@ class ExploredShare:
     def __call__(self, episode) -> float:
         key = (episode.world.episode_seed, episode.spec)
         if key != self._key or self._free is None:  # the mask and its key are set together
-            self._free = episode.arena.ground_truth_grid(episode.spec) >= 128
+            self._free = episode.ground_truth_grid() >= 128
             self._key = key
         n = int(np.count_nonzero(self._free))
         if n == 0:

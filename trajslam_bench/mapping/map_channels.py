@@ -8,7 +8,7 @@ estimated path:
 ====  ==============================================  ==========================
  ch   what is 255                                     scale
 ====  ==============================================  ==========================
- 0    occupied (the mapper's binding occupied cells)  arena: the whole map
+ 0    occupied (the grid's 0 cells)                   arena: the whole map
  1    explored (free or occupied, i.e. not unknown)   arena
  2    the robot's footprint now (estimated pose)      arena
  3    the estimated path driven so far                arena
@@ -38,10 +38,10 @@ MAP_CHANNELS = ("occupied", "explored", "robot", "path", "local occupied", "loca
                 "local path")
 """Names of the channels :func:`map_channels` returns, in order."""
 
-_UNKNOWN = 127
+_OCCUPIED, _UNKNOWN = 0, 127
 
 
-def _planes(grid: np.ndarray, occupied: np.ndarray, spec: GridSpec, pose: np.ndarray, path: np.ndarray,
+def _planes(grid: np.ndarray, spec: GridSpec, pose: np.ndarray, path: np.ndarray,
             robot_radius: float, factor: int, roi: tuple[int, int, int, int]) -> np.ndarray:
     """The four planes over the cells ``roi = (c0, r0, c1, r1)``, shrunk ``factor`` times: (h, w, 4)."""
     c0, r0, c1, r1 = roi
@@ -49,7 +49,7 @@ def _planes(grid: np.ndarray, occupied: np.ndarray, spec: GridSpec, pose: np.nda
     # any-pixel pooling (a block's max): a one-cell wall still sets its output pixel
     rows, cols = slice(r0, r0 + h * factor), slice(c0, c0 + w * factor)
     both = np.zeros((h * factor, w * factor, 2), np.float32)  # a grid smaller than one block is padded
-    occ = occupied[rows, cols]
+    occ = grid[rows, cols] == _OCCUPIED
     both[: occ.shape[0], : occ.shape[1], 0] = occ
     both[: occ.shape[0], : occ.shape[1], 1] = grid[rows, cols] != _UNKNOWN
     # a block's mean is above 0 when any of its cells is set (float: no rounding to 0)
@@ -70,7 +70,7 @@ def _planes(grid: np.ndarray, occupied: np.ndarray, spec: GridSpec, pose: np.nda
     return out
 
 
-def _window(grid: np.ndarray, occupied: np.ndarray, spec: GridSpec, pose: np.ndarray, path: np.ndarray,
+def _window(grid: np.ndarray, spec: GridSpec, pose: np.ndarray, path: np.ndarray,
             robot_radius: float, window_m: float, size: int) -> np.ndarray:
     """The ``size`` x ``size`` x 4 egocentric window of ``window_m`` metres around ``pose``."""
     metres_per_px = window_m / size
@@ -82,7 +82,7 @@ def _window(grid: np.ndarray, occupied: np.ndarray, spec: GridSpec, pose: np.nda
     c1, r1 = min(spec.width, cc + reach + 1), min(spec.height, rc + reach + 1)
     if c0 >= c1 or r0 >= r1:
         return np.zeros((size, size, 4), np.uint8)
-    src = _planes(grid, occupied, spec, pose, path, robot_radius, factor, (c0, r0, c1, r1))
+    src = _planes(grid, spec, pose, path, robot_radius, factor, (c0, r0, c1, r1))
     k = metres_per_px / (spec.resolution * factor)
     c, s = math.cos(pose[2]), math.sin(pose[2])
     mid = 0.5 * (size - 1)
@@ -96,13 +96,13 @@ def _window(grid: np.ndarray, occupied: np.ndarray, spec: GridSpec, pose: np.nda
     return np.where(out > 0, 255, 0).astype(np.uint8)
 
 
-def map_channels(grid: np.ndarray, occupied: np.ndarray, spec: GridSpec, pose, path, robot_radius: float,
+def map_channels(grid: np.ndarray, spec: GridSpec, pose, path, robot_radius: float,
                  size: int = 72, local_m: float = 1.44) -> np.ndarray:
     """The ``(8, size, size)`` uint8 map stack of the table above.
 
     Args:
-        grid: the occupancy grid (0 occupied, 127 unknown, 255 free), ``(H, W)``.
-        occupied: ``(H, W)`` bool mask of the binding occupied cells.
+        grid: the occupancy grid (0 occupied, 127 unknown, 255 free), ``(H, W)``; the mapper
+            keeps every cell a scan hit at 0, so its 0 cells are the binding occupied ones.
         spec: where the grid lies in the world.
         pose: the estimated pose ``(x, y, theta)``.
         path: ``(k, 2)`` estimated positions driven so far (``k`` may be 0).
@@ -115,12 +115,12 @@ def map_channels(grid: np.ndarray, occupied: np.ndarray, spec: GridSpec, pose, p
     pose = np.asarray(pose, float).reshape(-1)
     if pose.shape != (3,) or not np.all(np.isfinite(pose)):
         raise ValueError(f"pose must be 3 finite numbers (x, y, theta), got {pose!r}")
-    if grid.shape != occupied.shape or grid.shape != (spec.height, spec.width):
-        raise ValueError(f"grid {grid.shape} and occupied {occupied.shape} must both be {(spec.height, spec.width)}")
+    if grid.shape != (spec.height, spec.width):
+        raise ValueError(f"grid {grid.shape} must be {(spec.height, spec.width)}, the spec's")
     if size < 1 or not local_m > 0:
         raise ValueError("size must be >= 1 and local_m > 0")
     points = np.asarray(path, float).reshape(-1, 2)
     extent = math.hypot(spec.width, spec.height) * spec.resolution
-    arena = _window(grid, occupied, spec, pose, points, robot_radius, 2.0 * extent, size)
-    local = _window(grid, occupied, spec, pose, points, robot_radius, local_m, size)
+    arena = _window(grid, spec, pose, points, robot_radius, 2.0 * extent, size)
+    local = _window(grid, spec, pose, points, robot_radius, local_m, size)
     return np.concatenate((arena, local), axis=2).transpose(2, 0, 1).copy()
