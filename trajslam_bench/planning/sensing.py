@@ -66,6 +66,8 @@ __all__ = ["NoValidSensingLocation", "SensingLocation", "SensingConfig", "sensin
 # Interval end points are computed with a margin this much larger, so that they pass the
 # check against the true margin despite rounding.
 _MARGIN_PAD = 1e-9
+# where the placement cache keeps the scan's geometry (its other keys are float directions)
+_SCAN_KEY = "scan"
 
 
 class NoValidSensingLocation(RuntimeError):
@@ -120,59 +122,158 @@ def action_to_polar(action, d_min: float = 0.1, d_max: float = 0.5) -> tuple[flo
     return distance, angle
 
 
-def _clear_stretch(u: np.ndarray, lo: float, hi: float, hits: np.ndarray,
-                   margin: float) -> tuple[float, float] | None:
-    """The stretch ``[s, e]`` of distances along ``u`` that keeps every hit ``>= margin`` away.
+class _Scan:
+    """One scan's placement geometry: everything :func:`sensing_location` derives from the
+    pose, the scan and the settings, computed once and shared by every direction tried.
 
-    ``s`` is where the ray first leaves the margin zones around hits (0 unless the robot
-    already stands within the margin of a hit), ``e`` where it next enters one, both
-    bounded to ``[lo, hi]``. None when the stretch is empty.
+    Keeping these in the placement cache makes a second placement of the same decision cost
+    a dictionary look-up per direction instead of redoing the scan's trigonometry.
     """
-    s, e = 0.0, hi
-    if len(hits):
-        b = hits @ u
-        m = margin + _MARGIN_PAD
-        disc = b * b - (np.einsum("ij,ij->i", hits, hits) - m * m)
-        pos = disc > 0
-        root = np.sqrt(disc[pos])
-        starts, ends = b[pos] - root, b[pos] + root
-        ahead = ends > 0
-        starts, ends = starts[ahead], ends[ahead]
-        order = np.argsort(starts)
-        starts, ends = starts[order], ends[order]
-        # Sorted by start, one pass walks out of the chain of zones covering the start.
-        for a, z in zip(starts.tolist(), ends.tolist(), strict=False):
-            if a < s < z:
-                s = z
-        later = starts[starts >= s]
-        if later.size:
-            e = min(e, float(later.min()))
-    s = max(s, lo)
-    if s > e:
-        return None
-    return s, e
+
+    def __init__(self, pose, scan_angles, scan_ranges, max_range: float, d_min: float, d_max: float,
+                 margin: float, min_reach: float, eps: float, clearance: Callable[[np.ndarray], np.ndarray] | None,
+                 exit_angle: float, path_step: float, map_tolerance: float, range_margin: float | None) -> None:
+        p = parse_pose(pose)
+        if not (0 <= d_min <= d_max) or not margin >= 0 or not max_range > 0 or min_reach < 0:
+            raise ValueError("need 0 <= d_min <= d_max, margin >= 0, max_range > 0, min_reach >= 0")
+        if not (0 < exit_angle <= np.pi / 2 and path_step > 0 and map_tolerance >= 0):
+            raise ValueError("need 0 < exit_angle <= pi/2, path_step > 0 and map_tolerance >= 0")
+        angles = np.asarray(scan_angles, dtype=float).reshape(-1)
+        ranges = np.asarray(scan_ranges, dtype=float).reshape(-1)
+        if angles.shape != ranges.shape or angles.size == 0:
+            raise ValueError(f"need equal, non-empty scan_angles {angles.shape} and scan_ranges {ranges.shape}")
+        if not np.all(np.isfinite(angles)) or np.any(np.isnan(ranges)) or np.any(ranges < 0):
+            raise ValueError("scan angles must be finite and ranges non-NaN and >= 0")
+        self.p = p
+        self.d_min, self.d_max, self.max_range, self.margin = d_min, d_max, max_range, margin
+        self.min_reach, self.eps, self.clearance = min_reach, eps, clearance
+        self.path_step, self.map_tolerance, self.range_margin = path_step, map_tolerance, range_margin
+        self.angles = angles = wrap_angle(angles)
+        is_hit = ranges < max_range - eps
+        self.reading = reading = np.minimum(ranges, max_range)
+        self.hits = hits = reading[is_hit, None] * np.column_stack((np.cos(angles[is_hit]), np.sin(angles[is_hit])))
+        self.cos_exit = float(np.cos(exit_angle))
+        self.map_margin = margin - map_tolerance
+        if angles.size > 1:
+            srt = np.sort(angles)
+            gaps = np.diff(np.append(srt, srt[0] + 2 * np.pi))
+            spacing = float(np.median(gaps))
+        else:
+            spacing = 2 * np.pi
+        self.outside_fov = 0.5 * spacing * (1 + 1e-6)
+        self.bracket = spacing * (1 - 1e-6)
+        if len(hits):
+            hh = np.einsum("ij,ij->i", hits, hits)
+            m = margin + _MARGIN_PAD
+            self.zone_offset = hh - m * m  # disc = b^2 - (|h|^2 - m^2) per hit
+            # the exit rule's quadratic f(k) = a k^2 - 2 b k + (|h|^2 - c0^2)
+            self.c0 = c0 = float(np.sqrt(hh.min()))
+            self.exit_a = 1.0 - self.cos_exit * self.cos_exit
+            self.exit_b0 = c0 * self.cos_exit
+            self.exit_c = hh - c0 * c0
+
+    def _clear_stretch(self, u: np.ndarray, hi: float) -> tuple[tuple[float, float] | None, np.ndarray | None]:
+        """The stretch ``[s, e]`` of distances along ``u`` that keeps every hit ``>= margin`` away.
+
+        ``s`` is where the ray first leaves the margin zones around hits (0 unless the robot
+        already stands within the margin of a hit), ``e`` where it next enters one, bounded
+        to ``hi``. None when the stretch is empty. Also returns ``hits @ u`` for the exit rule.
+        """
+        s, e = 0.0, hi
+        b = None
+        if len(self.hits):
+            b = self.hits @ u
+            disc = b * b - self.zone_offset
+            pos = disc > 0
+            bp = b[pos]
+            root = np.sqrt(disc[pos])
+            starts, ends = bp - root, bp + root
+            starts = starts[ends > 0]
+            if starts.size:
+                if starts.min() < 0:  # the robot stands in a zone: walk out of the chain covering it
+                    ends = ends[ends > 0]
+                    order = np.argsort(starts)
+                    # Sorted by start, once a zone starts at or beyond s, none later covers s.
+                    for a, z in zip(starts[order].tolist(), ends[order].tolist(), strict=False):
+                        if a >= s:
+                            break
+                        if s < z:
+                            s = z
+                    later = starts[starts >= s]
+                else:
+                    later = starts
+                if later.size:
+                    e = min(e, float(later.min()))
+        if s > e:
+            return None, b
+        return (s, e), b
+
+    def _hits_left_at_once(self, b_hits: np.ndarray, s: float) -> bool:
+        """Exactly: ``min_h |k u - h| >= c0 + k cos_exit`` for every ``k`` in ``[0, s]``.
+
+        Per hit, ``|k u - h|^2 - (c0 + k cos)^2`` is a quadratic in ``k`` with leading
+        coefficient ``sin^2 > 0`` and a non-negative value at 0: it is checked at ``s`` and at
+        its vertex when that lies inside.
+        """
+        a = self.exit_a
+        b = b_hits + self.exit_b0
+        c = self.exit_c
+        k = np.clip(b / a, 0.0, s)
+        f = np.minimum(a * k * k - 2 * b * k + c, a * s * s - 2 * b * s + c)
+        return bool(np.all(f >= -1e-12))
+
+    def _map_stretch(self, u_world: np.ndarray, s: float, e: float) -> tuple[float, float] | None:
+        clear = self.clearance
+        if clear is None:
+            return s, e
+        map_margin = self.map_margin
+        k = _samples(0.0, e, self.path_step)
+        c = np.asarray(clear(self.p[:2] + k[:, None] * u_world), float)
+        if c[0] < map_margin:  # inside the zone of a mapped wall: leave it at once
+            out = np.flatnonzero(c >= map_margin)
+            if not out.size:
+                return None
+            j = int(out[0])
+            if not _leaves_at_once(k[: j + 1], c[: j + 1], self.cos_exit, self.map_tolerance):
+                return None
+            s = max(s, float(k[j]))
+        blocked = np.flatnonzero((k > s) & (c < map_margin))
+        if blocked.size:
+            e = min(e, float(k[blocked[0] - 1]))
+        return None if s > e else (s, e)
+
+    def clear(self, phi: float) -> tuple[float, float] | None:
+        """The clear stretch ``[s, e]`` of direction ``phi`` (None: the direction is invalid)."""
+        diff = np.abs(wrap_angle(self.angles - phi))
+        if diff.min() > self.outside_fov:
+            return None  # outside the scan's field of view: unobserved, not free
+        along = float(self.reading[diff < self.bracket].min())
+        margin = self.margin
+        if along < margin:
+            return None
+        free_ray = along >= self.max_range - self.eps
+        rm = self.range_margin
+        hi = min(self.d_max, along - (margin if rm is None or not free_ray else rm))
+        u = np.array([np.cos(phi), np.sin(phi)])
+        stretch, b = self._clear_stretch(u, hi)
+        if stretch is None:
+            return None
+        s, e = stretch
+        if s > 0 and b is not None and not self._hits_left_at_once(b, s):
+            return None  # inside the margin zone of a hit: only a way straight out
+        if self.clearance is not None:
+            world = self.p[2] + phi
+            stretch = self._map_stretch(np.array([np.cos(world), np.sin(world)]), s, e)
+            if stretch is None:
+                return None
+            s, e = stretch
+        s = max(s, self.min_reach)
+        return None if s > e else (s, e)
 
 
 def _leaves_at_once(k: np.ndarray, c: np.ndarray, cos_exit: float, tol: float) -> bool:
     """Clearances ``c`` at distances ``k`` (from 0) grow at least as ``c[0] + k cos_exit``."""
     return bool(np.all(c >= c[0] + k * cos_exit - tol))
-
-
-def _hits_left_at_once(u: np.ndarray, s: float, hits: np.ndarray, cos_exit: float) -> bool:
-    """Exactly: ``min_h |k u - h| >= c0 + k cos_exit`` for every ``k`` in ``[0, s]``.
-
-    Per hit, ``|k u - h|^2 - (c0 + k cos)^2`` is a quadratic in ``k`` with leading
-    coefficient ``sin^2 > 0`` and a non-negative value at 0: it is checked at ``s`` and at
-    its vertex when that lies inside.
-    """
-    hh = np.einsum("ij,ij->i", hits, hits)
-    c0 = float(np.sqrt(hh.min()))
-    a = 1.0 - cos_exit * cos_exit
-    b = hits @ u + c0 * cos_exit  # f(k) = a k^2 - 2 b k + (|h|^2 - c0^2)
-    c = hh - c0 * c0
-    k = np.clip(b / a, 0.0, s)
-    f = np.minimum(a * k * k - 2 * b * k + c, a * s * s - 2 * b * s + c)
-    return bool(np.all(f >= -1e-12))
 
 
 def _samples(lo: float, hi: float, step: float) -> np.ndarray:
@@ -215,7 +316,8 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
             there, so the episodes keep only the thesis's 0.1 m (the clearance) rather
             than the obstacle margin.
         cache: a dict to keep each direction's clear stretch in, shared by calls with the
-            same pose, scan, map and settings (a planner trying many actions in one decision).
+            same pose, scan, map and settings (a planner trying many actions in one decision);
+            the scan's own geometry is kept there too, so later calls skip it.
 
     Returns:
         :class:`SensingLocation`.
@@ -224,92 +326,33 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
         NoValidSensingLocation: no direction is valid.
         ValueError: malformed inputs (shapes, NaN, inconsistent distance bounds).
     """
-    p = parse_pose(pose)
-    if not (0 <= d_min <= d_max) or not margin >= 0 or not max_range > 0 or min_reach < 0:
-        raise ValueError("need 0 <= d_min <= d_max, margin >= 0, max_range > 0, min_reach >= 0")
-    if not (0 < exit_angle <= np.pi / 2 and path_step > 0 and map_tolerance >= 0):
-        raise ValueError("need 0 < exit_angle <= pi/2, path_step > 0 and map_tolerance >= 0")
-    angles = np.asarray(scan_angles, dtype=float).reshape(-1)
-    ranges = np.asarray(scan_ranges, dtype=float).reshape(-1)
-    if angles.shape != ranges.shape or angles.size == 0:
-        raise ValueError(f"need equal, non-empty scan_angles {angles.shape} and scan_ranges {ranges.shape}")
-    if not np.all(np.isfinite(angles)) or np.any(np.isnan(ranges)) or np.any(ranges < 0):
-        raise ValueError("scan angles must be finite and ranges non-NaN and >= 0")
-
     d_cmd, phi_cmd = action_to_polar(action, d_min, d_max)
-    angles = wrap_angle(angles)
-    is_hit = ranges < max_range - eps
-    reading = np.minimum(ranges, max_range)
-    hits = reading[is_hit, None] * np.column_stack((np.cos(angles[is_hit]), np.sin(angles[is_hit])))
-    cos_exit = float(np.cos(exit_angle))
-    map_margin = margin - map_tolerance
-
-    if angles.size > 1:
-        srt = np.sort(angles)
-        gaps = np.diff(np.append(srt, srt[0] + 2 * np.pi))
-        spacing = float(np.median(gaps))
+    settings = (max_range, d_min, d_max, margin, min_reach, eps, exit_angle, path_step, map_tolerance, range_margin)
+    scan = None if cache is None else cache.get(_SCAN_KEY)
+    if scan is None or scan[0] != settings:
+        geometry = _Scan(pose, scan_angles, scan_ranges, max_range, d_min, d_max, margin, min_reach, eps, clearance,
+                         exit_angle, path_step, map_tolerance, range_margin)
+        if cache is not None:
+            cache[_SCAN_KEY] = (settings, geometry)
     else:
-        spacing = 2 * np.pi
-
-    def map_stretch(clear: Callable[[np.ndarray], np.ndarray], u_world: np.ndarray, s: float,
-                    e: float) -> tuple[float, float] | None:
-        k = _samples(0.0, e, path_step)
-        c = np.asarray(clear(p[:2] + k[:, None] * u_world), float)
-        if c[0] < map_margin:  # inside the zone of a mapped wall: leave it at once
-            out = np.flatnonzero(c >= map_margin)
-            if not out.size:
-                return None
-            j = int(out[0])
-            if not _leaves_at_once(k[: j + 1], c[: j + 1], cos_exit, map_tolerance):
-                return None
-            s = max(s, float(k[j]))
-        blocked = np.flatnonzero((k > s) & (c < map_margin))
-        if blocked.size:
-            e = min(e, float(k[blocked[0] - 1]))
-        return None if s > e else (s, e)
+        geometry = scan[1]
+    angles = geometry.angles
 
     def allowed(phi: float) -> float | None:
         if cache is None:
-            stretch = clear(phi)
+            stretch = geometry.clear(phi)
         else:
             key = float(phi)
             if key not in cache:
-                cache[key] = clear(phi)
+                cache[key] = geometry.clear(phi)
             stretch = cache[key]
         return None if stretch is None else min(max(d_cmd, stretch[0]), stretch[1])
-
-    def clear(phi: float) -> tuple[float, float] | None:
-        """The clear stretch ``[s, e]`` of direction ``phi`` (None: the direction is invalid)."""
-        diff = np.abs(wrap_angle(angles - phi))
-        if diff.min() > 0.5 * spacing * (1 + 1e-6):
-            return None  # outside the scan's field of view: unobserved, not free
-        near = diff < spacing * (1 - 1e-6)
-        along = float(reading[near].min())
-        if along < margin:
-            return None
-        free_ray = along >= max_range - eps
-        hi = min(d_max, along - (margin if range_margin is None or not free_ray else range_margin))
-        u = np.array([np.cos(phi), np.sin(phi)])
-        stretch = _clear_stretch(u, 0.0, hi, hits, margin)
-        if stretch is None:
-            return None
-        s, e = stretch
-        if s > 0 and not _hits_left_at_once(u, s, hits, cos_exit):
-            return None  # inside the margin zone of a hit: only a way straight out
-        if clearance is not None:
-            world = p[2] + phi
-            stretch = map_stretch(clearance, np.array([np.cos(world), np.sin(world)]), s, e)
-            if stretch is None:
-                return None
-            s, e = stretch
-        s = max(s, min_reach)
-        return None if s > e else (s, e)
 
     phi, snapped = phi_cmd, False
     d = allowed(phi_cmd)
     if d is None:
         snapped = True
-        for i in np.argsort(np.abs(wrap_angle(angles - phi_cmd)), kind="stable"):
+        for i in np.argsort(np.abs(wrap_angle(angles - phi_cmd)), kind="stable").tolist():
             d = allowed(float(angles[i]))
             if d is not None:
                 phi = float(angles[i])
@@ -317,8 +360,9 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
     if d is None:
         raise NoValidSensingLocation(
             f"no valid sensing location: every direction of the {angles.size}-ray scan is within "
-            f"{margin} m of a hit (min range {reading.min():.3f} m)")
+            f"{margin} m of a hit (min range {geometry.reading.min():.3f} m)")
 
+    p = geometry.p
     world = p[2] + phi
     position = p[:2] + d * np.array([np.cos(world), np.sin(world)])
     return SensingLocation(position=position, distance=d, angle=float(wrap_angle(phi)),
