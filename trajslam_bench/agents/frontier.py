@@ -33,7 +33,7 @@ import numpy as np
 from trajslam_bench.geometry import GridSpec
 from trajslam_bench.mapping.coarse import CoarseGrid, coarsen
 
-__all__ = ["Frontier", "CoarseGrid", "coarsen", "frontier_mask", "find_frontiers", "frontier_costs"]
+__all__ = ["Frontier", "CoarseGrid", "coarsen", "pooled", "frontier_mask", "find_frontiers", "frontier_costs"]
 
 _OCCUPIED, _UNKNOWN, _FREE = 0, 127, 255
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
@@ -55,6 +55,11 @@ class Frontier:
     size: float
     centroid: np.ndarray
     middle: np.ndarray
+
+
+def pooled(grid: np.ndarray, spec: GridSpec, cell_size: float = 0.02) -> CoarseGrid:
+    """``grid`` pooled to ``cell_size`` (rounded to a whole number of grid pixels, at least one)."""
+    return coarsen(grid, spec, max(1, int(round(cell_size / spec.resolution))))
 
 
 def frontier_mask(coarse: CoarseGrid, close_gaps: bool = True, wall_clearance: int = 1) -> np.ndarray:
@@ -82,7 +87,7 @@ def frontier_mask(coarse: CoarseGrid, close_gaps: bool = True, wall_clearance: i
 
 
 def find_frontiers(grid: np.ndarray, spec: GridSpec, cell_size: float = 0.02, min_size: float = 0.1,
-                   close_gaps: bool = True, wall_clearance: int = 1) -> list[Frontier]:
+                   close_gaps: bool = True, wall_clearance: int = 1, coarse: CoarseGrid | None = None) -> list[Frontier]:
     """Frontiers of ``grid`` at least ``min_size`` metres long.
 
     Args:
@@ -93,12 +98,14 @@ def find_frontiers(grid: np.ndarray, spec: GridSpec, cell_size: float = 0.02, mi
         min_size: frontiers shorter than this (m) are dropped (explore_lite: 0.5 m in a
             building; 0.1 m suits the suite's 3 m arenas and 0.6 m LIDAR).
         close_gaps, wall_clearance: see :func:`frontier_mask`.
+        coarse: ``grid`` already pooled to ``cell_size`` (:func:`pooled`), for a caller that
+            searches the same grid several ways in one decision.
 
     Returns:
         Frontiers in no particular order (rank them with :func:`frontier_costs`).
     """
-    factor = max(1, int(round(cell_size / spec.resolution)))
-    coarse = coarsen(grid, spec, factor)
+    if coarse is None:
+        coarse = pooled(grid, spec, cell_size)
     mask = frontier_mask(coarse, close_gaps, wall_clearance)
     if not mask.any():
         return []

@@ -16,10 +16,12 @@ Registered names (``make_agent("high", name)``):
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from trajslam_bench.contract import Agent, DecisionContext, SensingConfig
-from trajslam_bench.agents.frontier import Frontier, coarsen, find_frontiers
+from trajslam_bench.agents.frontier import CoarseGrid, Frontier, find_frontiers, pooled
 from trajslam_bench.geometry import wrap_angle
 from trajslam_bench.planning import NoValidSensingLocation
 from trajslam_bench.planning.paths import FreeSpacePaths
@@ -207,11 +209,16 @@ class FrontierExploration(Agent):
         """Head for the best reachable frontier that is not blacklisted; random if there is none."""
         context = _require(context, self.name)
         position = np.asarray(context.pose, float)[:2]
-        frontiers = find_frontiers(context.grid, context.grid_spec, self.cell_size, self.min_frontier_size)
+        # one pooled grid for the frontier search, the paths and the view gains
+        coarse = pooled(context.grid, context.grid_spec, self.cell_size)
+        frontiers = find_frontiers(context.grid, context.grid_spec, self.cell_size, self.min_frontier_size,
+                                   coarse=coarse)
         self.last_frontiers = frontiers
         paths = FreeSpacePaths(context.grid, context.grid_spec, position, context.safety.margin,
-                               context.safety.robot_radius, cell_size=self.cell_size)
-        reach = [paths.distance_to(f.points) for f in frontiers]
+                               context.safety.robot_radius, cell_size=self.cell_size, coarse=coarse)
+        # one look-up over every frontier's cells (element-wise, so each cell's cost is unchanged)
+        reach = np.split(paths.distance_to(np.concatenate([f.points for f in frontiers])),
+                         np.cumsum([len(f.points) for f in frontiers[:-1]])) if frontiers else []
         distance = np.array([float(r.min()) for r in reach]) if frontiers else np.zeros(0)
         sizes = np.array([f.size for f in frontiers])
         costs = np.where(np.isfinite(distance), self.potential_scale * distance - self.gain_scale * sizes, np.inf)
@@ -236,10 +243,10 @@ class FrontierExploration(Agent):
         self.last_path = paths.path_to(chosen[0])
         carrot = self._carrot(context, self.last_path, chosen[0])
         if self.relocalize is not None and self._lost(context):
-            return self._relocalize(context, carrot)
+            return self._relocalize(context, carrot, coarse)
         if self.view_gain <= 0:
             return carrot
-        return self._best_view(context, carrot)
+        return self._best_view(context, carrot, coarse)
 
     def _lost(self, context: DecisionContext) -> bool:
         cov = np.asarray(context.covariance, float)[:2, :2]
@@ -258,7 +265,7 @@ class FrontierExploration(Agent):
                 break
         return kept, np.array(points).reshape(-1, 2)
 
-    def _relocalize(self, context: DecisionContext, carrot: np.ndarray) -> np.ndarray:
+    def _relocalize(self, context: DecisionContext, carrot: np.ndarray, coarse: CoarseGrid) -> np.ndarray:
         """Among the candidates that keep mapped landmarks in view, the one that sees most unknown space.
 
         Re-observing known landmarks is what shrinks a grown pose uncertainty; exploring
@@ -274,10 +281,10 @@ class FrontierExploration(Agent):
         seen = (np.linalg.norm(points[:, None, :] - landmarks[None], axis=2) < reach).sum(axis=1)
         ok = seen >= min(self.relocalize_landmarks, int(seen.max()))
         gains = visible_unknown_area(context.grid, context.grid_spec, points, context.sensing.max_range,
-                                     self.cell_size)
+                                     self.cell_size, coarse=coarse)
         return kept[int(np.argmax(np.where(ok, gains, -np.inf)))]
 
-    def _best_view(self, context: DecisionContext, carrot: np.ndarray) -> np.ndarray:
+    def _best_view(self, context: DecisionContext, carrot: np.ndarray, coarse: CoarseGrid) -> np.ndarray:
         """The carrot, or a location of the fan that would see much more unknown space.
 
         Candidates are the carrot's location and ``view_directions`` locations at full
@@ -291,7 +298,7 @@ class FrontierExploration(Agent):
         if len(kept) < 2:
             return np.asarray(carrot, float)
         gains = visible_unknown_area(context.grid, context.grid_spec, points, context.sensing.max_range,
-                                     self.cell_size)
+                                     self.cell_size, coarse=coarse)
         best = int(np.argmax(gains))
         return kept[best] if gains[best] >= gains[0] * (1 + self.view_gain) else kept[0]
 
@@ -320,24 +327,39 @@ class FrontierExploration(Agent):
 
 
 def visible_unknown_area(grid: np.ndarray, spec, points: np.ndarray, max_range: float, cell_size: float = 0.02,
-                         n_rays: int = 72) -> np.ndarray:
+                         n_rays: int = 72, coarse: CoarseGrid | None = None) -> np.ndarray:
     """Unknown area (m^2) a LIDAR at each of ``points`` ``(k, 2)`` would sweep, walls occluding.
 
-    The grid is pooled to ``cell_size`` cells (:func:`~trajslam_bench.agents.frontier.coarsen`);
+    The grid is pooled to ``cell_size`` cells (:func:`~trajslam_bench.agents.frontier.pooled`);
     ``n_rays`` rays per point are sampled every cell up to ``max_range`` and stop at the
-    first occupied cell; each unknown sample counts the area of its ring sector.
+    first occupied cell; each unknown sample counts the area of its ring sector. ``coarse``:
+    the grid already pooled to ``cell_size`` (:func:`~trajslam_bench.agents.frontier.pooled`).
     """
-    f = max(1, int(round(cell_size / spec.resolution)))
-    coarse = coarsen(grid, spec, f)
-    cell = coarse.spec.resolution
+    if coarse is None:
+        coarse = pooled(grid, spec, cell_size)
+    cs = coarse.spec
+    radii, offsets, sector = _ray_fan(cs.resolution, float(max_range), int(n_rays))
+    c = cs.to_cell(np.asarray(points, float).reshape(-1, 1, 1, 2) + offsets)
+    # a border of blocking cells stands for everything outside the grid: one look-up per sample
+    codes = np.full((cs.height + 2, cs.width + 2), _BLOCKED, np.uint8)
+    codes[1:-1, 1:-1] = np.where(coarse.occupied, _BLOCKED, np.where(coarse.unknown, _UNSEEN, 0))
+    code = codes[np.clip(c[..., 1], -1, cs.height) + 1, np.clip(c[..., 0], -1, cs.width) + 1]
+    blocked = np.logical_or.accumulate(code == _BLOCKED, axis=2)
+    unknown = (code == _UNSEEN) & ~blocked
+    return (unknown * sector).sum(axis=(1, 2))
+
+
+_UNSEEN, _BLOCKED = 1, 2
+
+
+@functools.lru_cache(maxsize=8)
+def _ray_fan(cell: float, max_range: float, n_rays: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sample radii, their ``(n_rays, radii, 2)`` offsets and ring-sector areas (read-only, shared)."""
     radii = (np.arange(int(np.ceil(max_range / cell))) + 0.5) * cell
     theta = np.linspace(-np.pi, np.pi, n_rays, endpoint=False)
     u = np.stack((np.cos(theta), np.sin(theta)), axis=1)
-    pts = np.asarray(points, float).reshape(-1, 1, 1, 2) + radii[None, None, :, None] * u[None, :, None, :]
-    c = coarse.spec.to_cell(pts)
-    inside = (c[..., 0] >= 0) & (c[..., 0] < coarse.spec.width) & (c[..., 1] >= 0) & (c[..., 1] < coarse.spec.height)
-    cc, rr = np.clip(c[..., 0], 0, coarse.spec.width - 1), np.clip(c[..., 1], 0, coarse.spec.height - 1)
-    blocked = np.cumsum(coarse.occupied[rr, cc] | ~inside, axis=2) > 0
-    unknown = coarse.unknown[rr, cc] & ~blocked
+    offsets = radii[None, None, :, None] * u[None, :, None, :]
     sector = radii * cell * (2 * np.pi / n_rays)
-    return (unknown * sector).sum(axis=(1, 2))
+    for a in (radii, offsets, sector):
+        a.setflags(write=False)
+    return radii, offsets, sector

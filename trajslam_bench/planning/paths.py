@@ -18,7 +18,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from trajslam_bench.geometry import GridSpec
-from trajslam_bench.mapping.coarse import coarsen
+from trajslam_bench.mapping.coarse import CoarseGrid, coarsen
 
 __all__ = ["FreeSpacePaths"]
 
@@ -36,6 +36,7 @@ class FreeSpacePaths:
         robot_radius: cells closer than this to an occupied cell are impassable.
         cell_size: metres per planning cell (a whole number of grid pixels).
         zone_cost: cost multiplier inside the margin.
+        coarse: ``grid`` already pooled to ``cell_size`` (a caller that pools it once per decision).
 
     Attributes:
         distance: ``(rows, cols)`` path cost (m, weighted) from ``start`` to each cell;
@@ -43,13 +44,14 @@ class FreeSpacePaths:
     """
 
     def __init__(self, grid: np.ndarray, spec: GridSpec, start, margin: float, robot_radius: float,
-                 cell_size: float = 0.02, zone_cost: float = 5.0) -> None:
+                 cell_size: float = 0.02, zone_cost: float = 5.0, coarse: CoarseGrid | None = None) -> None:
         grid = np.asarray(grid)
         if grid.dtype != np.uint8 or grid.shape != spec.shape:
             raise ValueError(f"need a uint8 grid of shape {spec.shape}, got {grid.dtype} {grid.shape}")
         if not (margin >= robot_radius >= 0 and cell_size > 0 and zone_cost >= 1):
             raise ValueError("need margin >= robot_radius >= 0, cell_size > 0 and zone_cost >= 1")
-        coarse = coarsen(grid, spec, max(1, int(round(cell_size / spec.resolution))))
+        if coarse is None:
+            coarse = coarsen(grid, spec, max(1, int(round(cell_size / spec.resolution))))
         occupied, free = coarse.occupied, coarse.free
         rows, cols = occupied.shape
         # fill the slivers of unknown between far LIDAR rays, never across a wall
@@ -85,6 +87,7 @@ class FreeSpacePaths:
         self.distance[passable] = dist
         self._ids, self._pred = ids, pred
         self._cells = np.argwhere(passable)  # (row, col) per node id
+        self._padded: np.ndarray | None = None  # distance with an inf border, for distance_to
 
     def _cell(self, point) -> tuple[int, int]:
         c, r = self.spec.to_cell(np.asarray(point, float)[:2])
@@ -99,7 +102,9 @@ class FreeSpacePaths:
         pts = np.asarray(points, float).reshape(-1, 2)
         cells = self.spec.to_cell(pts)
         rows, cols = self.distance.shape
-        padded = np.pad(self.distance, 1, constant_values=np.inf)
+        if self._padded is None:
+            self._padded = np.pad(self.distance, 1, constant_values=np.inf)
+        padded = self._padded
         best = np.full(len(pts), np.inf)
         for dr in (-1, 0, 1):
             for dc in (-1, 0, 1):
