@@ -87,7 +87,8 @@ def frontier_mask(coarse: CoarseGrid, close_gaps: bool = True, wall_clearance: i
 
 
 def find_frontiers(grid: np.ndarray, spec: GridSpec, cell_size: float = 0.02, min_size: float = 0.1,
-                   close_gaps: bool = True, wall_clearance: int = 1, coarse: CoarseGrid | None = None) -> list[Frontier]:
+                   close_gaps: bool = True, wall_clearance: int = 1,
+                   coarse: CoarseGrid | None = None) -> list[Frontier]:
     """Frontiers of ``grid`` at least ``min_size`` metres long.
 
     Args:

@@ -25,6 +25,7 @@ from trajslam_bench.agents.frontier import CoarseGrid, Frontier, find_frontiers,
 from trajslam_bench.geometry import wrap_angle
 from trajslam_bench.planning import NoValidSensingLocation
 from trajslam_bench.planning.paths import FreeSpacePaths
+from trajslam_bench.planning.sensing import prefetch_placements
 
 __all__ = ["polar_to_action", "RandomSensing", "NearestLandmark", "FrontierExploration"]
 
@@ -214,12 +215,15 @@ class FrontierExploration(Agent):
         frontiers = find_frontiers(context.grid, context.grid_spec, self.cell_size, self.min_frontier_size,
                                    coarse=coarse)
         self.last_frontiers = frontiers
+        if not frontiers:  # nothing to head for: the random fallback needs no paths
+            self.last_target, self._last_distance = None, np.inf
+            return self.rng.uniform(-1.0, 1.0, 2)
         paths = FreeSpacePaths(context.grid, context.grid_spec, position, context.safety.margin,
                                context.safety.robot_radius, cell_size=self.cell_size, coarse=coarse)
         # one look-up over every frontier's cells (element-wise, so each cell's cost is unchanged)
         reach = np.split(paths.distance_to(np.concatenate([f.points for f in frontiers])),
-                         np.cumsum([len(f.points) for f in frontiers[:-1]])) if frontiers else []
-        distance = np.array([float(r.min()) for r in reach]) if frontiers else np.zeros(0)
+                         np.cumsum([len(f.points) for f in frontiers[:-1]]))
+        distance = np.array([float(r.min()) for r in reach])
         sizes = np.array([f.size for f in frontiers])
         costs = np.where(np.isfinite(distance), self.potential_scale * distance - self.gain_scale * sizes, np.inf)
         chosen = None
@@ -256,6 +260,9 @@ class FrontierExploration(Agent):
         """The carrot and the fan of full-distance actions, with the locations the episode gives them."""
         actions = [np.asarray(carrot, float)] + [np.array([a0, 1.0]) for a0 in
                                                  np.linspace(-1, 1, self.view_directions, endpoint=False)]
+        if context.clearance_map is not None:  # without a map each placement is cheap already
+            prefetch_placements(context.pose, actions, context.scan_angles, context.scan_ranges, context.sensing,
+                                context.safety, context.clearance_map, context.placement_cache)
         kept, points = [], []
         for action in actions:
             try:

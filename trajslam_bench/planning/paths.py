@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from scipy.sparse import coo_matrix
+from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from trajslam_bench.geometry import GridSpec
@@ -22,7 +22,35 @@ from trajslam_bench.mapping.coarse import CoarseGrid, coarsen
 
 __all__ = ["FreeSpacePaths"]
 
-_STEPS = [(0, 1, 1.0), (1, 0, 1.0), (1, 1, np.sqrt(2.0)), (1, -1, np.sqrt(2.0))]
+# Each node's edges to its right, lower-left, lower and lower-right neighbours: with node ids
+# numbered row by row these lead to ever larger ids, so the rows of the graph come out sorted.
+_STEPS = [(0, 1, 1.0), (1, -1, np.sqrt(2.0)), (1, 0, 1.0), (1, 1, np.sqrt(2.0))]
+
+
+def _edges(ids: np.ndarray, passable: np.ndarray, weight: np.ndarray,
+           cell: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(data, indices, indptr)`` of the 8-connected graph over the passable cells, in
+    canonical CSR order (each row's columns sorted), built without a sort.
+
+    An edge costs its length times the mean of its two cells' weights.
+    """
+    rows, cols = ids.shape
+    # node ids and weights with a border of "no node", read through flat offsets per step
+    flat_ids = np.pad(ids, 1, constant_values=-1).ravel()
+    flat_weight = np.pad(weight, 1).ravel()
+    r, c = np.nonzero(passable)  # node ids count the passable cells in this order
+    at = (r + 1) * (cols + 2) + (c + 1)
+    own = weight[r, c]
+    out = np.empty((len(at), len(_STEPS)), np.int64)
+    cost = np.empty((len(at), len(_STEPS)))
+    for j, (dr, dc, length) in enumerate(_STEPS):
+        there = at + (dr * (cols + 2) + dc)
+        out[:, j] = flat_ids[there]
+        cost[:, j] = length * cell * 0.5 * (own + flat_weight[there])
+    ok = out >= 0
+    indptr = np.zeros(len(out) + 1, np.int32)
+    np.cumsum(ok.sum(axis=1), out=indptr[1:])
+    return cost[ok], out[ok].astype(np.int32), indptr
 
 
 class FreeSpacePaths:
@@ -70,18 +98,8 @@ class FreeSpacePaths:
         weight = np.where(gap < margin, float(zone_cost), 1.0)
         ids = -np.ones(occupied.shape, np.int64)
         ids[passable] = np.arange(int(passable.sum()))
-        src, dst, w = [], [], []
-        for dr, dc, length in _STEPS:
-            a = ids[max(0, -dr): rows - max(0, dr), max(0, -dc): cols - max(0, dc)]
-            b = ids[max(0, dr): rows - max(0, -dr) or None, max(0, dc): cols - max(0, -dc) or None]
-            wa = weight[max(0, -dr): rows - max(0, dr), max(0, -dc): cols - max(0, dc)]
-            wb = weight[max(0, dr): rows - max(0, -dr) or None, max(0, dc): cols - max(0, -dc) or None]
-            ok = (a >= 0) & (b >= 0)
-            src.append(a[ok])
-            dst.append(b[ok])
-            w.append(length * cell * 0.5 * (wa[ok] + wb[ok]))
         n = int(passable.sum())
-        graph = coo_matrix((np.concatenate(w), (np.concatenate(src), np.concatenate(dst))), shape=(n, n)).tocsr()
+        graph = csr_matrix(_edges(ids, passable, weight, cell), shape=(n, n))
         dist, pred = dijkstra(graph, directed=False, indices=int(ids[r, c]), return_predecessors=True)
         self.distance: np.ndarray = np.full(occupied.shape, np.inf)
         self.distance[passable] = dist

@@ -61,13 +61,15 @@ from trajslam_bench.planning.safety import EXIT_ANGLE, THESIS_CLEARANCE, SafetyC
 from trajslam_bench.planning.trajectory import parse_action, parse_pose
 
 __all__ = ["NoValidSensingLocation", "SensingLocation", "SensingConfig", "sensing_location", "action_to_polar",
-           "place_sensing_location"]
+           "place_sensing_location", "prefetch_placements"]
 
 # Interval end points are computed with a margin this much larger, so that they pass the
 # check against the true margin despite rounding.
 _MARGIN_PAD = 1e-9
 # where the placement cache keeps the scan's geometry (its other keys are float directions)
 _SCAN_KEY = "scan"
+# sensing_location's defaults, which the suite's placement keeps
+_EPS, _PATH_STEP, _MAP_TOLERANCE = 1e-6, 0.0025, 0.005
 
 
 class NoValidSensingLocation(RuntimeError):
@@ -222,13 +224,9 @@ class _Scan:
         f = np.minimum(a * k * k - 2 * b * k + c, a * s * s - 2 * b * s + c)
         return bool(np.all(f >= -1e-12))
 
-    def _map_stretch(self, u_world: np.ndarray, s: float, e: float) -> tuple[float, float] | None:
-        clear = self.clearance
-        if clear is None:
-            return s, e
+    def _map_stretch(self, k: np.ndarray, c: np.ndarray, s: float, e: float) -> tuple[float, float] | None:
+        """Clip ``[s, e]`` by the map clearances ``c`` sampled at distances ``k`` along the path."""
         map_margin = self.map_margin
-        k = _samples(0.0, e, self.path_step)
-        c = np.asarray(clear(self.p[:2] + k[:, None] * u_world), float)
         if c[0] < map_margin:  # inside the zone of a mapped wall: leave it at once
             out = np.flatnonzero(c >= map_margin)
             if not out.size:
@@ -242,8 +240,8 @@ class _Scan:
             e = min(e, float(k[blocked[0] - 1]))
         return None if s > e else (s, e)
 
-    def clear(self, phi: float) -> tuple[float, float] | None:
-        """The clear stretch ``[s, e]`` of direction ``phi`` (None: the direction is invalid)."""
+    def _scan_stretch(self, phi: float) -> tuple[float, float] | None:
+        """The clear stretch of direction ``phi`` against the scan alone (None: invalid)."""
         diff = np.abs(wrap_angle(self.angles - phi))
         if diff.min() > self.outside_fov:
             return None  # outside the scan's field of view: unobserved, not free
@@ -258,15 +256,38 @@ class _Scan:
         stretch, b = self._clear_stretch(u, hi)
         if stretch is None:
             return None
-        s, e = stretch
-        if s > 0 and b is not None and not self._hits_left_at_once(b, s):
+        if stretch[0] > 0 and b is not None and not self._hits_left_at_once(b, stretch[0]):
             return None  # inside the margin zone of a hit: only a way straight out
-        if self.clearance is not None:
-            world = self.p[2] + phi
-            stretch = self._map_stretch(np.array([np.cos(world), np.sin(world)]), s, e)
+        return stretch
+
+    def clear(self, phis: list[float]) -> list[tuple[float, float] | None]:
+        """The clear stretch ``[s, e]`` of each direction (None: the direction is invalid).
+
+        The paths of all directions are checked against the map in one query: a look-up
+        per sample either way, so each stretch is the one a query of its own gives.
+        """
+        out: list[tuple[float, float] | None] = [None] * len(phis)
+        paths = []
+        for i, phi in enumerate(phis):
+            stretch = self._scan_stretch(phi)
             if stretch is None:
-                return None
-            s, e = stretch
+                continue
+            if self.clearance is None:
+                out[i] = self._finish(*stretch)
+                continue
+            world = self.p[2] + phi
+            u_world = np.array([np.cos(world), np.sin(world)])
+            k = _samples(0.0, stretch[1], self.path_step)
+            paths.append((i, stretch, k, self.p[:2] + k[:, None] * u_world))
+        if paths:
+            c_all = np.asarray(self.clearance(np.concatenate([q for *_, q in paths])), float)
+            bounds = np.cumsum([0] + [len(k) for _, _, k, _ in paths])
+            for (i, (s, e), k, _), a, z in zip(paths, bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
+                stretch = self._map_stretch(k, c_all[a:z], s, e)
+                out[i] = None if stretch is None else self._finish(*stretch)
+        return out
+
+    def _finish(self, s: float, e: float) -> tuple[float, float] | None:
         s = max(s, self.min_reach)
         return None if s > e else (s, e)
 
@@ -281,12 +302,28 @@ def _samples(lo: float, hi: float, step: float) -> np.ndarray:
     return np.linspace(lo, hi, n)
 
 
+def _geometry(cache: dict | None, pose, scan_angles, scan_ranges, *settings) -> _Scan:
+    """The scan's :class:`_Scan`, from ``cache`` when it holds one built with the same settings."""
+    key = tuple(v for i, v in enumerate(settings) if i != _CLEARANCE_ARG)
+    held = None if cache is None else cache.get(_SCAN_KEY)
+    if held is not None and held[0] == key:
+        return held[1]
+    geometry = _Scan(pose, scan_angles, scan_ranges, *settings)
+    if cache is not None:
+        cache[_SCAN_KEY] = (key, geometry)
+    return geometry
+
+
+# the clearance callable's place among _Scan's settings (a bound method: compared by the cache's owner)
+_CLEARANCE_ARG = 6
+
+
 def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 0.6,
                      d_min: float = 0.1, d_max: float = 0.5, margin: float = THESIS_CLEARANCE,
-                     min_reach: float = 0.0, eps: float = 1e-6,
+                     min_reach: float = 0.0, eps: float = _EPS,
                      clearance: Callable[[np.ndarray], np.ndarray] | None = None,
-                     exit_angle: float = EXIT_ANGLE, path_step: float = 0.0025,
-                     map_tolerance: float = 0.005, range_margin: float | None = None,
+                     exit_angle: float = EXIT_ANGLE, path_step: float = _PATH_STEP,
+                     map_tolerance: float = _MAP_TOLERANCE, range_margin: float | None = None,
                      cache: dict | None = None) -> SensingLocation:
     """World-frame sensing location for a high-level action, inside the valid region.
 
@@ -327,24 +364,17 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
         ValueError: malformed inputs (shapes, NaN, inconsistent distance bounds).
     """
     d_cmd, phi_cmd = action_to_polar(action, d_min, d_max)
-    settings = (max_range, d_min, d_max, margin, min_reach, eps, exit_angle, path_step, map_tolerance, range_margin)
-    scan = None if cache is None else cache.get(_SCAN_KEY)
-    if scan is None or scan[0] != settings:
-        geometry = _Scan(pose, scan_angles, scan_ranges, max_range, d_min, d_max, margin, min_reach, eps, clearance,
-                         exit_angle, path_step, map_tolerance, range_margin)
-        if cache is not None:
-            cache[_SCAN_KEY] = (settings, geometry)
-    else:
-        geometry = scan[1]
+    geometry = _geometry(cache, pose, scan_angles, scan_ranges, max_range, d_min, d_max, margin, min_reach, eps,
+                         clearance, exit_angle, path_step, map_tolerance, range_margin)
     angles = geometry.angles
 
     def allowed(phi: float) -> float | None:
         if cache is None:
-            stretch = geometry.clear(phi)
+            stretch = geometry.clear([phi])[0]
         else:
             key = float(phi)
             if key not in cache:
-                cache[key] = geometry.clear(phi)
+                cache[key] = geometry.clear([phi])[0]
             stretch = cache[key]
         return None if stretch is None else min(max(d_cmd, stretch[0]), stretch[1])
 
@@ -370,6 +400,12 @@ def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 
                            angle_snapped=snapped, distance_clipped=abs(d - d_cmd) > 1e-12)
 
 
+def _suite_settings(sensing: SensingConfig, safety: SafetyConfig, clearance_map) -> dict:
+    return {"max_range": sensing.max_range, "d_min": sensing.d_min, "d_max": sensing.d_max, "margin": safety.margin,
+            "clearance": None if clearance_map is None else clearance_map.clearance,
+            "exit_angle": safety.exit_angle, "range_margin": safety.clearance}
+
+
 def place_sensing_location(pose, action, scan_angles, scan_ranges, sensing: SensingConfig, safety: SafetyConfig,
                            clearance_map=None, cache: dict | None = None) -> SensingLocation:
     """The suite's placement rule: :func:`sensing_location` with the suite-wide settings.
@@ -380,7 +416,24 @@ def place_sensing_location(pose, action, scan_angles, scan_ranges, sensing: Sens
     against the walls on the map. The episode and :meth:`DecisionContext.sensing_location
     <trajslam_bench.agents.DecisionContext.sensing_location>` both call this.
     """
-    return sensing_location(pose, action, scan_angles, scan_ranges, max_range=sensing.max_range,
-                            d_min=sensing.d_min, d_max=sensing.d_max, margin=safety.margin,
-                            clearance=None if clearance_map is None else clearance_map.clearance,
-                            exit_angle=safety.exit_angle, range_margin=safety.clearance, cache=cache)
+    return sensing_location(pose, action, scan_angles, scan_ranges, cache=cache,
+                            **_suite_settings(sensing, safety, clearance_map))
+
+
+def prefetch_placements(pose, actions, scan_angles, scan_ranges, sensing: SensingConfig, safety: SafetyConfig,
+                        clearance_map, cache: dict) -> None:
+    """Work out the commanded directions of ``actions`` for :func:`place_sensing_location` at once.
+
+    Fills ``cache`` (the decision's placement cache) with each direction's clear stretch,
+    checking all their paths against the map in one query, so that the placements that
+    follow with the same ``cache`` only look them up. The stretches are the ones those
+    placements would compute themselves.
+    """
+    kw = _suite_settings(sensing, safety, clearance_map)
+    geometry = _geometry(cache, pose, scan_angles, scan_ranges, kw["max_range"], kw["d_min"], kw["d_max"],
+                         kw["margin"], 0.0, _EPS, kw["clearance"], kw["exit_angle"], _PATH_STEP, _MAP_TOLERANCE,
+                         kw["range_margin"])
+    phis = list(dict.fromkeys(action_to_polar(a, kw["d_min"], kw["d_max"])[1] for a in actions))
+    todo = [phi for phi in phis if phi not in cache]
+    for phi, stretch in zip(todo, geometry.clear(todo), strict=True):
+        cache[phi] = stretch
