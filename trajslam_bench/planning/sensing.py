@@ -268,19 +268,20 @@ class _Scan:
         """
         out: list[tuple[float, float] | None] = [None] * len(phis)
         paths = []
+        clearance = self.clearance
         for i, phi in enumerate(phis):
             stretch = self._scan_stretch(phi)
             if stretch is None:
                 continue
-            if self.clearance is None:
+            if clearance is None:
                 out[i] = self._finish(*stretch)
                 continue
             world = self.p[2] + phi
             u_world = np.array([np.cos(world), np.sin(world)])
             k = _samples(0.0, stretch[1], self.path_step)
             paths.append((i, stretch, k, self.p[:2] + k[:, None] * u_world))
-        if paths:
-            c_all = np.asarray(self.clearance(np.concatenate([q for *_, q in paths])), float)
+        if paths and clearance is not None:
+            c_all = np.asarray(clearance(np.concatenate([q for *_, q in paths])), float)
             bounds = np.cumsum([0] + [len(k) for _, _, k, _ in paths])
             for (i, (s, e), k, _), a, z in zip(paths, bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
                 stretch = self._map_stretch(k, c_all[a:z], s, e)
