@@ -307,12 +307,27 @@ def _geometry(cache: dict | None, pose, scan_angles, scan_ranges, *settings) -> 
     """The scan's :class:`_Scan`, from ``cache`` when it holds one built with the same settings."""
     key = tuple(v for i, v in enumerate(settings) if i != _CLEARANCE_ARG)
     held = None if cache is None else cache.get(_SCAN_KEY)
-    if held is not None and held[0] == key:
-        return held[1]
+    if isinstance(held, _Held) and held.geometry is not None and held.settings == key:
+        return held.geometry
     geometry = _Scan(pose, scan_angles, scan_ranges, *settings)
     if cache is not None:
-        cache[_SCAN_KEY] = (key, geometry)
+        cache[_SCAN_KEY] = _Held(key, geometry)
     return geometry
+
+
+class _Held:
+    """A cached :class:`_Scan` and its settings; pickled empty.
+
+    The scan's geometry holds the clearance map's query, and with it the map: a context
+    sent to another process (an isolated agent) must not carry a second copy of the map,
+    so there the geometry is simply built again.
+    """
+
+    def __init__(self, settings: tuple | None, geometry: _Scan | None) -> None:
+        self.settings, self.geometry = settings, geometry
+
+    def __reduce__(self):
+        return _Held, (None, None)
 
 
 # the clearance callable's place among _Scan's settings (a bound method: compared by the cache's owner)

@@ -60,8 +60,13 @@ class ActionPriorTD3(TD3):
 
         The loop follows ``stable_baselines3.td3.TD3.train`` step for step (the same random
         draws in the same order), so that only the actor's loss differs from plain TD3.
+        With the suite's shared extractor (``SharedEncoderTD3Policy``, ``critic_encoder``)
+        each batch's features are computed once where SB3 computes them twice: the target
+        actor reads the target critic's extractor and the actor the critic's, both without
+        gradient, so the numbers are the same and a gradient step does less work.
         """
-        if self.action_prior == 0:
+        shared = bool(getattr(self.policy, "critic_encoder", False))
+        if self.action_prior == 0 and not shared:
             super().train(gradient_steps, batch_size)
             return
         self.policy.set_training_mode(True)
@@ -80,8 +85,15 @@ class ActionPriorTD3(TD3):
             with th.no_grad():
                 noise = replay_data.actions.clone().data.normal_(0, self.target_policy_noise)
                 noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
-                next_actions = (self.actor_target(replay_data.next_observations) + noise).clamp(-1, 1)
-                next_q_values = th.cat(self.critic_target(replay_data.next_observations, next_actions), dim=1)
+                if shared:
+                    features = self.critic_target.extract_features(replay_data.next_observations,
+                                                                   self.critic_target.features_extractor)
+                    next_actions = (self.actor_target.mu(features) + noise).clamp(-1, 1)
+                    pair = th.cat([features, next_actions], dim=1)
+                    next_q_values = th.cat([q(pair) for q in self.critic_target.q_networks], dim=1)
+                else:
+                    next_actions = (self.actor_target(replay_data.next_observations) + noise).clamp(-1, 1)
+                    next_q_values = th.cat(self.critic_target(replay_data.next_observations, next_actions), dim=1)
                 next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
                 target_q_values = replay_data.rewards + (1 - replay_data.dones) * discounts * next_q_values
 
@@ -94,7 +106,10 @@ class ActionPriorTD3(TD3):
             self.critic.optimizer.step()
 
             if self._n_updates % self.policy_delay == 0:
-                actor_loss = -self.actor_objective(replay_data.observations, target).mean()
+                if shared:
+                    actor_loss = -self._shared_actor_objective(replay_data.observations, target).mean()
+                else:
+                    actor_loss = -self.actor_objective(replay_data.observations, target).mean()
                 actor_losses.append(actor_loss.item())
                 self.actor.optimizer.zero_grad()
                 actor_loss.backward()
@@ -109,3 +124,14 @@ class ActionPriorTD3(TD3):
         if len(actor_losses) > 0:
             self.logger.record("train/actor_loss", np.mean(actor_losses))
         self.logger.record("train/critic_loss", np.mean(critic_losses))
+
+    def _shared_actor_objective(self, observations: Any, target: th.Tensor) -> th.Tensor:
+        """:meth:`actor_objective` (plain ``Q1`` without the prior) from one pass of the critic's extractor."""
+        with th.no_grad():
+            features = self.critic.extract_features(observations, self.critic.features_extractor)
+        actions = self.actor.mu(features)
+        q = self.critic.q_networks[0](th.cat([features, actions], dim=1))
+        if self.action_prior == 0:
+            return q
+        scale = q.abs().mean().detach()
+        return q - self.action_prior * scale * ((actions - target) ** 2).mean(dim=1, keepdim=True)
