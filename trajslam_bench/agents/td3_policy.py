@@ -117,7 +117,9 @@ class TrajSlamExtractor(BaseFeaturesExtractor):
         h = self.landmark(th.cat(per, -1))  # (B, m, d)
         w = mask[..., None]
         count = w.sum(1)
-        pooled_max = th.where(w > 0, h, th.zeros_like(h)).amax(1)  # ReLU features are >= 0
+        # ReLU features are >= 0, so zeroing the empty slots leaves the maximum over the filled
+        # ones; a product is the same numbers as th.where at a fraction of its cost
+        pooled_max = (h * (w > 0).to(h.dtype)).amax(1)
         pooled_mean = (h * w).sum(1) / count.clamp(min=1.0)
         heading = th.stack((th.cos(pose[:, 2]), th.sin(pose[:, 2])), -1)
         parts += [pooled_max, pooled_mean, count / m, pose[:, :2] / (5 * self.length_scale), heading,

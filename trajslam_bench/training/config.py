@@ -98,7 +98,9 @@ class TrainConfig:
                                                                "straight ahead at mid distance at the high level)",
                                                      type=floats, kind="list")
     train_freq: int = setting(1, doc="environment steps (per environment) between gradient phases", type=positive)
-    gradient_steps: int = setting(1, doc="gradient steps per gradient phase", type=positive)
+    gradient_steps: int | None = setting(None, doc="gradient steps per gradient phase (default: one per decision, "
+                                                   "n_envs x train_freq, so that stepping more environments at once "
+                                                   "leaves the updates per decision as they are)", type=positive)
     buffer_size: int | None = setting(None, doc="replay buffer capacity (default: --steps, everything is kept)",
                                       type=positive)
     features_dim: int = setting(128, doc="width of the extractor's joining layer "
@@ -140,7 +142,7 @@ class TrainConfig:
         self.reward_weights = {str(k): float(v) for k, v in dict(self.reward_weights).items()}
         for name in ("steps", "n_envs", "batch_size", "policy_delay", "train_freq", "gradient_steps", "eval_every",
                      "eval_episodes", "checkpoint_every", "torch_threads", "features_dim"):
-            if int(getattr(self, name)) < 1:
+            if getattr(self, name) is not None and int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
         if self.learning_starts_episodes < 0:
             raise ValueError(f"learning_starts_episodes must be >= 0, got {self.learning_starts_episodes!r}")
@@ -165,6 +167,13 @@ class TrainConfig:
         from trajslam_bench.envs.episode import EpisodeConfig
 
         return int(self.env_kwargs.get("n_trajectories", EpisodeConfig().n_trajectories))
+
+    @property
+    def gradient_steps_per_phase(self) -> int:
+        """Gradient steps after each ``train_freq`` steps of every environment (resolves the default)."""
+        if self.gradient_steps is not None:
+            return int(self.gradient_steps)
+        return int(self.n_envs) * int(self.train_freq)
 
     @property
     def learning_starts(self) -> int:
@@ -196,6 +205,7 @@ class TrainConfig:
         out["net_arch"] = list(self.net_arch)
         out["prior_action"] = list(self.prior_action) if self.prior_action is not None else None
         out["buffer_size"] = int(self.buffer_size or self.steps)
+        out["gradient_steps"] = self.gradient_steps_per_phase
         out["learning_starts"] = self.learning_starts
         return out
 
@@ -218,6 +228,8 @@ class TrainConfig:
                     ) -> dict[str, tuple]:
         """Settings (other than ``ignore``) whose values differ: ``{name: (self's, other's)}``."""
         a, b = self.as_dict(), other.as_dict()
+        # a checkpoint written before the default resolved it holds the number it meant
+        a["gradient_steps"], b["gradient_steps"] = self.gradient_steps_per_phase, other.gradient_steps_per_phase
         return {k: (a[k], b[k]) for k in a if k not in ignore and a[k] != b[k]}
 
     def command(self, steps: int | None = None) -> str:

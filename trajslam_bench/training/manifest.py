@@ -28,7 +28,8 @@ def throughput(config: TrainConfig, timing: dict[str, float], steps: int, wall: 
         "steps_per_s_env_only": steps / rollout_s if rollout_s > 0 else None,
         "share_of_time_in_gradient_updates": train_s / (train_s + rollout_s) if train_s + rollout_s > 0 else None,
         "rollout_s": rollout_s, "train_s": train_s}
-    grad_steps = max(steps - config.learning_starts, 0) // (config.n_envs * config.train_freq) * config.gradient_steps
+    phases = max(steps - config.learning_starts, 0) // (config.n_envs * config.train_freq)
+    grad_steps = phases * config.gradient_steps_per_phase
     out["gradient_steps"] = int(grad_steps)
     out["ms_per_gradient_step"] = 1000.0 * train_s / grad_steps if grad_steps else None
     return out

@@ -67,7 +67,7 @@ def _make_model(config: TrainConfig, venv: Any, out: Path) -> Any:
         learning_rate=config.learning_rate,
         buffer_size=int(config.buffer_size or config.steps), learning_starts=config.learning_starts,
         batch_size=config.batch_size, tau=config.tau, gamma=config.gamma, train_freq=(config.train_freq, "step"),
-        gradient_steps=config.gradient_steps,
+        gradient_steps=config.gradient_steps_per_phase,
         action_noise=NormalActionNoise(np.zeros(d), config.action_noise * np.ones(d)),
         policy_delay=config.policy_delay, target_policy_noise=config.policy_noise,
         target_noise_clip=config.noise_clip,
