@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pickle
 from dataclasses import replace
 
 import numpy as np
@@ -19,7 +20,8 @@ from trajslam_bench.geometry import GridSpec, wrap_angle
 from trajslam_bench.mapping import FREE, OCCUPIED, UNKNOWN, OccupancyGridMapper
 from trajslam_bench.noise import get_profile
 from trajslam_bench.planning import make_trajectory, sensing_location
-from trajslam_bench.planning.sensing import action_to_polar
+from trajslam_bench.planning.collision import ClearanceMap
+from trajslam_bench.planning.sensing import action_to_polar, prefetch_placements
 from trajslam_bench.world import World
 
 HIGH = ("random", "nearest-landmark", "frontier")
@@ -439,3 +441,43 @@ def test_greedy_options_validate():
     with pytest.raises(ValueError):
         GreedyUncertainty(update_stride=0)
     assert high_level.__all__ and low_level.__all__
+
+
+def _with_map(ctx: DecisionContext) -> DecisionContext:
+    return replace(ctx, clearance_map=ClearanceMap(ctx.grid, ctx.grid_spec), placement_cache={})
+
+
+FAN = [np.array([a0, a1]) for a0 in np.linspace(-1, 1, 16, endpoint=False) for a1 in (1.0, -0.3)]
+
+
+@pytest.mark.parametrize("which", ["open_run", "wall_run"])
+def test_prefetched_placements_are_the_placements_made_one_by_one(which, request):
+    run = request.getfixturevalue(which)
+    # a map that holds walls the scan does not see: the map check clips some directions
+    grid = run.mapper.grid.copy()
+    c, r = run.spec.to_cell(np.asarray(run.ekf.pose)[:2])
+    grid[r + 50, :] = OCCUPIED
+    grid[:, c - 50] = OCCUPIED
+    alone, batched = _with_map(run.context(grid=grid)), _with_map(run.context(grid=grid))
+    prefetch_placements(batched.pose, FAN, batched.scan_angles, batched.scan_ranges, batched.sensing, batched.safety,
+                        batched.clearance_map, batched.placement_cache)
+    assert sum(isinstance(k, float) for k in batched.placement_cache) == 16  # one entry per direction
+    clipped = 0
+    for action in FAN:
+        a, b = alone.sensing_location(action), batched.sensing_location(action)
+        assert np.array_equal(a.position, b.position) and (a.distance, a.angle) == (b.distance, b.angle)
+        clipped += a.distance_clipped
+    assert clipped > 0  # the walls did clip: the comparison is not between free directions only
+    # and both equal a placement without any cache
+    for action in FAN[:4]:
+        fresh = replace(alone, placement_cache={}).sensing_location(action)
+        assert np.array_equal(fresh.position, alone.sensing_location(action).position)
+
+
+def test_a_context_pickles_without_a_second_copy_of_the_clearance_map(open_run):
+    ctx = _with_map(open_run.context())
+    before = ctx.sensing_location((0.2, 0.5))
+    cache_bytes = len(pickle.dumps(ctx.placement_cache))
+    assert cache_bytes < 2000  # the directions' stretches, not the map's tables or grid
+    again = pickle.loads(pickle.dumps(ctx))
+    assert np.array_equal(again.sensing_location((0.2, 0.5)).position, before.position)

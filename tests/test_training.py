@@ -302,3 +302,14 @@ def test_rl_zoo_train_enjoy_and_record_video_run_from_any_folder(tmp_path):
         assert proc.returncode == 0, (script, proc.stderr[-3000:])
     videos = list((run / "videos").glob("*.mp4"))
     assert len(videos) == 1 and videos[0].stat().st_size > 1000
+
+def test_gradient_steps_default_to_one_per_decision_whatever_the_number_of_environments():
+    assert TrainConfig("low", "wall-1", 10, "x", n_envs=1).gradient_steps_per_phase == 1
+    assert TrainConfig("low", "wall-1", 10, "x", n_envs=2).gradient_steps_per_phase == 2
+    assert TrainConfig("low", "wall-1", 10, "x", n_envs=2, train_freq=3).gradient_steps_per_phase == 6
+    explicit = TrainConfig("low", "wall-1", 10, "x", n_envs=2, gradient_steps=1)
+    assert explicit.gradient_steps_per_phase == 1 and explicit.hyperparameters()["gradient_steps"] == 1
+    # a checkpoint that wrote the number the old default meant resumes under the new default
+    old = TrainConfig.from_dict({**TrainConfig("low", "wall-1", 10, "x", n_envs=1).as_dict(), "gradient_steps": 1})
+    assert old.differences(TrainConfig("low", "wall-1", 10, "x", n_envs=1)) == {}
+    assert old.differences(TrainConfig("low", "wall-1", 10, "x", n_envs=2)) != {}
