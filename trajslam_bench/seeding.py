@@ -11,12 +11,20 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["episode_seed", "agent_seed", "MAX_SEED", "TEST_SEEDS"]
+__all__ = ["episode_seed", "agent_seed", "MAX_SEED", "TEST_SEEDS", "CALIBRATION_SEEDS", "CONSISTENCY_SEEDS"]
 
 TEST_SEEDS: tuple[int, ...] = (12, 1111, 98, 4321, 123)
 """The thesis's five test seeds: the protocol seeds of every track and the commands' default.
 
 Training and held-out evaluation never use them."""
+
+CALIBRATION_SEEDS: tuple[int, ...] = tuple(range(1, 7))
+"""The protocol seeds the filter's default noise was fitted on (``calibrated``: the odometry
+calibration and noise of the simulated base, landmarks-30). Never a test seed."""
+
+CONSISTENCY_SEEDS: tuple[int, ...] = tuple(range(200, 220))
+"""The 20 protocol seeds ``trajslam-bench consistency`` measures the filter on by default:
+neither a test seed nor a seed the noise was fitted on, so the figure is out of sample."""
 
 MAX_SEED = 2**31 - 1
 """Episode seeds are drawn from ``[0, MAX_SEED)``."""

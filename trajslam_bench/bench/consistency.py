@@ -35,7 +35,7 @@ from trajslam_bench import MAX_EPISODE_STEPS
 from trajslam_bench.noise import (CALIBRATED, DEFAULT_NOISE, MEASURED_ODOMETRY_SCALE, MEASURED_THESIS_Q,
                                    MEASURED_THESIS_SLIP)
 from trajslam_bench.planning import N_GOALS
-from trajslam_bench.seeding import TEST_SEEDS
+from trajslam_bench.seeding import CALIBRATION_SEEDS, CONSISTENCY_SEEDS
 
 __all__ = ["profile_consistency", "format_consistency", "record_traces", "variant_consistency",
            "calibrate_odometry_noise", "DEFAULT_VARIANTS"]
@@ -61,7 +61,7 @@ def record_traces(scenario: str, profile: str, seeds: Iterable[int], high: str =
 
 def _pooled(traces: list[dict]) -> dict:
     """One consistency summary over several traces (samples pooled)."""
-    from trajslam_bench.estimation import consistency_summary, nees
+    from trajslam_bench.estimation import consistency_summary, episode_interval, nees
     from trajslam_bench.estimation.consistency import _replayed_nis, gated_nis_mean
 
     nees_all, nis_all, gated_all = [], [], []
@@ -71,6 +71,10 @@ def _pooled(traces: list[dict]) -> dict:
         nis_all.append(true_values)
         gated_all.append(applied)
     out = consistency_summary(np.concatenate(nees_all), np.concatenate(nis_all))
+    # the estimate's own uncertainty: episodes resampled whole (their ticks are correlated)
+    for key, per_episode in (("nees", nees_all), ("nis", nis_all)):
+        out[key]["episodes"] = len(per_episode)
+        out[key]["interval"] = list(episode_interval(per_episode))
     out["nis_gated"] = {**consistency_summary(nis_values=np.concatenate(gated_all))["nis"],
                         "expected_mean": gated_nis_mean(float(traces[0]["association_threshold"]))}
     return out
@@ -149,7 +153,7 @@ def variant_consistency(runs: Sequence[tuple[dict[str, np.ndarray], np.ndarray, 
     return rows
 
 
-def calibrate_odometry_noise(scenario: str = "landmarks-30", seeds: Iterable[int] = range(1, 7),
+def calibrate_odometry_noise(scenario: str = "landmarks-30", seeds: Iterable[int] = CALIBRATION_SEEDS,
                              lows: Iterable[str] = ("shortest-path", "random"), motion: str = "arc",
                              noise: str = DEFAULT_NOISE, significance: float = 3.0, progress: bool = False) -> dict:
     """Measure the odometry calibration and noise of the simulated base: closed-loop
@@ -175,20 +179,30 @@ def calibrate_odometry_noise(scenario: str = "landmarks-30", seeds: Iterable[int
             "noise": fit_odometry_noise(poses, odometry, 0.1, motion, odometry_scale=scale)}
 
 
+def _interval(summary: dict) -> str:
+    low, high = summary.get("interval", (float("nan"), float("nan")))
+    return "-" if not np.isfinite([low, high]).all() else f"[{low:.2f}, {high:.2f}]"
+
+
 def format_consistency(rows: list[dict]) -> str:
     """A plain-text table of :func:`profile_consistency` (or :func:`variant_consistency`) rows."""
     width = max([12] + [len(r["profile"]) for r in rows])
-    head = (f"{'profile':<{width}} {'NEES mean':>10} {'in 95%':>7} {'NIS mean':>9} {'in 95%':>7} {'gated':>6} "
-            f"{'dups':>5} {'pos m':>8} {'orient':>8} {'lmk m':>8}")
+    head = (f"{'profile':<{width}} {'NEES mean':>10} {'interval':>16} {'in 95%':>7} {'NIS mean':>9} "
+            f"{'interval':>16} {'in 95%':>7} {'gated':>6} {'dups':>5} {'pos m':>8} {'orient':>8} {'lmk m':>8}")
     gate_expected = rows[0]["nis_gated"]["expected_mean"] if rows else float("nan")
     lines = [head, "-" * len(head),
-             f"{'(expected)':<{width}} {3.0:>10.2f} {0.95:>7.2f} {2.0:>9.2f} {0.95:>7.2f} {gate_expected:>6.2f}"]
+             f"{'(expected)':<{width}} {3.0:>10.2f} {'':>16} {0.95:>7.2f} {2.0:>9.2f} {'':>16} {0.95:>7.2f} "
+             f"{gate_expected:>6.2f}"]
     for r in rows:
         ne, ni, ng = r["nees"], r["nis"], r["nis_gated"]
-        lines.append(f"{r['profile']:<{width}} {ne['mean']:>10.2f} {ne.get('fraction_within', float('nan')):>7.2f} "
-                     f"{ni['mean']:>9.2f} {ni.get('fraction_within', float('nan')):>7.2f} {ng['mean']:>6.2f} "
+        lines.append(f"{r['profile']:<{width}} {ne['mean']:>10.2f} {_interval(ne):>16} "
+                     f"{ne.get('fraction_within', float('nan')):>7.2f} {ni['mean']:>9.2f} {_interval(ni):>16} "
+                     f"{ni.get('fraction_within', float('nan')):>7.2f} {ng['mean']:>6.2f} "
                      f"{r['duplicates']:>5d} {r['rmse_position']:>8.4f} {r['rmse_orientation']:>8.4f} "
                      f"{r['rmse_landmarks']:>8.4f}")
+    episodes = rows[0]["nees"].get("episodes", 0) if rows else 0
+    lines.append(f"interval: 95 % bootstrap interval of the mean over the {episodes} episodes (resampled whole); "
+                 "in 95%: the share of samples inside chi2's 95 % interval")
     lines.append("NIS: every re-observation of a mapped landmark against its true landmark; gated: the applied "
                  "updates only (truncated by the association gate); dups: landmarks mapped twice")
     return "\n".join(lines)
@@ -199,13 +213,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m trajslam_bench.bench.consistency",
                                      description=main.__doc__)
     parser.add_argument("scenario", nargs="?", default="landmarks-15", help="scenario (default landmarks-15)")
-    parser.add_argument("--seeds", default=",".join(map(str, TEST_SEEDS)),
-                        help="comma-separated seeds (default: the five test seeds)")
+    parser.add_argument("--seeds", default=",".join(map(str, CONSISTENCY_SEEDS)),
+                        help="comma-separated seeds (default: the 20 consistency seeds, "
+                             f"{CONSISTENCY_SEEDS[0]}..{CONSISTENCY_SEEDS[-1]})")
     parser.add_argument("--profile", default=CALIBRATED, help="filter profile of the recorded runs")
     parser.add_argument("--known-correspondence", action="store_true",
                         help="re-filter with the true landmark ids instead of Mahalanobis association")
     parser.add_argument("--calibrate", action="store_true",
-                        help="instead, measure the odometry calibration and noise (landmarks-30 seeds 1..6)")
+                        help="instead, measure the odometry calibration and noise (landmarks-30, the calibration "
+                             f"seeds {CALIBRATION_SEEDS[0]}..{CALIBRATION_SEEDS[-1]})")
     args = parser.parse_args(argv)
     if args.calibrate:
         print(calibrate_odometry_noise(progress=True))

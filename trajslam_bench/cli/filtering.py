@@ -7,7 +7,7 @@ import argparse
 from trajslam_bench.cli.options import _floats, _noise_matrix, _positive, _seeds
 from trajslam_bench import MAX_EPISODE_STEPS
 from trajslam_bench.noise import CONSISTENCY_PROFILES
-from trajslam_bench.seeding import TEST_SEEDS
+from trajslam_bench.seeding import CONSISTENCY_SEEDS
 
 
 def _cmd_consistency(args: argparse.Namespace) -> int:
@@ -69,7 +69,10 @@ def add_consistency(sub: argparse._SubParsersAction) -> None:
     p.add_argument("scenario", nargs="?", default="landmarks-15", help="scenario (default landmarks-15)")
     p.add_argument("--profiles", default=",".join(CONSISTENCY_PROFILES),
                    help=f"comma-separated noise profiles (default {','.join(CONSISTENCY_PROFILES)})")
-    p.add_argument("--seeds", type=_seeds, default=list(TEST_SEEDS), help="protocol seeds (default: the test seeds)")
+    p.add_argument("--seeds", type=_seeds, default=list(CONSISTENCY_SEEDS),
+                   help=f"protocol seeds, one episode each (default: the {len(CONSISTENCY_SEEDS)} consistency seeds "
+                        f"{CONSISTENCY_SEEDS[0]}..{CONSISTENCY_SEEDS[-1]}: no test seed and none the noise was "
+                        "fitted on)")
     p.add_argument("--trajectories", type=_positive, default=MAX_EPISODE_STEPS,
                    help=f"trajectories per episode (default {MAX_EPISODE_STEPS})")
     p.add_argument("--json", help="write the rows here (.json)")

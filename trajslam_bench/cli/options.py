@@ -14,10 +14,20 @@ if TYPE_CHECKING:  # the package itself is imported late, to keep --help fast
 
 
 def _seeds(text: str) -> list[int]:
+    seeds: list[int] = []
     try:
-        seeds = [int(s) for s in text.split(",") if s.strip()]
+        for part in (p.strip() for p in text.split(",")):
+            first, dash, last = part.partition("-")
+            if dash and first.strip():  # an inclusive range A-B
+                lo, hi = int(first), int(last)
+                if hi < lo:
+                    raise argparse.ArgumentTypeError(f"seed range {part!r} ends before it starts")
+                seeds.extend(range(lo, hi + 1))
+            elif part:
+                seeds.append(int(part))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"seeds must be comma-separated integers, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"seeds must be comma-separated integers or ranges A-B, "
+                                         f"got {text!r}") from None
     if not seeds:
         raise argparse.ArgumentTypeError("give at least one seed")
     negative = [s for s in seeds if s < 0]

@@ -2,8 +2,9 @@
 
 A consistent filter has NEES ~ chi2(3) per step and NIS ~ chi2(2) per update. The bounds on
 the *mean* of N values assume independent samples; consecutive ticks of one run are
-correlated, so read the mean's bounds as a screening test, the per-sample fraction inside
-the 95 % interval as the more robust figure.
+correlated, so read the mean's bounds as a screening test. :func:`episode_interval` gives
+the interval of the pooled mean that respects that: a bootstrap over whole episodes (each
+episode's samples stay together), the uncertainty of the estimate itself.
 
 The NIS of the updates a gated filter applied is a truncated sample: an observation
 associated only when its squared distance is below the gate ``g`` has, for a consistent
@@ -20,7 +21,7 @@ from scipy.stats import chi2
 from ..geometry import wrap_angle
 from .models import MOTION_MODELS
 
-__all__ = ["nees", "chi2_interval", "consistency_summary", "estimate_control_noise", "odometry_residuals",
+__all__ = ["nees", "chi2_interval", "episode_interval", "consistency_summary", "estimate_control_noise", "odometry_residuals",
            "fit_odometry_noise", "fit_odometry_scale", "gated_nis_mean", "true_nis", "trace_consistency"]
 
 
@@ -50,6 +51,46 @@ def nees(pose_true: np.ndarray, pose_est: np.ndarray, pose_cov: np.ndarray) -> n
 def chi2_interval(dof: int, n: int = 1, alpha: float = 0.05) -> tuple[float, float]:
     """Two-sided ``1 - alpha`` interval of the mean of ``n`` independent chi2(dof) values."""
     return (float(chi2.ppf(alpha / 2, n * dof) / n), float(chi2.ppf(1 - alpha / 2, n * dof) / n))
+
+
+def episode_interval(per_episode, confidence: float = 0.95, n_resamples: int = 9999,
+                     seed: int = 0) -> tuple[float, float]:
+    """Interval of the pooled mean of per-episode samples, by a bootstrap over episodes.
+
+    Samples of one episode are correlated (consecutive ticks share the estimate's error), so
+    the chi-square bounds of :func:`chi2_interval`, which assume independent samples, are far
+    too narrow for the estimate of the mean. Resampling whole episodes (a cluster bootstrap,
+    ``scipy.stats.bootstrap`` percentile method) keeps each episode's correlation and
+    answers how well the episodes measured pin the filter's mean NEES (or NIS) down.
+
+    Args:
+        per_episode: one array of samples per episode (non-finite values are dropped).
+        confidence: the interval's level.
+        n_resamples, seed: the bootstrap's size and random state (fixed: the same
+            episodes give the same interval).
+
+    Returns:
+        ``(low, high)``; ``(nan, nan)`` with fewer than two episodes with samples.
+    """
+    from scipy.stats import bootstrap
+
+    sums, counts = [], []
+    for values in per_episode:
+        v = np.asarray(values, float)
+        v = v[np.isfinite(v)]
+        if v.size:
+            sums.append(float(v.sum()))
+            counts.append(float(v.size))
+    if len(sums) < 2:
+        return float("nan"), float("nan")
+
+    def pooled_mean(s, c, axis=-1):
+        return np.sum(s, axis=axis) / np.sum(c, axis=axis)
+
+    res = bootstrap((np.array(sums), np.array(counts)), pooled_mean, paired=True, vectorized=True,
+                    confidence_level=confidence, n_resamples=n_resamples, method="percentile",
+                    random_state=np.random.default_rng(seed))
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
 def _summary(values, dof: int, alpha: float) -> dict:
