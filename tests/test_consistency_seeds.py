@@ -72,3 +72,32 @@ def test_seed_ranges_on_the_command_line():
     for bad in ("5-3", "1-x", "-4", "3,1-3"):
         with pytest.raises(argparse.ArgumentTypeError):
             _seeds(bad)
+
+
+def test_a_profile_carries_its_linearization_into_the_episode_filter():
+    import pytest
+
+    from trajslam_bench.envs.episode import Episode, EpisodeConfig
+    from trajslam_bench.estimation import EKFSLAM
+    from trajslam_bench.noise import CALIBRATED, CALIBRATED_FEJ, NoiseProfile, get_profile
+
+    assert get_profile(CALIBRATED).linearization == "standard"
+    assert EKFSLAM(noise=CALIBRATED_FEJ).linearization == "fej"
+    assert EKFSLAM(noise=CALIBRATED_FEJ, linearization="standard").linearization == "standard"
+    assert EKFSLAM(Q=[0.01, 0.001], R=[0.002, 0.0002]).linearization == "standard"
+    with pytest.raises(ValueError, match="linearization"):
+        NoiseProfile("bad", (0, 0), (0, 0), (0, 0), (0, 0), (0, 0, 0), linearization="iterated")
+    episode = Episode(EpisodeConfig(scenario="wall-1", filter_noise=CALIBRATED_FEJ, n_trajectories=1))
+    episode.reset(seed=5)
+    assert episode.ekf.linearization == "fej" and episode.ekf.motion == "arc"
+
+
+def test_the_linearization_enters_a_track_digest_only_when_it_is_not_the_default():
+    from dataclasses import replace
+
+    from trajslam_bench.bench.tracks import Track, tracks
+    from trajslam_bench.noise import CALIBRATED_FEJ
+
+    track = next(t for t in tracks() if t.name == "wall-1-low")
+    fej = replace(track, config={**dict(track.config), "filter_noise": CALIBRATED_FEJ})
+    assert isinstance(fej, Track) and fej.config_digest() != track.config_digest()

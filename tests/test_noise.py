@@ -11,9 +11,9 @@ from trajslam_bench.noise import (MEASURED_ODOMETRY_SCALE, NoiseProfile, calibra
                                   profile_names)
 
 
-def test_only_the_calibrated_profile_corrects_the_odometry():
+def test_only_the_calibrated_profiles_correct_the_odometry():
     for name in profile_names():
-        expected = MEASURED_ODOMETRY_SCALE if name == "calibrated" else (1.0, 1.0)
+        expected = MEASURED_ODOMETRY_SCALE if name.startswith("calibrated") else (1.0, 1.0)
         assert get_profile(name).odometry_scale == expected, name
     # the base over-reads its turn rate: the calibration shrinks w and leaves v alone
     assert MEASURED_ODOMETRY_SCALE[0] == 1.0 and 0.95 < MEASURED_ODOMETRY_SCALE[1] < 1.0

@@ -32,7 +32,7 @@ DEFAULT_NOISE = THESIS
 """The noise profile of the simulated sensors unless an episode names another."""
 DEFAULT_FILTER_NOISE = CALIBRATED
 """The noise profile the filter assumes unless an episode names another (it matches the simulated noise)."""
-CONSISTENCY_PROFILES = (THESIS, "thesis-0.8", "thesis-0.6", CALIBRATED)
+CONSISTENCY_PROFILES = (THESIS, CALIBRATED)
 """The filter profiles whose consistency (NEES, NIS) ``trajslam-bench consistency`` compares by default."""
 
 
@@ -57,6 +57,9 @@ class NoiseProfile:
         dt: the step (s) the per-step variances refer to: the world's control tick.
         motion: the unicycle integration the filter assumes (``"euler"``, ``"midpoint"``,
             ``"arc"``; see :data:`trajslam_bench.estimation.models.MOTION_MODELS`).
+        linearization: where the filter evaluates its Jacobians: ``"standard"`` (the current
+            estimate) or ``"fej"`` (first estimates, which keeps it from gaining information
+            along the unobservable directions; see :class:`~trajslam_bench.estimation.EKFSLAM`).
         odometry_scale: the filter's calibration of the odometry, ``(s_v, s_w)``
             (dimensionless): it predicts with ``(s_v v, s_w w)``, the true speed per unit of
             reported speed, instead of the reported ``(v, w)``. A base whose odometry
@@ -78,6 +81,7 @@ class NoiseProfile:
     dt: float = 0.1
     motion: str = "euler"
     odometry_scale: tuple[float, float] = (1.0, 1.0)
+    linearization: str = "standard"
 
     def __post_init__(self) -> None:
         for key in ("sim_q", "sim_r", "q", "r", "cx", "slip"):
@@ -91,6 +95,9 @@ class NoiseProfile:
         if self.motion not in ("euler", "midpoint", "arc"):
             raise ValueError(f"noise profile {self.name!r}: motion must be 'euler', 'midpoint' or 'arc', "
                              f"got {self.motion!r}")
+        if self.linearization not in ("standard", "fej"):
+            raise ValueError(f"noise profile {self.name!r}: linearization must be 'standard' or 'fej', "
+                             f"got {self.linearization!r}")
         scale = np.asarray(self.odometry_scale, dtype=float)
         if scale.shape != (2,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
             raise ValueError(f"noise profile {self.name!r}: odometry_scale must be two finite numbers > 0, "
@@ -227,6 +234,15 @@ MEASURED_THESIS_SLIP = (0.0, 0.0, 0.0, 0.00021)
 
 register_profile(calibrated_profile(THESIS, q=MEASURED_THESIS_Q, slip=MEASURED_THESIS_SLIP,
                                     odometry_scale=MEASURED_ODOMETRY_SCALE, name=CALIBRATED))
+CALIBRATED_FEJ = "calibrated-fej"
+"""``calibrated`` with first-estimates Jacobians and the exact-arc motion: the pose-consistent
+alternative (its pose NEES is about 3 where ``calibrated``'s is about 3.35) at the price of
+an overconfident innovation and five times the duplicate landmarks (see the README's
+"Consistency")."""
+register_profile(replace(get_profile(CALIBRATED), name=CALIBRATED_FEJ, motion="arc", linearization="fej",
+                         description=get_profile(CALIBRATED).description + "; first-estimates Jacobians, "
+                                     "exact-arc motion"))
+__all__.append("CALIBRATED_FEJ")
 
 
 # ---------------------------------------------------------------- the filter's noise model

@@ -22,9 +22,13 @@ CALIBRATION_SEEDS: tuple[int, ...] = tuple(range(1, 7))
 """The protocol seeds the filter's default noise was fitted on (``calibrated``: the odometry
 calibration and noise of the simulated base, landmarks-30). Never a test seed."""
 
-CONSISTENCY_SEEDS: tuple[int, ...] = tuple(range(200, 220))
-"""The 20 protocol seeds ``trajslam-bench consistency`` measures the filter on by default:
-neither a test seed nor a seed the noise was fitted on, so the figure is out of sample."""
+CONSISTENCY_SEEDS: tuple[int, ...] = tuple(range(200, 300))
+"""The 100 protocol seeds ``trajslam-bench consistency`` measures the filter on by default:
+neither a test seed nor a seed the noise was fitted on, so the figure is out of sample.
+
+A hundred, because one episode's NEES is one correlated sample: over 20 episodes the 95 %
+interval of the default filter's mean NEES spans about 2.6 to 5.1, too wide to tell a
+consistent filter (3) from an overconfident one; over 100 it spans about 2.9 to 3.9."""
 
 MAX_SEED = 2**31 - 1
 """Episode seeds are drawn from ``[0, MAX_SEED)``."""

@@ -214,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
                                      description=main.__doc__)
     parser.add_argument("scenario", nargs="?", default="landmarks-15", help="scenario (default landmarks-15)")
     parser.add_argument("--seeds", default=",".join(map(str, CONSISTENCY_SEEDS)),
-                        help="comma-separated seeds (default: the 20 consistency seeds, "
+                        help=f"comma-separated seeds (default: the {len(CONSISTENCY_SEEDS)} consistency seeds, "
                              f"{CONSISTENCY_SEEDS[0]}..{CONSISTENCY_SEEDS[-1]})")
     parser.add_argument("--profile", default=CALIBRATED, help="filter profile of the recorded runs")
     parser.add_argument("--known-correspondence", action="store_true",

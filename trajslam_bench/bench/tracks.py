@@ -144,7 +144,12 @@ _PROFILE_VALUES = ("sim_q", "sim_r", "q", "r", "cx", "q_cov", "slip", "dt", "mot
 
 
 def _profile_values(profile: Any) -> dict:
-    return {"name": profile.name, **{k: _plain(getattr(profile, k)) for k in _PROFILE_VALUES}}
+    values = {"name": profile.name, **{k: _plain(getattr(profile, k)) for k in _PROFILE_VALUES}}
+    # the linearization joined the profiles after version 2's digests were pinned: at its
+    # default it changes no episode, and leaving it out keeps those digests
+    if getattr(profile, "linearization", "standard") != "standard":
+        values["linearization"] = profile.linearization
+    return values
 
 
 def episode_config_payload(config: EpisodeConfig) -> dict:

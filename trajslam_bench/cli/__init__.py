@@ -63,8 +63,8 @@ DESCRIPTIONS = {
     "train": "Train a TD3 agent of one level on a scenario with the thesis's Table 5.3 defaults: progress "
              "bar, held-out evaluations, TensorBoard and CSV logs, checkpoints, resume, and a manifest; "
              "--seeds trains one run per seed.",
-    "consistency": "Run episodes with each noise profile's filter (by default one episode on each of 20 "
-                   "seeds that are neither test seeds nor seeds the noise was fitted on) and print the pose "
+    "consistency": "Run episodes with each noise profile's filter (by default one episode on each of the "
+                   "consistency seeds, neither test seeds nor seeds the noise was fitted on) and print the pose "
                    "NEES and the innovation NIS: their means with a bootstrap interval over episodes, and the "
                    "share of samples inside chi-square's 95 % interval.",
 }

@@ -106,8 +106,8 @@ def add_filter(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dt", type=float, default=0.1, help="the step --q, --cx and --slip refer to, in s (default 0.1)")
     p.add_argument("--motion", choices=("euler", "midpoint", "arc"),
                    help="unicycle integration (default: the profile's, arc without one)")
-    p.add_argument("--linearization", choices=("standard", "fej"), default="standard",
-                   help="standard EKF or first-estimates Jacobians (default standard)")
+    p.add_argument("--linearization", choices=("standard", "fej"),
+                   help="standard EKF or first-estimates Jacobians (default: the --noise profile's, else standard)")
     p.add_argument("--known-correspondence", action="store_true",
                    help="associate by the measurements' id column instead of by Mahalanobis distance")
     p.add_argument("--association", choices=("nn", "exclusive", "jcbb"), default="exclusive",

@@ -28,8 +28,9 @@ in numba-compiled kernels (:mod:`.kernels`) when numba is importable and in nump
 
 from .association import (CHI2_2DOF_95, CHI2_2DOF_99, CHI2_2DOF_9999, Association, mahalanobis_linearized,
                           mahalanobis_to_landmarks, nearest_within_gate)
-from .consistency import (chi2_interval, consistency_summary, episode_interval, estimate_control_noise, fit_odometry_noise,
-                          fit_odometry_scale, gated_nis_mean, nees, odometry_residuals, trace_consistency, true_nis)
+from .consistency import (chi2_interval, consistency_summary, episode_interval, estimate_control_noise,
+                          fit_odometry_noise, fit_odometry_scale, gated_nis_mean, nees, odometry_residuals,
+                          trace_consistency, true_nis)
 from .ekf_slam import EKFSLAM, EstimationError, NotPositiveDefiniteError, TickSummary
 from .models import MOTION_MODELS
 from .stamp_association import ASSOCIATIONS, JointInnovation, StampDecision, exclusive_nearest, jcbb
@@ -41,7 +42,8 @@ __all__ = ["EKFSLAM", "EstimationError", "NotPositiveDefiniteError", "TickSummar
            "MOTION_MODELS", "CHI2_2DOF_95", "CHI2_2DOF_99", "CHI2_2DOF_9999", "mahalanobis_to_landmarks",
            "mahalanobis_linearized", "nearest_within_gate", "ASSOCIATIONS", "StampDecision", "exclusive_nearest",
            "jcbb", "JointInnovation",
-           "nees", "chi2_interval", "episode_interval", "consistency_summary", "estimate_control_noise", "odometry_residuals",
+           "nees", "chi2_interval", "episode_interval", "consistency_summary", "estimate_control_noise",
+           "odometry_residuals",
            "fit_odometry_noise", "fit_odometry_scale", "gated_nis_mean", "true_nis", "trace_consistency",
            "KinematicStream", "KinematicFrame", "TraceRecorder", "load_trace", "replay", "rerun", "filter_from_trace",
            "TRACE_KEYS"]

@@ -21,8 +21,9 @@ from scipy.stats import chi2
 from ..geometry import wrap_angle
 from .models import MOTION_MODELS
 
-__all__ = ["nees", "chi2_interval", "episode_interval", "consistency_summary", "estimate_control_noise", "odometry_residuals",
-           "fit_odometry_noise", "fit_odometry_scale", "gated_nis_mean", "true_nis", "trace_consistency"]
+__all__ = ["nees", "chi2_interval", "episode_interval", "consistency_summary", "estimate_control_noise",
+           "odometry_residuals", "fit_odometry_noise", "fit_odometry_scale", "gated_nis_mean", "true_nis",
+           "trace_consistency"]
 
 
 def nees(pose_true: np.ndarray, pose_est: np.ndarray, pose_cov: np.ndarray) -> np.ndarray:

@@ -73,7 +73,8 @@ class EKFSLAM:
             (exact for constant ``(v, w)``); see :data:`~.models.MOTION_MODELS`. Default: the
             profile's, ``"arc"`` without one.
         linearization: ``"standard"`` or ``"fej"`` (first-estimates Jacobians, see
-            :mod:`.corrections`; numpy backend, ``method="fast"`` only).
+            :mod:`.corrections`; numpy backend, ``method="fast"`` only). Default: the
+            profile's, ``"standard"`` without one.
         association_threshold: chi-square gate on the squared Mahalanobis distance.
         new_landmark_threshold: squared distance from which an unmatched observation becomes a
             new landmark; between the two thresholds it is rejected. ``None`` (or the gate's
@@ -110,7 +111,7 @@ class EKFSLAM:
 
     def __init__(self, x0=(0.0, 0.0, 0.0), P0=None, *, noise: str | NoiseProfile | None = None,
                  Q=None, R=None, Cx=None, Q_density=None, Cx_density=None, slip=None, dt: float = 0.1,
-                 motion: str | None = None, odometry_scale=None, linearization: str = "standard",
+                 motion: str | None = None, odometry_scale=None, linearization: str | None = None,
                  association_threshold: float = CHI2_2DOF_95,
                  new_landmark_threshold: float | None = CHI2_2DOF_9999,
                  known_correspondence: bool = False, association: str = "nn", method: str = "fast",
@@ -128,6 +129,8 @@ class EKFSLAM:
         if motion not in MOTION_MODELS:
             raise EstimationError(f"motion must be one of {MOTION_MODELS}, got {motion!r}")
         self.motion = motion
+        if linearization is None:
+            linearization = "standard" if profile is None else profile.linearization
         if linearization not in _LINEARIZATIONS:
             raise EstimationError(f"linearization must be one of {_LINEARIZATIONS}, got {linearization!r}")
         self.linearization = linearization
