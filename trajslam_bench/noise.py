@@ -235,10 +235,9 @@ MEASURED_THESIS_SLIP = (0.0, 0.0, 0.0, 0.00021)
 register_profile(calibrated_profile(THESIS, q=MEASURED_THESIS_Q, slip=MEASURED_THESIS_SLIP,
                                     odometry_scale=MEASURED_ODOMETRY_SCALE, name=CALIBRATED))
 CALIBRATED_FEJ = "calibrated-fej"
-"""``calibrated`` with first-estimates Jacobians and the exact-arc motion: the pose-consistent
-alternative (its pose NEES is about 3 where ``calibrated``'s is about 3.35) at the price of
-an overconfident innovation and five times the duplicate landmarks (see the README's
-"Consistency")."""
+"""``calibrated`` with first-estimates Jacobians and the exact-arc motion: a filter that gains
+no information along the unobservable directions, for comparing consistency (its trade-offs
+are measured in the README's "Consistency")."""
 register_profile(replace(get_profile(CALIBRATED), name=CALIBRATED_FEJ, motion="arc", linearization="fej",
                          description=get_profile(CALIBRATED).description + "; first-estimates Jacobians, "
                                      "exact-arc motion"))
