@@ -95,8 +95,8 @@ class NoiseProfile:
         if self.motion not in ("euler", "midpoint", "arc"):
             raise ValueError(f"noise profile {self.name!r}: motion must be 'euler', 'midpoint' or 'arc', "
                              f"got {self.motion!r}")
-        if self.linearization not in ("standard", "fej"):
-            raise ValueError(f"noise profile {self.name!r}: linearization must be 'standard' or 'fej', "
+        if self.linearization not in ("standard", "fej", "invariant"):
+            raise ValueError(f"noise profile {self.name!r}: linearization must be 'standard', 'fej' or 'invariant', "
                              f"got {self.linearization!r}")
         scale = np.asarray(self.odometry_scale, dtype=float)
         if scale.shape != (2,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
@@ -242,6 +242,13 @@ register_profile(replace(get_profile(CALIBRATED), name=CALIBRATED_FEJ, motion="a
                          description=get_profile(CALIBRATED).description + "; first-estimates Jacobians, "
                                      "exact-arc motion"))
 __all__.append("CALIBRATED_FEJ")
+CALIBRATED_INVARIANT = "calibrated-invariant"
+"""``calibrated`` with the invariant EKF's error coordinates (see
+:mod:`trajslam_bench.estimation.invariant`): Jacobians at the current estimate, and still no
+information gained along the unobservable directions."""
+register_profile(replace(get_profile(CALIBRATED), name=CALIBRATED_INVARIANT, linearization="invariant",
+                         description=get_profile(CALIBRATED).description + "; invariant EKF error coordinates"))
+__all__.append("CALIBRATED_INVARIANT")
 
 
 # ---------------------------------------------------------------- the filter's noise model

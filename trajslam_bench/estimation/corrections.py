@@ -331,9 +331,12 @@ def make_correction(method: str, backend: str, linearization: str) -> Correction
     if backend not in ("auto", "numba", "numpy"):
         raise EstimationError(f"backend must be one of ('auto', 'numba', 'numpy'), got {backend!r}")
     if method == "filterpy":
-        if linearization != "standard":
+        if linearization == "fej":
             raise EstimationError("method='filterpy' implements the standard linearization only")
         return FilterpyCorrection()
+    if linearization == "invariant":
+        # the invariant EKF's arithmetic is the standard one; the front end re-frames P
+        linearization = "standard"
     if linearization == "fej":
         if backend == "numba":
             raise EstimationError("linearization='fej' runs on the numpy backend")
