@@ -131,6 +131,7 @@ DEFAULT_VARIANTS: dict[str, dict] = {
     "euler, uncorrected, slip Q, FEJ": dict(motion="euler", linearization="fej", **_UNCORRECTED_SLIP_Q),
     "euler, corrected, refit Q, FEJ": dict(motion="euler", linearization="fej", **_CALIBRATED),
     "arc, corrected, refit Q, FEJ": dict(motion="arc", linearization="fej", **_CALIBRATED),
+    "euler, corrected, refit Q, invariant": dict(motion="euler", linearization="invariant", **_CALIBRATED),
 }
 
 

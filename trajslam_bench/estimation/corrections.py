@@ -43,12 +43,14 @@ import numpy as np
 
 from .association import mahalanobis_linearized, mahalanobis_to_landmarks
 from .errors import EstimationError, coincident, not_positive_definite
+from .invariant import reframe
 from .models import (inverse_observation, inverse_observation_jacobians, motion_step, observation_jacobians,
                      observation_model, observation_residual)
 from .state import SlamState
 from .textbook import FilterpyCorrection
 
-__all__ = ["Correction", "NumpyCorrection", "NumbaCorrection", "make_correction", "innovation", "load_kernels",
+__all__ = ["Correction", "NumpyCorrection", "NumbaCorrection", "InvariantNumpyCorrection",
+           "InvariantNumbaCorrection", "make_correction", "innovation", "load_kernels",
            "CORRECTIONS"]
 
 #: the names :func:`make_correction` takes
@@ -284,9 +286,44 @@ class NumbaCorrection(NumpyCorrection):
         return trace_k, nis
 
 
-def _restore_numba(K, S, SI, y) -> NumpyCorrection:
+class InvariantNumpyCorrection(NumpyCorrection):
+    """:class:`NumpyCorrection` in the invariant EKF's error coordinates: the standard
+    correction, then the covariance re-framed at the new estimate (:func:`.invariant.reframe`)."""
+
+    def __init__(self) -> None:
+        super().__init__("invariant")  # the standard Jacobians everywhere: only "fej" differs
+
+    def update(self, state: SlamState, R: np.ndarray, slot: int, z: tuple[float, float]) -> tuple[float, float]:
+        before = state.xv.copy()
+        result = super().update(state, R, slot, z)
+        reframe(state, before)
+        return result
+
+
+class InvariantNumbaCorrection(NumbaCorrection):
+    """:class:`NumbaCorrection` in the invariant EKF's error coordinates (see
+    :class:`InvariantNumpyCorrection`), the re-framing compiled too."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.linearization = "invariant"
+
+    def __reduce__(self):
+        return _restore_numba, (self.K, self.S, self.SI, self.y, True)
+
+    def update(self, state: SlamState, R: np.ndarray, slot: int, z: tuple[float, float]) -> tuple[float, float]:
+        before = state.xv.copy()
+        result = super().update(state, R, slot, z)
+        reframe(state, before, self._kernels)
+        return result
+
+
+def _restore_numba(K, S, SI, y, invariant: bool = False) -> NumpyCorrection:
     kernels = load_kernels()
-    restored = NumbaCorrection() if kernels.HAVE_NUMBA else NumpyCorrection()
+    if invariant:
+        restored: NumpyCorrection = InvariantNumbaCorrection() if kernels.HAVE_NUMBA else InvariantNumpyCorrection()
+    else:
+        restored = NumbaCorrection() if kernels.HAVE_NUMBA else NumpyCorrection()
     restored.K, restored.S, restored.SI, restored.y = K, S, SI, y
     return restored
 
@@ -331,12 +368,15 @@ def make_correction(method: str, backend: str, linearization: str) -> Correction
     if backend not in ("auto", "numba", "numpy"):
         raise EstimationError(f"backend must be one of ('auto', 'numba', 'numpy'), got {backend!r}")
     if method == "filterpy":
-        if linearization == "fej":
+        if linearization != "standard":
             raise EstimationError("method='filterpy' implements the standard linearization only")
         return FilterpyCorrection()
     if linearization == "invariant":
-        # the invariant EKF's arithmetic is the standard one; the front end re-frames P
-        linearization = "standard"
+        if backend != "numpy" and load_kernels().HAVE_NUMBA:
+            return InvariantNumbaCorrection()
+        if backend == "numba":
+            raise EstimationError("backend='numba' needs numba, which cannot be imported")
+        return InvariantNumpyCorrection()
     if linearization == "fej":
         if backend == "numba":
             raise EstimationError("linearization='fej' runs on the numpy backend")

@@ -30,7 +30,6 @@ from .inputs import (checked_association, checked_control, checked_landmark_ids,
                      checked_observations, frame_observations)
 from .models import MOTION_MODELS
 from .stamp_association import StampDecision, decide_stamp
-from .invariant import reframe
 from .state import SlamState
 
 __all__ = ["EKFSLAM", "EstimationError", "NotPositiveDefiniteError", "TickSummary"]
@@ -73,10 +72,8 @@ class EKFSLAM:
         motion: unicycle integration, ``"euler"`` (thesis eq. 2.15), ``"midpoint"`` or ``"arc"``
             (exact for constant ``(v, w)``); see :data:`~.models.MOTION_MODELS`. Default: the
             profile's, ``"arc"`` without one.
-        linearization: ``"standard"``, ``"fej"`` (first-estimates Jacobians, see
-            :mod:`.corrections`; numpy backend, ``method="fast"`` only) or ``"invariant"``
-            (the invariant EKF's error coordinates, see :mod:`.invariant`). Default: the
-            profile's, ``"standard"`` without one.
+        linearization: ``"standard"``, ``"fej"`` (first estimates, :mod:`.corrections`; numpy,
+            ``method="fast"``) or ``"invariant"`` (:mod:`.invariant`). Default: the profile's.
         association_threshold: chi-square gate on the squared Mahalanobis distance.
         new_landmark_threshold: squared distance from which an unmatched observation becomes a
             new landmark; between the two thresholds it is rejected. ``None`` (or the gate's
@@ -131,8 +128,7 @@ class EKFSLAM:
         if motion not in MOTION_MODELS:
             raise EstimationError(f"motion must be one of {MOTION_MODELS}, got {motion!r}")
         self.motion = motion
-        if linearization is None:
-            linearization = "standard" if profile is None else profile.linearization
+        linearization = linearization or ("standard" if profile is None else profile.linearization)
         if linearization not in _LINEARIZATIONS:
             raise EstimationError(f"linearization must be one of {_LINEARIZATIONS}, got {linearization!r}")
         self.linearization = linearization
@@ -343,13 +339,10 @@ class EKFSLAM:
             self.slot_ids.append(lid)
             result = Association(slot, "new", d2, landmark_id=lid)
         elif kind == "update":
-            before = self._state.xv.copy() if self.linearization == "invariant" else None
             try:
                 trace_k, nis = self.correction.update(self._state, self._R, slot, z)
             except NotPositiveDefiniteError as exc:
                 self._fail(str(exc))
-            if before is not None:
-                reframe(self._state, before)
             self.tick_trace_K += trace_k
             result = Association(slot, "update", nis if math.isnan(d2) else d2, trace_k, nis, lid)
         else:

@@ -20,10 +20,13 @@ the way the standard EKF does, and it needs no first estimates. With ``delta = T
   holding ``J (p_new - p_old)`` for every position. That is :func:`reframe`.
 
 The state is corrected additively (a first-order retraction), so only the covariance's frame
-differs from the standard EKF: ``linearization="invariant"`` of :class:`~.EKFSLAM`.
+differs from the standard EKF: ``linearization="invariant"`` of :class:`~.EKFSLAM`, whose
+versions (:func:`.corrections.make_correction`) call :func:`reframe` after each correction.
 """
 
 from __future__ import annotations
+
+from types import ModuleType
 
 import numpy as np
 
@@ -32,25 +35,27 @@ from .state import SlamState
 __all__ = ["reframe"]
 
 
-def reframe(state: SlamState, before: np.ndarray) -> None:
+def reframe(state: SlamState, before: np.ndarray, kernels: ModuleType | None = None) -> None:
     """Re-express ``state.P`` at the current estimate after a correction moved it from
     ``before`` (the state vector before the correction): ``P <- M P M^T``, ``M = I + u
-    e_theta^T``, in O(n^2)."""
+    e_theta^T``, in O(n^2).
+
+    ``M P M^T = P + u a^T + a u^T + c u u^T`` with ``a = P[:, theta]`` and ``c = P[theta,
+    theta]``, written as ``P + u b^T + b u^T`` with ``b = a + c u / 2``. ``kernels``: the
+    compiled kernels (:mod:`.kernels`), whose loop does the same.
+    """
+    if kernels is not None:
+        kernels.reframe(state.xv, before, state.P)
+        return
     x = state.xv
     n = state.dim
     moved = x[:n] - before[:n]
-    u = np.empty(n)
-    u[0] = -moved[1]  # J (dx, dy) = (-dy, dx) for the robot position ...
-    u[1] = moved[0]
-    u[2] = 0.0
-    if n > 3:  # ... and for every landmark
-        u[3::2] = -moved[4::2]
-        u[4::2] = moved[3::2]
+    u = np.zeros(n)
+    u[0], u[1] = -moved[1], moved[0]  # J (dx, dy) = (-dy, dx) for the robot position ...
+    u[3::2], u[4::2] = -moved[4::2], moved[3::2]  # ... and for every landmark
     P = state.P
-    a = P[:, 2].copy()
-    c = float(a[2])
-    # u a^T + a u^T written as S + S^T keeps P bit-for-bit symmetric
-    cross = np.outer(u, a)
+    b = P[:, 2] + 0.5 * P[2, 2] * u
+    # S + S^T keeps P bit-for-bit symmetric
+    cross = np.outer(u, b)
     cross += cross.T
-    cross += c * np.outer(u, u)
     P += cross

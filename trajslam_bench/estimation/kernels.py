@@ -241,9 +241,31 @@ if numba is not None:  # HAVE_NUMBA
         out[n + 4, 0], out[n + 4, 1] = y0, y1
         return out
 
+    @numba.njit([numba.void(_vec, _vec, p) for p in _mats], cache=True)
+    def reframe(x, before, P):
+        """:func:`.invariant.reframe` as a loop: ``P += u b^T + b u^T`` with ``u`` the 90
+        degree rotation of every position's move from ``before`` to ``x`` and ``b = P[:, 2]
+        + P[2, 2] u / 2``; each entry and its mirror are the same two products summed in
+        swapped order, so ``P`` stays bit-symmetric."""
+        n = x.shape[0]
+        u = np.zeros(n)
+        u[0] = -(x[1] - before[1])
+        u[1] = x[0] - before[0]
+        for k in range(3, n, 2):
+            u[k] = -(x[k + 1] - before[k + 1])
+            u[k + 1] = x[k] - before[k]
+        half = 0.5 * P[2, 2]
+        b = np.empty(n)
+        for k in range(n):
+            b[k] = P[k, 2] + half * u[k]
+        for rr in range(n):
+            ur, br = u[rr], b[rr]
+            for cc in range(n):
+                P[rr, cc] += ur * b[cc] + br * u[cc]
+
     COMPILE_SECONDS = time.perf_counter() - _start
     del _start
-    __all__ += ["mahalanobis_state", "sparse_update"]
+    __all__ += ["mahalanobis_state", "sparse_update", "reframe"]
 
 
 def mahalanobis_to_landmarks(pose, landmarks, P, R, z) -> np.ndarray:
