@@ -154,3 +154,23 @@ def test_invariant_ekf_gains_no_heading_information_from_a_global_rotation():
         found[lin] = ekf.covariance[2, 2]
     assert found["invariant"] == pytest.approx(prior, rel=1e-3)
     assert found["standard"] < 0.9 * prior
+
+
+@pytest.mark.slow
+def test_an_invariant_episode_replays_exactly_from_its_trace():
+    from trajslam_bench.bench.runner import run_episode
+    from trajslam_bench.envs.episode import Episode, EpisodeConfig
+    from trajslam_bench.estimation import replay
+    from trajslam_bench.noise import CALIBRATED_INVARIANT
+
+    episode = Episode(EpisodeConfig(scenario="landmarks-15", filter_noise=CALIBRATED_INVARIANT, n_trajectories=3),
+                      record_trace=True)
+    record = run_episode(episode, "frontier", "shortest-path", 201)
+    assert episode.ekf is not None and episode.ekf.linearization == "invariant"
+    trace = episode.recorder.to_arrays()
+    assert str(trace["linearization"]) == "invariant" and record.coverage > 0
+    again = replay(trace)
+    np.testing.assert_array_equal(again["x_est"], trace["x_est"])
+    np.testing.assert_array_equal(again["p_diag"], trace["p_diag"])
+    numpy = replay(trace, backend="numpy")
+    np.testing.assert_allclose(numpy["x_est"], trace["x_est"], rtol=0, atol=1e-12)

@@ -22,7 +22,7 @@ from typing import cast
 import numpy as np
 
 __all__ = ["NoiseProfile", "get_profile", "register_profile", "profile_names", "THESIS", "CALIBRATED",
-           "DEFAULT_NOISE", "DEFAULT_FILTER_NOISE", "CONSISTENCY_PROFILES"]
+           "DEFAULT_NOISE", "DEFAULT_FILTER_NOISE", "CONSISTENCY_PROFILES", "LINEARIZATIONS"]
 
 THESIS = "thesis"
 """The profile of thesis Table 5.2."""
@@ -34,6 +34,8 @@ DEFAULT_FILTER_NOISE = CALIBRATED
 """The noise profile the filter assumes unless an episode names another (it matches the simulated noise)."""
 CONSISTENCY_PROFILES = (THESIS, CALIBRATED)
 """The filter profiles whose consistency (NEES, NIS) ``trajslam-bench consistency`` compares by default."""
+LINEARIZATIONS = ("standard", "fej", "invariant")
+"""Where a filter evaluates its Jacobians (see :class:`~trajslam_bench.estimation.EKFSLAM`)."""
 
 
 @dataclass(frozen=True)
@@ -95,8 +97,8 @@ class NoiseProfile:
         if self.motion not in ("euler", "midpoint", "arc"):
             raise ValueError(f"noise profile {self.name!r}: motion must be 'euler', 'midpoint' or 'arc', "
                              f"got {self.motion!r}")
-        if self.linearization not in ("standard", "fej", "invariant"):
-            raise ValueError(f"noise profile {self.name!r}: linearization must be 'standard', 'fej' or 'invariant', "
+        if self.linearization not in LINEARIZATIONS:
+            raise ValueError(f"noise profile {self.name!r}: linearization must be one of {LINEARIZATIONS}, "
                              f"got {self.linearization!r}")
         scale = np.asarray(self.odometry_scale, dtype=float)
         if scale.shape != (2,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):

@@ -6,7 +6,7 @@ import argparse
 
 from trajslam_bench.cli.options import _floats, _noise_matrix, _positive, _seeds
 from trajslam_bench import MAX_EPISODE_STEPS
-from trajslam_bench.noise import CONSISTENCY_PROFILES
+from trajslam_bench.noise import CONSISTENCY_PROFILES, LINEARIZATIONS
 from trajslam_bench.seeding import CONSISTENCY_SEEDS
 
 
@@ -106,8 +106,9 @@ def add_filter(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dt", type=float, default=0.1, help="the step --q, --cx and --slip refer to, in s (default 0.1)")
     p.add_argument("--motion", choices=("euler", "midpoint", "arc"),
                    help="unicycle integration (default: the profile's, arc without one)")
-    p.add_argument("--linearization", choices=("standard", "fej"),
-                   help="standard EKF or first-estimates Jacobians (default: the --noise profile's, else standard)")
+    p.add_argument("--linearization", choices=LINEARIZATIONS,
+                   help="standard EKF, first-estimates Jacobians or the invariant EKF's error coordinates "
+                        "(default: the --noise profile's, else standard)")
     p.add_argument("--known-correspondence", action="store_true",
                    help="associate by the measurements' id column instead of by Mahalanobis distance")
     p.add_argument("--association", choices=("nn", "exclusive", "jcbb"), default="exclusive",

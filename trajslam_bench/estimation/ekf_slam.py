@@ -22,7 +22,7 @@ from typing import NoReturn
 
 import numpy as np
 
-from ..noise import FilterNoise, NoiseProfile, NoiseValue, get_profile
+from ..noise import LINEARIZATIONS, FilterNoise, NoiseProfile, NoiseValue, get_profile
 from .association import CHI2_2DOF_95, CHI2_2DOF_9999, Association, nearest_within_gate
 from .corrections import Correction, innovation, make_correction
 from .errors import EstimationError, NotPositiveDefiniteError, TickSummary
@@ -34,7 +34,6 @@ from .state import SlamState
 
 __all__ = ["EKFSLAM", "EstimationError", "NotPositiveDefiniteError", "TickSummary"]
 
-_LINEARIZATIONS = ("standard", "fej", "invariant")
 _value = partial(NoiseValue, error=EstimationError)  # a noise value, refused as an EstimationError
 
 
@@ -129,8 +128,8 @@ class EKFSLAM:
             raise EstimationError(f"motion must be one of {MOTION_MODELS}, got {motion!r}")
         self.motion = motion
         linearization = linearization or ("standard" if profile is None else profile.linearization)
-        if linearization not in _LINEARIZATIONS:
-            raise EstimationError(f"linearization must be one of {_LINEARIZATIONS}, got {linearization!r}")
+        if linearization not in LINEARIZATIONS:
+            raise EstimationError(f"linearization must be one of {LINEARIZATIONS}, got {linearization!r}")
         self.linearization = linearization
         self.association, self.association_threshold, self.new_landmark_threshold = checked_association(
             association, association_threshold, new_landmark_threshold)
