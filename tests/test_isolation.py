@@ -83,11 +83,11 @@ class Probe(Agent):
             frames.append(f.f_code.co_name + (":" + ",".join(held) if held else ""))
             f = f.f_back
         found["frames_holding_truth"] = [s for s in frames if ":" in s]
-        import trajslam_bench.bench.harness as harness
+        import trajslam_bench.bench.worker as worker
         import trajslam_bench.envs as envs
 
-        found["harness_episodes"] = len(harness._EPISODES)
-        modules = [m for name, m in list(sys.modules.items()) if name.startswith(envs.__name__)] + [harness]
+        found["harness_episodes"] = len(worker._EPISODES)
+        modules = [m for name, m in list(sys.modules.items()) if name.startswith(envs.__name__)] + [worker]
         found["module_globals"] = sorted(
             f"{m.__name__}.{k}" for m in modules for k, v in vars(m).items()
             if type(v).__name__ in TRUTH_TYPES
@@ -142,7 +142,7 @@ def test_the_same_probe_registered_privileged_does_find_the_truth(probe_module):
     assert all({"Episode", "World", "Arena"} <= set(f["objects"]) and f["landmark_arrays"] > 0 for f in found)
     # (the harness's episode cache may hold other tests' episodes too when the worker is this process)
     assert all(f["frames_holding_truth"] and f["harness_episodes"] >= 1 for f in found)
-    assert all("trajslam_bench.bench.harness._EPISODES" in f["module_globals"] for f in found)
+    assert all("trajslam_bench.bench.worker._EPISODES" in f["module_globals"] for f in found)
 
 
 @pytest.mark.slow

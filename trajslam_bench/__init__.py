@@ -21,6 +21,15 @@ that ``TimeLimit`` to it (:class:`trajslam_bench.envs.horizon.FollowHorizon`); a
 ``max_episode_steps=`` of ``gym.make`` other than this one is kept as given.
 """
 
+DECISION_TIMEOUT_S = 120.0
+"""Default limit (s) on one call into the agent under test (building it, ``reset``, ``act``).
+
+The slowest built-in decision (``greedy-uncertainty``) takes well under a second and
+loading a learned agent a few seconds, so this only catches an agent that hangs; a run can
+change it (``--decision-timeout``). Here rather than in the harness so that building the
+command line's parser imports nothing heavy.
+"""
+
 
 def _register_envs() -> None:
     """Register both Gymnasium environments (string entry points: nothing heavy is imported)."""

@@ -31,8 +31,8 @@ or signal); a worker whose in-process agent is inside one call (``build``, ``res
 ``act``) for longer than the time limit is killed and its episode recorded as failed.
 Workers and agent processes end with their parent, even when it is killed with SIGKILL
 (Linux: ``PR_SET_PDEATHSIG``; elsewhere a watchdog thread that notices the parent is gone
-within a second). :func:`run_batch` itself (what a Ray task runs) isolates agents the same
-way and turns exceptions into failed records, but cannot outlive ``os._exit`` of an agent
+within a second). :func:`~trajslam_bench.bench.worker.run_batch` (what a pool worker and a Ray task both
+run) isolates agents the same way and turns exceptions into failed records, but cannot outlive ``os._exit`` of an agent
 run in-process: the Ray backend relies on Ray's own worker processes and task retries for
 that.
 """
@@ -44,51 +44,25 @@ import os
 import signal
 import sys
 import time
-import traceback
 from collections import deque
 from multiprocessing.connection import wait as wait_ready
-from dataclasses import dataclass
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Sequence
 
 
-from trajslam_bench.bench.agent_process import (AgentDied, AgentFailure, Guarded, IsolatedAgent, Timed, contained,
-                                                die_with_parent, enter_worker, exit_reason, isolable, one_thread)
+from trajslam_bench.bench import ray_backend
+from trajslam_bench.bench.agent_process import die_with_parent, enter_worker, exit_reason, one_thread
 from trajslam_bench.bench.records import EpisodeRecord
-from trajslam_bench.bench.runner import FIXED, run_episode
-from trajslam_bench.bench.store import ResultStore, episode_key
+from trajslam_bench.bench.store import ResultStore
 from trajslam_bench.bench.tracks import Track
-from trajslam_bench.contract import Agent
-from trajslam_bench.envs.episode import Episode
+from trajslam_bench.bench.worker import (DECISION_TIMEOUT_S, AgentFailure, EpisodeTask, default_workers, failed_record,
+                                         partner_specs, run_batch)
 from trajslam_bench.registry import AgentSpec, agent_spec
-from trajslam_bench.seeding import episode_seed
 
 __all__ = ["EpisodeTask", "AgentFailure", "plan", "evaluate", "run_batch", "partner_specs", "default_workers",
            "BACKENDS", "DECISION_TIMEOUT_S"]
 
-DECISION_TIMEOUT_S = 120.0
-"""Default limit (s) on one call into the agent under test (building it, ``reset``, ``act``).
-
-The slowest built-in decision (``greedy-uncertainty``) takes well under a second and
-loading a learned agent a few seconds, so this only catches an agent that hangs; a run can
-change it (``--decision-timeout``)."""
-
 BACKENDS = ("local", "ray")
 """Where :func:`evaluate` runs episodes: a local process pool, or Ray tasks."""
-
-
-@dataclass(frozen=True)
-class EpisodeTask:
-    """One episode to score: ``agent`` on ``track``, episode ``episode`` of protocol seed ``seed``."""
-
-    track: Track
-    agent: AgentSpec
-    seed: int
-    episode: int
-
-    @property
-    def key(self) -> str:
-        return episode_key(self.track.name, self.track.version, self.agent.level, self.agent.name,
-                           self.agent.version, self.seed, self.episode, self.agent.source)
 
 
 def plan(tracks: Iterable[Track], agents: Iterable[AgentSpec | str], episodes: int | None = None,
@@ -121,131 +95,6 @@ def plan(tracks: Iterable[Track], agents: Iterable[AgentSpec | str], episodes: i
     return out
 
 
-# per worker process: built once per run
-_EPISODES: dict[tuple, Episode] = {}
-_AGENTS: dict[tuple, Agent] = {}
-
-
-def _spec_key(spec: AgentSpec) -> tuple:
-    # two specs under one name (a test's variants, a re-registered agent) must not share a build
-    f = spec.factory
-    factory = f if isinstance(f, str) else f"{getattr(f, '__module__', '?')}:{getattr(f, '__qualname__', repr(f))}"
-    return (spec.level, spec.name, spec.version, spec.source, factory, repr(sorted(spec.kwargs.items())))
-
-
-def _agent(spec: AgentSpec, isolated: bool = False, timeout: float | None = None) -> Agent:
-    key = (_spec_key(spec), isolated)
-    if key not in _AGENTS:
-        _AGENTS[key] = IsolatedAgent(spec, timeout) if isolated else spec.build()
-    return _AGENTS[key]
-
-
-def _failed(task: EpisodeTask, error: str) -> EpisodeRecord:
-    high, low = task.track.pair(task.agent.name)
-    return EpisodeRecord(track=task.track.name, scenario=task.track.scenario_name, high=high, low=low, seed=task.seed,
-                         episode=task.episode, episode_seed=episode_seed(task.seed, task.episode), status="failed",
-                         error=error)
-
-
-def run_batch(tasks: Sequence[EpisodeTask], partners: Mapping[tuple[str, str], AgentSpec] | None = None, *,
-              isolation: bool = True, decision_timeout: float | None = DECISION_TIMEOUT_S,
-              retries: int = 2) -> list[tuple[str, EpisodeRecord]]:
-    """Run tasks in this process (what a worker does): ``(key, record)`` per task, in order.
-
-    Args:
-        tasks: the episodes.
-        partners: the specs of the tracks' partner agents by ``(level, name)``; a partner
-            not given is looked up in this process's registry. ``"fixed"`` as a high-level
-            partner follows the scenario's prescribed sensing locations.
-        isolation: run an agent under test that is not privileged in a process of its own
-            (:mod:`~trajslam_bench.bench.agent_process`, :func:`~trajslam_bench.bench.agent_process.isolable`).
-            ``False`` runs it here, where it
-            could reach the episode's ground truth: for measurements, never for scores
-            anyone else relies on.
-        decision_timeout: seconds one call into an isolated agent may take (``None``: no
-            limit); an agent run here is timed by the supervising parent, if any.
-        retries: times an episode whose isolated agent's process dies is run again before
-            it is recorded as failed.
-    """
-    out = []
-    for task in tasks:
-        deaths = 0
-        while True:
-            try:
-                record = _run_task(task, partners, isolation and isolable(task.agent), decision_timeout)
-            except AgentDied as exc:
-                deaths += 1
-                if deaths <= retries:
-                    continue
-                record = _failed(task, f"{task.agent.level}-level agent {task.agent.name!r}: the process running it "
-                                       f"died {deaths} times (last: {exc}; os._exit, a crash of the interpreter, or a "
-                                       f"kill)")
-            break
-        out.append((task.key, record))
-    return out
-
-
-def _run_task(task: EpisodeTask, partners: Mapping[tuple[str, str], AgentSpec] | None, isolated: bool,
-              decision_timeout: float | None) -> EpisodeRecord:
-    """One episode's record; raises :class:`AgentDied` only (to be retried)."""
-    track = task.track
-    ekey = (track.name, track.version, str(track.scenario), repr(sorted(track.config.items())))
-    try:
-        if ekey not in _EPISODES:
-            _EPISODES[ekey] = Episode(track.episode_config())
-        try:
-            if isolated:  # it times its own start and build
-                agent = Guarded(_agent(task.agent, True, decision_timeout), False)
-            else:
-                with Timed():
-                    agent = Guarded(_agent(task.agent), task.agent.privileged)
-        except AgentFailure:
-            raise
-        except BaseException as exc:
-            if not contained(exc):
-                raise
-            raise AgentFailure(f"could not be built: {type(exc).__name__}: {exc}") from exc
-        pkey = (track.partner_level, track.partner)
-        if pkey == ("high", FIXED):
-            partner = None
-        else:
-            partner = _agent(partners[pkey] if partners and pkey in partners else agent_spec(*pkey))
-        high: Agent | None
-        low: Agent
-        if track.level == "low":
-            high, low = partner, agent
-        elif partner is None:  # the fixed planner stands in only for a high-level partner
-            raise ValueError(f"track {track.name!r}: a high-level agent needs a low-level partner")
-        else:
-            high, low = agent, partner
-        return run_episode(_EPISODES[ekey], high, low, task.seed, task.episode, track=track.name)
-    except AgentDied:
-        raise
-    except AgentFailure as exc:
-        return _failed(task, f"{task.agent.level}-level agent {task.agent.name!r}: {exc}")
-    except BaseException as exc:  # the harness keeps going whatever an episode does
-        if not contained(exc):
-            raise
-        return _failed(task, f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}")
-
-
-def partner_specs(tasks: Iterable[EpisodeTask]) -> dict[tuple[str, str], AgentSpec]:
-    """The specs of the tasks' partner agents, looked up here by ``(level, name)`` (for :func:`run_batch`).
-
-    A partner this registry does not know is left out: its episodes fail with the lookup's
-    error where they run.
-    """
-    out: dict[tuple[str, str], AgentSpec] = {}
-    for key in {(t.track.partner_level, t.track.partner) for t in tasks}:
-        if key == ("high", FIXED):
-            continue
-        try:
-            out[key] = agent_spec(*key)
-        except KeyError:
-            pass
-    return out
-
-
 def _pool_context():
     # a process that has started Ray holds gRPC threads and handles that a forked copy can crash on,
     # so then the workers fork from a clean server process instead
@@ -253,14 +102,6 @@ def _pool_context():
     if "ray" in sys.modules and "forkserver" in methods:
         return mp.get_context("forkserver")
     return mp.get_context("fork" if "fork" in methods else "spawn")
-
-
-def default_workers() -> int:
-    """Both cores of this kind of machine: the CPUs this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:
-        return max(1, os.cpu_count() or 1)
 
 
 def _batches(tasks: Sequence[EpisodeTask], size: int) -> list[list[EpisodeTask]]:
@@ -320,8 +161,6 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; one of {', '.join(BACKENDS)}")
     if backend == "ray":
-        from trajslam_bench.bench import ray_backend
-
         ray_backend.import_ray()  # the install hint before anything runs
     results: ResultStore | _MemoryStore = store if store is not None else _MemoryStore()
     acquire = getattr(results, "acquire", None)
@@ -475,7 +314,7 @@ def _supervise(batches: Sequence[Sequence[EpisodeTask]], workers: int, finished,
                 rest = w.batch
                 pool.remove(w)
                 if failure is not None:
-                    finished([(task.key, _failed(task, failure))])
+                    finished([(task.key, failed_record(task, failure))])
                 if rest or queue:
                     fresh = _Worker(ctx, partners, settings)
                     fresh.batch = rest

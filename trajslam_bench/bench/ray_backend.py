@@ -3,7 +3,7 @@
 :func:`~trajslam_bench.bench.harness.evaluate` with ``backend="ray"`` sends each batch of
 episodes here. A batch is one Ray task built from its episode identity (the track, the
 agent's spec, the partner's spec and the ``(seed, k)`` of each episode), and a worker runs
-it with the local backend's own :func:`~trajslam_bench.bench.harness.run_batch`, so the
+it with the local backend's own :func:`~trajslam_bench.bench.worker.run_batch`, so the
 records are the same, number for number, as on a laptop. Ray reuses its worker processes,
 so each worker builds each track's episode and each agent once, as a pool worker does.
 
@@ -45,7 +45,8 @@ from pathlib import Path
 from typing import Any, overload
 from collections.abc import Callable, Iterator, Mapping, Sequence
 
-from trajslam_bench.bench.harness import DECISION_TIMEOUT_S, EpisodeTask, _failed, _spec_key, default_workers, run_batch
+from trajslam_bench.bench.worker import (DECISION_TIMEOUT_S, EpisodeTask, default_workers, failed_record, run_batch,
+                                         spec_key)
 from trajslam_bench.bench.records import EpisodeRecord
 from trajslam_bench.bench.tracks import Track
 from trajslam_bench.registry import AgentSpec
@@ -159,7 +160,7 @@ def _localised(spec: AgentSpec | None, payload: dict | None) -> AgentSpec | None
     """``spec`` reading the shipped files from this node's copy of them (written once)."""
     if spec is None or payload is None:
         return spec
-    key = (_spec_key(spec), payload["sha256"])
+    key = (spec_key(spec), payload["sha256"])
     if key not in _LOCALISED:
         folder = Path(tempfile.gettempdir()) / "trajslam-bench-ray" / payload["sha256"][:24]
         folder.mkdir(parents=True, exist_ok=True)
@@ -204,11 +205,11 @@ def run_batches(batches: Sequence[Sequence[EpisodeTask]], finished: Callable[[li
         batches: the episodes, grouped as the harness groups them.
         finished: called in this process with ``(key, record)`` per episode of a batch.
         partners: the partner agents' specs by ``(level, name)``
-            (:func:`~trajslam_bench.bench.harness.partner_specs`); one not given is looked
+            (:func:`~trajslam_bench.bench.worker.partner_specs`); one not given is looked
             up by name in the worker.
         address, num_cpus: where to run (:func:`ray_session`).
         retries: times Ray runs a batch again after its worker died.
-        isolation, decision_timeout: as :func:`~trajslam_bench.bench.harness.run_batch`
+        isolation, decision_timeout: as :func:`~trajslam_bench.bench.worker.run_batch`
             (the agent under test in a process of its own, with the time limit of one call).
 
     Raises:
@@ -229,7 +230,7 @@ def run_batches(batches: Sequence[Sequence[EpisodeTask]], finished: Callable[[li
         def ship(spec):
             if spec is None:
                 return None
-            key = _spec_key(spec)
+            key = spec_key(spec)
             if key not in shipped:
                 shipped[key] = ship_agent(ray, spec)
             return shipped[key]
@@ -269,8 +270,8 @@ def run_batches(batches: Sequence[Sequence[EpisodeTask]], finished: Callable[[li
                         if len(batch) > 1:
                             queue.extend([t] for t in reversed(batch))
                         else:
-                            finished([(t.key, _failed(t, f"the worker process running it died {retries + 1} times "
-                                                         f"({type(exc).__name__})")) for t in batch])
+                            reason = f"the worker process running it died {retries + 1} times ({type(exc).__name__})"
+                            finished([(t.key, failed_record(t, reason)) for t in batch])
                         continue
                     finished([(t.key, r) for t, r in zip(batch, records, strict=False)])
                 refill()

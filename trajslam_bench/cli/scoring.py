@@ -7,7 +7,7 @@ import sys
 
 from trajslam_bench.cli.options import (_agent_list, _backend_options, _check_backend, _names, _positive, _seeds,
                                      _trust_option)
-from trajslam_bench import MAX_EPISODE_STEPS
+from trajslam_bench import DECISION_TIMEOUT_S, MAX_EPISODE_STEPS
 from trajslam_bench.noise import DEFAULT_FILTER_NOISE, DEFAULT_NOISE
 from trajslam_bench.seeding import TEST_SEEDS
 
@@ -48,8 +48,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-# harness.DECISION_TIMEOUT_S, spelled out so that building the parser does not import the harness
-_DECISION_TIMEOUT_S = 120.0
 
 EXIT_EPISODES_FAILED = 3
 """``leaderboard``'s exit status when it wrote the leaderboard but some episodes failed."""
@@ -171,9 +169,9 @@ def add_leaderboard(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fresh", action="store_true", help="score every episode again instead of resuming")
     p.add_argument("--no-pictures", action="store_true", help="skip the picture of one episode per agent")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--decision-timeout", type=float, default=_DECISION_TIMEOUT_S, metavar="S",
+    p.add_argument("--decision-timeout", type=float, default=DECISION_TIMEOUT_S, metavar="S",
                    help=f"seconds one call into an agent (build, reset, act) may take before its episode is "
-                        f"recorded as failed (default {_DECISION_TIMEOUT_S:g}; 0: no limit)")
+                        f"recorded as failed (default {DECISION_TIMEOUT_S:g}; 0: no limit)")
     p.add_argument("--episode-timeout", type=float, default=0.0, metavar="S",
                    help="seconds one episode may take before it is recorded as failed (default 0: no limit)")
     _backend_options(p, "a process pool of --workers")
