@@ -295,3 +295,31 @@ def test_run_json_names_the_high_level_agent_when_only_high_is_given(tmp_path, c
     assert main(["run", "landmarks-15", "--high", "random", "--level", "low", "--seeds", "12", "--trajectories", "1",
                  "--json", str(out), "--quiet"]) == 0
     assert pd.read_json(out).iloc[0]["agent"] == "shortest-path"
+
+
+def test_an_interrupted_run_raises_run_interrupted_with_the_finished_episodes(tmp_path):
+    from trajslam_bench.agents.low_level import ShortestPath
+    from trajslam_bench.bench.scenario_run import RunInterrupted, run_scenario
+    from trajslam_bench.envs.episode import EpisodeConfig
+    from trajslam_bench.registry import register_agent
+
+    class StopsInTheSecondEpisode(ShortestPath):
+        episodes = 0
+
+        def reset(self, seed=None):
+            super().reset(seed)
+            type(self).episodes += 1
+
+        def act(self, observation, context=None):
+            if type(self).episodes > 1:
+                raise KeyboardInterrupt
+            return super().act(observation, context)
+
+    register_agent("low", "stops-in-the-second-episode", StopsInTheSecondEpisode)
+    out = tmp_path / "run.json"
+    with pytest.raises(RunInterrupted) as caught:
+        run_scenario(EpisodeConfig(scenario="wall-1", n_trajectories=2), "random", "stops-in-the-second-episode",
+                     [12], 3, json_path=str(out), progress=False)
+    assert isinstance(caught.value, KeyboardInterrupt)  # what callers that catch Ctrl-C already handle
+    assert [(r.seed, r.episode, r.status) for r in caught.value.records] == [(12, 0, "ok")]
+    assert len(json.loads(out.read_text())["episodes"]) == 1

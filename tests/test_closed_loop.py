@@ -7,6 +7,7 @@ import pytest
 
 from trajslam_bench.agents import agent_names
 from trajslam_bench.bench import run_episode
+from trajslam_bench.bench.harness import contenders
 from trajslam_bench.envs import Episode, EpisodeConfig
 from trajslam_bench.seeding import TEST_SEEDS as OPEN_SEEDS
 from trajslam_bench.world import scenario_names
@@ -85,7 +86,7 @@ def test_fixed_scenarios_visit_every_prescribed_location():
 def test_every_scenario_runs_with_every_baseline_pair(scenario):
     config = EpisodeConfig(scenario=scenario, n_trajectories=2)
     episode = Episode(config)
-    highs = ["fixed"] if episode.world.scenario.has_fixed_locations else agent_names("high")
+    highs = ["fixed"] if episode.world.scenario.has_fixed_locations else [s.name for s in contenders("high")]
     for high in highs:
         for low in agent_names("low"):
             r = run_episode(episode, high, low, seed=12)

@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 import trajslam_bench  # noqa: F401  (registers the environments)
-from trajslam_bench.agents import agent_names, make_agent
+from trajslam_bench.agents import make_agent
+from trajslam_bench.bench.harness import contenders
 from trajslam_bench.envs import Episode, EpisodeConfig, HighLevelEnv, LowLevelEnv
 from trajslam_bench.envs.decisions import choose_target, choose_trajectory_action
 from trajslam_bench.seeding import agent_seed
@@ -169,7 +170,7 @@ def test_unpickled_filter_updates_its_own_buffers():
         assert clone.backend == ekf.backend
 
 
-@pytest.mark.parametrize("level,name", [(lv, n) for lv in ("high", "low") for n in agent_names(lv)])
+@pytest.mark.parametrize("level,name", [(s.level, s.name) for s in contenders()])
 @pytest.mark.slow
 def test_agent_and_episode_copy_together(level, name):
     """Every registered agent, copied with its episode mid-run, decides as the original would."""

@@ -32,17 +32,23 @@ from trajslam_bench.planning.sensing import SensingConfig, SensingLocation, plac
 from trajslam_bench.planning.trajectory import N_GOALS
 from trajslam_bench.world.robot import ROBOT_RADIUS, RobotSpec
 
-__all__ = ["Agent", "DecisionContext", "Truth", "SensingConfig", "Level", "LEVELS", "ACTION_DIMS", "DEFAULT_PARTNER"]
+__all__ = ["Agent", "DecisionContext", "Truth", "SensingConfig", "Level", "LEVELS", "ACTION_DIMS", "DEFAULT_PARTNER",
+           "PRESCRIBED"]
 
 Level = Literal["high", "low"]
 LEVELS: tuple[str, str] = ("high", "low")
 ACTION_DIMS = {"high": 2, "low": 3}
+"""Action sizes: a polar sensing location (high), the trajectory's free parameters (low)."""
 
 DEFAULT_PARTNER = {"low": "nearest-landmark", "high": "shortest-path"}
 """The agent at the other level of an agent of each level, unless one is chosen: the
 thesis's (5.2.3, 5.2.4). The Gymnasium environments and training use it; a track names
 its own partner."""
-"""Action sizes: a polar sensing location (high), the trajectory's free parameters (low)."""
+
+PRESCRIBED = "fixed"
+"""Name of the registered high-level agent that follows a scenario's prescribed sensing
+locations (:class:`~trajslam_bench.agents.high_level.PrescribedSensing`); the partner of
+the low level wherever a scenario has them."""
 
 
 @dataclass(frozen=True)
@@ -93,6 +99,8 @@ class DecisionContext:
             every tick), for agents that draw where the robot has been.
         truth: privileged ground truth (see :class:`Truth`); ``None`` for an agent that is
             not privileged.
+        sensing_sites: ``(k, 2)`` the scenario's prescribed sensing locations in the order
+            they are visited (none in most scenarios; high level only).
     """
 
     pose: np.ndarray
@@ -123,6 +131,7 @@ class DecisionContext:
     placement_cache: dict = field(default_factory=dict, repr=False, compare=False)
     path: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
     truth: Truth | None = field(default=None, repr=False)
+    sensing_sites: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
 
     @property
     def landmarks(self) -> np.ndarray:
@@ -172,6 +181,10 @@ class Agent(abc.ABC):
     name: str = "agent"
     privileged: bool = False
     """Reads ``context.truth``; only such an agent is given it (the registry's declaration wins)."""
+    prescribed: bool = False
+    """A high-level agent whose action is a world-frame sensing location from
+    ``context.sensing_sites`` rather than a polar action: the loop goes there as it is, and
+    the episode lasts until every prescribed location was visited."""
 
     def __init__(self) -> None:
         self.rng = np.random.default_rng()

@@ -4,7 +4,8 @@ Agents come in four ways, all listed by ``trajslam-bench agents``:
 
 1. **Built-in baselines** (the table below): ``random``, ``nearest-landmark`` and
    ``frontier`` at the high level; ``random``, ``shortest-path`` and
-   ``greedy-uncertainty`` at the low level.
+   ``greedy-uncertainty`` at the low level. ``fixed`` (the scenario's prescribed sensing
+   locations) is a high-level partner only, never scored itself.
 2. **User code**: ``register_agent("low", "mine", MyAgent)``, or the decorator
    ``@register_agent("low", "mine", description=...)`` on an :class:`~trajslam_bench.contract.Agent`
    subclass or a factory function.
@@ -40,7 +41,7 @@ from pathlib import Path
 from typing import Any, cast
 from collections.abc import Callable, Iterable, Mapping
 
-from trajslam_bench.contract import LEVELS, Agent, Level
+from trajslam_bench.contract import LEVELS, PRESCRIBED, Agent, Level
 
 __all__ = ["AgentSpec", "RegistryError", "register_agent", "agent_spec", "agent_specs", "agent_names", "make_agent",
            "ENTRY_POINT_GROUP", "baseline_dirs", "load_baseline_manifest"]
@@ -75,6 +76,8 @@ class AgentSpec:
         version: version string; for learned agents the weights' SHA-256 prefix.
         source: ``"built-in"``, ``"user"``, ``"plugin <distribution>"`` or ``"baseline <folder>"``.
         kwargs: keyword arguments passed to the factory.
+        partner_only: plays only as a track's partner, never as the agent under test
+            (the leaderboard does not score it): ``fixed``, which has nothing to choose.
     """
 
     name: str
@@ -88,6 +91,7 @@ class AgentSpec:
     version: str = "1"
     source: str = "user"
     kwargs: Mapping[str, Any] = field(default_factory=dict)
+    partner_only: bool = False
 
     def __post_init__(self) -> None:
         if self.level not in LEVELS:
@@ -143,6 +147,9 @@ _BUILTINS = (
     AgentSpec("frontier", "high", "trajslam_bench.agents.high_level:FrontierExploration",
               "frontier exploration (Yamauchi 1997, explore_lite ranking) over planned free-space paths",
               source="built-in"),
+    AgentSpec(PRESCRIBED, "high", "trajslam_bench.agents.high_level:PrescribedSensing",
+              "the scenario's prescribed sensing locations, in order (a partner where a scenario has them)",
+              source="built-in", partner_only=True),
     AgentSpec("random", "low", "trajslam_bench.agents.low_level:RandomTrajectory",
               "uniform random Bezier parameters (the thesis's RMSE baseline)", source="built-in"),
     AgentSpec("shortest-path", "low", "trajslam_bench.agents.low_level:ShortestPath",

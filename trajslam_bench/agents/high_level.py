@@ -12,19 +12,21 @@ Registered names (``make_agent("high", name)``):
 * ``nearest-landmark``: towards the closest undiscovered landmark (thesis 5.2.3);
   privileged, it reads the ground truth.
 * ``frontier``: classic frontier exploration (Yamauchi 1997) ranked as in explore_lite.
+* ``fixed``: the scenario's prescribed sensing locations in order (scenarios that have
+  them, such as ``fixed-sensing``); its action is the location itself, not a polar action.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from trajslam_bench.contract import Agent, DecisionContext, SensingConfig
+from trajslam_bench.contract import PRESCRIBED, Agent, DecisionContext, SensingConfig
 from trajslam_bench.agents.frontier import Frontier, coarsen, find_frontiers
 from trajslam_bench.geometry import wrap_angle
 from trajslam_bench.planning import NoValidSensingLocation
 from trajslam_bench.planning.paths import FreeSpacePaths
 
-__all__ = ["polar_to_action", "RandomSensing", "NearestLandmark", "FrontierExploration"]
+__all__ = ["polar_to_action", "RandomSensing", "NearestLandmark", "FrontierExploration", "PrescribedSensing"]
 
 
 def polar_to_action(distance: float, angle: float, sensing: SensingConfig) -> np.ndarray:
@@ -61,6 +63,35 @@ def _aim(context: DecisionContext, point: np.ndarray) -> np.ndarray:
     delta = np.asarray(point, float) - pose[:2]
     angle = np.arctan2(delta[1], delta[0]) - pose[2]
     return polar_to_action(float(np.hypot(*delta)), float(angle), context.sensing)
+
+
+class PrescribedSensing(Agent):
+    """The scenario's prescribed sensing locations (S1..Sn), one per decision, in order.
+
+    Its action is the world-frame location (``context.sensing_sites``), which the loop
+    takes as it is (``prescribed``); the episode ends once every location was visited.
+    """
+
+    level = "high"
+    name = PRESCRIBED
+    prescribed = True
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.visited = 0
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self.visited = 0
+
+    def act(self, observation: dict[str, np.ndarray], context: DecisionContext | None = None) -> np.ndarray:
+        sites = np.zeros((0, 2)) if context is None else np.asarray(context.sensing_sites, float)
+        if len(sites) == 0:
+            raise ValueError("the scenario has no fixed sensing locations; choose a high-level agent")
+        if self.visited >= len(sites):
+            raise ValueError(f"all {len(sites)} prescribed sensing locations were visited already")
+        self.visited += 1
+        return sites[self.visited - 1].copy()
 
 
 class RandomSensing(Agent):

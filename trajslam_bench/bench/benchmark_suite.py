@@ -11,13 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from trajslam_bench.bench.harness import evaluate, plan
+from trajslam_bench.bench.harness import contenders, evaluate, plan
 from trajslam_bench.bench.leaderboard import STORE_NAME
 from trajslam_bench.bench.pytest_plugin import session_state
 from trajslam_bench.bench.stats import interval_estimates, score_matrix
 from trajslam_bench.bench.store import ResultStore
 from trajslam_bench.bench.tracks import get_track, tracks
-from trajslam_bench.registry import agent_specs
 
 
 def _names(text: str | None) -> list[str] | None:
@@ -36,7 +35,7 @@ def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
     if episodes is not None:
         selected = [t.shortened(episodes) for t in selected]
     wanted = _names(config.getoption("bench_agents"))
-    specs = agent_specs()
+    specs = contenders()
     if wanted is not None:
         unknown = sorted(set(wanted) - {s.name for s in specs})
         if unknown:

@@ -56,13 +56,18 @@ from trajslam_bench.bench.store import ResultStore
 from trajslam_bench.bench.tracks import Track
 from trajslam_bench.bench.worker import (DECISION_TIMEOUT_S, AgentFailure, EpisodeTask, default_workers, failed_record,
                                          partner_specs, run_batch)
-from trajslam_bench.registry import AgentSpec, agent_spec
+from trajslam_bench.registry import AgentSpec, agent_spec, agent_specs
 
-__all__ = ["EpisodeTask", "AgentFailure", "plan", "evaluate", "run_batch", "partner_specs", "default_workers",
-           "BACKENDS", "DECISION_TIMEOUT_S"]
+__all__ = ["EpisodeTask", "AgentFailure", "plan", "contenders", "evaluate", "run_batch", "partner_specs",
+           "default_workers", "BACKENDS", "DECISION_TIMEOUT_S"]
 
 BACKENDS = ("local", "ray")
 """Where :func:`evaluate` runs episodes: a local process pool, or Ray tasks."""
+
+
+def contenders(level: str | None = None) -> list[AgentSpec]:
+    """Every registered agent (of one level) that can be scored: all but the partner-only ones."""
+    return [s for s in agent_specs() if not s.partner_only and (level is None or s.level == level)]
 
 
 def plan(tracks: Iterable[Track], agents: Iterable[AgentSpec | str], episodes: int | None = None,
@@ -72,7 +77,7 @@ def plan(tracks: Iterable[Track], agents: Iterable[AgentSpec | str], episodes: i
     Args:
         tracks: the tracks.
         agents: agent specs, or names (looked up at each track's level; a name missing at a
-            level is skipped there).
+            level is skipped there, as is an agent that plays only as a partner).
         episodes: episodes per seed (default: each track's own, 20).
         seeds: protocol seeds (default: each track's own, the five test seeds).
     """
@@ -87,7 +92,7 @@ def plan(tracks: Iterable[Track], agents: Iterable[AgentSpec | str], episodes: i
                     continue
             else:
                 spec = a
-            if spec.level != track.level:
+            if spec.level != track.level or spec.partner_only:
                 continue
             for seed in (seeds if seeds is not None else track.seeds):
                 for k in range(episodes if episodes is not None else track.episodes):

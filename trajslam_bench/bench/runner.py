@@ -16,23 +16,27 @@ from collections.abc import Callable, Iterable
 
 from trajslam_bench.bench.records import EpisodeRecord, episode_metrics
 from trajslam_bench.contract import Agent
-from trajslam_bench.envs.decisions import FIXED, choose_target, choose_trajectory_action
+from trajslam_bench.contract import PRESCRIBED
+from trajslam_bench.envs.decisions import choose_target, choose_trajectory_action
 from trajslam_bench.envs.episode import Episode, EpisodeConfig, TickRecord
 from trajslam_bench.registry import make_agent
 from trajslam_bench.seeding import agent_seed, episode_seed
 
 __all__ = ["run_episode", "run_protocol", "FIXED"]
 
+FIXED = PRESCRIBED
+"""The high-level agent that follows the scenario's prescribed sensing locations (an older name)."""
 
-def run_episode(config: EpisodeConfig | Episode, high: Agent | str | None, low: Agent | str, seed: int,
+
+def run_episode(config: EpisodeConfig | Episode, high: Agent | str, low: Agent | str, seed: int,
                 episode_index: int = 0, on_tick: Callable[[TickRecord], None] | None = None,
                 track: str | None = None) -> EpisodeRecord:
     """Run episode ``episode_index`` of protocol seed ``seed`` with the full hierarchy.
 
     Args:
         config: the episode settings, or an :class:`Episode` to reuse (its model is cached).
-        high: high-level agent (name or instance); ``None`` or ``"fixed"`` follows the
-            scenario's prescribed sensing locations.
+        high: high-level agent (name or instance); ``"fixed"`` follows the scenario's
+            prescribed sensing locations.
         low: low-level agent (name or instance). Instances are reused (reset per episode).
         seed: the protocol seed (one of the test seeds, say).
         episode_index: ``k``, the episode's number under ``seed``.
@@ -45,15 +49,14 @@ def run_episode(config: EpisodeConfig | Episode, high: Agent | str | None, low: 
     episode = config if isinstance(config, Episode) else Episode(config)
     if on_tick is not None:
         episode.on_tick = on_tick
-    high_agent = None if high in (None, FIXED) else make_agent("high", high)
+    high_agent = make_agent("high", high)
     low_agent = make_agent("low", low)
     world_seed = episode_seed(seed, episode_index)
     t0 = time.perf_counter()
     episode.reset(world_seed)
-    if high_agent is not None:
-        high_agent.reset(agent_seed(world_seed, "high"))
+    high_agent.reset(agent_seed(world_seed, "high"))
     low_agent.reset(agent_seed(world_seed, "low"))
-    episode.follow_fixed = high_agent is None
+    episode.follow_fixed = high_agent.prescribed
     timings_before = {**episode.timings, **episode.world.timings}
     while not episode.done:
         choose_target(episode, high_agent)
@@ -66,13 +69,13 @@ def run_episode(config: EpisodeConfig | Episode, high: Agent | str | None, low: 
     if arena is None:  # reset() above loaded one
         raise RuntimeError("the episode has no arena after reset()")
     return EpisodeRecord(
-        track=track, scenario=arena.name, high=FIXED if high_agent is None else high_agent.name,
+        track=track, scenario=arena.name, high=high_agent.name,
         low=low_agent.name, seed=int(seed), episode=int(episode_index), episode_seed=world_seed,
         **episode_metrics(episode), per_trajectory=[t.as_dict() for t in episode.trajectories],
         wall_time_s=wall, timings_s=timings)
 
 
-def run_protocol(config: EpisodeConfig | Episode, high: Agent | str | None, low: Agent | str, seeds: Iterable[int],
+def run_protocol(config: EpisodeConfig | Episode, high: Agent | str, low: Agent | str, seeds: Iterable[int],
                  episodes: int,
                  on_episode_start: Callable[[int, int], Callable[[TickRecord], None] | None] | None = None,
                  on_episode_end: Callable[[EpisodeRecord, Episode], None] | None = None,
@@ -87,7 +90,7 @@ def run_protocol(config: EpisodeConfig | Episode, high: Agent | str | None, low:
         on_episode_end: ``(record, episode)`` after each episode (progress, saving traces).
     """
     episode = config if isinstance(config, Episode) else Episode(config)
-    high_agent = None if high in (None, FIXED) else make_agent("high", high)
+    high_agent = make_agent("high", high)
     low_agent = make_agent("low", low)
     records = []
     for seed in seeds:

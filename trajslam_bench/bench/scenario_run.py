@@ -3,8 +3,8 @@
 :func:`run_scenario` checks every output before the first episode, runs the protocol
 (episode ``k`` of each seed, :mod:`trajslam_bench.seeding`), writes the JSON after every
 episode (so an interrupted run keeps what it did) and returns the records. A
-``KeyboardInterrupt`` propagates after the last finished episode is saved; the records
-so far are on the exception's ``records`` attribute.
+``KeyboardInterrupt`` becomes :class:`RunInterrupted` (a ``KeyboardInterrupt`` too) after the
+last finished episode is saved; it holds the records so far.
 
 By default the episodes run one after the other in this process (traces and renders need
 that). ``backend="ray"`` scores them through the benchmark harness as Ray tasks instead
@@ -24,14 +24,15 @@ import numpy as np
 from trajslam_bench.bench.harness import BACKENDS, EpisodeTask, evaluate
 from trajslam_bench.bench.outputs import atomic_write_text, check_output, check_output_dir
 from trajslam_bench.bench.records import TIDY_COLUMNS, EpisodeRecord, columns, strict_json, tidy_row, trajectory_rows
-from trajslam_bench.bench.runner import FIXED, run_protocol
-from trajslam_bench.bench.tracks import Track
-from trajslam_bench.contract import Level
+from trajslam_bench.bench.runner import run_protocol
+from trajslam_bench.bench.tracks import one_off_track
+from trajslam_bench.contract import PRESCRIBED, Level
 from trajslam_bench.envs.episode import Episode, EpisodeConfig
 from trajslam_bench.fingerprint import environment_fingerprint
 from trajslam_bench.registry import agent_spec
 
-__all__ = ["run_scenario", "summary_table", "run_json_paths", "TABLE_LEGEND", "RUN_JSON_NOTE", "RUN_JSON_LAYOUT"]
+__all__ = ["run_scenario", "summary_table", "run_json_paths", "RunInterrupted", "TABLE_LEGEND", "RUN_JSON_NOTE",
+           "RUN_JSON_LAYOUT"]
 
 TABLE_LEGEND = (
     "coverage: % of the arena's landmarks observed; pos / orient / lmk: RMSE of the robot position (m), its\n"
@@ -58,6 +59,14 @@ RUN_JSON_LAYOUT = """The files of ``run --json PATH`` (all strict JSON; undefine
 * ``PATH`` with ``.trajectories.json``: a list of rows, one per trajectory
   (:func:`~trajslam_bench.bench.records.trajectory_rows`), ``pandas.read_json`` reads it too.
 """
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """A run stopped by Ctrl-C; :attr:`records` are its finished episodes (saved already)."""
+
+    def __init__(self, records: Sequence[EpisodeRecord]) -> None:
+        super().__init__(f"interrupted after {len(records)} finished episode(s)")
+        self.records: list[EpisodeRecord] = list(records)
 
 
 def run_json_paths(json_path: str | Path) -> tuple[Path, Path, Path]:
@@ -120,6 +129,7 @@ def run_scenario(config: EpisodeConfig, high: str | None, low: str, seeds: Seque
             ``partner`` (see :data:`RUN_JSON_LAYOUT`).
 
     Raises:
+        RunInterrupted: Ctrl-C; it holds the episodes finished (and saved) before it.
         KeyError: unknown agent; ValueError: bad seeds, ``fixed`` on a scenario without
         sensing sites, an output that cannot be written, or traces or a render asked of
         the Ray backend; ImportError: ``backend="ray"`` without Ray installed.
@@ -129,11 +139,11 @@ def run_scenario(config: EpisodeConfig, high: str | None, low: str, seeds: Seque
     from trajslam_bench.world.scenarios import get_scenario
 
     scenario = config.scenario if not isinstance(config.scenario, str) else get_scenario(config.scenario)
-    high = high or (FIXED if scenario.has_fixed_locations else "frontier")
-    if high == FIXED and not scenario.has_fixed_locations:
-        raise ValueError(f"--high fixed: scenario {scenario.name!r} has no sensing sites; choose a high-level agent")
-    if high != FIXED:
-        agent_spec("high", high)
+    high = high or (PRESCRIBED if scenario.has_fixed_locations else "frontier")
+    if high == PRESCRIBED and not scenario.has_fixed_locations:
+        raise ValueError(f"--high {PRESCRIBED}: scenario {scenario.name!r} has no sensing sites; choose a high-level "
+                         f"agent")
+    agent_spec("high", high)
     agent_spec("low", low)
     if level not in ("high", "low"):
         raise ValueError(f"--level must be 'high' or 'low', got {level!r}")
@@ -203,11 +213,9 @@ def run_scenario(config: EpisodeConfig, high: str | None, low: str, seeds: Seque
 
     bar = tqdm(total=len(seeds) * episodes, desc=f"{scenario.name} {high}/{low}", unit="ep", disable=not progress)
     try:
-        run_protocol(episode, None if high == FIXED else high, low, seeds, episodes, on_episode_start=start,
-                     on_episode_end=end)
+        run_protocol(episode, high, low, seeds, episodes, on_episode_start=start, on_episode_end=end)
     except KeyboardInterrupt as exc:
-        exc.records = records  # type: ignore[attr-defined]
-        raise
+        raise RunInterrupted(records) from exc
     finally:
         bar.close()
     return records, high
@@ -221,10 +229,10 @@ def _run_harness(config: EpisodeConfig, scenario, high: str, low: str, seeds: Se
     level under test: a high-level agent in front of ``low``, or the low-level one behind ``high``.
     """
     settings = {f.name: getattr(config, f.name) for f in fields(config) if f.name != "scenario"}
-    under_test: Level = "high" if level == "high" and high != FIXED else "low"
+    # an agent that plays only as a partner (``fixed``) leaves the low level under test
+    under_test: Level = "high" if level == "high" and not agent_spec("high", high).partner_only else "low"
     agent, partner = (high, low) if under_test == "high" else (low, high)
-    track = Track(f"run-{scenario.name}", 0, config.scenario, under_test, partner, ("rmse_position",), False,
-                  seeds=tuple(int(s) for s in seeds), episodes=int(episodes), config=settings)
+    track = one_off_track(config.scenario, under_test, partner, seeds=tuple(seeds), episodes=episodes, config=settings)
     spec = agent_spec(under_test, agent)
     tasks = [EpisodeTask(track, spec, int(s), k) for s in seeds for k in range(episodes)]
     done: list[EpisodeRecord] = []
@@ -237,8 +245,7 @@ def _run_harness(config: EpisodeConfig, scenario, high: str, low: str, seeds: Se
         records = evaluate(tasks, None, progress=progress, on_record=arrived, backend=backend,
                            ray_address=ray_address)
     except KeyboardInterrupt as exc:
-        exc.records = done  # type: ignore[attr-defined]
-        raise
+        raise RunInterrupted(done) from exc
     records = [_as_run_record(r, scenario.name) for r in records]
     save(records)  # in the protocol's order
     return records

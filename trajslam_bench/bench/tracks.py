@@ -28,7 +28,7 @@ from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Any
 from collections.abc import Mapping
 
-from trajslam_bench.contract import Level
+from trajslam_bench.contract import DEFAULT_PARTNER, Level
 from trajslam_bench.envs.episode import EpisodeConfig
 from trajslam_bench.noise import get_profile
 from trajslam_bench.seeding import TEST_SEEDS
@@ -36,7 +36,7 @@ from trajslam_bench.world.mjcf_builder import MJCF_DIR
 from trajslam_bench.world.scenarios import Scenario, get_scenario
 
 __all__ = ["Track", "TEST_SEEDS", "get_track", "track_names", "register_track", "tracks", "episode_config_payload",
-           "PINNED_DIGESTS"]
+           "PINNED_DIGESTS", "one_off_track"]
 
 _LOW_METRICS = ("rmse_landmarks", "rmse_position", "rmse_orientation")
 _HIGH_METRICS = ("coverage", "explored_share", "rmse_landmarks")
@@ -176,8 +176,21 @@ def _low(scenario: str, partner: str, description: str, thesis: str = "") -> Tra
 
 
 def _high(scenario: str, description: str, thesis: str = "") -> Track:
-    return Track(f"{scenario}-high", TRACK_VERSION, scenario, "high", "shortest-path", _HIGH_METRICS, True,
+    return Track(f"{scenario}-high", TRACK_VERSION, scenario, "high", DEFAULT_PARTNER["high"], _HIGH_METRICS, True,
                  description=description, thesis=thesis)
+
+
+def one_off_track(scenario: str | Scenario, level: Level, partner: str, *, seeds: tuple[int, ...] = TEST_SEEDS,
+                  episodes: int = 20, config: Mapping[str, Any] | None = None) -> Track:
+    """A track that is not registered: one pair on one scenario, as ``trajslam-bench run`` scores it.
+
+    Named ``run-SCENARIO``, version 0 (nothing is stored under it), with the metrics and
+    direction of the built-in tracks of its level.
+    """
+    name = scenario if isinstance(scenario, str) else scenario.name
+    metrics, higher = (_HIGH_METRICS, True) if level == "high" else (_LOW_METRICS, False)
+    return Track(f"run-{name}", 0, scenario, level, partner, metrics, higher, seeds=tuple(int(s) for s in seeds),
+                 episodes=int(episodes), config=dict(config or {}))
 
 
 _TRACKS: dict[str, Track] = {}

@@ -136,6 +136,8 @@ def _run_task(task: EpisodeTask, partners: Mapping[tuple[str, str], AgentSpec] |
         if ekey not in _EPISODES:
             _EPISODES[ekey] = Episode(track.episode_config())
         try:
+            if task.agent.partner_only:  # its decisions are not its own: the loop would not follow a wrapped one
+                raise AgentFailure("plays only as a partner, not as the agent under test")
             if isolated:  # it times its own start and build
                 agent = Guarded(_agent(task.agent, True, decision_timeout), False)
             else:

@@ -13,7 +13,8 @@ from trajslam_bench.seeding import TEST_SEEDS
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from trajslam_bench.bench.scenario_run import TABLE_LEGEND, run_scenario, summary_table
+    from trajslam_bench.bench.scenario_run import TABLE_LEGEND, RunInterrupted, run_scenario, summary_table
+    from trajslam_bench.contract import PRESCRIBED
     from trajslam_bench.envs.episode import EpisodeConfig
 
     _check_backend(args)
@@ -22,12 +23,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
                            known_correspondence=args.known_correspondence)
     try:
         # the level under test names the JSON's agent and partner: the low level unless only --high was given
-        level = args.level or ("high" if args.low is None and args.high not in (None, "fixed") else "low")
+        level = args.level or ("high" if args.low is None and args.high not in (None, PRESCRIBED) else "low")
         records, _ = run_scenario(config, args.high, args.low or "shortest-path", args.seeds, args.episodes,
                                   args.json, args.trace, args.render, progress=not args.quiet, backend=args.backend,
                                   ray_address=args.ray_address, level=level)
-    except KeyboardInterrupt as exc:
-        records = getattr(exc, "records", [])
+    except RunInterrupted as exc:
+        records = exc.records
         if records:
             print(summary_table(records))
             print(TABLE_LEGEND)
@@ -122,8 +123,8 @@ def add_run(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run and score the closed loop (any high-level + any low-level agent)")
     p.add_argument("scenario", nargs="?", default="wall-1", help="scenario name or MJCF path (default wall-1)")
     p.add_argument("--high", default=None,
-                   help=f"high-level agent: fixed (the scenario's sensing sites), {_agent_list('high')} "
-                        "(default: fixed where the scenario has sensing sites, else frontier)")
+                   help=f"high-level agent: {_agent_list('high')} (fixed: the scenario's sensing sites; "
+                        "default: fixed where the scenario has them, else frontier)")
     p.add_argument("--low", default=None,
                    help=f"low-level agent: {_agent_list('low')} (default shortest-path)")
     p.add_argument("--level", choices=("high", "low"), default=None,

@@ -12,10 +12,7 @@ from trajslam_bench.contract import Agent
 from trajslam_bench.envs.episode import Episode
 from trajslam_bench.envs.observations import high_level_observation, low_level_observation
 
-__all__ = ["FIXED", "choose_target", "choose_trajectory_action"]
-
-FIXED = "fixed"
-"""High-level agent name meaning: follow the scenario's prescribed sensing locations."""
+__all__ = ["choose_target", "choose_trajectory_action"]
 
 
 def _privileged(agent: Agent) -> bool:
@@ -23,22 +20,17 @@ def _privileged(agent: Agent) -> bool:
     return getattr(agent, "privileged", False) is True
 
 
-def choose_target(episode: Episode, high: Agent | None) -> dict:
-    """Let ``high`` pick the next sensing location (or take the next prescribed one).
+def choose_target(episode: Episode, high: Agent) -> dict:
+    """Let ``high`` pick the next sensing location.
 
-    ``high=None`` follows the scenario's fixed sensing locations. Returns the placement
-    details of :meth:`Episode.set_target` (``{}`` for a prescribed location).
+    Returns the placement details of :meth:`Episode.set_target` (``{}`` for the location
+    of a ``prescribed`` agent, which is used as it is).
     """
-    if high is None:
-        if not episode.has_fixed_locations:
-            arena = episode.arena
-            name = "?" if arena is None else arena.name  # has_fixed_locations raised without one
-            raise ValueError(f"scenario {name!r} has no fixed sensing locations; "
-                             "choose a high-level agent")
-        episode.set_target_point(episode.next_fixed_location())
-        return {}
     obs = high_level_observation(episode, episode.config.max_landmarks)
     action = high.act(obs, episode.context("high", privileged=_privileged(high)))
+    if high.prescribed:
+        episode.set_target_point(action)
+        return {}
     return episode.set_target(action)
 
 

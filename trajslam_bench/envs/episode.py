@@ -217,7 +217,6 @@ class Episode:
         self.prev_action = np.zeros(3)
         self.collided = False
         self.aborted: str | None = None
-        self.fixed_index = 0
         self.follow_fixed = self.has_fixed_locations
         self.recorder = TraceRecorder(self.ekf, arena.landmarks) if self.record_trace else None
         # tick 0 is a tick like the others (zero odometry): every row of a trace is
@@ -300,7 +299,8 @@ class Episode:
             trajectory_kind=cfg.trajectory, n_goals=cfg.n_goals, action_scale=cfg.action_scale,
             max_v=self.max_v, max_w=self.max_w, robot_radius=cfg.safety.robot_radius, robot=self.world.robot,
             safety=cfg.safety, rotate=cfg.rotate, clearance_map=self.clearance_map(),
-            placement_cache=self._placement_cache(), path=self.path, truth=self.truth() if privileged else None)
+            placement_cache=self._placement_cache(), path=self.path, truth=self.truth() if privileged else None,
+            sensing_sites=self._truth_arena.sensing_locations.copy() if level == "high" else np.zeros((0, 2)))
 
     def _placement_cache(self) -> dict:
         """Clear stretches of this tick's scan and map, shared by the agent's tries and the placement."""
@@ -405,12 +405,6 @@ class Episode:
         if p.shape != (2,) or not np.all(np.isfinite(p)):
             raise ValueError(f"a sensing location must be two finite numbers, got {point!r}")
         self.target = p
-
-    def next_fixed_location(self) -> np.ndarray:
-        """The next prescribed sensing location; advances the sequence."""
-        loc = self._truth_arena.sensing_locations[self.fixed_index]
-        self.fixed_index += 1
-        return loc
 
     def run_trajectory(self, action) -> TrajectoryResult:
         """Shape the trajectory to the current target with a low-level action and follow it.

@@ -17,11 +17,11 @@ from collections.abc import Mapping
 import numpy as np
 from gymnasium import spaces
 
-from trajslam_bench.contract import DEFAULT_PARTNER, Agent
+from trajslam_bench.contract import DEFAULT_PARTNER, PRESCRIBED, Agent
 from trajslam_bench.envs.episode import EpisodeConfig
 from trajslam_bench.envs.episode_env import EpisodeEnv
 from trajslam_bench.envs.observations import low_level_observation, low_level_space
-from trajslam_bench.envs.decisions import FIXED, choose_target
+from trajslam_bench.envs.decisions import choose_target
 from trajslam_bench.envs.infos import text, trajectory_info
 from trajslam_bench.envs.rewards import LOW_TERMS, ObstacleCost, parse_reward
 from trajslam_bench.registry import make_agent
@@ -78,9 +78,9 @@ class LowLevelEnv(EpisodeEnv):
         if "obstacle" in self.reward_spec.terms:
             self._obstacle = ObstacleCost(self.episode, obstacle_scale, self.config.safety.robot_radius)
             self._add_tick_observer(self._obstacle)
-        high = high if high is not None else (FIXED if self.episode.world.scenario.has_fixed_locations
+        high = high if high is not None else (PRESCRIBED if self.episode.world.scenario.has_fixed_locations
                                               else DEFAULT_PARTNER["low"])
-        self.high = None if high == FIXED else make_agent("high", high)
+        self.high = make_agent("high", high)
         n_rays = self.config.lidar.n_rays
         self.observation_space = low_level_space(self.config.max_landmarks, n_rays)
         self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
@@ -91,9 +91,8 @@ class LowLevelEnv(EpisodeEnv):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self._start_episode(seed)
-        if self.high is not None:
-            self.high.reset(agent_seed(self._episode_seed, "high"))
-        self.episode.follow_fixed = self.high is None
+        self.high.reset(agent_seed(self._episode_seed, "high"))
+        self.episode.follow_fixed = self.high.prescribed
         choose_target(self.episode, self.high)
         return self._obs(), {"episode_seed": int(self._episode_seed),
                              "coverage": float(self.episode.coverage), "aborted": text(self.episode.aborted)}
