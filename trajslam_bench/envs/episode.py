@@ -17,149 +17,27 @@ policy is trained and scored on exactly the same loop.
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass, field, replace
 from collections.abc import Callable
 
 import numpy as np
 
-from trajslam_bench.contract import DecisionContext, SensingConfig, Truth
-from trajslam_bench.control import MAX_V, MAX_W, GoalTracker, PDGains, RotateToHeading
+from trajslam_bench.contract import DecisionContext, Truth
+from trajslam_bench.control import GoalTracker, PDGains
+from trajslam_bench.envs.config import GRID_VIEWS, EpisodeConfig
+from trajslam_bench.envs.progress import ExplorationProgress
+from trajslam_bench.envs.results import TickRecord, TrajectoryLog, TrajectoryResult
 from trajslam_bench.estimation import EKFSLAM, EstimationError, TraceRecorder
 from trajslam_bench.mapping import OccupancyGridMapper, map_quality
 from trajslam_bench.metrics import coverage, trajectory_rmse
-from trajslam_bench import MAX_EPISODE_STEPS
-from trajslam_bench.noise import DEFAULT_FILTER_NOISE, DEFAULT_NOISE, get_profile
-from trajslam_bench.envs.progress import ExplorationProgress
-from trajslam_bench.planning import ACTION_SCALE, N_GOALS, NoValidSensingLocation, Trajectory, make_trajectory
+from trajslam_bench.noise import get_profile
+from trajslam_bench.planning import NoValidSensingLocation, Trajectory, make_trajectory
 from trajslam_bench.planning.collision import ClearanceMap, sweep_footprint
-from trajslam_bench.planning.safety import SafetyConfig
 from trajslam_bench.planning.sensing import place_sensing_location
-from trajslam_bench.world import Arena, LidarConfig, PhysicsError, World
-from trajslam_bench.world.scenarios import Scenario
+from trajslam_bench.timing import Timings
+from trajslam_bench.world import Arena, PhysicsError, World
 
-__all__ = ["EpisodeConfig", "Episode", "TrajectoryResult", "TickRecord"]
-
-
-GRID_VIEWS = ("egocentric", "arena", "maps")
-"""The high-level grid observations :attr:`EpisodeConfig.grid_view` may name."""
-
-
-@dataclass(frozen=True)
-class EpisodeConfig:
-    """Everything that defines an episode besides the agents and the seed.
-
-    Attributes:
-        scenario: scenario name, MJCF path or :class:`Scenario`.
-        noise: noise profile of the simulated sensors.
-        filter_noise: noise profile the filter assumes. ``calibrated`` (the default)
-            matches the simulated noise; ``thesis`` reproduces the thesis's filter, whose
-            state noise Cx (0.25 m^2 per tick) swamps a 0.6 m sensor and makes the map
-            unusable; ``None`` uses ``noise`` for both.
-        n_trajectories: trajectories per episode (thesis 5.2.4: 10, :data:`trajslam_bench.MAX_EPISODE_STEPS`).
-        n_goals: short-term goals per trajectory (thesis 4.5: 25).
-        trajectory: ``"bezier"`` (eq. 4.13) or ``"cubic"`` (Appendix A.2).
-        action_scale: metres per unit of the low-level Bezier action (0.5,
-            :data:`~trajslam_bench.planning.bezier.ACTION_SCALE`).
-        lidar: the LIDAR fan.
-        sensing: how high-level actions become sensing locations.
-        safety: how far the robot's edge keeps from obstacles (sensing locations, their
-            straight paths, predicted collisions, backing off).
-        rotate: turn on the spot when the path heads far off the robot's heading
-            (:class:`~trajslam_bench.control.RotateToHeading`); ``None`` is the thesis's
-            plain PD tracking.
-        known_correspondence: the filter is told the true landmark ids (no association).
-        max_landmarks: landmark slots of the padded EKF state in observations.
-        grid_resolution: occupancy grid resolution (m/px).
-        grid_view: the high-level grid observation: ``"egocentric"`` (the thesis's 72 x 72
-            window), ``"arena"`` (the whole grid at 72 x 72) or ``"maps"`` (eight 72 x 72
-            map channels, :mod:`trajslam_bench.mapping.map_channels`).
-        stop_when_all_discovered: end the episode once every landmark was observed.
-        collision_penalty_low, collision_penalty_high: thesis 5.3.1 (-2000) and 4.3 (-200).
-        max_v, max_w: the PD follower's saturation (clipped to the robot's wheel limits).
-    """
-
-    scenario: str | Scenario = "landmarks-15"
-    noise: str = DEFAULT_NOISE
-    filter_noise: str | None = DEFAULT_FILTER_NOISE
-    n_trajectories: int = MAX_EPISODE_STEPS
-    n_goals: int = N_GOALS
-    trajectory: str = "bezier"
-    action_scale: float = ACTION_SCALE
-    lidar: LidarConfig = field(default_factory=LidarConfig)
-    sensing: SensingConfig = field(default_factory=SensingConfig)
-    safety: SafetyConfig = field(default_factory=SafetyConfig)
-    rotate: RotateToHeading | None = field(default_factory=RotateToHeading)
-    known_correspondence: bool = False
-    max_landmarks: int = 48
-    grid_resolution: float = 0.005
-    grid_view: str = "egocentric"
-    stop_when_all_discovered: bool = True
-    collision_penalty_low: float = -2000.0
-    collision_penalty_high: float = -200.0
-    max_v: float = MAX_V
-    max_w: float = MAX_W
-
-    def __post_init__(self) -> None:
-        if self.n_trajectories < 1 or self.n_goals < 1:
-            raise ValueError("n_trajectories and n_goals must be >= 1")
-        if self.trajectory not in ("bezier", "cubic"):
-            raise ValueError(f"trajectory must be 'bezier' or 'cubic', got {self.trajectory!r}")
-        if self.grid_view not in GRID_VIEWS:
-            raise ValueError(f"grid_view must be one of {', '.join(map(repr, GRID_VIEWS))}, got {self.grid_view!r}")
-        if abs(self.sensing.max_range - self.lidar.max_range) > 1e-12:
-            object.__setattr__(self, "sensing", replace(self.sensing, max_range=self.lidar.max_range))
-
-
-@dataclass
-class TickRecord:
-    """What one tick of the loop produced; handed to ``on_tick`` observers (rendering)."""
-
-    tick: int
-    trajectory_index: int
-    goal_index: int
-    goals: np.ndarray | None
-    target: np.ndarray | None
-    command: np.ndarray
-    pose_true: np.ndarray
-    state: np.ndarray
-    covariance: np.ndarray
-    frame: object
-    collided: bool
-    summary: object = None
-
-
-@dataclass
-class TrajectoryResult:
-    """Metrics of one trajectory (eq. 4.21 averages over its steps), JSON-ready via :meth:`as_dict`.
-
-    ``steps`` counts every tick of the trajectory: its goals, the ticks the goals waited
-    while the robot turned on the spot (``turn_ticks``) and the ticks of a back-off
-    manoeuvre before it (``backoff_ticks``). ``predicted_collision`` is the footprint
-    sweep of the planned goals over the map at decision time
-    (:meth:`FootprintSweep.as_dict <trajslam_bench.planning.collision.FootprintSweep.as_dict>`).
-    """
-
-    index: int
-    steps: int
-    rmse_position: float
-    rmse_orientation: float
-    rmse_landmarks: float
-    sum_trace_K: float
-    sum_trace_P: float
-    collided: bool
-    target_error: float
-    landmarks_discovered: int
-    new_landmarks: int
-    aborted: str | None = None
-    turn_ticks: int = 0
-    backoff_ticks: int = 0
-    predicted_collision: dict | None = None
-
-    def as_dict(self) -> dict:
-        """Plain JSON types."""
-        return {k: (float(v) if isinstance(v, (np.floating, float)) and not isinstance(v, bool) else v)
-                for k, v in self.__dict__.items()}
+# the settings and the results live in modules of their own; imported from here too
+__all__ = ["EpisodeConfig", "Episode", "TrajectoryResult", "TrajectoryLog", "TickRecord", "GRID_VIEWS"]
 
 
 class Episode:
@@ -183,7 +61,7 @@ class Episode:
         self.world = World(self.config.scenario, noise=self.config.noise, lidar=self.config.lidar)
         self.filter_profile = get_profile(self.config.filter_noise or self.config.noise)
         self.on_tick = on_tick
-        self.timings = {"filter": 0.0, "mapper": 0.0, "planning": 0.0}
+        self.timings = Timings("filter", "mapper", "planning")
         self.ekf: EKFSLAM | None = None
 
     # ------------------------------------------------------------------ lifecycle
@@ -204,7 +82,7 @@ class Episode:
         self._clearance: tuple[int, ClearanceMap] | None = None
         self._placements: tuple[int, dict] | None = None
         self._ground_truth: np.ndarray | None = None
-        self._backoff: dict | None = None
+        self._backoff: TrajectoryLog | None = None
         self.discovered = np.zeros(len(arena.landmarks), np.bool_)
         self.frame = frame
         self.tick = 0
@@ -325,15 +203,12 @@ class Episode:
         (snapped / clipped, ``backed_off``). When still no direction is valid the episode
         is aborted (``self.aborted`` says why) and ``{}`` is returned.
         """
-        t0 = time.perf_counter()
         try:
             try:
                 loc = self._sensing_location(action)
                 backed_off = False
             except NoValidSensingLocation:
-                self.timings["planning"] += time.perf_counter() - t0
                 self.back_off()
-                t0 = time.perf_counter()
                 if self.done:  # it touched something while backing off
                     return {}
                 loc = self._sensing_location(action)
@@ -341,16 +216,15 @@ class Episode:
         except NoValidSensingLocation as exc:
             self.aborted = f"no valid sensing location: {exc}"
             return {}
-        finally:
-            self.timings["planning"] += time.perf_counter() - t0
         self.target = np.asarray(loc.position, float)
         return {"distance": loc.distance, "angle": loc.angle, "angle_snapped": loc.angle_snapped,
                 "distance_clipped": loc.distance_clipped, "backed_off": backed_off}
 
     def _sensing_location(self, action):
         cfg = self.config
-        return place_sensing_location(self._filter.pose, action, self.frame.scan_angles, self.frame.scan_ranges,
-                                      cfg.sensing, cfg.safety, self.clearance_map(), self._placement_cache())
+        with self.timings.timed("planning"):
+            return place_sensing_location(self._filter.pose, action, self.frame.scan_angles, self.frame.scan_ranges,
+                                          cfg.sensing, cfg.safety, self.clearance_map(), self._placement_cache())
 
     def back_off(self, max_distance: float = 0.1, step: float = 0.02) -> int:
         """Drive straight to the reachable point within ``max_distance`` that is farthest from obstacles.
@@ -386,18 +260,18 @@ class Episode:
         n = max(1, int(np.ceil(k[sample] / step)))
         goals = pose[:2] + np.linspace(1.0 / n, 1.0, n)[:, None] * (end - pose[:2])
         self.target = end.copy() if self.target is None else self.target
-        record = self._follow(goals)
-        record["backoff_ticks"] = record["ticks"]
-        self._backoff = record
-        if record["collided"] or record["aborted"]:
+        log = self._follow(goals)
+        log.backoff_ticks = log.ticks
+        self._backoff = log
+        if log.collided or log.aborted:
             self.target = end.copy()
-            result = self._score(record, None)
+            result = self._score(log, None)
             self.trajectories.append(result)
             self.progress.sample(result.rmse_landmarks)
-            self.collided |= record["collided"]
-            self.aborted = record["aborted"] or self.aborted
+            self.collided |= log.collided
+            self.aborted = log.aborted or self.aborted
             self._backoff = None
-        return record["ticks"]
+        return log.ticks
 
     def set_target_point(self, point) -> None:
         """Use a prescribed world-frame sensing location (fixed-location scenarios)."""
@@ -419,70 +293,67 @@ class Episode:
         if self.done:
             raise RuntimeError("the episode is over; call reset()")
         cfg = self.config
-        t0 = time.perf_counter()
-        traj = make_trajectory(cfg.trajectory, self._filter.pose, self.target, action, n_goals=cfg.n_goals,
-                               action_scale=cfg.action_scale)
-        predicted = sweep_footprint(self.clearance_map(), np.vstack((self._filter.pose[:2], traj.goals)),
-                                    cfg.safety.robot_radius).as_dict()
-        self.timings["planning"] += time.perf_counter() - t0
+        with self.timings.timed("planning"):
+            traj = make_trajectory(cfg.trajectory, self._filter.pose, self.target, action, n_goals=cfg.n_goals,
+                                   action_scale=cfg.action_scale)
+            predicted = sweep_footprint(self.clearance_map(), np.vstack((self._filter.pose[:2], traj.goals)),
+                                        cfg.safety.robot_radius).as_dict()
         self.trajectory = traj
         backoff, self._backoff = self._backoff, None
-        record = self._follow(traj.goals, before=backoff)
-        result = self._score(record, predicted)
+        log = self._follow(traj.goals, before=backoff)
+        result = self._score(log, predicted)
         self.trajectories.append(result)
         self.progress.sample(result.rmse_landmarks)
-        self.collided |= record["collided"]
-        if record["aborted"]:
-            self.aborted = record["aborted"]
+        self.collided |= log.collided
+        if log.aborted:
+            self.aborted = log.aborted
         self.location = self.target.copy()
         self.prev_action = np.asarray(traj.action, float)
         return result
 
-    def _follow(self, goals: np.ndarray, before: dict | None = None) -> dict:
-        """Drive the goal sequence tick by tick; what the ticks produced, for scoring.
+    def _follow(self, goals: np.ndarray, before: TrajectoryLog | None = None) -> TrajectoryLog:
+        """Drive the goal sequence tick by tick; the log of what the ticks produced, for scoring.
 
-        ``before`` is the record of a back-off manoeuvre that is scored with these ticks.
+        ``before`` is the log of a back-off manoeuvre that is scored with these ticks: they
+        are added to it.
         """
         cfg = self.config
         tracker = GoalTracker(goals, PDGains(), dt=self.world.dt, max_v=self.max_v, max_w=self.max_w,
                               rotate=cfg.rotate)
         self.tracker = tracker
-        record = before or {"true": [], "est": [], "lm": [], "sum_k": 0.0, "sum_p": 0.0, "ticks": 0,
-                            "backoff_ticks": 0}
-        if before is not None:
-            record["backoff_ticks"] = before["ticks"]
-        record.update(collided=False, aborted=None)
-        n_before, discovered_before = self._filter.n_landmarks, int(self.discovered.sum())
-        first = len(record["est"])
+        if before is None:
+            log = TrajectoryLog(self._filter.n_landmarks, int(self.discovered.sum()))
+        else:
+            log = before
+            log.backoff_ticks = before.ticks
+        log.collided, log.aborted = False, None
+        first = len(log.est)
         while not tracker.done:
             g = int(tracker.index[0])
-            t0 = time.perf_counter()
-            command = tracker.command(self._filter.pose)
-            self.timings["planning"] += time.perf_counter() - t0
+            with self.timings.timed("planning"):
+                command = tracker.command(self._filter.pose)
             try:
                 summary = self._tick(command)
             except (PhysicsError, EstimationError) as exc:
-                record["aborted"] = f"{type(exc).__name__}: {exc}"
+                log.aborted = f"{type(exc).__name__}: {exc}"
                 break
             tracker.advance()
-            record["ticks"] += 1
-            record["sum_k"] += summary.trace_K
-            record["sum_p"] += summary.trace_P
-            record["true"].append(self.frame.pose_true)
-            record["est"].append(self._filter.pose)
-            record["lm"].append(self._filter.landmarks)
+            log.ticks += 1
+            log.sum_trace_K += summary.trace_K
+            log.sum_trace_P += summary.trace_P
+            log.true.append(self.frame.pose_true)
+            log.est.append(self._filter.pose)
+            log.landmarks.append(self._filter.landmarks)
             if self.on_tick is not None:
                 self.on_tick(TickRecord(self.tick, self.n_done, g, goals, self.target, self.frame.command,
                                         self.frame.pose_true, self._filter.state, self._filter.covariance, self.frame,
                                         self.frame.collided, summary))
             if self.frame.collided:
-                record["collided"] = True
+                log.collided = True
                 break
-        self._path.extend(pose[:2] for pose in record["est"][first:])
-        record["turn_ticks"] = int(tracker.held[0])
-        record.setdefault("n_before", n_before)
-        record.setdefault("discovered_before", discovered_before)
-        return record
+        self._path.extend(pose[:2] for pose in log.est[first:])
+        log.turn_ticks = int(tracker.held[0])
+        return log
 
     def _tick(self, command):
         frame = self.world.step(command)
@@ -494,36 +365,32 @@ class Episode:
         return summary
 
     def _filter_and_map(self, frame):
-        t0 = time.perf_counter()
-        summary = self._filter.step_frame(frame)
-        if self.recorder is not None:
-            self.recorder.record(summary, frame.odometry, frame.observations, frame.pose_true)
-        t1 = time.perf_counter()
-        self.mapper.update(self._filter.pose, frame.scan_angles, frame.scan_ranges, self.config.lidar.max_range)
-        self.timings["filter"] += t1 - t0
-        self.timings["mapper"] += time.perf_counter() - t1
+        with self.timings.timed("filter"):
+            summary = self._filter.step_frame(frame)
+            if self.recorder is not None:
+                self.recorder.record(summary, frame.odometry, frame.observations, frame.pose_true)
+        with self.timings.timed("mapper"):
+            self.mapper.update(self._filter.pose, frame.scan_angles, frame.scan_ranges, self.config.lidar.max_range)
         return summary
 
-    def _score(self, record: dict, predicted: dict | None) -> TrajectoryResult:
-        steps = len(record["true"])
+    def _score(self, log: TrajectoryLog, predicted: dict | None) -> TrajectoryResult:
+        steps = len(log.true)
         if steps:
             m = self._filter.n_landmarks
             padded = np.full((steps, m, 2), np.nan)
-            for k, lm in enumerate(record["lm"]):
+            for k, lm in enumerate(log.landmarks):
                 padded[k, : len(lm)] = lm
-            metrics = trajectory_rmse(np.array(record["true"]), np.array(record["est"]), self.landmark_truth(),
-                                      padded)
+            metrics = trajectory_rmse(np.array(log.true), np.array(log.est), self.landmark_truth(), padded)
         else:
             metrics = {"rmse_position": float("nan"), "rmse_orientation": float("nan"), "rmse_landmarks": float("nan")}
         return TrajectoryResult(
             index=self.n_done, steps=steps, rmse_position=metrics["rmse_position"],
             rmse_orientation=metrics["rmse_orientation"], rmse_landmarks=metrics["rmse_landmarks"],
-            sum_trace_K=float(record["sum_k"]), sum_trace_P=float(record["sum_p"]), collided=bool(record["collided"]),
+            sum_trace_K=float(log.sum_trace_K), sum_trace_P=float(log.sum_trace_P), collided=bool(log.collided),
             target_error=float(np.linalg.norm(self.world.pose[:2] - self.target)),
-            landmarks_discovered=int(self.discovered.sum()) - record["discovered_before"],
-            new_landmarks=self._filter.n_landmarks - record["n_before"], aborted=record["aborted"],
-            turn_ticks=record.get("turn_ticks", 0), backoff_ticks=record.get("backoff_ticks", 0),
-            predicted_collision=predicted)
+            landmarks_discovered=int(self.discovered.sum()) - log.discovered_before,
+            new_landmarks=self._filter.n_landmarks - log.n_before, aborted=log.aborted,
+            turn_ticks=log.turn_ticks, backoff_ticks=log.backoff_ticks, predicted_collision=predicted)
 
     def landmark_truth(self) -> np.ndarray:
         """True position behind each landmark slot of the state ``(n, 2)`` (NaN: no true landmark)."""

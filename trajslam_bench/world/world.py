@@ -14,12 +14,12 @@ controls, applied forces, ...) plus the sensor readings and warning counters, an
 
 from __future__ import annotations
 
-import time
 
 import mujoco
 import numpy as np
 
 from trajslam_bench.noise import DEFAULT_NOISE, NoiseProfile, get_profile
+from trajslam_bench.timing import Timings
 from trajslam_bench.world.arena import Arena
 from trajslam_bench.world.errors import ArenaError, PhysicsError
 from trajslam_bench.world.frame import SensorFrame
@@ -68,7 +68,7 @@ class World:
         self.episode_seed: int | None = None
         self.tick = 0
         self.frame: SensorFrame | None = None
-        self.timings = {"physics": 0.0, "sensing": 0.0}
+        self.timings = Timings("physics", "sensing")
         """Seconds spent in physics substeps and in sensing since construction."""
 
     # --- lifecycle ----------------------------------------------------------------------
@@ -133,17 +133,15 @@ class World:
         u = np.asarray(command, dtype=float).reshape(-1)
         if u.shape != (2,) or not np.all(np.isfinite(u)):
             raise ValueError(f"command must be two finite numbers (v, w), got {command!r}")
-        t0 = time.perf_counter()
-        collided = self.physics_step(u)
-        t1 = time.perf_counter()
-        wheels = self.data.qpos[self._wheel_qpos]
-        wheel_speeds = (wheels - self._wheel_angles) / self.dt
-        self._wheel_angles = wheels.copy()
-        odometry = self.robot.body_velocity(wheel_speeds) + self._rng.normal(0.0, self._odometry_std)
-        self.tick += 1
-        self.frame = self._sense(odometry, u, collided)
-        self.timings["physics"] += t1 - t0
-        self.timings["sensing"] += time.perf_counter() - t1
+        with self.timings.timed("physics"):
+            collided = self.physics_step(u)
+        with self.timings.timed("sensing"):
+            wheels = self.data.qpos[self._wheel_qpos]
+            wheel_speeds = (wheels - self._wheel_angles) / self.dt
+            self._wheel_angles = wheels.copy()
+            odometry = self.robot.body_velocity(wheel_speeds) + self._rng.normal(0.0, self._odometry_std)
+            self.tick += 1
+            self.frame = self._sense(odometry, u, collided)
         return self.frame
 
     def physics_step(self, u: np.ndarray) -> bool:
