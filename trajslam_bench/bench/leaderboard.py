@@ -31,8 +31,8 @@ import numpy as np
 
 from trajslam_bench.bench import efficiency, stats
 from trajslam_bench.bench.harness import BACKENDS, DECISION_TIMEOUT_S, contenders, evaluate, plan
-from trajslam_bench.bench.outputs import atomic_write_bytes, atomic_write_text
-from trajslam_bench.bench.records import TIDY_COLUMNS, EpisodeRecord, RunManifest, git_commit, strict_json, tidy_row
+from trajslam_bench.io import atomic_write_bytes, atomic_write_text, git_commit, strict_json
+from trajslam_bench.bench.records import TIDY_COLUMNS, EpisodeRecord, RunManifest, tidy_row
 from trajslam_bench.bench.store import ResultStore
 from trajslam_bench.bench.tracks import Track, get_track, tracks as all_tracks
 from trajslam_bench.contract import Level

@@ -37,40 +37,18 @@ fields existed lack them, and load with their defaults: NaN, ``None``, empty):
 
 from __future__ import annotations
 
-import math
-import subprocess
-from dataclasses import asdict, dataclass, field, fields, is_dataclass
-from pathlib import Path
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 from collections.abc import Iterable, Mapping, Sequence
 
-import numpy as np
-
+# strict_json and git_commit live in trajslam_bench.io; they stay importable from here
+from trajslam_bench.io import git_commit, strict_json
 from trajslam_bench.metrics import average_metrics, collision_free_trajectories
 
 __all__ = ["EpisodeRecord", "RunManifest", "episode_metrics", "efficiency_metrics", "strict_json", "git_commit",
            "TIDY_COLUMNS", "tidy_row", "trajectory_rows", "columns"]
 
 _NAN = float("nan")
-
-
-def strict_json(value: Any) -> Any:
-    """``value`` with numpy types made plain and non-finite floats made ``None``."""
-    if is_dataclass(value) and not isinstance(value, type):
-        value = asdict(value)
-    if isinstance(value, dict):
-        return {str(k): strict_json(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [strict_json(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return strict_json(value.tolist())
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    return value
 
 
 def episode_metrics(episode) -> dict:
@@ -241,23 +219,6 @@ def columns(rows: Sequence[Mapping[str, Any]], order: Iterable[str] = ()) -> dic
     """Rows as ``{column: [value per row]}`` (pandas' ``orient="list"``), ``order``'s columns first."""
     names = list(dict.fromkeys([*order, *(k for r in rows for k in r)]))
     return {k: [r.get(k) for r in rows] for k in names}
-
-
-def git_commit(path: str | Path | None = None) -> str | None:
-    """The git commit of the checkout holding ``path`` (the package by default), if any.
-
-    ``-dirty`` is appended when tracked files under ``path`` differ from the commit.
-    """
-    where = Path(path) if path is not None else Path(__file__).resolve().parents[1]
-    try:
-        out = subprocess.run(["git", "-C", str(where), "rev-parse", "HEAD"], capture_output=True, text=True,
-                             timeout=5, check=True).stdout.strip()
-        # dirty means the scoring code differs from the commit: a regenerated leaderboard/ beside it does not count
-        dirty = subprocess.run(["git", "-C", str(where), "status", "--porcelain", "--untracked-files=no", "--", "."],
-                               capture_output=True, text=True, timeout=5).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out + ("-dirty" if dirty else "") if out else None
 
 
 @dataclass

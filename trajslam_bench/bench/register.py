@@ -23,8 +23,7 @@ import warnings
 
 from trajslam_bench.agents.sb3_policy import (CheckpointError, check_json_spaces, check_spaces, checkpoint_json,
                                               load_policy, load_sb3_model)
-from trajslam_bench.bench.outputs import atomic_write_text
-from trajslam_bench.bench.records import git_commit, strict_json
+from trajslam_bench.io import atomic_write_text, git_commit, strict_json
 from trajslam_bench.envs.episode import EpisodeConfig
 from trajslam_bench.envs.observations import observation_fingerprint
 

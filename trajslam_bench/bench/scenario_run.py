@@ -22,8 +22,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from trajslam_bench.bench.harness import BACKENDS, EpisodeTask, evaluate
-from trajslam_bench.bench.outputs import atomic_write_text, check_output, check_output_dir
-from trajslam_bench.bench.records import TIDY_COLUMNS, EpisodeRecord, columns, strict_json, tidy_row, trajectory_rows
+from trajslam_bench.io import atomic_write_text, check_output, check_output_dir, strict_json
+from trajslam_bench.bench.records import TIDY_COLUMNS, EpisodeRecord, columns, tidy_row, trajectory_rows
 from trajslam_bench.bench.runner import run_protocol
 from trajslam_bench.bench.tracks import one_off_track
 from trajslam_bench.contract import PRESCRIBED, Level

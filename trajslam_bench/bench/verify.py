@@ -110,7 +110,7 @@ class VerifyReport:
         return out
 
     def as_dict(self) -> dict:
-        from trajslam_bench.bench.records import strict_json
+        from trajslam_bench.io import strict_json
 
         return strict_json({"folder": self.folder, "passed": self.passed, "match_share": self.match_share,
                             "min_match": self.min_match, "rtol": RTOL, "counts": self.counts(),

@@ -14,7 +14,7 @@ def _cmd_consistency(args: argparse.Namespace) -> int:
     import json
 
     from trajslam_bench.bench.consistency import format_consistency, profile_consistency
-    from trajslam_bench.bench.outputs import atomic_write_text, check_output
+    from trajslam_bench.io import atomic_write_text, check_output
 
     if args.json:
         check_output(args.json, "--json", (".json",))
@@ -32,7 +32,7 @@ def _cmd_filter(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from trajslam_bench.bench.outputs import IMAGE_SUFFIXES, atomic_write_text, check_output
+    from trajslam_bench.io import IMAGE_SUFFIXES, atomic_write_text, check_output
     from trajslam_bench.logs import log_picture, read_log, run_log
 
     for option, path, suffixes in (("--png", args.png, IMAGE_SUFFIXES), ("--json", args.json, (".json",)),

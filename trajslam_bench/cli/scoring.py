@@ -56,7 +56,7 @@ EXIT_EPISODES_FAILED = 3
 
 def _cmd_leaderboard(args: argparse.Namespace) -> int:
     from trajslam_bench.bench.leaderboard import run_leaderboard
-    from trajslam_bench.bench.outputs import check_output_dir
+    from trajslam_bench.io import check_output_dir
 
     check_output_dir(args.out, "--out")
     _check_backend(args)
@@ -88,7 +88,7 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
 def _cmd_verify(args: argparse.Namespace) -> int:
     import json
 
-    from trajslam_bench.bench.outputs import atomic_write_text, check_output
+    from trajslam_bench.io import atomic_write_text, check_output
     from trajslam_bench.bench.verify import format_report, verify_leaderboard
 
     if args.json:

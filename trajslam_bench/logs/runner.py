@@ -89,7 +89,7 @@ class LogRun:
 
     def as_dict(self) -> dict:
         """Strict-JSON summary: metrics, final pose, landmarks, their slot ids, pose covariance."""
-        from trajslam_bench.bench.records import strict_json
+        from trajslam_bench.io import strict_json
 
         return strict_json({"metrics": self.metrics, "pose": self.ekf.pose, "landmarks": self.ekf.landmarks,
                             "slot_ids": list(self.ekf.slot_ids), "pose_covariance": self.ekf.pose_covariance})

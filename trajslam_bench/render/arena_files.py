@@ -24,7 +24,7 @@ def write_arena(scenario: str | Scenario, seed: int, output: str | None = None, 
         OutputError: a path that cannot be written or has the wrong suffix.
         ArenaError: a bad scenario.
     """
-    from trajslam_bench.bench.outputs import IMAGE_SUFFIXES, atomic_write_text, check_output
+    from trajslam_bench.io import IMAGE_SUFFIXES, atomic_write_text, check_output
     from trajslam_bench.render import arena_picture
     from trajslam_bench.world import World
     from trajslam_bench.world.sensors import LidarConfig

@@ -55,8 +55,7 @@ def write_checkpoint(model: Any, out: Path, state: dict[str, Any]) -> Path:
     ``state`` (without ``dir``, which this fills in) is what a resumed run reads back; the
     older checkpoints are removed once the new one is complete.
     """
-    from trajslam_bench.bench.outputs import atomic_write_text
-    from trajslam_bench.bench.records import strict_json
+    from trajslam_bench.io import atomic_write_text, strict_json
 
     root = out / CHECKPOINTS
     name = f"step-{model.num_timesteps:09d}"

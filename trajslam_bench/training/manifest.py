@@ -8,8 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from trajslam_bench.bench.outputs import atomic_write_text
-from trajslam_bench.bench.records import git_commit, strict_json
+from trajslam_bench.io import atomic_write_text, git_commit, strict_json
 from trajslam_bench.fingerprint import environment_fingerprint
 from trajslam_bench.training.checkpoints import utc_now
 from trajslam_bench.training.config import TrainConfig

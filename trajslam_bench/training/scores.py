@@ -15,8 +15,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from trajslam_bench.bench.outputs import atomic_write_text
-from trajslam_bench.bench.records import strict_json
+from trajslam_bench.io import atomic_write_text, strict_json
 from trajslam_bench.bench.tracks import get_track
 
 __all__ = ["track_scores", "attach_scores", "per_seed_wins"]

@@ -28,7 +28,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from trajslam_bench.training.config import TrainConfig
-from trajslam_bench.bench.outputs import atomic_write_text
+from trajslam_bench.io import atomic_write_text
 from trajslam_bench.training.curves import read_csv, save_figure
 from trajslam_bench.training.train import TrainResult, train
 

@@ -106,7 +106,7 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
     """
     import torch as th
 
-    from trajslam_bench.bench.records import git_commit
+    from trajslam_bench.io import git_commit
     from trajslam_bench.envs import HighLevelEnv, LowLevelEnv
     from trajslam_bench.training.callbacks import TrainingMonitor
     from trajslam_bench.training.checks import FiniteCheck

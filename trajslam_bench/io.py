@@ -1,17 +1,28 @@
-"""Output files of the command line: checked before any work starts, written atomically.
+"""Input and output helpers that every part of the suite shares: output files and strict JSON.
 
-A long run that fails at its end because ``--json /no/such/dir/x.json`` cannot be written
-loses everything; :func:`check_output` finds that out before the first episode, with a
-message that names the option. :func:`atomic_write_text` writes next to the target and
-renames, so a reader never sees half a file and a failed write leaves nothing behind.
+* Output files of the command line are checked before any work starts and written
+  atomically. A long run that fails at its end because ``--json /no/such/dir/x.json``
+  cannot be written loses everything; :func:`check_output` finds that out before the first
+  episode, with a message that names the option. :func:`atomic_write_text` writes next to
+  the target and renames, so a reader never sees half a file and a failed write leaves
+  nothing behind.
+* :func:`strict_json` makes a value strict JSON (RFC 8259: numpy types plain, no ``NaN``).
+* :func:`git_commit` names the code that produced a file (manifests of runs and baselines).
 """
 
 from __future__ import annotations
 
+import math
 import os
+import subprocess
+from dataclasses import asdict, is_dataclass
 from pathlib import Path
+from typing import Any
 
-__all__ = ["OutputError", "check_output", "check_output_dir", "atomic_write_text", "IMAGE_SUFFIXES"]
+import numpy as np
+
+__all__ = ["OutputError", "check_output", "check_output_dir", "atomic_write_text", "atomic_write_bytes",
+           "IMAGE_SUFFIXES", "strict_json", "git_commit"]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 
@@ -85,3 +96,39 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
         tmp.unlink(missing_ok=True)
         raise
     return p
+
+
+def strict_json(value: Any) -> Any:
+    """``value`` with numpy types made plain and non-finite floats made ``None``."""
+    if is_dataclass(value) and not isinstance(value, type):
+        value = asdict(value)
+    if isinstance(value, dict):
+        return {str(k): strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return strict_json(value.tolist())
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
+def git_commit(path: str | Path | None = None) -> str | None:
+    """The git commit of the checkout holding ``path`` (the package by default), if any.
+
+    ``-dirty`` is appended when tracked files under ``path`` differ from the commit.
+    """
+    where = Path(path) if path is not None else Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(["git", "-C", str(where), "rev-parse", "HEAD"], capture_output=True, text=True,
+                             timeout=5, check=True).stdout.strip()
+        # dirty means the scoring code differs from the commit: a regenerated leaderboard/ beside it does not count
+        dirty = subprocess.run(["git", "-C", str(where), "status", "--porcelain", "--untracked-files=no", "--", "."],
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out + ("-dirty" if dirty else "") if out else None
