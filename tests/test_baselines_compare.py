@@ -5,10 +5,8 @@ level and the default :class:`EpisodeConfig` (Mahalanobis association, calibrate
 noise, the suite's safety margin and rotate-to-heading follower), ``greedy-uncertainty``
 must map the landmarks more accurately than ``random`` trajectories on each scenario, and
 by at least 10 % over the two together. Episodes are short and one association slip moves
-a seed's score by tens of percent, so the per-scenario margin is not asserted: measured
-here (one episode per seed), landmarks-15 0.0379 m against random's 0.0415 m, wall-1 about
-0.70 x random. The whole test runs in well under a minute (one Episode per scenario,
-reused across seeds and agents).
+a seed's score by tens of percent, so the per-scenario margin is not asserted (the README
+has the measured RMSEs). One Episode per scenario is reused across seeds and agents.
 """
 
 from __future__ import annotations

@@ -128,31 +128,9 @@ class GreedyUncertainty(Agent):
        and no threshold applies. When every candidate is blocked, the one keeping
        farthest from obstacles is returned.
 
-    Measured (``nearest-landmark`` high level, default ``EpisodeConfig`` with its calibrated
-    filter, mean of the test seeds 12, 1111, 98, 4321, 123, one episode each; landmark RMSE /
-    position RMSE in m / collisions):
-
-    ==================  ======================  ======================
-    low level           landmarks-15            wall-1
-    ==================  ======================  ======================
-    random              0.0333 / 0.0324 / 0     0.0327 / 0.0248 / 1
-    shortest-path       0.0197 / 0.0191 / 0     0.0265 / 0.0229 / 0
-    greedy, plain K&R   0.0209 / 0.0167 / 0     0.0210 / 0.0168 / 0
-    greedy (defaults)   0.0210 / 0.0204 / 0     0.0264 / 0.0216 / 0
-    ==================  ======================  ======================
-
-    "plain K&R" is ``slip=None, turn_cost=0, gain_threshold=0, max_w=12.5`` (the rollout at
-    the wheels' turn-rate limit); ``slip=(0.55, 0.33)`` chose as the defaults did on every
-    seed here. Before the filter corrected the odometry's turn-rate scale (constant ``Q``,
-    ``slip=(0.55, 0.33)``), the defaults gave 0.0200 / 0.0314 against random's 0.0288 /
-    0.0392 and the plain search's 0.0441 / 0.0532 (landmarks-15 / wall-1, the follower then
-    also at the wheels' limit): with the calibrated filter the plain search's loops no
-    longer cost it accuracy on these seeds. On 14 other seeds (1 to 15 without 12) that earlier setup gave 0.0519 /
-    0.0409 against random's 0.0683 / 0.0495, the straight line 0.0484 / 0.0341. Episodes
-    are short (ten 2.5 s trajectories) and single association failures dominate a seed's
-    score, so five seeds differ by tens of percent. One decision takes about 80 ms (median)
-    on one core with 30 landmarks and all 17 candidates open, 25 ms with 6; the simulated
-    EKF updates are most of it, the rollout being vectorised over the candidates.
+    The simulated EKF updates are most of a decision's cost (the rollout is vectorised over
+    the candidates). How the defaults compare with the plain search and the other low-level
+    baselines, and what a decision costs, is in the README (the closed loop's agents).
 
     Args:
         n_candidates: random candidates besides the straight line.
@@ -162,9 +140,8 @@ class GreedyUncertainty(Agent):
         score: ``"sum"`` or ``"final"``.
         update_stride: apply the simulated observations only every ``update_stride``-th
             tick (counted back from the last); every tick still predicts and is scored.
-            The default 2 halves the cost (about 85 ms instead of 110 to 150 ms per
-            decision with 30 landmarks on one core) and picked the same candidate as the
-            exact ``1`` in 26 of 28 recorded decisions.
+            The default 2 halves the cost and nearly always picks the candidate the exact
+            ``1`` picks.
         robot: the base whose limits and wheel saturation the ``"pd"`` rollout applies
             (``None``: ``context.robot``, else the suite's default base).
         slip: the odometry noise of the simulation (step 4): ``"filter"`` (the context's

@@ -5,7 +5,7 @@ materials; ``robot.xml``: the differential-drive base). MuJoCo's own model-editi
 (``mujoco.MjSpec``) adds one box geom per wall or obstacle and attaches the robot at the
 start pose; ``MjSpec.to_xml`` gives an ordinary standalone MJCF that
 ``mujoco.MjModel.from_xml_path`` loads. (dm_control's ``mjcf`` module does the same job
-about 15 times slower: 70 ms against 4.6 ms for a 15-wall arena, measured here.)
+an order of magnitude slower; the README's world section has the figures.)
 
 Naming, relied on by :mod:`trajslam_bench.world.user_arena` to read a file back:
 ``boundary_<i>``, ``wall_<i>``, ``obstacle_<i>`` box geoms; ``landmark_<i>`` sites for
