@@ -26,7 +26,7 @@ import hashlib
 import json
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Any
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 from trajslam_bench.contract import DEFAULT_PARTNER, Level
 from trajslam_bench.envs.episode import EpisodeConfig
@@ -180,8 +180,8 @@ def _high(scenario: str, description: str, thesis: str = "") -> Track:
                  description=description, thesis=thesis)
 
 
-def one_off_track(scenario: str | Scenario, level: Level, partner: str, *, seeds: tuple[int, ...] = TEST_SEEDS,
-                  episodes: int = 20, config: Mapping[str, Any] | None = None) -> Track:
+def one_off_track(scenario: str | Scenario, level: Level, partner: str, *, seeds: Sequence[int], episodes: int,
+                  config: Mapping[str, Any] | None = None) -> Track:
     """A track that is not registered: one pair on one scenario, as ``trajslam-bench run`` scores it.
 
     Named ``run-SCENARIO``, version 0 (nothing is stored under it), with the metrics and
