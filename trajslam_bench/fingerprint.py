@@ -14,13 +14,16 @@ an episode.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import platform
 import sys
 from importlib import metadata
+from pathlib import Path
 from typing import Any
 
-__all__ = ["SCORE_PACKAGES", "CPU_VARIABLES", "environment_fingerprint", "fingerprint_differences", "cpu_model"]
+__all__ = ["SCORE_PACKAGES", "CPU_VARIABLES", "environment_fingerprint", "fingerprint_differences", "cpu_model",
+           "code_fingerprint"]
 
 SCORE_PACKAGES = ("mujoco", "numpy", "scipy", "numba", "llvmlite", "opencv-python-headless", "torch",
                   "stable-baselines3", "gymnasium", "filterpy", "shapely", "dm-control", "rliable",
@@ -127,3 +130,22 @@ def fingerprint_differences(recorded: dict | None, current: dict | None) -> list
 
     walk(recorded, current, "")
     return out
+
+
+_FINGERPRINT: str | None = None
+
+
+def code_fingerprint() -> str:
+    """SHA-256 prefix of the package's Python sources and assets (what decides the numbers).
+
+    Two processes that give the same one run the same code: a Ray worker and its driver, an
+    agent's process and the worker that started it.
+    """
+    global _FINGERPRINT
+    if _FINGERPRINT is None:
+        root = Path(__file__).resolve().parent
+        h = hashlib.sha256()
+        for path in sorted(p for pattern in ("**/*.py", "mjcf/*.xml") for p in root.glob(pattern)):
+            h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+        _FINGERPRINT = h.hexdigest()[:16]
+    return _FINGERPRINT

@@ -244,7 +244,7 @@ def _spec_bytes(spec: AgentSpec) -> bytes:
 def _fingerprint() -> str:
     # a fresh interpreter imports the package from disk: one edited or reinstalled since the
     # worker started would answer with other code (and other numbers)
-    from trajslam_bench.bench.ray_backend import code_fingerprint
+    from trajslam_bench.fingerprint import code_fingerprint
 
     return code_fingerprint()
 

@@ -48,6 +48,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from trajslam_bench.bench.worker import (DECISION_TIMEOUT_S, EpisodeTask, default_workers, failed_record, run_batch,
                                          spec_key)
 from trajslam_bench.bench.records import EpisodeRecord
+from trajslam_bench.fingerprint import code_fingerprint
 from trajslam_bench.bench.tracks import Track
 from trajslam_bench.registry import AgentSpec
 
@@ -103,21 +104,6 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
 
 
 # ---------------------------------------------------------------------------- the code a worker runs
-_FINGERPRINT: str | None = None
-
-
-def code_fingerprint() -> str:
-    """SHA-256 prefix of the package's Python sources and assets (what decides the numbers)."""
-    global _FINGERPRINT
-    if _FINGERPRINT is None:
-        root = Path(__file__).resolve().parents[1]
-        h = hashlib.sha256()
-        for path in sorted(p for pattern in ("**/*.py", "mjcf/*.xml") for p in root.glob(pattern)):
-            h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
-        _FINGERPRINT = h.hexdigest()[:16]
-    return _FINGERPRINT
-
-
 class CodeMismatch(RuntimeError):
     """A Ray worker runs other trajslam-bench code than the driver (its numbers would differ)."""
 
