@@ -31,10 +31,10 @@ or signal); a worker whose in-process agent is inside one call (``build``, ``res
 ``act``) for longer than the time limit is killed and its episode recorded as failed.
 Workers and agent processes end with their parent, even when it is killed with SIGKILL
 (Linux: ``PR_SET_PDEATHSIG``; elsewhere a watchdog thread that notices the parent is gone
-within a second). :func:`~trajslam_bench.bench.worker.run_batch` (what a pool worker and a Ray task both
-run) isolates agents the same way and turns exceptions into failed records, but cannot outlive ``os._exit`` of an agent
-run in-process: the Ray backend relies on Ray's own worker processes and task retries for
-that.
+within a second). :func:`~trajslam_bench.bench.worker.run_batch` (what a pool worker and
+a Ray task both run) isolates agents the same way and turns exceptions into failed records,
+but cannot outlive ``os._exit`` of an agent run in-process: the Ray backend relies on Ray's
+own worker processes and task retries for that.
 """
 
 from __future__ import annotations
@@ -47,7 +47,6 @@ import time
 from collections import deque
 from multiprocessing.connection import wait as wait_ready
 from collections.abc import Callable, Iterable, Sequence
-
 
 from trajslam_bench.bench import ray_backend
 from trajslam_bench.bench.agent_process import die_with_parent, enter_worker, exit_reason, one_thread
