@@ -4,7 +4,8 @@ A scoring run is a list of :class:`EpisodeTask` (track, agent, seed, episode ind
 pure function of its identity. :func:`evaluate` skips the ones a
 :class:`~trajslam_bench.bench.store.ResultStore` already holds, runs the rest in batches
 on a pool of supervised worker processes (both cores by default) and
-appends each finished episode to the store as it arrives. In a worker, each track's
+appends each finished episode to the store as it arrives. In a worker
+(:mod:`~trajslam_bench.bench.worker`, which both backends run), each track's
 :class:`~trajslam_bench.envs.episode.Episode` and each agent are built once and reused for
 every episode of the run. ``backend="ray"`` runs the same batches as Ray tasks instead
 (:mod:`trajslam_bench.bench.ray_backend`: a local Ray instance, or a cluster), with the same
