@@ -207,29 +207,13 @@ def calibrated_profile(base: str | NoiseProfile = THESIS, *, q=None, slip=None, 
 __all__.append("calibrated_profile")
 
 #: Odometry calibration of the MuJoCo base, ``(s_v, s_w)`` (the ``calibrated`` profile's
-#: ``odometry_scale``): the odometry over-reads the turn rate by 2.2 % (the wheels slip on
-#: turns: the base turns as if they stood 2.2 % farther apart than they do), so the filter takes
-#: ``0.9789 w`` for the reported ``w``. Measured with ``estimation.fit_odometry_scale`` (slope
-#: of the reported on the true velocity, true motion against odometry) over landmarks-30
-#: seeds 1..6 with frontier sensing locations, shortest-path and random Bezier trajectories
-#: (3335 ticks, driven by the filter before this correction;
-#: ``trajslam_bench.bench.consistency.calibrate_odometry_noise``): ``s_w = 0.9789 +- 0.0008``
-#: (standard error over the 12 runs), the same within 1 % from 0.05 to 5 rad/s;
-#: ``s_v = 0.994 +- 0.009``, not different from 1, so left at 1. Run again with the corrected
-#: filter (other trajectories): ``s_w = 0.9784 +- 0.0006``, ``s_v = 0.997``.
+#: ``odometry_scale``): the odometry over-reads the turn rate by 2.2 %, so the filter takes
+#: ``0.9789 w`` for the reported ``w``; ``s_v`` is not different from 1. Fitted on the
+#: calibration seeds (:func:`trajslam_bench.bench.consistency.calibrate_odometry_noise`; the
+#: README's "How the calibrated profile was measured" gives the fits and their errors).
 MEASURED_ODOMETRY_SCALE = (1.0, 0.9789)
-#: Odometry noise of the MuJoCo base under the ``thesis`` profile after that correction, per
-#: 0.1 s tick, measured with ``estimation.fit_odometry_noise`` on the same runs (the w
-#: residuals do not depend on the motion model, the v residuals of the Euler and exact-arc
-#: inversions agree to 1 %): ``var e_v`` 0.0093 +- 0.0004 with no significant dependence on
-#: speed or turn rate, so the injected 0.01 is kept; ``var e_w = 0.00253 + 0.00021 |w|``
-#: (+- 0.00014 and 0.00011). Before the correction the scale error read as turn-rate noise,
-#: ``0.00245 + 0.00119 |w|``. The v-w correlation is 0.01, left out. (The rerun with the
-#: corrected filter: ``var e_v = 0.0091 + 0.0049 |v|``, 0.0100 at the usual 0.2 m/s, and
-#: ``var e_w = 0.00264`` with no significant slip: the same noise within its errors.) On 20
-#: landmarks-15 episodes of other non-test seeds (1..21 without 12, frontier + shortest-path,
-#: 5393 ticks) the same fits give ``s_w = 0.9768 +- 0.0006`` and ``var e_w = 0.00226 + 0.00020 |w|``, and
-#: ``var e_v`` 0.0099: the scale and the slip carry over, the base yaw noise is 10 % lower.
+#: Odometry noise of the base after that correction, per 0.1 s tick, from the same runs:
+#: ``var e_v`` is the injected 0.01; ``var e_w = 0.00253 + 0.00021 |w|``.
 MEASURED_THESIS_Q = (0.01, 0.00253)
 #: ``slip`` of the ``calibrated`` profile: variance of ``w`` per rad/s of turn rate (see above).
 MEASURED_THESIS_SLIP = (0.0, 0.0, 0.0, 0.00021)
