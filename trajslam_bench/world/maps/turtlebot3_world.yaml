@@ -1,0 +1,9 @@
+image: turtlebot3_world.pgm
+resolution: 0.050000
+origin: [-10.000000, -10.000000, 0.000000]
+negate: 0
+occupied_thresh: 0.65
+free_thresh: 0.196
+
+# trajslam-bench: the arena is this map at half size (ROS tools ignore the key)
+scale: 0.5
