@@ -232,7 +232,7 @@ def write_leaderboard(out: str | Path, tracks: Sequence[Track], records: Sequenc
         level_specs = [s for s in specs if s.level == track.level]
         rows = track_rows(track, recs, level_specs)
         label, unit = METRIC_LABELS.get(track.metric, (track.metric, ""))
-        page = [f"# {track.name} (v{track.version})", "", f"{track.description}. Scenario `{track.scenario}`; the "
+        page = [f"# {track.name} (v{track.version})", "", f"{track.description}. Scenario `{track.scenario_name}`; the "
                 f"agent plays the **{track.level}** level, the partner `{track.partner}` the {track.partner_level} "
                 f"level." + (f" Thesis: {track.thesis}." if track.thesis else ""), "",
                 _table(track, rows), f"![per-seed scores](plots/{track.name}.png)", ""]
@@ -259,7 +259,7 @@ def write_leaderboard(out: str | Path, tracks: Sequence[Track], records: Sequenc
             _plot(track, rows, out / "plots" / f"{track.name}.png")
             written.append(out / "plots" / f"{track.name}.png")
         best = f"`{rows[0].spec.name}` {_fmt(rows[0].estimate['mean'], track.metric)}" if rows else "-"
-        index.append(f"| [{track.name}]({track.name}.md) | {track.level} | `{track.scenario}` | `{track.partner}` | "
+        index.append(f"| [{track.name}]({track.name}.md) | {track.level} | `{track.scenario_name}` | `{track.partner}` | "
                      f"{label}{f' ({unit})' if unit else ''}, {'higher' if track.higher_is_better else 'lower'} "
                      f"better | {best} | {track.thesis or '-'} |")
     atomic_write_text(out / "README.md", "\n".join(index) + "\n")
@@ -298,7 +298,8 @@ def make_manifest(tracks: Sequence[Track], specs: Sequence[AgentSpec]) -> RunMan
     from trajslam_bench.envs.observations import observation_fingerprint
     from trajslam_bench.fingerprint import environment_fingerprint
 
-    configs = {t.name: strict_json(asdict(t.episode_config())) for t in tracks}
+    # an arena file's track holds its Scenario object: the manifest names it
+    configs = {t.name: strict_json({**asdict(t.episode_config()), "scenario": t.scenario_name}) for t in tracks}
     prints = {}
     for t in tracks:
         prints[t.level] = observation_fingerprint(t.level, t.episode_config())

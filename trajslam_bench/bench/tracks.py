@@ -18,6 +18,10 @@ landmarks and with one wall, each behind the thesis's nearest-unobserved-landmar
 heuristic; coverage among 15 landmarks and with one wall, each above the straight line.
 The others are harder arenas for both levels; their low-level tracks sit behind frontier
 exploration, which uses no ground truth and does not get stuck behind walls.
+
+Any arena file (an MJCF arena, a ROS map YAML, a room polygon JSON) is a track too, named
+``PATH:LEVEL`` wherever a track name goes (:func:`arena_track`): the built-in tracks' partners,
+metrics and protocol on that arena, so a user's own map is scored as the built-in arenas are.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
 from typing import Any
 from collections.abc import Mapping
 
@@ -35,7 +40,7 @@ from trajslam_bench.seeding import TEST_SEEDS
 from trajslam_bench.world.mjcf_builder import MJCF_DIR
 from trajslam_bench.world.scenarios import Scenario, get_scenario
 
-__all__ = ["Track", "TEST_SEEDS", "get_track", "track_names", "register_track", "tracks", "episode_config_payload",
+__all__ = ["Track", "TEST_SEEDS", "get_track", "arena_track", "track_names", "register_track", "tracks", "episode_config_payload",
            "PINNED_DIGESTS"]
 
 _LOW_METRICS = ("rmse_landmarks", "rmse_position", "rmse_orientation")
@@ -234,15 +239,68 @@ def tracks() -> list[Track]:
     return list(_TRACKS.values())
 
 
+def _arena_suffixes() -> tuple[str, ...]:
+    from trajslam_bench.world.polygon_map import POLYGON_SUFFIXES
+    from trajslam_bench.world.ros_map import MAP_SUFFIXES
+    from trajslam_bench.world.user_arena import MJCF_SUFFIXES
+
+    return MJCF_SUFFIXES + MAP_SUFFIXES + POLYGON_SUFFIXES
+
+
+def _arena_spec(name: str) -> tuple[str, Level] | None:
+    path, sep, level = name.rpartition(":")
+    if sep and level in ("high", "low") and Path(path).suffix.lower() in _arena_suffixes():
+        return path, level  # type: ignore[return-value]
+    return None
+
+
+def arena_track(spec: str) -> Track:
+    """The track of an arena file at one level: ``spec`` is ``"PATH:LEVEL"``.
+
+    ``PATH`` is anything :func:`~trajslam_bench.world.scenarios.get_scenario` reads as a
+    file (an MJCF arena, a ROS map YAML with its ``scale:``, a room polygon JSON) and
+    ``LEVEL`` ``high`` or ``low``. The track is what the built-in tracks of that level are
+    on their arenas: partner ``shortest-path`` under a high-level agent and ``frontier``
+    above a low-level one, the same metrics, the five test seeds x 20 episodes. It is
+    named ``<file stem>-<level>``, version 1. Its records are keyed by that name, so a run
+    that resumes after the file was edited would mix arenas: score an edited map into a new
+    folder or with ``--fresh``.
+
+    Raises:
+        KeyError: ``spec`` is not ``PATH:LEVEL`` with a known file ending, or its name is a
+            registered track's.
+        ArenaError: the file cannot be read as an arena (the message names it).
+    """
+    parsed = _arena_spec(spec)
+    if parsed is None:
+        raise KeyError(f"{spec!r} is not an arena track: PATH:high or PATH:low, PATH ending in "
+                       f"{' / '.join(_arena_suffixes())}")
+    path, level = parsed
+    scenario = get_scenario(path)
+    name = f"{scenario.name}-{level}"
+    if name in _TRACKS:
+        raise KeyError(f"{spec!r}: its track name {name!r} is a registered track's; rename the file")
+    if level == "high":
+        return Track(name, 1, scenario, "high", "shortest-path", _HIGH_METRICS, True,
+                     description=f"landmark coverage on the arena of {path}")
+    return Track(name, 1, scenario, "low", "frontier", _LOW_METRICS, False,
+                 description=f"trajectory RMSE on the arena of {path}")
+
+
 def get_track(name: str | Track) -> Track:
-    """A track by name (a :class:`Track` passes through).
+    """A track by name, or an arena file's track named ``PATH:LEVEL`` (:func:`arena_track`);
+    a :class:`Track` passes through.
 
     Raises:
         KeyError: unknown name (the message lists the known ones).
+        ArenaError: ``PATH:LEVEL`` names a file that is not a valid arena.
     """
     if isinstance(name, Track):
         return name
+    if name not in _TRACKS and _arena_spec(name) is not None:
+        return arena_track(name)
     try:
         return _TRACKS[name]
     except KeyError:
-        raise KeyError(f"unknown track {name!r}; known: {', '.join(_TRACKS)}") from None
+        raise KeyError(f"unknown track {name!r}; known: {', '.join(_TRACKS)} (or an arena file's PATH:high, "
+                       f"PATH:low)") from None

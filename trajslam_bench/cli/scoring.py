@@ -161,7 +161,9 @@ def add_leaderboard(sub: argparse._SubParsersAction) -> None:
                                    "status: 0 every episode finished; 3 the leaderboard was written but some "
                                    "episodes failed (each agent's first reason is printed); 2 an error before "
                                    "scoring (another run holds --out, a contradicting store); 130 interrupted.")
-    p.add_argument("--tracks", type=_names, default=None, help="comma-separated tracks (default: all)")
+    p.add_argument("--tracks", type=_names, default=None,
+                   help="comma-separated tracks, or an arena file's track as PATH:high / PATH:low (a map YAML, room "
+                        "polygon JSON or MJCF arena; default: every registered track)")
     p.add_argument("--agents", type=_names, default=None, help="comma-separated agents (default: all registered)")
     p.add_argument("--episodes", type=_positive, default=None, help="episodes per seed (default: each track's 20)")
     p.add_argument("--out", default="leaderboard", help="output folder (default ./leaderboard)")
