@@ -259,7 +259,8 @@ def write_leaderboard(out: str | Path, tracks: Sequence[Track], records: Sequenc
             _plot(track, rows, out / "plots" / f"{track.name}.png")
             written.append(out / "plots" / f"{track.name}.png")
         best = f"`{rows[0].spec.name}` {_fmt(rows[0].estimate['mean'], track.metric)}" if rows else "-"
-        index.append(f"| [{track.name}]({track.name}.md) | {track.level} | `{track.scenario_name}` | `{track.partner}` | "
+        index.append(f"| [{track.name}]({track.name}.md) | {track.level} | `{track.scenario_name}` "
+                     f"| `{track.partner}` | "
                      f"{label}{f' ({unit})' if unit else ''}, {'higher' if track.higher_is_better else 'lower'} "
                      f"better | {best} | {track.thesis or '-'} |")
     atomic_write_text(out / "README.md", "\n".join(index) + "\n")

@@ -40,8 +40,8 @@ from trajslam_bench.seeding import TEST_SEEDS
 from trajslam_bench.world.mjcf_builder import MJCF_DIR
 from trajslam_bench.world.scenarios import Scenario, get_scenario
 
-__all__ = ["Track", "TEST_SEEDS", "get_track", "arena_track", "track_names", "register_track", "tracks", "episode_config_payload",
-           "PINNED_DIGESTS"]
+__all__ = ["Track", "TEST_SEEDS", "get_track", "arena_track", "track_names", "register_track", "tracks",
+           "episode_config_payload", "PINNED_DIGESTS"]
 
 _LOW_METRICS = ("rmse_landmarks", "rmse_position", "rmse_orientation")
 _HIGH_METRICS = ("coverage", "explored_share", "rmse_landmarks")
