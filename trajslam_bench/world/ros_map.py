@@ -61,8 +61,11 @@ from trajslam_bench.world.layout import START_CLEARANCE, LayoutError, sample_sta
 
 __all__ = ["RosMap", "read_map", "map_occupancy", "load_map_arena", "map_scenario", "corner_landmarks",
            "spawn", "MAP_SUFFIXES",
-           "CORNER_TOLERANCE", "CORNER_ANGLE", "LANDMARK_SEPARATION"]
+           "CORNER_TOLERANCE", "CORNER_ANGLE", "LANDMARK_SEPARATION", "MAPS_DIR"]
 
+MAPS_DIR = Path(__file__).parent / "maps"
+"""Real maps shipped with the package (their sources and licences: ``maps/README.md``):
+``turtlebot3_world.yaml``, ROBOTIS's TurtleBot3 World at scale 0.5."""
 MAP_SUFFIXES = (".yaml", ".yml")
 """File name endings read as ROS map files wherever a scenario name is accepted."""
 CORNER_TOLERANCE = 0.01
