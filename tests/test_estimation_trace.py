@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from trajslam_bench.estimation import (EKFSLAM, TRACE_KEYS, EstimationError, KinematicStream, TraceRecorder,
-                                       chi2_interval, consistency_summary, estimate_control_noise, load_trace,
-                                       nees, replay)
+                                       chi2_interval, consistency_summary, estimate_control_noise, filter_from_trace,
+                                       load_trace, nees, replay, rerun)
 from trajslam_bench.estimation.kernels import HAVE_NUMBA
 from trajslam_bench.metrics import trace_metrics
 from trajslam_bench.noise import calibrated_profile, get_profile
@@ -95,6 +95,24 @@ def test_traces_without_an_odometry_calibration_replay_uncorrected(tmp_path):
     np.testing.assert_array_equal(replay(loaded)["x_est"], tr["x_est"])
     corrected = replay({**tr, "odometry_scale": np.array([1.0, 0.97])})
     assert not np.allclose(corrected["x_est"][-1, :3], tr["x_est"][-1, :3])
+
+
+def test_a_trace_keeps_its_association_rule_and_a_rerun_uses_it(tmp_path):
+    """Tight thresholds, so the rules decide differently: a rerun of a JCBB trace is that run
+    again, not a nearest-neighbour one; a trace from before the rule was recorded reruns nn."""
+    rec = record_run(association="jcbb", association_threshold=2.0, new_landmark_threshold=9.0)
+    rec.save(tmp_path / "jcbb.npz")
+    tr = load_trace(tmp_path / "jcbb.npz")
+    assert str(tr["association"]) == "jcbb" and filter_from_trace(tr).association == "jcbb"
+    again = rerun(tr).to_arrays()
+    np.testing.assert_array_equal(again["obs_landmark"], tr["obs_landmark"])
+    np.testing.assert_array_equal(again["x_est"], tr["x_est"])
+    nn = rerun(tr, association="nn").to_arrays()
+    assert not np.array_equal(nn["obs_landmark"], tr["obs_landmark"])
+    np.savez(tmp_path / "old.npz", **{k: v for k, v in tr.items() if k != "association"})
+    old = load_trace(tmp_path / "old.npz")
+    assert str(old["association"]) == "nn"
+    np.testing.assert_array_equal(rerun(old).to_arrays()["obs_landmark"], nn["obs_landmark"])
 
 
 def test_load_trace_rejects_other_files(tmp_path):

@@ -23,13 +23,15 @@ Arrays of a trace (``T`` ticks, ``n_max`` landmarks, ``K`` observations):
                             per step of ``dt_nominal``), ``odometry_scale`` (2,) its
                             odometry calibration, ``motion``, ``linearization``,
                             ``association_threshold``, ``new_landmark_threshold`` (NaN:
-                            single threshold), ``x0``, ``P0`` (state before the first predict)
+                            single threshold), ``association`` (the rule: ``nn``,
+                            ``exclusive`` or ``jcbb``), ``x0``, ``P0`` (state before the
+                            first predict)
 ==========================  =======================================================
 
 :func:`load_trace` also reads traces written before ``dt`` became per tick (a scalar ``dt``,
 no ``t``, ``obs_id``, ``P_pose``, ``slot_ids``, ``slip``, ``odometry_scale``, ``motion``,
-``linearization``, ``dt_nominal`` or ``new_landmark_threshold``): the missing arrays take the values those
-runs had.
+``linearization``, ``dt_nominal``, ``new_landmark_threshold`` or ``association``): the missing arrays take
+the values those runs had (``association``: ``nn``, the only rule there was).
 """
 
 from __future__ import annotations
@@ -47,8 +49,8 @@ __all__ = ["TraceRecorder", "load_trace", "replay", "rerun", "filter_from_trace"
 
 TRACE_KEYS = ("x_true", "odometry", "dt", "t", "obs_tick", "obs_range", "obs_bearing", "obs_landmark", "obs_id",
               "x_est", "p_diag", "P_pose", "landmarks_true", "slot_ids", "dt_nominal", "Q", "R", "Cx", "slip",
-              "odometry_scale", "motion", "linearization", "association_threshold", "new_landmark_threshold", "x0",
-              "P0")
+              "odometry_scale", "motion", "linearization", "association_threshold", "new_landmark_threshold",
+              "association", "x0", "P0")
 #: keys every trace has had; the others are filled in by :func:`load_trace` when absent
 _REQUIRED_KEYS = ("x_true", "odometry", "obs_tick", "obs_range", "obs_bearing", "obs_landmark", "x_est", "p_diag",
                   "landmarks_true", "dt", "Q", "R", "Cx", "association_threshold", "x0", "P0")
@@ -177,6 +179,7 @@ class TraceRecorder:
             "association_threshold": np.float64(ekf.association_threshold),
             "new_landmark_threshold": np.float64(np.nan if ekf.new_landmark_threshold is None
                                                  else ekf.new_landmark_threshold),
+            "association": np.str_(ekf.association),
             "x0": self.x0.copy(),
             "P0": self.P0.copy(),
         }
@@ -219,12 +222,14 @@ def _complete(trace: dict) -> dict:
     trace.setdefault("motion", np.str_("euler"))
     trace.setdefault("linearization", np.str_("standard"))
     trace.setdefault("new_landmark_threshold", np.float64(CHI2_2DOF_9999))
+    trace.setdefault("association", np.str_("nn"))
     return trace
 
 
 def filter_from_trace(trace: dict[str, np.ndarray], **options) -> EKFSLAM:
-    """A filter with the trace's settings and start state; ``options`` override any
-    :class:`EKFSLAM` argument (``motion=``, ``linearization=``, ``Q=``, ``backend=``, ...)."""
+    """A filter with the trace's settings (its association rule included) and start state;
+    ``options`` override any :class:`EKFSLAM` argument (``motion=``, ``linearization=``,
+    ``association=``, ``Q=``, ``backend=``, ...)."""
     trace = _complete(trace)
     threshold = float(trace["new_landmark_threshold"])
     kwargs: dict[str, Any] = {"noise": None, "Q": trace["Q"], "R": trace["R"], "Cx": trace["Cx"], "slip": trace["slip"],
@@ -232,7 +237,8 @@ def filter_from_trace(trace: dict[str, np.ndarray], **options) -> EKFSLAM:
                   "motion": str(trace["motion"]),
                   "linearization": str(trace["linearization"]),
                   "association_threshold": float(trace["association_threshold"]),
-                  "new_landmark_threshold": None if np.isnan(threshold) else threshold}
+                  "new_landmark_threshold": None if np.isnan(threshold) else threshold,
+                  "association": str(trace["association"])}
     kwargs.update(options)
     if "Q_density" in options:
         kwargs.pop("Q")
