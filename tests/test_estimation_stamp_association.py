@@ -8,6 +8,7 @@ import pytest
 from trajslam_bench.estimation import (CHI2_2DOF_95, CHI2_2DOF_9999, EKFSLAM, EstimationError, JointInnovation,
                                        exclusive_nearest, jcbb, nearest_within_gate)
 from trajslam_bench.estimation.models import observation_model
+from trajslam_bench.estimation.stamp_association import filter_joint_innovation
 
 R = np.diag([0.01 ** 2, 0.005 ** 2])
 Q = np.diag([1e-6, 1e-6])
@@ -121,6 +122,35 @@ def test_joint_innovation_of_one_pair_is_the_individual_distance():
     d2 = ekf.correction.distances(ekf._state, ekf._R, tuple(z))
     for j in range(4):
         assert joint([(0, j)]) == pytest.approx(d2[j], rel=1e-9)
+
+
+@pytest.mark.parametrize("linearization", ["standard", "fej"])
+def test_jcbb_linearises_where_the_filter_does(linearization):
+    """A FEJ filter's distances use its first estimates; the joint test of one pairing must
+    give the same number, which Jacobians at the current estimate do not."""
+    rng = np.random.default_rng(5)
+    true = rng.uniform(-1, 1, (4, 2)) + [1.2, 0.0]
+    ekf = filter_with_map(true + rng.normal(0, 0.05, true.shape), pose_sigma=(0.02, 0.03, 0.02), lm_sigma=0.05,
+                          backend="numpy", linearization=linearization)
+    pose = np.zeros(3)
+    for _ in range(15):  # updates move the estimate away from the first estimates
+        ekf.predict((0.1, 0.2), 0.1)
+        pose = pose + 0.1 * np.array([0.1 * np.cos(pose[2]), 0.1 * np.sin(pose[2]), 0.2])
+        for j in range(4):
+            ekf.observe(tuple(sighting(pose, true[j])), slot=j)
+        ekf.end_tick()
+    zs = np.array([sighting(pose, true[1]), sighting(pose, true[3])])
+    joint = filter_joint_innovation(ekf.correction, ekf._state, ekf._R, zs)
+    at_estimate = JointInnovation(ekf.state, ekf.covariance, R, zs)
+    for i in range(2):
+        d2 = ekf.correction.distances(ekf._state, ekf._R, tuple(zs[i]))
+        for j in range(4):
+            assert joint([(i, j)]) == pytest.approx(d2[j], rel=1e-9)
+            if linearization == "standard":
+                assert at_estimate([(i, j)]) == pytest.approx(d2[j], rel=1e-9)
+    if linearization == "fej":
+        assert not np.allclose([at_estimate([(0, j)]) for j in range(4)],
+                               [joint([(0, j)]) for j in range(4)], rtol=1e-6)
 
 
 def test_jcbb_prefers_more_pairings_then_the_smaller_joint_distance():

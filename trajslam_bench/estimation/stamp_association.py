@@ -34,7 +34,7 @@ from scipy.stats import chi2
 from .models import observation_jacobians, observation_model, observation_residual
 
 __all__ = ["ASSOCIATIONS", "StampDecision", "exclusive_nearest", "jcbb", "JointInnovation", "decide_unpaired",
-           "decide_stamp"]
+           "decide_stamp", "filter_joint_innovation"]
 
 #: the association rules :class:`~trajslam_bench.estimation.EKFSLAM` accepts
 ASSOCIATIONS = ("nn", "exclusive", "jcbb")
@@ -184,20 +184,26 @@ class JointInnovation:
         P: its covariance.
         R: ``(2, 2)`` observation noise.
         zs: ``(k, 2)`` ``(range, bearing)`` observations.
+        jacobians: ``jacobians(j) -> (H_r, H_l)`` of landmark ``j``, where the filter
+            linearises (its first estimates under FEJ), so that one pairing's joint distance is
+            the filter's own individual distance; default: at the estimate ``x``. The innovation
+            always uses the estimate, as the filter's does.
     """
 
-    def __init__(self, x: np.ndarray, P: np.ndarray, R: np.ndarray, zs: np.ndarray) -> None:
+    def __init__(self, x: np.ndarray, P: np.ndarray, R: np.ndarray, zs: np.ndarray,
+                 jacobians: Callable[[int], tuple[np.ndarray, np.ndarray]] | None = None) -> None:
         self.x = np.asarray(x, float).reshape(-1)
         self.P = P
         self.R = np.asarray(R, float)
         self.zs = np.asarray(zs, float).reshape(-1, 2)
+        self._jacobians = jacobians
         self._parts: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def _part(self, i: int, j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if (i, j) not in self._parts:
             pose, lm = self.x[:3], self.x[3 + 2 * j:5 + 2 * j]
             y = observation_residual(self.zs[i], observation_model(pose, lm))
-            Hr, Hl = observation_jacobians(pose, lm)
+            Hr, Hl = observation_jacobians(pose, lm) if self._jacobians is None else self._jacobians(j)
             self._parts[(i, j)] = (y, Hr, Hl)
         return self._parts[(i, j)]
 
@@ -224,19 +230,27 @@ class JointInnovation:
             return float("inf")
 
 
+def filter_joint_innovation(correction, state, R: np.ndarray, zs) -> JointInnovation:
+    """The :class:`JointInnovation` of a filter's state with the filter's own Jacobians
+    (``correction.jacobians``: under FEJ, at the first estimates)."""
+    return JointInnovation(state.xv, state.P, R, np.asarray(zs, float), lambda j: correction.jacobians(state, j))
+
+
 def decide_stamp(association: str, correction, state, R: np.ndarray, zs, gate: float,
                  new_landmark: float | None) -> list[StampDecision]:
     """A stamp's decisions by ``association`` (``"exclusive"`` or ``"jcbb"``), from the
     filter's state before any of the stamp's updates.
 
     Args:
-        correction: the filter's :class:`~.corrections.Correction` (its Mahalanobis distances).
+        correction: the filter's :class:`~.corrections.Correction` (its Mahalanobis distances,
+            and for JCBB its Jacobians, so a FEJ filter's joint test linearises where its
+            individual distances and updates do).
         state: the filter's :class:`~.state.SlamState`; R: ``(2, 2)`` observation noise.
         zs: the stamp's ``(range, bearing)`` observations.
     """
     d2 = np.array([correction.distances(state, R, z) for z in zs]).reshape(len(zs), state.n_landmarks)
     if association == "jcbb":
-        return jcbb(d2, JointInnovation(state.xv, state.P, R, np.asarray(zs, float)), gate, new_landmark)
+        return jcbb(d2, filter_joint_innovation(correction, state, R, zs), gate, new_landmark)
     if association == "exclusive":
         return exclusive_nearest(d2, gate, new_landmark)
     raise ValueError(f"a stamp is decided by 'exclusive' or 'jcbb', not {association!r}")
