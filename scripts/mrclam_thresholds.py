@@ -16,7 +16,9 @@ robots; ties go to the lower mean landmark RMSE. Then the scored robot runs once
 association, with the noise pooled over all fit robots and its rule's pair.
 
 ``--results`` keeps every run as one JSON line and is read back first, so an interrupted
-sweep resumes where it stopped.
+sweep resumes where it stopped (the noise fits are kept beside it, ``RESULTS.fits.json``).
+Pairs already run count in the selection whether or not they are in this call's grid, once
+they have a run on every fit robot.
 """
 
 from __future__ import annotations
@@ -42,6 +44,23 @@ def _floats(text: str) -> list[float]:
 
 def _key(robot: int, association: str, gate: float, new: float) -> str:
     return f"{robot}/{association}/{gate:g}/{new:g}"
+
+
+def _fits(dataset: str, robots: list[int], cache: Path) -> dict[int, dict]:
+    """Each fit robot's noise (:func:`mrclam_association.fit_noise` on its whole log), kept in
+    ``cache`` (JSON) since a fit takes longer than a run."""
+    stored = json.loads(cache.read_text()) if cache.exists() else {}
+    key = str(Path(dataset).resolve())
+    out = {}
+    for r in robots:
+        if f"{key}/{r}" not in stored:
+            fit = fit_noise(read_utias(dataset, r).log)
+            stored[f"{key}/{r}"] = {k: np.asarray(v).tolist() for k, v in fit.items()}
+            cache.write_text(json.dumps(stored))
+        fit = stored[f"{key}/{r}"]
+        out[r] = {**fit, "R": np.array(fit["R"]), "Q_density": np.array(fit["Q_density"]),
+                  "odometry_scale": tuple(fit["odometry_scale"])}
+    return out
 
 
 def select(rows: list[dict], association: str, robots: list[int]) -> tuple[float, float, dict] | None:
@@ -98,7 +117,7 @@ def main() -> None:
         with path.open("a") as f:
             f.write(json.dumps(row) + "\n")
 
-    fits = {r: fit_noise(read_utias(args.dataset, r).log) for r in robots}
+    fits = _fits(args.dataset, robots, path.with_suffix(".fits.json"))
     logs = {r: read_utias(args.dataset, r, args.duration, ids=False).log for r in robots}
     for gate, new in pairs:
         for r in robots:
