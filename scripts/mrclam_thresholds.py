@@ -6,6 +6,11 @@ Usage::
         [--duration 600] [--gates 5.99,13.82,23.97] [--news 18.42,55.26,110.5]
         [--associations nn,exclusive,jcbb] [--results sweep.jsonl]
 
+The README's selection on Dataset 7 was made in three calls on one results file, each
+resuming the last: ``--gates 5.99 --news 18.42,55.26`` (every rule), then ``--gates
+23.97,13.82 --news 110.5,55.26 --associations exclusive,jcbb``, then ``--gates 13.82 --news
+55.26 --associations nn``.
+
 The robot scored (``--robot``) is never looked at before its one run. The selection runs on
 the fit robots only, and mimics how the scored robot is treated: each fit robot runs (its
 first ``--duration`` seconds, ids removed) with the noise fitted on the *other* fit robots
