@@ -7,7 +7,7 @@ Usage::
         [--associations nn,exclusive,jcbb] [--results sweep.jsonl]
 
 The README's selection on Dataset 7 was made in three calls on one results file, each
-resuming the last: ``--gates 5.99 --news 18.42,55.26`` (every rule), then ``--gates
+resuming the last: ``--gates 5.99 --news 18.42,55.26 --sweep-only`` (every rule), then ``--gates
 23.97,13.82 --news 110.5,55.26 --associations exclusive,jcbb``, then ``--gates 13.82 --news
 55.26 --associations nn``.
 
@@ -103,6 +103,8 @@ def main() -> None:
     parser.add_argument("--associations", default="nn,exclusive,jcbb")
     parser.add_argument("--radius", type=float, default=0.3)
     parser.add_argument("--results", default="mrclam-thresholds.jsonl")
+    parser.add_argument("--sweep-only", action="store_true",
+                        help="run the grid on the fit robots and stop: the scored robot is not run")
     args = parser.parse_args()
     robots = [int(r) for r in args.fit_robots.split(",")]
     if args.robot in robots:
@@ -136,6 +138,8 @@ def main() -> None:
                                                "sightings_used", "rmse", "pose_error")}})
                 print(_row(f"robot {r} {a} {gate:g}/{new:g}", done[_key(r, a, gate, new)]), flush=True)
 
+    if args.sweep_only:
+        return
     noise = pool(list(fits.values()))
     scored = read_utias(args.dataset, args.robot, args.duration, ids=False).log
     print(f"\nselection on robots {args.fit_robots}; robot {args.robot} scored once "
