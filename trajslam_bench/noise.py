@@ -22,7 +22,7 @@ from typing import cast
 import numpy as np
 
 __all__ = ["NoiseProfile", "get_profile", "register_profile", "profile_names", "THESIS", "CALIBRATED",
-           "DEFAULT_NOISE", "DEFAULT_FILTER_NOISE", "CONSISTENCY_PROFILES"]
+           "DEFAULT_NOISE", "DEFAULT_FILTER_NOISE", "CONSISTENCY_PROFILES", "LINEARIZATIONS"]
 
 THESIS = "thesis"
 """The profile of thesis Table 5.2."""
@@ -32,8 +32,10 @@ DEFAULT_NOISE = THESIS
 """The noise profile of the simulated sensors unless an episode names another."""
 DEFAULT_FILTER_NOISE = CALIBRATED
 """The noise profile the filter assumes unless an episode names another (it matches the simulated noise)."""
-CONSISTENCY_PROFILES = (THESIS, "thesis-0.8", "thesis-0.6", CALIBRATED)
+CONSISTENCY_PROFILES = (THESIS, CALIBRATED)
 """The filter profiles whose consistency (NEES, NIS) ``trajslam-bench consistency`` compares by default."""
+LINEARIZATIONS = ("standard", "fej", "invariant")
+"""Where a filter evaluates its Jacobians (see :class:`~trajslam_bench.estimation.EKFSLAM`)."""
 
 
 @dataclass(frozen=True)
@@ -57,6 +59,9 @@ class NoiseProfile:
         dt: the step (s) the per-step variances refer to: the world's control tick.
         motion: the unicycle integration the filter assumes (``"euler"``, ``"midpoint"``,
             ``"arc"``; see :data:`trajslam_bench.estimation.models.MOTION_MODELS`).
+        linearization: where the filter evaluates its Jacobians: ``"standard"`` (the current
+            estimate) or ``"fej"`` (first estimates, which keeps it from gaining information
+            along the unobservable directions; see :class:`~trajslam_bench.estimation.EKFSLAM`).
         odometry_scale: the filter's calibration of the odometry, ``(s_v, s_w)``
             (dimensionless): it predicts with ``(s_v v, s_w w)``, the true speed per unit of
             reported speed, instead of the reported ``(v, w)``. A base whose odometry
@@ -78,6 +83,7 @@ class NoiseProfile:
     dt: float = 0.1
     motion: str = "euler"
     odometry_scale: tuple[float, float] = (1.0, 1.0)
+    linearization: str = "standard"
 
     def __post_init__(self) -> None:
         for key in ("sim_q", "sim_r", "q", "r", "cx", "slip"):
@@ -91,6 +97,9 @@ class NoiseProfile:
         if self.motion not in ("euler", "midpoint", "arc"):
             raise ValueError(f"noise profile {self.name!r}: motion must be 'euler', 'midpoint' or 'arc', "
                              f"got {self.motion!r}")
+        if self.linearization not in LINEARIZATIONS:
+            raise ValueError(f"noise profile {self.name!r}: linearization must be one of {LINEARIZATIONS}, "
+                             f"got {self.linearization!r}")
         scale = np.asarray(self.odometry_scale, dtype=float)
         if scale.shape != (2,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
             raise ValueError(f"noise profile {self.name!r}: odometry_scale must be two finite numbers > 0, "
@@ -198,35 +207,34 @@ def calibrated_profile(base: str | NoiseProfile = THESIS, *, q=None, slip=None, 
 __all__.append("calibrated_profile")
 
 #: Odometry calibration of the MuJoCo base, ``(s_v, s_w)`` (the ``calibrated`` profile's
-#: ``odometry_scale``): the odometry over-reads the turn rate by 2.2 % (the wheels slip on
-#: turns: the base turns as if they stood 2.2 % farther apart than they do), so the filter takes
-#: ``0.9789 w`` for the reported ``w``. Measured with ``estimation.fit_odometry_scale`` (slope
-#: of the reported on the true velocity, true motion against odometry) over landmarks-30
-#: seeds 1..6 with frontier sensing locations, shortest-path and random Bezier trajectories
-#: (3335 ticks, driven by the filter before this correction;
-#: ``trajslam_bench.bench.consistency.calibrate_odometry_noise``): ``s_w = 0.9789 +- 0.0008``
-#: (standard error over the 12 runs), the same within 1 % from 0.05 to 5 rad/s;
-#: ``s_v = 0.994 +- 0.009``, not different from 1, so left at 1. Run again with the corrected
-#: filter (other trajectories): ``s_w = 0.9784 +- 0.0006``, ``s_v = 0.997``.
+#: ``odometry_scale``): the odometry over-reads the turn rate by 2.2 %, so the filter takes
+#: ``0.9789 w`` for the reported ``w``; ``s_v`` is not different from 1. Fitted on the
+#: calibration seeds (:func:`trajslam_bench.bench.consistency.calibrate_odometry_noise`; the
+#: README's "How the calibrated profile was measured" gives the fits and their errors).
 MEASURED_ODOMETRY_SCALE = (1.0, 0.9789)
-#: Odometry noise of the MuJoCo base under the ``thesis`` profile after that correction, per
-#: 0.1 s tick, measured with ``estimation.fit_odometry_noise`` on the same runs (the w
-#: residuals do not depend on the motion model, the v residuals of the Euler and exact-arc
-#: inversions agree to 1 %): ``var e_v`` 0.0093 +- 0.0004 with no significant dependence on
-#: speed or turn rate, so the injected 0.01 is kept; ``var e_w = 0.00253 + 0.00021 |w|``
-#: (+- 0.00014 and 0.00011). Before the correction the scale error read as turn-rate noise,
-#: ``0.00245 + 0.00119 |w|``. The v-w correlation is 0.01, left out. (The rerun with the
-#: corrected filter: ``var e_v = 0.0091 + 0.0049 |v|``, 0.0100 at the usual 0.2 m/s, and
-#: ``var e_w = 0.00264`` with no significant slip: the same noise within its errors.) On 20
-#: landmarks-15 episodes of other non-test seeds (1..21 without 12, frontier + shortest-path,
-#: 5393 ticks) the same fits give ``s_w = 0.9768 +- 0.0006`` and ``var e_w = 0.00226 + 0.00020 |w|``, and
-#: ``var e_v`` 0.0099: the scale and the slip carry over, the base yaw noise is 10 % lower.
+#: Odometry noise of the base after that correction, per 0.1 s tick, from the same runs:
+#: ``var e_v`` is the injected 0.01; ``var e_w = 0.00253 + 0.00021 |w|``.
 MEASURED_THESIS_Q = (0.01, 0.00253)
 #: ``slip`` of the ``calibrated`` profile: variance of ``w`` per rad/s of turn rate (see above).
 MEASURED_THESIS_SLIP = (0.0, 0.0, 0.0, 0.00021)
 
 register_profile(calibrated_profile(THESIS, q=MEASURED_THESIS_Q, slip=MEASURED_THESIS_SLIP,
                                     odometry_scale=MEASURED_ODOMETRY_SCALE, name=CALIBRATED))
+CALIBRATED_FEJ = "calibrated-fej"
+"""``calibrated`` with first-estimates Jacobians and the exact-arc motion: a filter that gains
+no information along the unobservable directions, for comparing consistency (its trade-offs
+are measured in the README's "Consistency")."""
+register_profile(replace(get_profile(CALIBRATED), name=CALIBRATED_FEJ, motion="arc", linearization="fej",
+                         description=get_profile(CALIBRATED).description + "; first-estimates Jacobians, "
+                                     "exact-arc motion"))
+__all__.append("CALIBRATED_FEJ")
+CALIBRATED_INVARIANT = "calibrated-invariant"
+"""``calibrated`` with the invariant EKF's error coordinates (see
+:mod:`trajslam_bench.estimation.invariant`): Jacobians at the current estimate, and still no
+information gained along the unobservable directions."""
+register_profile(replace(get_profile(CALIBRATED), name=CALIBRATED_INVARIANT, linearization="invariant",
+                         description=get_profile(CALIBRATED).description + "; invariant EKF error coordinates"))
+__all__.append("CALIBRATED_INVARIANT")
 
 
 # ---------------------------------------------------------------- the filter's noise model

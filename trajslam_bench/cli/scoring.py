@@ -7,13 +7,14 @@ import sys
 
 from trajslam_bench.cli.options import (_agent_list, _backend_options, _check_backend, _names, _positive, _seeds,
                                      _trust_option)
-from trajslam_bench import MAX_EPISODE_STEPS
+from trajslam_bench import DECISION_TIMEOUT_S, MAX_EPISODE_STEPS
 from trajslam_bench.noise import DEFAULT_FILTER_NOISE, DEFAULT_NOISE
 from trajslam_bench.seeding import TEST_SEEDS
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from trajslam_bench.bench.scenario_run import TABLE_LEGEND, run_scenario, summary_table
+    from trajslam_bench.bench.scenario_run import TABLE_LEGEND, RunInterrupted, run_scenario, summary_table
+    from trajslam_bench.contract import PRESCRIBED
     from trajslam_bench.envs.episode import EpisodeConfig
 
     _check_backend(args)
@@ -22,12 +23,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
                            known_correspondence=args.known_correspondence)
     try:
         # the level under test names the JSON's agent and partner: the low level unless only --high was given
-        level = args.level or ("high" if args.low is None and args.high not in (None, "fixed") else "low")
+        level = args.level or ("high" if args.low is None and args.high not in (None, PRESCRIBED) else "low")
         records, _ = run_scenario(config, args.high, args.low or "shortest-path", args.seeds, args.episodes,
                                   args.json, args.trace, args.render, progress=not args.quiet, backend=args.backend,
                                   ray_address=args.ray_address, level=level)
-    except KeyboardInterrupt as exc:
-        records = getattr(exc, "records", [])
+    except RunInterrupted as exc:
+        records = exc.records
         if records:
             print(summary_table(records))
             print(TABLE_LEGEND)
@@ -48,8 +49,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-# harness.DECISION_TIMEOUT_S, spelled out so that building the parser does not import the harness
-_DECISION_TIMEOUT_S = 120.0
 
 EXIT_EPISODES_FAILED = 3
 """``leaderboard``'s exit status when it wrote the leaderboard but some episodes failed."""
@@ -57,7 +56,7 @@ EXIT_EPISODES_FAILED = 3
 
 def _cmd_leaderboard(args: argparse.Namespace) -> int:
     from trajslam_bench.bench.leaderboard import run_leaderboard
-    from trajslam_bench.bench.outputs import check_output_dir
+    from trajslam_bench.io import check_output_dir
 
     check_output_dir(args.out, "--out")
     _check_backend(args)
@@ -89,7 +88,7 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
 def _cmd_verify(args: argparse.Namespace) -> int:
     import json
 
-    from trajslam_bench.bench.outputs import atomic_write_text, check_output
+    from trajslam_bench.io import atomic_write_text, check_output
     from trajslam_bench.bench.verify import format_report, verify_leaderboard
 
     if args.json:
@@ -124,8 +123,8 @@ def add_run(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run and score the closed loop (any high-level + any low-level agent)")
     p.add_argument("scenario", nargs="?", default="wall-1", help="scenario name or MJCF path (default wall-1)")
     p.add_argument("--high", default=None,
-                   help=f"high-level agent: fixed (the scenario's sensing sites), {_agent_list('high')} "
-                        "(default: fixed where the scenario has sensing sites, else frontier)")
+                   help=f"high-level agent: {_agent_list('high')} (fixed: the scenario's sensing sites; "
+                        "default: fixed where the scenario has them, else frontier)")
     p.add_argument("--low", default=None,
                    help=f"low-level agent: {_agent_list('low')} (default shortest-path)")
     p.add_argument("--level", choices=("high", "low"), default=None,
@@ -161,7 +160,9 @@ def add_leaderboard(sub: argparse._SubParsersAction) -> None:
                                    "status: 0 every episode finished; 3 the leaderboard was written but some "
                                    "episodes failed (each agent's first reason is printed); 2 an error before "
                                    "scoring (another run holds --out, a contradicting store); 130 interrupted.")
-    p.add_argument("--tracks", type=_names, default=None, help="comma-separated tracks (default: all)")
+    p.add_argument("--tracks", type=_names, default=None,
+                   help="comma-separated tracks, or an arena file's track as PATH:high / PATH:low (a map YAML, room "
+                        "polygon JSON or MJCF arena; default: every registered track)")
     p.add_argument("--agents", type=_names, default=None, help="comma-separated agents (default: all registered)")
     p.add_argument("--episodes", type=_positive, default=None, help="episodes per seed (default: each track's 20)")
     p.add_argument("--out", default="leaderboard", help="output folder (default ./leaderboard)")
@@ -171,9 +172,9 @@ def add_leaderboard(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fresh", action="store_true", help="score every episode again instead of resuming")
     p.add_argument("--no-pictures", action="store_true", help="skip the picture of one episode per agent")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--decision-timeout", type=float, default=_DECISION_TIMEOUT_S, metavar="S",
+    p.add_argument("--decision-timeout", type=float, default=DECISION_TIMEOUT_S, metavar="S",
                    help=f"seconds one call into an agent (build, reset, act) may take before its episode is "
-                        f"recorded as failed (default {_DECISION_TIMEOUT_S:g}; 0: no limit)")
+                        f"recorded as failed (default {DECISION_TIMEOUT_S:g}; 0: no limit)")
     p.add_argument("--episode-timeout", type=float, default=0.0, metavar="S",
                    help="seconds one episode may take before it is recorded as failed (default 0: no limit)")
     _backend_options(p, "a process pool of --workers")

@@ -22,7 +22,7 @@ from typing import NoReturn
 
 import numpy as np
 
-from ..noise import FilterNoise, NoiseProfile, NoiseValue, get_profile
+from ..noise import LINEARIZATIONS, FilterNoise, NoiseProfile, NoiseValue, get_profile
 from .association import CHI2_2DOF_95, CHI2_2DOF_9999, Association, nearest_within_gate
 from .corrections import Correction, innovation, make_correction
 from .errors import EstimationError, NotPositiveDefiniteError, TickSummary
@@ -34,7 +34,6 @@ from .state import SlamState
 
 __all__ = ["EKFSLAM", "EstimationError", "NotPositiveDefiniteError", "TickSummary"]
 
-_LINEARIZATIONS = ("standard", "fej")
 _value = partial(NoiseValue, error=EstimationError)  # a noise value, refused as an EstimationError
 
 
@@ -72,8 +71,8 @@ class EKFSLAM:
         motion: unicycle integration, ``"euler"`` (thesis eq. 2.15), ``"midpoint"`` or ``"arc"``
             (exact for constant ``(v, w)``); see :data:`~.models.MOTION_MODELS`. Default: the
             profile's, ``"arc"`` without one.
-        linearization: ``"standard"`` or ``"fej"`` (first-estimates Jacobians, see
-            :mod:`.corrections`; numpy backend, ``method="fast"`` only).
+        linearization: ``"standard"``, ``"fej"`` (first estimates, :mod:`.corrections`; numpy,
+            ``method="fast"``) or ``"invariant"`` (:mod:`.invariant`). Default: the profile's.
         association_threshold: chi-square gate on the squared Mahalanobis distance.
         new_landmark_threshold: squared distance from which an unmatched observation becomes a
             new landmark; between the two thresholds it is rejected. ``None`` (or the gate's
@@ -110,7 +109,7 @@ class EKFSLAM:
 
     def __init__(self, x0=(0.0, 0.0, 0.0), P0=None, *, noise: str | NoiseProfile | None = None,
                  Q=None, R=None, Cx=None, Q_density=None, Cx_density=None, slip=None, dt: float = 0.1,
-                 motion: str | None = None, odometry_scale=None, linearization: str = "standard",
+                 motion: str | None = None, odometry_scale=None, linearization: str | None = None,
                  association_threshold: float = CHI2_2DOF_95,
                  new_landmark_threshold: float | None = CHI2_2DOF_9999,
                  known_correspondence: bool = False, association: str = "nn", method: str = "fast",
@@ -128,8 +127,9 @@ class EKFSLAM:
         if motion not in MOTION_MODELS:
             raise EstimationError(f"motion must be one of {MOTION_MODELS}, got {motion!r}")
         self.motion = motion
-        if linearization not in _LINEARIZATIONS:
-            raise EstimationError(f"linearization must be one of {_LINEARIZATIONS}, got {linearization!r}")
+        linearization = linearization or ("standard" if profile is None else profile.linearization)
+        if linearization not in LINEARIZATIONS:
+            raise EstimationError(f"linearization must be one of {LINEARIZATIONS}, got {linearization!r}")
         self.linearization = linearization
         self.association, self.association_threshold, self.new_landmark_threshold = checked_association(
             association, association_threshold, new_landmark_threshold)
