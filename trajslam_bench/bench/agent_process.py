@@ -10,13 +10,17 @@ registered ``privileged`` runs in its own process instead (:class:`IsolatedAgent
   holds the episode's memory; it is started once per agent per worker and reused for every
   episode (``reset(seed)`` is forwarded), so start-up (imports, loading weights) is paid once;
 * each decision sends it the observation and the :class:`DecisionContext` built for it
-  (pickled: no truth, no episode), with the context's clearance map and placement cache,
-  so :meth:`DecisionContext.sensing_location` and :meth:`DecisionContext.predict_collision`
-  work there as in the worker. The box of the map the agent's queries computed comes back
-  and the worker's map computes the same box, so the episode's own later queries see the
-  same distance tables as if the agent had queried them in place; the placement cache does
+  (pickled: no truth, no episode), with the context's placement cache and, in place of its
+  clearance map, a :class:`~trajslam_bench.planning.collision.BorrowedClearanceMap` so
+  :meth:`DecisionContext.sensing_location` and :meth:`DecisionContext.predict_collision`
+  work there as in the worker: a distance table the agent's queries need is computed by the
+  episode's own map, over the box the map would compute in place, and sent over, so the
+  episode holds the same tables afterwards as if the agent had queried it in place, each is
+  computed once, and nothing the agent sends is taken for a table. The placement cache does
   not come back (the episode recomputes what it needs, to the same numbers, and an agent
   cannot plant entries in it);
+* the process's address space is capped (:data:`MAX_MEMORY_BYTES` by default): an agent
+  allocating past it fails its episode, not the machine;
 * replies are plain JSON (never unpickled: the agent's process is the agent's to control),
   at most :data:`MAX_REPLY_BYTES`;
 * an exception (``SystemExit`` included) is a failed episode naming it; a call over the
@@ -38,7 +42,6 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 import warnings
 from dataclasses import replace
@@ -47,12 +50,13 @@ from typing import Any
 
 import numpy as np
 
+from trajslam_bench.agent_host import MESSAGE_CHARS, code_fingerprint, die_with_parent, one_thread
 from trajslam_bench.contract import ACTION_DIMS, Agent, DecisionContext
 from trajslam_bench.planning.collision import ClearanceMap
 from trajslam_bench.registry import AgentSpec
 
 __all__ = ["AgentFailure", "AgentDied", "Guarded", "IsolatedAgent", "isolable", "die_with_parent", "exit_reason",
-           "one_thread", "START_TIMEOUT_S", "MAX_REPLY_BYTES"]
+           "one_thread", "START_TIMEOUT_S", "MAX_REPLY_BYTES", "MAX_MEMORY_BYTES"]
 
 START_TIMEOUT_S = 120.0
 """Limit (s) on starting an agent's process (a fresh interpreter and its imports), before
@@ -66,7 +70,10 @@ _BACKSTOP_S = 5.0
 """How long after an isolated call's own limit the supervising parent kills the worker
 (a reply that starts but never ends)."""
 
-_MESSAGE_CHARS = 2000
+MAX_MEMORY_BYTES = 4 << 30
+"""Default cap on an isolated agent's address space (4 GiB): an agent that allocates past it
+fails its episode (``MemoryError``) instead of exhausting the machine. A run can change it
+(``--agent-memory``)."""
 
 
 class AgentFailure(RuntimeError):
@@ -181,28 +188,6 @@ def isolable(spec: AgentSpec) -> bool:
 _WARNED: set[str] = set()
 
 
-def die_with_parent() -> None:
-    """End this process when the process that started it ends, however it ends."""
-    start_ppid = os.getppid()
-    if sys.platform.startswith("linux"):
-        try:
-            import ctypes
-
-            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
-        except (OSError, AttributeError):
-            pass
-
-    # PR_SET_PDEATHSIG is Linux-only and misses a parent that died before it was set; a
-    # reparented process has lost its parent either way
-    def watch():
-        while True:
-            if os.getppid() != start_ppid:
-                os._exit(1)
-            time.sleep(1.0)
-
-    threading.Thread(target=watch, name="trajslam-bench parent watchdog", daemon=True).start()
-
-
 def exit_reason(code: int | None) -> str:
     """A process's exit code in words (``"exit code 3"``, ``"killed by signal SIGKILL"``)."""
     if code is None:
@@ -213,17 +198,6 @@ def exit_reason(code: int | None) -> str:
         except ValueError:
             return f"killed by signal {-code}"
     return f"exit code {code}"
-
-
-def one_thread() -> None:
-    """One compute thread for torch and BLAS in this process.
-
-    The workers share the CPUs out already: a learned agent's torch spreading each one
-    over every core as well oversubscribes them; and an agent in a process of its own
-    computes with the one thread it would have had in the worker."""
-    os.environ["OMP_NUM_THREADS"] = "1"
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(1)
 
 
 def _spec_bytes(spec: AgentSpec) -> bytes:
@@ -241,128 +215,73 @@ def _spec_bytes(spec: AgentSpec) -> bytes:
         return cloudpickle.dumps(spec, protocol=pickle.HIGHEST_PROTOCOL)
 
 
-def _fingerprint() -> str:
-    # a fresh interpreter imports the package from disk: one edited or reinstalled since the
-    # worker started would answer with other code (and other numbers)
-    from trajslam_bench.bench.ray_backend import code_fingerprint
+def _map_state(context: DecisionContext | None) -> tuple[DecisionContext | None, dict | None]:
+    """The context to send, without its clearance map, and what the agent's copy of the map needs.
 
-    return code_fingerprint()
-
-
-def _described(exc: BaseException) -> str:
-    return f"{type(exc).__name__}: {exc}"[:_MESSAGE_CHARS]
-
-
-def _packed(context: DecisionContext | None) -> tuple[DecisionContext | None, dict | None]:
-    """The context to send, its clearance map's state apart: without the map's copy of the grid.
-
-    The map's grid is the context's grid (both copies of the mapper's grid at this tick),
-    so it is sent once. The distance tables the map holds travel with it: an agent that
-    queries the map would otherwise compute them again (measured: 26 ms a decision of
-    ``greedy-uncertainty`` on a loaded machine, against well under 1 ms to send them).
+    The map's grid is the context's grid, so it is not sent twice; its distance tables are
+    not sent at all: the agent's copy asks for those its queries need, when they need them
+    (most decisions of most agents need none).
     """
     cmap = None if context is None else context.clearance_map
     if context is None or cmap is None:
         return context, None
-    return replace(context, clearance_map=None), {k: v for k, v in vars(cmap).items() if k != "grid"}
+    return replace(context, clearance_map=None), {"horizon": cmap.horizon, "gap_px": cmap.gap_px,
+                                                  "reach": cmap.reach, "region": cmap.region}
 
 
-def _unpacked(context: DecisionContext | None, cmap_state: dict | None) -> DecisionContext | None:
-    if context is None or cmap_state is None:
-        return context
-    cmap = ClearanceMap.__new__(ClearanceMap)
-    vars(cmap).update(cmap_state)
-    cmap.grid = context.grid.copy()  # the map's own copy, as in the worker
-    return replace(context, clearance_map=cmap)
+def _answer(cmap: ClearanceMap | None, fields: dict) -> tuple:
+    """The episode's map's answer to a table request from the agent's copy of it.
 
+    The tables are always the episode's own, computed here from its own grid over a box
+    checked to lie in the grid; the agent only chooses the box, as its queries would in
+    place.
 
-_CHILD = "import sys; from trajslam_bench.bench.agent_process import agent_main; agent_main(int(sys.argv[1]))"
-
-
-def agent_main(fd: int) -> None:
-    """The agent's process: build the agent, then answer ``reset`` and ``act`` until told to stop.
-
-    Args:
-        fd: this end of the socket pair to the worker.
+    Raises:
+        AgentFailure: the request is malformed, or there is no map or no table to send.
     """
-    die_with_parent()
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the run's Ctrl-C is for the harness
-    conn = Connection(fd)
+    request, box = fields.get("request"), fields.get("box")
+    if cmap is None:
+        raise AgentFailure(f"act() asked for clearance tables ({request!r}) without a clearance map")
+    if request == "cover":
+        spec = cmap.spec
+        ok = (isinstance(box, list) and len(box) == 4 and all(type(v) is int for v in box)
+              and 0 <= box[0] < box[2] <= spec.width and 0 <= box[1] < box[3] <= spec.height)
+        if not ok:
+            raise AgentFailure(f"act() asked for clearance tables over a malformed box {str(box)[:80]}")
+        cmap.cover(box)
+    elif request not in ("occupied", "unknown"):
+        raise AgentFailure(f"act() sent an unknown request {str(request)[:80]!r}")
+    if cmap.region is None:
+        raise AgentFailure(f"act() asked for the {request} table of a clearance map that has none yet")
+    return cmap.tables(unknown=request == "unknown")
 
-    def reply(**fields) -> None:
-        conn.send_bytes(json.dumps(fields).encode())
 
-    try:
-        path, cwd, fingerprint = conn.recv()  # the worker's import path first: the spec may name modules only it finds
-        sys.path[:] = path
-        os.chdir(cwd)
-        if fingerprint != _fingerprint():
-            reply(error=f"could not be built: its process imported other trajslam-bench code (fingerprint "
-                        f"{_fingerprint()}) than its worker ({fingerprint}): the package changed during the run")
-            return
-        spec = pickle.loads(conn.recv_bytes())  # imports a factory given as a class: start-up, not building
-        reply(ready=True)
-    except (EOFError, OSError):  # the worker is gone
-        os._exit(1)
-    except BaseException as exc:  # a spec whose factory cannot be imported here
-        reply(error=f"could not be built: {_described(exc)}")
-        return
-    one_thread()
-    try:
-        agent = spec.build()
-    except BaseException as exc:
-        reply(error=f"could not be built: {_described(exc)}")
-        return
-    one_thread()  # building may have imported torch
-    reply(name=agent.name, level=agent.level)
-    while True:
-        try:
-            message = conn.recv()
-        except (EOFError, OSError):  # the worker is gone
-            os._exit(1)
-        if message is None:
-            return
-        what, *args = message
-        try:
-            if what == "reset":
-                agent.reset(*args)
-                reply()
-                continue
-            observation, context = args[0], _unpacked(*args[1:])
-            action = agent.act(observation, context)
-        except BaseException as exc:
-            reply(error=f"{what}() raised {_described(exc)}")
-            continue
-        try:
-            a = np.asarray(action, dtype=float)
-        except (TypeError, ValueError):
-            reply(error=f"act() returned {type(action).__name__}, not a numeric array")
-            continue
-        cmap = None if context is None else context.clearance_map
-        region = None if cmap is None else cmap.region
-        # a huge array is refused by its shape, not sent
-        reply(shape=list(a.shape), action=a.tolist() if a.size <= 16 else None,
-              region=None if region is None else [int(v) for v in region])
+_CHILD = "import sys; from trajslam_bench.agent_host import agent_main; agent_main(int(sys.argv[1]))"
 
 
 class IsolatedAgent(Agent):
     """An agent that runs in a spawned process of its own; this object stands in for it in the worker.
 
+    The process starts here, but its start-up and build replies are read by the first call
+    (:meth:`reset`), so the worker builds its episode while the agent's interpreter imports.
+
     Args:
         spec: the agent's registry entry (built in the agent's process).
         timeout: seconds each call (build, ``reset``, ``act``) may take (``None``: no limit).
+        max_memory: the cap on the process's address space in bytes (``None``: none).
 
     Raises:
-        AgentFailure: from the constructor, :meth:`reset` and :meth:`act`: the agent raised,
-            ran over the time limit or could not be built (:class:`AgentDied`: its process ended).
+        AgentFailure: from :meth:`reset` and :meth:`act`: the agent raised, ran over the
+            time limit or could not be built (:class:`AgentDied`: its process ended).
     """
 
-    def __init__(self, spec: AgentSpec, timeout: float | None) -> None:
+    def __init__(self, spec: AgentSpec, timeout: float | None, max_memory: int | None = MAX_MEMORY_BYTES) -> None:
         super().__init__()
-        self.spec, self.timeout = spec, timeout
+        self.spec, self.timeout, self.max_memory = spec, timeout, max_memory
         self.level, self.name, self.privileged = spec.level, spec.name, False
         self._proc: Any = None
         self._conn: Any = None
+        self._starting = False
         self._start()
 
     def _start(self) -> None:
@@ -377,11 +296,18 @@ class IsolatedAgent(Agent):
             theirs.close()
         self._conn = Connection(os.dup(ours.fileno()))
         ours.close()
-        self._conn.send((list(sys.path), os.getcwd(), _fingerprint()))
+        self._conn.send((list(sys.path), os.getcwd(), code_fingerprint(), self.max_memory))
         self._conn.send_bytes(_spec_bytes(self.spec))
-        self._reply("start-up", START_TIMEOUT_S if self.timeout is not None else None)
-        built = self._reply("build", self.timeout)
-        self.name = str(built.get("name", self.spec.name))
+        self._starting = True
+
+    def _ready(self) -> None:
+        """Start the process if it is not running, and wait until the agent is built."""
+        if self._proc is None:
+            self._start()
+        if self._starting:
+            self._reply("start-up", START_TIMEOUT_S if self.timeout is not None else None)
+            self._reply("build", self.timeout)
+            self._starting = False
 
     def close(self, kill: bool = False) -> None:
         """End the agent's process (a fresh one starts on the next :meth:`reset`).
@@ -402,46 +328,63 @@ class IsolatedAgent(Agent):
             self._proc.wait(5)
         self._conn.close()
         self._proc = self._conn = None
+        self._starting = False
 
     def _fail(self, error: AgentFailure) -> AgentFailure:
         self.close(kill=True)  # whatever state the agent was left in, the next episode starts afresh
         return error
 
-    def _reply(self, what: str, limit: float | None) -> dict:
+    def _reply(self, what: str, limit: float | None, cmap: ClearanceMap | None = None) -> dict:
+        """The process's reply to the call ``what``, serving its clearance-table requests meanwhile."""
         with Timed(limit):
-            try:
-                ready = self._conn.poll(limit)
-            except (EOFError, OSError):
-                ready = True
-            if not ready:
-                raise self._fail(AgentFailure(
-                    f"one call into it ({what}) ran over the decision time limit of {limit:g} s; its process "
-                    f"was killed" if what != "start-up" else
-                    f"its process did not start within {limit:g} s; it was killed"))
-            try:
-                raw = self._conn.recv_bytes(MAX_REPLY_BYTES)
-            except (EOFError, OSError):
-                raw = None
-            if raw is None:
+            deadline = None if limit is None else time.monotonic() + limit
+            while True:
+                fields = self._message(what, limit, deadline)
+                if what != "act" or "request" not in fields:
+                    break
                 try:
-                    code = self._proc.wait(5)
-                except subprocess.TimeoutExpired:
-                    raise self._fail(AgentFailure(f"{what}: its reply was unreadable or over "
-                                                  f"{MAX_REPLY_BYTES} bytes")) from None
-                raise self._fail(AgentDied(exit_reason(code)))
+                    answer = _answer(cmap, fields)
+                except AgentFailure as exc:
+                    raise self._fail(exc) from None
+                try:
+                    self._conn.send(answer)
+                except OSError:
+                    pass  # the process is gone: the next read says how
+        if "error" in fields:
+            raise self._fail(AgentFailure(str(fields["error"])[:MESSAGE_CHARS]))
+        return fields
+
+    def _message(self, what: str, limit: float | None, deadline: float | None) -> dict:
+        try:
+            ready = self._conn.poll(None if deadline is None else max(0.0, deadline - time.monotonic()))
+        except (EOFError, OSError):
+            ready = True
+        if not ready:
+            raise self._fail(AgentFailure(
+                f"one call into it ({what}) ran over the decision time limit of {limit:g} s; its process "
+                f"was killed" if what != "start-up" else
+                f"its process did not start within {limit:g} s; it was killed"))
+        try:
+            raw = self._conn.recv_bytes(MAX_REPLY_BYTES)
+        except (EOFError, OSError):
+            raw = None
+        if raw is None:
+            try:
+                code = self._proc.wait(5)
+            except subprocess.TimeoutExpired:
+                raise self._fail(AgentFailure(f"{what}: its reply was unreadable or over "
+                                              f"{MAX_REPLY_BYTES} bytes")) from None
+            raise self._fail(AgentDied(exit_reason(code)))
         try:
             fields = json.loads(raw)
             if not isinstance(fields, dict):
                 raise ValueError("not an object")
         except ValueError as exc:
             raise self._fail(AgentFailure(f"{what}: its process sent an unreadable reply ({exc})")) from None
-        if "error" in fields:
-            raise self._fail(AgentFailure(str(fields["error"])[:_MESSAGE_CHARS]))
         return fields
 
     def _send(self, message) -> None:
-        if self._proc is None:
-            self._start()
+        self._ready()
         try:
             self._conn.send(message)
         except OSError:
@@ -454,15 +397,11 @@ class IsolatedAgent(Agent):
     def act(self, observation: dict[str, np.ndarray], context: DecisionContext | None = None) -> np.ndarray:
         if context is not None and context.truth is not None:
             raise ValueError("an isolated agent is never sent the truth")
-        self._send(("act", observation, *_packed(context)))
-        fields = self._reply("act", self.timeout)
+        self._send(("act", observation, *_map_state(context)))
+        fields = self._reply("act", self.timeout, None if context is None else context.clearance_map)
         shape = tuple(int(n) for n in fields.get("shape", ()))
         if fields.get("action") is None:
             n = ACTION_DIMS[self.level]
             raise self._fail(AgentFailure(f"act() returned an action of shape {shape}; a {self.level}-level action "
                                           f"is ({n},)"))
-        action = np.array(fields["action"], dtype=float).reshape(shape)
-        region = fields.get("region")
-        if context is not None and context.clearance_map is not None and region is not None:
-            context.clearance_map.cover(region)
-        return action
+        return np.array(fields["action"], dtype=float).reshape(shape)

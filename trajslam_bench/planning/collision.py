@@ -26,7 +26,7 @@ import numpy as np
 
 from trajslam_bench.geometry import GridSpec
 
-__all__ = ["ClearanceMap", "FootprintSweep", "sweep_footprint", "densify_path"]
+__all__ = ["ClearanceMap", "BorrowedClearanceMap", "FootprintSweep", "sweep_footprint", "densify_path"]
 
 _OCCUPIED, _FREE = 0, 255
 
@@ -125,6 +125,22 @@ class ClearanceMap:
             c0, r0, c1, r1 = min(a0, c0), min(b0, r0), max(a1, c1), max(b1, r1)
         self._compute(c0, r0, c1, r1)
 
+    def tables(self, unknown: bool = False) -> tuple[tuple[int, int, int, int], np.ndarray]:
+        """The box :attr:`region` and the distance table over it (read-only view).
+
+        Args:
+            unknown: the distances to unknown cells (computed now if no query asked for
+                them yet) instead of those to occupied cells.
+
+        Raises:
+            RuntimeError: no query (or :meth:`cover`) computed a table yet.
+        """
+        roi, occupied = self._region()
+        table = self._unknown_table() if unknown else occupied
+        view = table.view()
+        view.flags.writeable = False
+        return roi, view
+
     def _distance(self, blocked: np.ndarray) -> np.ndarray:
         """Conservative metres from each cell to the nearest ``blocked`` cell, capped past the horizon."""
         cell = self.spec.resolution
@@ -173,6 +189,62 @@ class ClearanceMap:
     def unknown_clearance(self, points) -> np.ndarray:
         """Metres from each point to the nearest unknown cell (0 outside the grid)."""
         return self._lookup(points, "unknown")
+
+
+class BorrowedClearanceMap(ClearanceMap):
+    """A copy of a :class:`ClearanceMap` whose distance tables the original computes.
+
+    An agent in a process of its own gets one: every table its queries need is computed
+    by the episode's own map (``fetch``) and sent over, so the episode holds the same tables
+    afterwards as if the agent had queried it in place, the tables are computed once, and
+    nothing the agent sends back is taken for a table. The boxes are chosen here as the
+    original would choose them, from the same region, so the numbers are the same.
+
+    Args:
+        grid, spec, horizon, gap_px, reach: as :class:`ClearanceMap` (the original's).
+        region: the original's :attr:`region` when the copy was made.
+        fetch: ``fetch(request, box)`` asks the original: ``"cover"`` with a box (compute
+            over it too), ``"occupied"`` or ``"unknown"`` (``box`` ``None``); it returns the
+            original's :meth:`tables` ``(region, table)`` afterwards.
+    """
+
+    def __init__(self, grid: np.ndarray, spec: GridSpec, horizon: float, gap_px: int, reach: float,
+                 region: tuple[int, int, int, int] | None, fetch) -> None:
+        super().__init__(grid, spec, horizon, gap_px, reach)
+        self._roi = None if region is None else tuple(int(v) for v in region)  # type: ignore[assignment]
+        self._fetch = fetch
+
+    def release(self) -> None:
+        """Stop asking the original (its decision is over): later tables are computed here,
+        from this copy's grid, to the same numbers."""
+        self._fetch = None
+
+    def _take(self, request: str, box=None) -> np.ndarray:
+        region, table = self._fetch(request, box)
+        if region is None or tuple(region) != self._roi:
+            raise RuntimeError(f"the clearance map answered for box {region}, not {self._roi}")
+        return np.asarray(table, np.float32)
+
+    def _compute(self, c0: int, r0: int, c1: int, r1: int) -> None:
+        if self._fetch is None:
+            super()._compute(c0, r0, c1, r1)
+            return
+        self._roi, self._unknown = (c0, r0, c1, r1), None
+        self._occupied = self._take("cover", [c0, r0, c1, r1])
+
+    def _region(self) -> tuple[tuple[int, int, int, int], np.ndarray]:
+        if self._roi is not None and self._occupied is None:  # the original's box, its table not here yet
+            if self._fetch is None:
+                super()._compute(*self._roi)
+            else:
+                self._occupied = self._take("occupied")
+        return super()._region()
+
+    def _unknown_table(self) -> np.ndarray:
+        if self._unknown is None and self._fetch is not None:
+            self._region()
+            self._unknown = self._take("unknown")
+        return super()._unknown_table()
 
 
 @dataclass(frozen=True)
