@@ -9,9 +9,11 @@ physics to every start-up).
 The conversation over the socket pair, after the start-up message:
 
 * worker to agent (pickled: the agent trusts its worker): ``("reset", seed)``;
-  ``("act", observation, context, map_state)`` (the context without its clearance map;
-  ``map_state`` the map's settings and current box, see :func:`borrowed_map`); the answer to
-  a table request ``(region, table)``; ``None`` to stop;
+  ``("act", observation, context, map_state, change)`` (the context without its clearance
+  map; ``map_state`` the map's settings and current box, see :func:`borrowed_map`;
+  ``change``, when not ``None``, the cells of the grid that differ from the last grid sent,
+  and the context's grid is then ``None``); the answer to a table request
+  ``(region, table)``; ``None`` to stop;
 * agent to worker (JSON, never unpickled there): the reply to a call; or, inside ``act``,
   a table request ``{"request": "cover" | "occupied" | "unknown", "box": [...]}``, which the
   worker's own map answers (:class:`~trajslam_bench.planning.collision.BorrowedClearanceMap`).
@@ -171,6 +173,7 @@ def _serve(conn: Connection, agent: Any, reply) -> None:
         reply(request=request, box=box)
         return receive()
 
+    grid = None  # the last grid sent, the base of the next one's changes (the agent gets copies)
     while True:
         message = receive()
         if message is None:
@@ -182,7 +185,13 @@ def _serve(conn: Connection, agent: Any, reply) -> None:
                 agent.reset(*args)
                 reply()
                 continue
-            observation, context = args[0], borrowed_map(args[1], args[2], fetch)
+            observation, context, state, change = args
+            if context is not None:
+                if change is not None:
+                    grid.ravel()[change[0]] = change[1]  # type: ignore[union-attr]  # a first grid comes whole
+                else:
+                    grid = context.grid
+                context = borrowed_map(replace(context, grid=grid.copy()), state, fetch)
             action = agent.act(observation, context)
         except BaseException as exc:
             reply(error=f"{what}() raised {_described(exc)}")

@@ -229,6 +229,22 @@ def _map_state(context: DecisionContext | None) -> tuple[DecisionContext | None,
                                                   "reach": cmap.reach, "region": cmap.region}
 
 
+def grid_change(grid: np.ndarray, before: np.ndarray | None) -> tuple | None:
+    """``grid`` as the cells that differ from ``before`` ``(flat indices, values)``, when that is smaller.
+
+    Between two decisions a trajectory's scans change a few percent of the grid (measured:
+    16,000 of 384,400 cells on ``landmarks-15-high``, the median), so sending those instead
+    of the grid keeps a decision's message under the socket's buffer, one write that does
+    not wait for the agent's process to read. ``None``: send the whole grid.
+    """
+    if before is None or before.shape != grid.shape or before.dtype != grid.dtype:
+        return None
+    changed = np.flatnonzero(grid.ravel() != before.ravel())
+    if changed.size * 5 >= grid.size:
+        return None
+    return changed.astype(np.int32), grid.ravel()[changed]
+
+
 def _answer(cmap: ClearanceMap | None, fields: dict) -> tuple:
     """The episode's map's answer to a table request from the agent's copy of it.
 
@@ -282,6 +298,7 @@ class IsolatedAgent(Agent):
         self._proc: Any = None
         self._conn: Any = None
         self._starting = False
+        self._grid: np.ndarray | None = None  # the last grid the process was sent
         self._start()
 
     def _start(self) -> None:
@@ -299,6 +316,7 @@ class IsolatedAgent(Agent):
         self._conn.send((list(sys.path), os.getcwd(), code_fingerprint(), self.max_memory))
         self._conn.send_bytes(_spec_bytes(self.spec))
         self._starting = True
+        self._grid = None
 
     def _ready(self) -> None:
         """Start the process if it is not running, and wait until the agent is built."""
@@ -397,7 +415,15 @@ class IsolatedAgent(Agent):
     def act(self, observation: dict[str, np.ndarray], context: DecisionContext | None = None) -> np.ndarray:
         if context is not None and context.truth is not None:
             raise ValueError("an isolated agent is never sent the truth")
-        self._send(("act", observation, *_map_state(context)))
+        sent, state = _map_state(context)
+        change = None
+        if sent is not None:
+            grid = sent.grid
+            change = grid_change(grid, self._grid)
+            if change is not None:
+                sent = replace(sent, grid=None)  # type: ignore[arg-type]  # the process rebuilds it from its last one
+            self._grid = grid.copy()
+        self._send(("act", observation, sent, state, change))
         fields = self._reply("act", self.timeout, None if context is None else context.clearance_map)
         shape = tuple(int(n) for n in fields.get("shape", ()))
         if fields.get("action") is None:
