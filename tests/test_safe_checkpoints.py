@@ -6,6 +6,7 @@ import base64
 import json
 import pickle
 import shutil
+import sys
 import zipfile
 from pathlib import Path
 
@@ -158,3 +159,69 @@ def test_resume_unpickles_only_its_own_run_folder(tmp_path):
     shutil.copytree(elsewhere, own)
     index.write_text(json.dumps({"dir": "step-1"}))
     assert Path(latest_checkpoint(tmp_path / "run")["_folder"]) == own
+
+
+SIDE_EFFECTS = """
+from pathlib import Path
+
+Path({marker!r}).write_text("imported")
+
+
+def Policy(**kwargs):
+    raise RuntimeError("built")
+"""
+
+
+def _manifest_naming(tmp_path, monkeypatch, factory: str):
+    """The learned baseline a folder on ``$TRAJSLAM_BENCH_BASELINES`` declares, its manifest naming ``factory``."""
+    from trajslam_bench.registry import BASELINES_ENV, _baseline_specs
+
+    folder = tmp_path / "baselines" / "named"
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "model.zip").write_bytes(b"not a checkpoint")
+    (folder / "manifest.json").write_text(json.dumps({"name": "named-factory", "level": "low", "weights": "model.zip",
+                                                      "factory": factory}))
+    monkeypatch.setenv(BASELINES_ENV, str(tmp_path / "baselines"))
+    (spec,) = [s for s in _baseline_specs() if s.name == "named-factory"]
+    return spec
+
+
+@pytest.mark.parametrize("factory", ["os:system", "side_effects:Policy"])
+def test_a_manifest_naming_code_outside_the_policy_builders_is_refused(tmp_path, monkeypatch, factory):
+    from trajslam_bench.registry import LEARNED_FACTORIES, RegistryError
+
+    marker = tmp_path / "imported"
+    (tmp_path / "side_effects.py").write_text(SIDE_EFFECTS.format(marker=str(marker)))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delenv("TRAJSLAM_BENCH_TRUST_PICKLE", raising=False)
+    spec = _manifest_naming(tmp_path, monkeypatch, factory)
+    assert spec.factory == factory and spec.learned
+    with pytest.raises(RegistryError, match=f"names the factory '{factory}', which is not one of the suite's policy "
+                                            f"builders \\({LEARNED_FACTORIES[0]}\\).*--trust-pickle"):
+        spec.build()
+    assert not marker.exists() and "side_effects" not in sys.modules
+    # trusted, it is imported (and its module's code runs), with a warning
+    monkeypatch.setenv("TRAJSLAM_BENCH_TRUST_PICKLE", "1")
+    with pytest.warns(RuntimeWarning, match="as trusted"):
+        assert spec.resolve() is not None
+    assert marker.exists() == (factory == "side_effects:Policy")
+    sys.modules.pop("side_effects", None)
+
+
+@pytest.mark.slow
+def test_a_scoring_run_records_the_refused_factory_and_the_default_one_still_loads(tmp_path, monkeypatch):
+    from trajslam_bench.registry import DEFAULT_LEARNED_FACTORY
+
+    marker = tmp_path / "imported"
+    (tmp_path / "side_effects.py").write_text(SIDE_EFFECTS.format(marker=str(marker)))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delenv("TRAJSLAM_BENCH_TRUST_PICKLE", raising=False)
+    spec = _manifest_naming(tmp_path, monkeypatch, "side_effects:Policy")
+    records = evaluate(plan([ONE], [spec]), None, workers=1, progress=False)
+    assert records and all(r.status == "failed" and "could not be built" in r.error
+                           and "not one of the suite's policy builders" in r.error for r in records)
+    assert not marker.exists()
+    # the suite's own baselines name the default builder, or none (which means it)
+    for folder in ("td3-high", "td3-low"):
+        manifest = json.loads((BASELINES / folder / "manifest.json").read_text())
+        assert manifest.get("factory", DEFAULT_LEARNED_FACTORY) == DEFAULT_LEARNED_FACTORY

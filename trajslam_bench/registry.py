@@ -43,9 +43,20 @@ from collections.abc import Callable, Iterable, Mapping
 from trajslam_bench.contract import LEVELS, Agent, Level
 
 __all__ = ["AgentSpec", "RegistryError", "register_agent", "agent_spec", "agent_specs", "agent_names", "make_agent",
-           "ENTRY_POINT_GROUP", "baseline_dirs", "load_baseline_manifest"]
+           "ENTRY_POINT_GROUP", "baseline_dirs", "load_baseline_manifest", "LEARNED_FACTORIES", "DEFAULT_LEARNED_FACTORY"]
 
 ENTRY_POINT_GROUP = "trajslam_bench.agents"
+
+DEFAULT_LEARNED_FACTORY = "trajslam_bench.agents.sb3_policy:SB3Policy"
+"""What builds a learned baseline whose manifest names no ``factory``."""
+
+LEARNED_FACTORIES = (DEFAULT_LEARNED_FACTORY,)
+"""The suite's own policy builders: the only ``factory`` a baseline manifest may name.
+
+A manifest is data that came with a checkpoint; importing the ``module:attribute`` it names
+would run that module's code. Another factory is refused when the agent is built unless
+the user trusts the checkpoint's origin (``--trust-pickle`` or
+``TRAJSLAM_BENCH_TRUST_PICKLE=1``, the flag that lets checkpoints be unpickled)."""
 BASELINES_ENV = "TRAJSLAM_BENCH_BASELINES"
 """Environment variable: extra folders (``os.pathsep``-separated) searched for learned baselines."""
 
@@ -96,9 +107,16 @@ class AgentSpec:
             raise RegistryError(f"agent names are non-empty strings without spaces, got {self.name!r}")
 
     def resolve(self) -> Callable[..., Agent]:
-        """The factory itself (imports it when it is given by path)."""
+        """The factory itself (imports it when it is given by path).
+
+        Raises:
+            RegistryError: it cannot be imported, or a baseline manifest names a factory
+                outside :data:`LEARNED_FACTORIES` and the user does not trust the checkpoint.
+        """
         if not isinstance(self.factory, str):
             return self.factory
+        if self.learned and self.source.startswith("baseline ") and self.factory not in LEARNED_FACTORIES:
+            self._trusted_factory()
         module, _, attr = self.factory.partition(":")
         try:
             obj: Any = importlib.import_module(module)
@@ -121,6 +139,19 @@ class AgentSpec:
         agent.name = self.name
         agent.privileged = self.privileged  # the declaration the leaderboard marks decides what it is shown
         return agent
+
+    def _trusted_factory(self) -> None:
+        from trajslam_bench.agents.sb3_policy import TRUST_PICKLE_ENV, trust_pickle_default
+
+        where = (self.manifest or {}).get("_path") or self.kwargs.get("manifest") or self.source
+        if not trust_pickle_default():
+            raise RegistryError(
+                f"{self.level}-level agent {self.name!r}: its manifest {where} names the factory {self.factory!r}, "
+                f"which is not one of the suite's policy builders ({', '.join(LEARNED_FACTORIES)}); importing it "
+                f"would run its code: load it only if you trust where it came from: --trust-pickle "
+                f"(or {TRUST_PICKLE_ENV}=1)")
+        warnings.warn(f"{where}: importing the factory {self.factory!r} it names as trusted (it can run code)",
+                      RuntimeWarning, stacklevel=4)
 
     def as_dict(self) -> dict:
         """JSON-ready metadata (for listings and run manifests)."""
@@ -357,7 +388,7 @@ def _baseline_specs() -> Iterable[AgentSpec]:
                 continue
             weights = m["_weights_path"]
             yield AgentSpec(
-                m["name"], m["level"], m.get("factory", "trajslam_bench.agents.sb3_policy:SB3Policy"),
+                m["name"], m["level"], m.get("factory", DEFAULT_LEARNED_FACTORY),
                 m.get("description", f"learned {m.get('algo', '')} policy".strip()), bool(m.get("privileged", False)),
                 True, weights, {k: v for k, v in m.items() if not k.startswith("_")}, _sha(Path(weights))[:12],
                 f"baseline {manifest_path.parent}", {"weights": weights, "manifest": str(manifest_path)})
