@@ -269,3 +269,49 @@ def test_an_isolated_agents_bad_actions_are_failures_naming_them(probe_module, w
             agent.act({}, None)
     finally:
         agent.inner.close()
+
+
+GREEDY = """
+import numpy as np
+from trajslam_bench.agents import Agent
+
+
+class Allocates(Agent):
+    level = "low"
+
+    def __init__(self, gib=6.0):
+        super().__init__()
+        self.gib = gib
+
+    def act(self, observation, context=None):
+        self.held = np.empty(int(self.gib * (1 << 30)), np.uint8)  # address space, never touched
+        return np.zeros(3)
+"""
+
+
+@pytest.mark.slow
+def test_an_agent_allocating_past_its_memory_cap_fails_its_episodes_and_the_run_completes(probe_module,
+                                                                                           monkeypatch):
+    from trajslam_bench.bench.agent_process import AGENT_MEMORY_ENV, MAX_MEMORY_BYTES, agent_memory_limit
+
+    (probe_module / "greedy_probe.py").write_text(GREEDY)
+    assert agent_memory_limit() == MAX_MEMORY_BYTES == 4 << 30
+    # the default cap, in a process of its own: 6 GiB is refused there, not here
+    agent = Guarded(IsolatedAgent(AgentSpec("greedy", "low", "greedy_probe:Allocates"), 30.0))
+    try:
+        agent.reset(1)
+        with pytest.raises(AgentFailure, match="act\\(\\) raised MemoryError"):
+            agent.act({}, None)
+    finally:
+        agent.inner.close()
+    # a run's own cap, read by the workers from the environment; the other agent scores
+    monkeypatch.setenv(AGENT_MEMORY_ENV, "1.5")
+    assert agent_memory_limit() == int(1.5 * (1 << 30))
+    specs = [AgentSpec("greedy-2", "low", "greedy_probe:Allocates", kwargs={"gib": 2.0}),
+             AgentSpec("modest", "low", "greedy_probe:Allocates", kwargs={"gib": 0.25})]
+    records = evaluate(plan([TRACK], specs), None, workers=1, progress=False)
+    assert [r.status for r in records] == ["failed", "failed", "ok", "ok"], [r.error for r in records]
+    assert all("MemoryError" in r.error for r in records[:2])
+    monkeypatch.setenv(AGENT_MEMORY_ENV, "lots")
+    with pytest.raises(ValueError, match="need a number of GiB"):
+        agent_memory_limit()

@@ -56,7 +56,8 @@ from trajslam_bench.planning.collision import ClearanceMap
 from trajslam_bench.registry import AgentSpec
 
 __all__ = ["AgentFailure", "AgentDied", "Guarded", "IsolatedAgent", "isolable", "die_with_parent", "exit_reason",
-           "one_thread", "START_TIMEOUT_S", "MAX_REPLY_BYTES", "MAX_MEMORY_BYTES"]
+           "one_thread", "START_TIMEOUT_S", "MAX_REPLY_BYTES", "MAX_MEMORY_BYTES", "AGENT_MEMORY_ENV",
+           "agent_memory_limit"]
 
 START_TIMEOUT_S = 120.0
 """Limit (s) on starting an agent's process (a fresh interpreter and its imports), before
@@ -73,7 +74,30 @@ _BACKSTOP_S = 5.0
 MAX_MEMORY_BYTES = 4 << 30
 """Default cap on an isolated agent's address space (4 GiB): an agent that allocates past it
 fails its episode (``MemoryError``) instead of exhausting the machine. A run can change it
-(``--agent-memory``)."""
+(``--agent-memory``, or :data:`AGENT_MEMORY_ENV`)."""
+
+AGENT_MEMORY_ENV = "TRAJSLAM_BENCH_AGENT_MEMORY"
+"""Environment variable: the cap on each isolated agent's address space in GiB (``0``: none).
+The workers (Ray's included) start the agents' processes, so they read it from the environment."""
+
+
+def agent_memory_limit() -> int | None:
+    """The cap on an isolated agent's address space in bytes (``None``: none): :data:`AGENT_MEMORY_ENV`, else
+    :data:`MAX_MEMORY_BYTES`.
+
+    Raises:
+        ValueError: the variable is not a number of GiB.
+    """
+    raw = os.environ.get(AGENT_MEMORY_ENV, "").strip()
+    if not raw:
+        return MAX_MEMORY_BYTES
+    try:
+        gib = float(raw)
+    except ValueError:
+        raise ValueError(f"{AGENT_MEMORY_ENV}={raw!r}: need a number of GiB (0: no cap)") from None
+    if not gib >= 0:
+        raise ValueError(f"{AGENT_MEMORY_ENV}={raw!r}: need a number of GiB >= 0 (0: no cap)")
+    return None if gib == 0 else int(gib * (1 << 30))
 
 
 class AgentFailure(RuntimeError):
@@ -284,16 +308,19 @@ class IsolatedAgent(Agent):
     Args:
         spec: the agent's registry entry (built in the agent's process).
         timeout: seconds each call (build, ``reset``, ``act``) may take (``None``: no limit).
-        max_memory: the cap on the process's address space in bytes (``None``: none).
+        max_memory: the cap on the process's address space in bytes (``0``: none; default
+            :func:`agent_memory_limit`). An agent allocating past it fails: ``MemoryError``
+            in its call, or its process ends (then :class:`AgentDied` names the cap).
 
     Raises:
         AgentFailure: from :meth:`reset` and :meth:`act`: the agent raised, ran over the
             time limit or could not be built (:class:`AgentDied`: its process ended).
     """
 
-    def __init__(self, spec: AgentSpec, timeout: float | None, max_memory: int | None = MAX_MEMORY_BYTES) -> None:
+    def __init__(self, spec: AgentSpec, timeout: float | None, max_memory: int | None = None) -> None:
         super().__init__()
-        self.spec, self.timeout, self.max_memory = spec, timeout, max_memory
+        self.spec, self.timeout = spec, timeout
+        self.max_memory = agent_memory_limit() if max_memory is None else (int(max_memory) or None)
         self.level, self.name, self.privileged = spec.level, spec.name, False
         self._proc: Any = None
         self._conn: Any = None
@@ -392,7 +419,8 @@ class IsolatedAgent(Agent):
             except subprocess.TimeoutExpired:
                 raise self._fail(AgentFailure(f"{what}: its reply was unreadable or over "
                                               f"{MAX_REPLY_BYTES} bytes")) from None
-            raise self._fail(AgentDied(exit_reason(code)))
+            cap = "" if self.max_memory is None else f"; its memory cap is {self.max_memory / (1 << 30):g} GiB"
+            raise self._fail(AgentDied(exit_reason(code) + cap))
         try:
             fields = json.loads(raw)
             if not isinstance(fields, dict):

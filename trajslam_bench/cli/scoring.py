@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from trajslam_bench.cli.options import (_agent_list, _backend_options, _check_backend, _names, _positive, _seeds,
@@ -55,12 +56,24 @@ EXIT_EPISODES_FAILED = 3
 """``leaderboard``'s exit status when it wrote the leaderboard but some episodes failed."""
 
 
+def _agent_memory(args: argparse.Namespace) -> None:
+    if getattr(args, "agent_memory", None) is None:
+        return
+    if not args.agent_memory >= 0:
+        raise SystemExit(f"trajslam-bench: --agent-memory must be >= 0 GiB, got {args.agent_memory:g}")
+    from trajslam_bench.bench.agent_process import AGENT_MEMORY_ENV
+
+    # the workers, Ray's included, start the agents' processes: they read it from the environment
+    os.environ[AGENT_MEMORY_ENV] = repr(float(args.agent_memory))
+
+
 def _cmd_leaderboard(args: argparse.Namespace) -> int:
     from trajslam_bench.bench.leaderboard import run_leaderboard
     from trajslam_bench.bench.outputs import check_output_dir
 
     check_output_dir(args.out, "--out")
     _check_backend(args)
+    _agent_memory(args)
     try:
         records = run_leaderboard(args.tracks, args.agents, args.episodes, args.out, args.workers,
                                   resume=not args.fresh, pictures=not args.no_pictures, progress=not args.quiet,
@@ -176,6 +189,9 @@ def add_leaderboard(sub: argparse._SubParsersAction) -> None:
                         f"recorded as failed (default {_DECISION_TIMEOUT_S:g}; 0: no limit)")
     p.add_argument("--episode-timeout", type=float, default=0.0, metavar="S",
                    help="seconds one episode may take before it is recorded as failed (default 0: no limit)")
+    p.add_argument("--agent-memory", type=float, default=None, metavar="GIB",
+                   help="address space each agent under test may use in its own process before its episode is "
+                        "recorded as failed (default 4; 0: no cap)")
     _backend_options(p, "a process pool of --workers")
     _trust_option(p)
     p.set_defaults(func=_cmd_leaderboard)
