@@ -315,3 +315,71 @@ def test_an_agent_allocating_past_its_memory_cap_fails_its_episodes_and_the_run_
     monkeypatch.setenv(AGENT_MEMORY_ENV, "lots")
     with pytest.raises(ValueError, match="need a number of GiB"):
         agent_memory_limit()
+
+
+def test_a_borrowed_clearance_map_gets_the_episode_maps_own_tables_computed_once_there():
+    from trajslam_bench.bench.agent_process import _answer
+    from trajslam_bench.geometry import GridSpec
+    from trajslam_bench.planning.collision import BorrowedClearanceMap, ClearanceMap
+
+    rng = np.random.default_rng(5)
+    spec = GridSpec(0.0, 0.0, 0.01, 300, 200)
+    grid = np.full(spec.shape, 255, np.uint8)
+    grid[rng.random(spec.shape) < 0.01] = 0
+    grid[:, 250:] = 127
+    queries = np.array([[2.2, 1.5], [0.3, 1.8], [2.9, 0.1], [0.5, 0.5]])
+    for first in (None, np.array([[0.5, 0.5]])):  # the episode's map untouched, or queried before the agent
+        in_place, episode = ClearanceMap(grid, spec), ClearanceMap(grid, spec)
+        if first is not None:
+            in_place.clearance(first)
+            episode.clearance(first)
+        computed = []
+        real_compute = episode._compute
+
+        def counted(*box, real=real_compute):
+            computed.append(box)
+            real(*box)
+
+        episode._compute = counted  # type: ignore[method-assign]
+        asked = []
+
+        def fetch(request, box, episode=episode):
+            asked.append(request)
+            return _answer(episode, {"request": request, "box": box})
+
+        borrowed = BorrowedClearanceMap(grid, spec, episode.horizon, episode.gap_px, episode.reach, episode.region,
+                                        fetch)
+        # the agent's queries, and the episode's own after them, as if the agent had queried in place
+        got = (borrowed.clearance(queries), borrowed.unknown_clearance(queries))
+        want = (in_place.clearance(queries), in_place.unknown_clearance(queries))
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_array_equal(a, b)
+        assert episode.region == in_place.region == borrowed.region
+        np.testing.assert_array_equal(episode.clearance(queries), want[0])
+        assert len(computed) == 1 and asked == ["cover", "unknown"]  # once, by the episode's map
+        with pytest.raises(ValueError, match="read-only"):
+            episode.tables()[1][0, 0] = 1.0
+        # after its decision the copy computes from its own grid, to the same numbers
+        borrowed.release()
+        far = np.array([[0.05, 0.05], [2.95, 1.95]])
+        np.testing.assert_array_equal(borrowed.clearance(far), in_place.clearance(far))
+        assert asked == ["cover", "unknown"]
+
+
+@pytest.mark.parametrize("fields,message", [({"request": "cover", "box": [0, 0, 10**6, 5]}, "malformed box"),
+                                            ({"request": "cover", "box": [0.5, 0, 10, 5]}, "malformed box"),
+                                            ({"request": "cover", "box": "all"}, "malformed box"),
+                                            ({"request": "truth"}, "unknown request"),
+                                            ({"request": "unknown"}, "has none yet")])
+def test_a_malformed_table_request_is_the_agents_failure_and_changes_nothing(fields, message):
+    from trajslam_bench.bench.agent_process import _answer
+    from trajslam_bench.geometry import GridSpec
+    from trajslam_bench.planning.collision import ClearanceMap
+
+    spec = GridSpec(0.0, 0.0, 0.01, 300, 200)
+    cmap = ClearanceMap(np.full(spec.shape, 255, np.uint8), spec)
+    with pytest.raises(AgentFailure, match=message):
+        _answer(cmap, fields)
+    assert cmap.region is None
+    with pytest.raises(AgentFailure, match="without a clearance map"):
+        _answer(None, {"request": "occupied"})

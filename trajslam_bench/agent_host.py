@@ -173,7 +173,7 @@ def _serve(conn: Connection, agent: Any, reply) -> None:
         reply(request=request, box=box)
         return receive()
 
-    grid = None  # the last grid sent, the base of the next one's changes (the agent gets copies)
+    grid = np.zeros((0, 0), np.uint8)  # the last grid sent, the base of the next one's changes (the agent gets copies)
     while True:
         message = receive()
         if message is None:
@@ -188,7 +188,7 @@ def _serve(conn: Connection, agent: Any, reply) -> None:
             observation, context, state, change = args
             if context is not None:
                 if change is not None:
-                    grid.ravel()[change[0]] = change[1]  # type: ignore[union-attr]  # a first grid comes whole
+                    grid.ravel()[change[0]] = change[1]  # a first grid comes whole
                 else:
                     grid = context.grid
                 context = borrowed_map(replace(context, grid=grid.copy()), state, fetch)

@@ -43,7 +43,8 @@ from collections.abc import Callable, Iterable, Mapping
 from trajslam_bench.contract import LEVELS, Agent, Level
 
 __all__ = ["AgentSpec", "RegistryError", "register_agent", "agent_spec", "agent_specs", "agent_names", "make_agent",
-           "ENTRY_POINT_GROUP", "baseline_dirs", "load_baseline_manifest", "LEARNED_FACTORIES", "DEFAULT_LEARNED_FACTORY"]
+           "ENTRY_POINT_GROUP", "baseline_dirs", "load_baseline_manifest", "LEARNED_FACTORIES",
+           "DEFAULT_LEARNED_FACTORY"]
 
 ENTRY_POINT_GROUP = "trajslam_bench.agents"
 
