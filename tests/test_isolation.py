@@ -336,14 +336,14 @@ def test_a_borrowed_clearance_map_gets_the_episode_maps_own_tables_computed_once
         computed = []
         real_compute = episode._compute
 
-        def counted(*box, real=real_compute):
+        def counted(*box, real=real_compute, computed=computed):
             computed.append(box)
             real(*box)
 
         episode._compute = counted  # type: ignore[method-assign]
         asked = []
 
-        def fetch(request, box, episode=episode):
+        def fetch(request, box, episode=episode, asked=asked):
             asked.append(request)
             return _answer(episode, {"request": request, "box": box})
 
