@@ -383,3 +383,38 @@ def test_a_malformed_table_request_is_the_agents_failure_and_changes_nothing(fie
     assert cmap.region is None
     with pytest.raises(AgentFailure, match="without a clearance map"):
         _answer(None, {"request": "occupied"})
+
+
+LIGHT = """
+import sys
+
+import numpy as np
+from trajslam_bench.agents import Agent
+
+HEAVY = ("trajslam_bench.bench.harness", "trajslam_bench.envs.episode", "trajslam_bench.estimation")
+
+
+class Reports(Agent):
+    level = "low"
+
+    def act(self, observation, context=None):
+        return np.array([float(name in sys.modules) for name in HEAVY])
+"""
+
+
+@pytest.mark.slow
+def test_an_agents_process_imports_the_agent_not_the_harness(probe_module):
+    (probe_module / "light_probe.py").write_text(LIGHT)
+    agent = IsolatedAgent(AgentSpec("light", "low", "light_probe:Reports"), 30.0)
+    try:
+        agent.reset(1)
+        np.testing.assert_array_equal(agent.act({}, None), np.zeros(3))
+    finally:
+        agent.close()
+
+
+def test_the_agent_process_and_the_ray_workers_fingerprint_the_code_alike():
+    from trajslam_bench.agent_host import code_fingerprint
+    from trajslam_bench.bench.ray_backend import code_fingerprint as ray_fingerprint
+
+    assert code_fingerprint() == ray_fingerprint() and len(code_fingerprint()) == 16
