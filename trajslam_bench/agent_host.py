@@ -145,6 +145,7 @@ def agent_main(fd: int) -> None:
                         f"{code_fingerprint()}) than its worker ({fingerprint}): the package changed during the run")
             return
         spec = pickle.loads(conn.recv_bytes())  # imports a factory given as a class: start-up, not building
+        spec.resolve()  # and one given by path (the agent's modules): start-up too
         reply(ready=True)
     except (EOFError, OSError):  # the worker is gone
         os._exit(1)
