@@ -13,7 +13,9 @@ The conversation over the socket pair, after the start-up message:
   map; ``map_state`` the map's settings and current box, see :func:`borrowed_map`;
   ``change``, when not ``None``, the cells of the grid that differ from the last grid sent,
   and the context's grid is then ``None``); the answer to a table request
-  ``(region, table)``; ``None`` to stop;
+  ``(region, table)``, the table either itself or ``("shared", shape)``: written to the
+  start of the file both processes map (its descriptor comes with the start-up message);
+  ``None`` to stop;
 * agent to worker (JSON, never unpickled there): the reply to a call; or, inside ``act``,
   a table request ``{"request": "cover" | "occupied" | "unknown", "box": [...]}``, which the
   worker's own map answers (:class:`~trajslam_bench.planning.collision.BorrowedClearanceMap`).
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import mmap
 import os
 import pickle
 import resource
@@ -38,10 +41,49 @@ from typing import Any
 import numpy as np
 
 __all__ = ["agent_main", "borrowed_map", "code_fingerprint", "die_with_parent", "one_thread", "limit_memory",
-           "MESSAGE_CHARS"]
+           "MESSAGE_CHARS", "SharedTables", "SHARED_TABLE_BYTES"]
 
 MESSAGE_CHARS = 2000
 """Longest error message an agent's process sends (and its worker keeps)."""
+
+SHARED_TABLE_BYTES = 16 << 20
+"""Size of the buffer an isolated agent's process reads its distance tables from (sparse: only
+what is written takes memory). A table of a larger grid goes over the socket instead."""
+
+
+class SharedTables:
+    """A file both processes map: the worker writes a table there, the agent's process copies it out.
+
+    A table of a large map is hundreds of kilobytes, several times a socket's buffer: sent
+    through the socket, each one takes several switches between the two processes, which a
+    busy machine makes slow. The worker only ever writes here (it never reads what the agent's
+    process could have written), and what it writes is a table of the context's own grid.
+    """
+
+    def __init__(self, size: int = SHARED_TABLE_BYTES) -> None:
+        import tempfile
+
+        memfd = getattr(os, "memfd_create", None)
+        if memfd is not None:
+            self.fd = memfd("trajslam-bench tables")
+        else:
+            with tempfile.TemporaryFile() as fh:
+                self.fd = os.dup(fh.fileno())
+        os.ftruncate(self.fd, size)
+        self.size = size
+        self.map = mmap.mmap(self.fd, size)
+
+    def put(self, table: np.ndarray):
+        """``table`` itself, or where it now lies in the shared file (``("shared", shape)``)."""
+        if table.nbytes > self.size or table.dtype != np.float32:
+            return table
+        np.frombuffer(self.map, np.float32, count=table.size).reshape(table.shape)[...] = table
+        return ("shared", list(table.shape))
+
+    def close(self) -> None:
+        self.map.close()
+        os.close(self.fd)
+
 
 _FINGERPRINT: str | None = None
 
@@ -136,7 +178,8 @@ def agent_main(fd: int) -> None:
 
     try:
         # the worker's import path first: the spec may name modules only it finds
-        path, cwd, fingerprint, max_memory = conn.recv()
+        path, cwd, fingerprint, max_memory, (tables_fd, tables_size) = conn.recv()
+        tables = mmap.mmap(tables_fd, tables_size)
         sys.path[:] = path
         os.chdir(cwd)
         limit_memory(max_memory)
@@ -160,10 +203,10 @@ def agent_main(fd: int) -> None:
         return
     one_thread()  # building may have imported torch
     reply(name=agent.name, level=agent.level)
-    _serve(conn, agent, reply)
+    _serve(conn, agent, reply, tables)
 
 
-def _serve(conn: Connection, agent: Any, reply) -> None:
+def _serve(conn: Connection, agent: Any, reply, tables: mmap.mmap) -> None:
     def receive():
         try:
             return conn.recv()
@@ -172,7 +215,11 @@ def _serve(conn: Connection, agent: Any, reply) -> None:
 
     def fetch(request: str, box):
         reply(request=request, box=box)
-        return receive()
+        region, table = receive()
+        if isinstance(table, tuple) and table[0] == "shared":  # in the shared file: copied out before the next
+            shape = tuple(table[1])
+            table = np.frombuffer(tables, np.float32, count=int(np.prod(shape))).reshape(shape).copy()
+        return region, table
 
     grid = np.zeros((0, 0), np.uint8)  # the last grid sent, the base of the next one's changes (the agent gets copies)
     while True:

@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from trajslam_bench.agent_host import MESSAGE_CHARS, code_fingerprint, die_with_parent, one_thread
+from trajslam_bench.agent_host import MESSAGE_CHARS, SharedTables, code_fingerprint, die_with_parent, one_thread
 from trajslam_bench.contract import ACTION_DIMS, Agent, DecisionContext
 from trajslam_bench.planning.collision import ClearanceMap
 from trajslam_bench.registry import AgentSpec
@@ -326,21 +326,26 @@ class IsolatedAgent(Agent):
         self._conn: Any = None
         self._starting = False
         self._grid: np.ndarray | None = None  # the last grid the process was sent
+        self._tables: SharedTables | None = None
         self._start()
 
     def _start(self) -> None:
         # a fresh interpreter of its own (not multiprocessing's spawn, which would run the
         # user's main script again), connected by a socket pair
         ours, theirs = socket.socketpair()
+        if self._tables is None:
+            self._tables = SharedTables()
         try:
             self._proc = subprocess.Popen(
-                [sys.executable, "-c", _CHILD, str(theirs.fileno())], pass_fds=(theirs.fileno(),), close_fds=True,
+                [sys.executable, "-c", _CHILD, str(theirs.fileno())], pass_fds=(theirs.fileno(), self._tables.fd),
+                close_fds=True,
                 env={**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)})
         finally:
             theirs.close()
         self._conn = Connection(os.dup(ours.fileno()))
         ours.close()
-        self._conn.send((list(sys.path), os.getcwd(), code_fingerprint(), self.max_memory))
+        self._conn.send((list(sys.path), os.getcwd(), code_fingerprint(), self.max_memory,
+                         (self._tables.fd, self._tables.size)))
         self._conn.send_bytes(_spec_bytes(self.spec))
         self._starting = True
         self._grid = None
@@ -374,6 +379,9 @@ class IsolatedAgent(Agent):
         self._conn.close()
         self._proc = self._conn = None
         self._starting = False
+        if self._tables is not None:
+            self._tables.close()  # a fresh process gets a fresh file
+            self._tables = None
 
     def _fail(self, error: AgentFailure) -> AgentFailure:
         self.close(kill=True)  # whatever state the agent was left in, the next episode starts afresh
@@ -388,9 +396,10 @@ class IsolatedAgent(Agent):
                 if what != "act" or "request" not in fields:
                     break
                 try:
-                    answer = _answer(cmap, fields)
+                    region, table = _answer(cmap, fields)
                 except AgentFailure as exc:
                     raise self._fail(exc) from None
+                answer = (region, table if self._tables is None else self._tables.put(table))
                 try:
                     self._conn.send(answer)
                 except OSError:
