@@ -269,3 +269,152 @@ def test_an_isolated_agents_bad_actions_are_failures_naming_them(probe_module, w
             agent.act({}, None)
     finally:
         agent.inner.close()
+
+
+GREEDY = """
+import numpy as np
+from trajslam_bench.agents import Agent
+
+
+class Allocates(Agent):
+    level = "low"
+
+    def __init__(self, gib=6.0):
+        super().__init__()
+        self.gib = gib
+
+    def act(self, observation, context=None):
+        self.held = np.empty(int(self.gib * (1 << 30)), np.uint8)  # address space, never touched
+        return np.zeros(3)
+"""
+
+
+@pytest.mark.slow
+def test_an_agent_allocating_past_its_memory_cap_fails_its_episodes_and_the_run_completes(probe_module,
+                                                                                           monkeypatch):
+    from trajslam_bench.bench.agent_process import AGENT_MEMORY_ENV, MAX_MEMORY_BYTES, agent_memory_limit
+
+    (probe_module / "greedy_probe.py").write_text(GREEDY)
+    assert agent_memory_limit() == MAX_MEMORY_BYTES == 4 << 30
+    # the default cap, in a process of its own: 6 GiB is refused there, not here
+    agent = Guarded(IsolatedAgent(AgentSpec("greedy", "low", "greedy_probe:Allocates"), 30.0))
+    try:
+        agent.reset(1)
+        with pytest.raises(AgentFailure, match="act\\(\\) raised MemoryError"):
+            agent.act({}, None)
+    finally:
+        agent.inner.close()
+    # a run's own cap, read by the workers from the environment; the other agent scores
+    monkeypatch.setenv(AGENT_MEMORY_ENV, "1.5")
+    assert agent_memory_limit() == int(1.5 * (1 << 30))
+    specs = [AgentSpec("greedy-2", "low", "greedy_probe:Allocates", kwargs={"gib": 2.0}),
+             AgentSpec("modest", "low", "greedy_probe:Allocates", kwargs={"gib": 0.25})]
+    records = evaluate(plan([TRACK], specs), None, workers=1, progress=False)
+    assert [r.status for r in records] == ["failed", "failed", "ok", "ok"], [r.error for r in records]
+    assert all("MemoryError" in r.error for r in records[:2])
+    monkeypatch.setenv(AGENT_MEMORY_ENV, "lots")
+    with pytest.raises(ValueError, match="need a number of GiB"):
+        agent_memory_limit()
+
+
+def test_a_borrowed_clearance_map_gets_the_episode_maps_own_tables_computed_once_there():
+    from trajslam_bench.bench.agent_process import _answer
+    from trajslam_bench.geometry import GridSpec
+    from trajslam_bench.planning.collision import BorrowedClearanceMap, ClearanceMap
+
+    rng = np.random.default_rng(5)
+    spec = GridSpec(0.0, 0.0, 0.01, 300, 200)
+    grid = np.full(spec.shape, 255, np.uint8)
+    grid[rng.random(spec.shape) < 0.01] = 0
+    grid[:, 250:] = 127
+    queries = np.array([[2.2, 1.5], [0.3, 1.8], [2.9, 0.1], [0.5, 0.5]])
+    for first in (None, np.array([[0.5, 0.5]])):  # the episode's map untouched, or queried before the agent
+        in_place, episode = ClearanceMap(grid, spec), ClearanceMap(grid, spec)
+        if first is not None:
+            in_place.clearance(first)
+            episode.clearance(first)
+        computed = []
+        real_compute = episode._compute
+
+        def counted(*box, real=real_compute, computed=computed):
+            computed.append(box)
+            real(*box)
+
+        episode._compute = counted  # type: ignore[method-assign]
+        asked = []
+
+        def fetch(request, box, episode=episode, asked=asked):
+            asked.append(request)
+            return _answer(episode, {"request": request, "box": box})
+
+        borrowed = BorrowedClearanceMap(grid, spec, episode.horizon, episode.gap_px, episode.reach, episode.region,
+                                        fetch)
+        # the agent's queries, and the episode's own after them, as if the agent had queried in place
+        got = (borrowed.clearance(queries), borrowed.unknown_clearance(queries))
+        want = (in_place.clearance(queries), in_place.unknown_clearance(queries))
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_array_equal(a, b)
+        assert episode.region == in_place.region == borrowed.region
+        np.testing.assert_array_equal(episode.clearance(queries), want[0])
+        assert len(computed) == 1 and asked == ["cover", "unknown"]  # once, by the episode's map
+        with pytest.raises(ValueError, match="read-only"):
+            episode.tables()[1][0, 0] = 1.0
+        # after its decision the copy computes from its own grid, to the same numbers
+        borrowed.release()
+        far = np.array([[0.05, 0.05], [2.95, 1.95]])
+        np.testing.assert_array_equal(borrowed.clearance(far), in_place.clearance(far))
+        assert asked == ["cover", "unknown"]
+
+
+@pytest.mark.parametrize("fields,message", [({"request": "cover", "box": [0, 0, 10**6, 5]}, "malformed box"),
+                                            ({"request": "cover", "box": [0.5, 0, 10, 5]}, "malformed box"),
+                                            ({"request": "cover", "box": "all"}, "malformed box"),
+                                            ({"request": "truth"}, "unknown request"),
+                                            ({"request": "unknown"}, "has none yet")])
+def test_a_malformed_table_request_is_the_agents_failure_and_changes_nothing(fields, message):
+    from trajslam_bench.bench.agent_process import _answer
+    from trajslam_bench.geometry import GridSpec
+    from trajslam_bench.planning.collision import ClearanceMap
+
+    spec = GridSpec(0.0, 0.0, 0.01, 300, 200)
+    cmap = ClearanceMap(np.full(spec.shape, 255, np.uint8), spec)
+    with pytest.raises(AgentFailure, match=message):
+        _answer(cmap, fields)
+    assert cmap.region is None
+    with pytest.raises(AgentFailure, match="without a clearance map"):
+        _answer(None, {"request": "occupied"})
+
+
+LIGHT = """
+import sys
+
+import numpy as np
+from trajslam_bench.agents import Agent
+
+HEAVY = ("trajslam_bench.bench.harness", "trajslam_bench.envs.episode", "trajslam_bench.estimation")
+
+
+class Reports(Agent):
+    level = "low"
+
+    def act(self, observation, context=None):
+        return np.array([float(name in sys.modules) for name in HEAVY])
+"""
+
+
+@pytest.mark.slow
+def test_an_agents_process_imports_the_agent_not_the_harness(probe_module):
+    (probe_module / "light_probe.py").write_text(LIGHT)
+    agent = IsolatedAgent(AgentSpec("light", "low", "light_probe:Reports"), 30.0)
+    try:
+        agent.reset(1)
+        np.testing.assert_array_equal(agent.act({}, None), np.zeros(3))
+    finally:
+        agent.close()
+
+
+def test_the_agent_process_and_the_ray_workers_fingerprint_the_code_alike():
+    from trajslam_bench.agent_host import code_fingerprint
+    from trajslam_bench.bench.ray_backend import code_fingerprint as ray_fingerprint
+
+    assert code_fingerprint() == ray_fingerprint() and len(code_fingerprint()) == 16
