@@ -204,15 +204,22 @@ def test_an_agent_process_serves_every_episode_and_is_started_afresh_after_a_fai
         agent.close()
 
 
-def test_a_copy_of_a_clearance_map_queried_elsewhere_gives_its_box_back_to_the_same_numbers():
+def _scattered_grid(seed: int):
+    """A 3 m x 2 m grid with 1 % of its cells occupied at random and its last 0.5 m unknown."""
     from trajslam_bench.geometry import GridSpec
-    from trajslam_bench.planning.collision import ClearanceMap
 
-    rng = np.random.default_rng(3)
+    rng = np.random.default_rng(seed)
     spec = GridSpec(0.0, 0.0, 0.01, 300, 200)
     grid = np.full(spec.shape, 255, np.uint8)
     grid[rng.random(spec.shape) < 0.01] = 0
     grid[:, 250:] = 127
+    return spec, grid
+
+
+def test_a_copy_of_a_clearance_map_queried_elsewhere_gives_its_box_back_to_the_same_numbers():
+    from trajslam_bench.planning.collision import ClearanceMap
+
+    spec, grid = _scattered_grid(3)
     here = ClearanceMap(grid, spec)
     here.clearance(np.array([[0.5, 0.5]]))
     there = pickle.loads(pickle.dumps(here))  # what the agent's process gets
@@ -319,14 +326,9 @@ def test_an_agent_allocating_past_its_memory_cap_fails_its_episodes_and_the_run_
 
 def test_a_borrowed_clearance_map_gets_the_episode_maps_own_tables_computed_once_there():
     from trajslam_bench.bench.agent_process import _answer
-    from trajslam_bench.geometry import GridSpec
     from trajslam_bench.planning.collision import BorrowedClearanceMap, ClearanceMap
 
-    rng = np.random.default_rng(5)
-    spec = GridSpec(0.0, 0.0, 0.01, 300, 200)
-    grid = np.full(spec.shape, 255, np.uint8)
-    grid[rng.random(spec.shape) < 0.01] = 0
-    grid[:, 250:] = 127
+    spec, grid = _scattered_grid(5)
     queries = np.array([[2.2, 1.5], [0.3, 1.8], [2.9, 0.1], [0.5, 0.5]])
     for first in (None, np.array([[0.5, 0.5]])):  # the episode's map untouched, or queried before the agent
         in_place, episode = ClearanceMap(grid, spec), ClearanceMap(grid, spec)

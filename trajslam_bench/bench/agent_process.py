@@ -55,7 +55,7 @@ from trajslam_bench.contract import ACTION_DIMS, Agent, DecisionContext
 from trajslam_bench.planning.collision import ClearanceMap
 from trajslam_bench.registry import AgentSpec
 
-__all__ = ["AgentFailure", "AgentDied", "Guarded", "IsolatedAgent", "isolable", "die_with_parent", "exit_reason",
+__all__ = ["AgentFailure", "AgentDied", "Guarded", "IsolatedAgent", "isolable", "failure_from", "die_with_parent", "exit_reason",
            "one_thread", "START_TIMEOUT_S", "MAX_REPLY_BYTES", "MAX_MEMORY_BYTES", "AGENT_MEMORY_ENV",
            "agent_memory_limit"]
 
@@ -128,6 +128,14 @@ def contained(exc: BaseException) -> bool:
     return _in_worker or not isinstance(exc, KeyboardInterrupt)
 
 
+def failure_from(exc: BaseException, prefix: str) -> AgentFailure:
+    """``exc`` as the failure of an episode (``"PREFIX Type: message"``); an exception the
+    harness must not contain (:func:`contained`) is raised again instead."""
+    if not contained(exc):
+        raise exc
+    return AgentFailure(f"{prefix} {type(exc).__name__}: {exc}")
+
+
 class Timed:
     """Marks a call into the agent in the deadline clock the supervising parent watches.
 
@@ -167,9 +175,7 @@ class Guarded(Agent):
         except AgentFailure:
             raise
         except BaseException as exc:
-            if not contained(exc):
-                raise
-            raise AgentFailure(f"{what}() raised {type(exc).__name__}: {exc}") from exc
+            raise failure_from(exc, f"{what}() raised") from exc
 
     def reset(self, seed: int | None = None) -> None:
         self._call("reset", self.inner.reset, seed)

@@ -22,7 +22,7 @@ from collections.abc import Iterable, Mapping, Sequence
 
 from trajslam_bench import DECISION_TIMEOUT_S
 from trajslam_bench.bench.agent_process import (AgentDied, AgentFailure, Guarded, IsolatedAgent, Timed, contained,
-                                                isolable)
+                                                failure_from, isolable)
 from trajslam_bench.bench.records import EpisodeRecord
 from trajslam_bench.bench.runner import run_episode
 from trajslam_bench.bench.store import episode_key
@@ -146,9 +146,7 @@ def _run_task(task: EpisodeTask, partners: Mapping[tuple[str, str], AgentSpec] |
         except AgentFailure:
             raise
         except BaseException as exc:
-            if not contained(exc):
-                raise
-            raise AgentFailure(f"could not be built: {type(exc).__name__}: {exc}") from exc
+            raise failure_from(exc, "could not be built:") from exc
         pkey = (track.partner_level, track.partner)
         partner = _agent(partners[pkey] if partners and pkey in partners else agent_spec(*pkey))
         high, low = (partner, agent) if track.level == "low" else (agent, partner)
