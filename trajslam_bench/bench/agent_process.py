@@ -55,8 +55,8 @@ from trajslam_bench.contract import ACTION_DIMS, Agent, DecisionContext
 from trajslam_bench.planning.collision import ClearanceMap
 from trajslam_bench.registry import AgentSpec
 
-__all__ = ["AgentFailure", "AgentDied", "Guarded", "IsolatedAgent", "isolable", "failure_from", "die_with_parent", "exit_reason",
-           "one_thread", "START_TIMEOUT_S", "MAX_REPLY_BYTES", "MAX_MEMORY_BYTES", "AGENT_MEMORY_ENV",
+__all__ = ["AgentFailure", "AgentDied", "Guarded", "IsolatedAgent", "isolable", "failure_from", "die_with_parent",
+           "exit_reason", "one_thread", "START_TIMEOUT_S", "MAX_REPLY_BYTES", "MAX_MEMORY_BYTES", "AGENT_MEMORY_ENV",
            "agent_memory_limit"]
 
 START_TIMEOUT_S = 120.0

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry import wrap_angle
-from ..noise import NoiseProfile, get_profile
+from ..noise import THESIS, NoiseProfile, get_profile
 
 __all__ = ["KinematicStream", "KinematicFrame", "arc_step", "two_rings"]
 
@@ -76,7 +76,7 @@ class KinematicStream:
             filter corrects with ``odometry_scale=(1, 1 / 1.02)``. Default: no scale error.
     """
 
-    def __init__(self, landmarks, *, noise: str | NoiseProfile = "thesis", dt: float = 0.1,
+    def __init__(self, landmarks, *, noise: str | NoiseProfile = THESIS, dt: float = 0.1,
                  max_range: float = 0.6, x0=(0.0, 0.0, 0.0), seed: int = 0, odometry_gain=(1.0, 1.0)) -> None:
         self.landmarks = np.asarray(landmarks, dtype=float).reshape(-1, 2)
         self.profile = get_profile(noise)

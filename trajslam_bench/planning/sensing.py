@@ -61,7 +61,11 @@ from trajslam_bench.planning.safety import EXIT_ANGLE, THESIS_CLEARANCE, SafetyC
 from trajslam_bench.planning.trajectory import parse_action, parse_pose
 
 __all__ = ["NoValidSensingLocation", "SensingLocation", "SensingConfig", "sensing_location", "action_to_polar",
-           "place_sensing_location", "prefetch_placements"]
+           "place_sensing_location", "prefetch_placements", "D_MIN", "D_MAX"]
+
+D_MIN, D_MAX = 0.1, 0.5
+"""The distance range (m) a high-level action maps to (thesis 4.2): the defaults of
+:class:`SensingConfig` and of the functions that take the range."""
 
 # Interval end points are computed with a margin this much larger, so that they pass the
 # check against the true margin despite rounding.
@@ -88,8 +92,8 @@ class SensingConfig:
     :class:`~trajslam_bench.planning.safety.SafetyConfig`.
     """
 
-    d_min: float = 0.1
-    d_max: float = 0.5
+    d_min: float = D_MIN
+    d_max: float = D_MAX
     max_range: float = 0.6
 
 
@@ -116,7 +120,7 @@ class SensingLocation:
     distance_clipped: bool
 
 
-def action_to_polar(action, d_min: float = 0.1, d_max: float = 0.5) -> tuple[float, float]:
+def action_to_polar(action, d_min: float = D_MIN, d_max: float = D_MAX) -> tuple[float, float]:
     """Normalised action ``[-1, 1]^2`` -> ``(distance, angle)``; clipped, NaN raises ValueError."""
     a = parse_action(action, 2)
     angle = float(wrap_angle(a[0] * np.pi))
@@ -335,7 +339,7 @@ _CLEARANCE_ARG = 6
 
 
 def sensing_location(pose, action, scan_angles, scan_ranges, max_range: float = 0.6,
-                     d_min: float = 0.1, d_max: float = 0.5, margin: float = THESIS_CLEARANCE,
+                     d_min: float = D_MIN, d_max: float = D_MAX, margin: float = THESIS_CLEARANCE,
                      min_reach: float = 0.0, eps: float = _EPS,
                      clearance: Callable[[np.ndarray], np.ndarray] | None = None,
                      exit_angle: float = EXIT_ANGLE, path_step: float = _PATH_STEP,
