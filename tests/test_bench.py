@@ -127,6 +127,7 @@ def test_pool_equals_one_process_and_resume_reruns_nothing(tmp_path):
     assert strip(again) == strip(pooled[5])
 
 
+@pytest.mark.slow  # runs episodes in worker processes or trains
 def test_a_dying_worker_costs_only_its_batch(tmp_path):
     dying = AgentSpec("dies", "low", Flaky, kwargs={"mode": "die", "when": 1})
     tasks = plan([TINY.shortened(1)], [dying, agent_spec("low", "shortest-path")])

@@ -92,6 +92,7 @@ def test_version_help_and_listings(capsys, monkeypatch):
     assert "landmarks-30-low" in capsys.readouterr().out
 
 
+@pytest.mark.slow  # runs episodes in worker processes or trains
 def test_run_writes_json_traces_and_a_picture(tmp_path, capsys):
     out, traces, picture = tmp_path / "out.json", tmp_path / "traces", tmp_path / "map.png"
     code = main(["run", "wall-1", "--high", "random", "--low", "shortest-path", "--seeds", "12,98", "--episodes", "1",

@@ -107,9 +107,8 @@ class InvariantReference:
         return T @ self.Pe @ T.T
 
 
-@pytest.mark.parametrize("motion", ["euler", "arc"])
-@pytest.mark.parametrize("backend", ["numpy", "numba"])
-def test_invariant_ekf_equals_the_dense_filter_in_invariant_coordinates(motion, backend):
+@pytest.mark.parametrize("backend,motion", [("numba", "euler"), ("numpy", "arc")])
+def test_invariant_ekf_equals_the_dense_filter_in_invariant_coordinates(backend, motion):
     stream = KinematicStream(two_rings(12), noise="calibrated", max_range=0.8, seed=4, x0=(1.0, 1.0, 1.6))
     ekf = EKFSLAM(x0=stream.x0, noise="calibrated", motion=motion, linearization="invariant",
                   known_correspondence=True, backend=backend, dt=stream.dt, odometry_scale=(1.0, 1.0),

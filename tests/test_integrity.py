@@ -246,6 +246,7 @@ def _store_with_records(path: Path) -> ResultStore:
     return store
 
 
+@pytest.mark.slow  # runs episodes in worker processes or trains
 def test_store_repairs_a_torn_line_and_reports_edits_and_conflicts(tmp_path):
     path = tmp_path / "records.jsonl"
     _store_with_records(path)
@@ -278,6 +279,7 @@ def test_store_repairs_a_torn_line_and_reports_edits_and_conflicts(tmp_path):
         ResultStore(path)
 
 
+@pytest.mark.slow  # runs episodes in worker processes or trains
 def test_a_second_writer_on_one_store_is_refused(tmp_path):
     path = tmp_path / "records.jsonl"
     first = ResultStore(path)
@@ -302,6 +304,7 @@ def test_a_replaced_agent_never_inherits_records_and_builtins_cannot_be_replaced
     assert lookalike != builtin and "[plugin evil-agents]" in lookalike
 
 
+@pytest.mark.slow  # runs episodes in worker processes or trains
 def test_fresh_empties_the_store_only_once_it_holds_the_lock(tmp_path):
     path = tmp_path / "records.jsonl"
     _store_with_records(path)

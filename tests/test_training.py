@@ -114,6 +114,7 @@ def test_resume_continues_the_step_count_the_logs_and_the_episode_sequence(tmp_p
     assert json.loads((Path(cfg.out) / "manifest.json").read_text())["steps"] == 10
 
 
+@pytest.mark.slow  # runs episodes in worker processes or trains
 def test_resume_refuses_other_settings_and_a_missing_checkpoint(trained, tmp_path):
     with pytest.raises(TrainingError, match="no checkpoint"):
         train(_config(tmp_path, "low", steps=4), resume=True, progress=False)
