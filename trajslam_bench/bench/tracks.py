@@ -299,7 +299,7 @@ def arena_track(spec: str) -> Track:
     if name in _TRACKS:
         raise KeyError(f"{spec!r}: its track name {name!r} is a registered track's; rename the file")
     if level == "high":
-        return Track(name, 1, scenario, "high", "shortest-path", _HIGH_METRICS, True,
+        return Track(name, 1, scenario, "high", DEFAULT_PARTNER["high"], _HIGH_METRICS, True,
                      description=f"landmark coverage on the arena of {path}")
     return Track(name, 1, scenario, "low", "frontier", _LOW_METRICS, False,
                  description=f"trajectory RMSE on the arena of {path}")

@@ -286,23 +286,27 @@ class NumbaCorrection(NumpyCorrection):
         return trace_k, nis
 
 
-class InvariantNumpyCorrection(NumpyCorrection):
-    """:class:`NumpyCorrection` in the invariant EKF's error coordinates: the standard
-    correction, then the covariance re-framed at the new estimate (:func:`.invariant.reframe`)."""
+class _Reframed:
+    """The invariant EKF's error coordinates on top of a version: its standard correction,
+    then the covariance re-framed at the new estimate (:func:`.invariant.reframe`, compiled
+    where the version has the kernels)."""
+
+    def update(self, state: SlamState, R: np.ndarray, slot: int, z: tuple[float, float]) -> tuple[float, float]:
+        before = state.xv.copy()
+        result = super().update(state, R, slot, z)  # type: ignore[misc]
+        reframe(state, before, getattr(self, "_kernels", None))
+        return result
+
+
+class InvariantNumpyCorrection(_Reframed, NumpyCorrection):
+    """:class:`NumpyCorrection` in the invariant EKF's error coordinates."""
 
     def __init__(self) -> None:
         super().__init__("invariant")  # the standard Jacobians everywhere: only "fej" differs
 
-    def update(self, state: SlamState, R: np.ndarray, slot: int, z: tuple[float, float]) -> tuple[float, float]:
-        before = state.xv.copy()
-        result = super().update(state, R, slot, z)
-        reframe(state, before)
-        return result
 
-
-class InvariantNumbaCorrection(NumbaCorrection):
-    """:class:`NumbaCorrection` in the invariant EKF's error coordinates (see
-    :class:`InvariantNumpyCorrection`), the re-framing compiled too."""
+class InvariantNumbaCorrection(_Reframed, NumbaCorrection):
+    """:class:`NumbaCorrection` in the invariant EKF's error coordinates."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -310,12 +314,6 @@ class InvariantNumbaCorrection(NumbaCorrection):
 
     def __reduce__(self):
         return _restore_numba, (self.K, self.S, self.SI, self.y, True)
-
-    def update(self, state: SlamState, R: np.ndarray, slot: int, z: tuple[float, float]) -> tuple[float, float]:
-        before = state.xv.copy()
-        result = super().update(state, R, slot, z)
-        reframe(state, before, self._kernels)
-        return result
 
 
 def _restore_numba(K, S, SI, y, invariant: bool = False) -> NumpyCorrection:
