@@ -22,7 +22,8 @@ def test_the_payload_resolves_defaults_profiles_and_the_scenario_version():
     payload = episode_config_payload(EpisodeConfig(scenario="wall-1"))
     assert payload["scenario"]["scenario"] == "wall-1" and isinstance(payload["scenario"]["version"], int)
     assert payload["n_trajectories"] == EpisodeConfig().n_trajectories
-    assert payload["filter_noise"]["name"] == "calibrated" and "q" in payload["filter_noise"]
+    assert payload["filter_noise"]["name"] == "calibrated-invariant" and "q" in payload["filter_noise"]
+    assert payload["filter_noise"]["linearization"] == "invariant" and payload["association"] == "exclusive"
     assert set(payload["mjcf"]) == {"robot.xml", "arena_base.xml"}
 
 
@@ -31,6 +32,8 @@ def test_the_payload_resolves_defaults_profiles_and_the_scenario_version():
     {"safety": SafetyConfig(clearance=0.11)},
     {"filter_noise": "thesis"},
     {"known_correspondence": True},
+    {"association": "nn"},
+    {"filter_noise": "calibrated"},
 ])
 def test_any_setting_of_the_episode_changes_the_digest(change):
     track = get_track("wall-1-low")

@@ -22,20 +22,31 @@ from typing import cast
 import numpy as np
 
 __all__ = ["NoiseProfile", "get_profile", "register_profile", "profile_names", "THESIS", "CALIBRATED",
-           "DEFAULT_NOISE", "DEFAULT_FILTER_NOISE", "CONSISTENCY_PROFILES", "LINEARIZATIONS"]
+           "CALIBRATED_INVARIANT", "DEFAULT_NOISE", "DEFAULT_FILTER_NOISE", "CONSISTENCY_PROFILES", "LINEARIZATIONS",
+           "ASSOCIATIONS", "DEFAULT_ASSOCIATION"]
 
 THESIS = "thesis"
 """The profile of thesis Table 5.2."""
 CALIBRATED = "calibrated"
 """The thesis's simulated noise with the filter's models measured on the MuJoCo base."""
+CALIBRATED_INVARIANT = "calibrated-invariant"
+"""``calibrated`` in the invariant EKF's error coordinates (:mod:`trajslam_bench.estimation.invariant`):
+Jacobians at the current estimate, no information gained along the unobservable directions."""
 DEFAULT_NOISE = THESIS
 """The noise profile of the simulated sensors unless an episode names another."""
-DEFAULT_FILTER_NOISE = CALIBRATED
-"""The noise profile the filter assumes unless an episode names another (it matches the simulated noise)."""
-CONSISTENCY_PROFILES = (THESIS, CALIBRATED)
+DEFAULT_FILTER_NOISE = CALIBRATED_INVARIANT
+"""The noise profile the filter assumes unless an episode names another (it matches the simulated
+noise; from track version 3 the invariant filter, the most consistent of the calibrated ones)."""
+CONSISTENCY_PROFILES = (THESIS, CALIBRATED, CALIBRATED_INVARIANT)
 """The filter profiles whose consistency (NEES, NIS) ``trajslam-bench consistency`` compares by default."""
 LINEARIZATIONS = ("standard", "fej", "invariant")
 """Where a filter evaluates its Jacobians (see :class:`~trajslam_bench.estimation.EKFSLAM`)."""
+ASSOCIATIONS = ("nn", "exclusive", "jcbb")
+"""How a filter pairs observations with its landmarks (see :class:`~trajslam_bench.estimation.EKFSLAM`)."""
+DEFAULT_ASSOCIATION = "exclusive"
+"""The rule of the benchmark's episodes (track version 3 on) and of ``trajslam-bench filter``: a tick's
+observations in one gated one-to-one assignment (one scan cannot see a landmark twice).
+:class:`~trajslam_bench.estimation.EKFSLAM` on its own keeps the thesis's ``"nn"``."""
 
 
 @dataclass(frozen=True)
@@ -172,9 +183,8 @@ def profile_names() -> list[str]:
     return sorted(_PROFILES)
 
 
-register_profile(_THESIS)
-register_profile(_THESIS.scaled(0.6, "thesis-0.6"))
-register_profile(_THESIS.scaled(0.8, "thesis-0.8"))
+for _p in (_THESIS, _THESIS.scaled(0.6, "thesis-0.6"), _THESIS.scaled(0.8, "thesis-0.8")):
+    register_profile(_p)
 register_profile(NoiseProfile(name="noiseless", sim_q=(0.0, 0.0), sim_r=(0.0, 0.0), q=(1e-6, 1e-6),
                               r=(1e-6, 1e-6), cx=(0.25, 0.25, 0.27),
                               description="no simulated noise; tiny filter noise (for tests)"))
@@ -203,7 +213,6 @@ def calibrated_profile(base: str | NoiseProfile = THESIS, *, q=None, slip=None, 
                    description=f"filter noise = simulated noise of {base.name!r} plus the measured wheel slip"
                                f"{corrected}, {motion} motion, state noise floor {cx_floor}")
 
-
 __all__.append("calibrated_profile")
 
 #: Odometry calibration of the MuJoCo base, ``(s_v, s_w)`` (the ``calibrated`` profile's
@@ -228,13 +237,8 @@ register_profile(replace(get_profile(CALIBRATED), name=CALIBRATED_FEJ, motion="a
                          description=get_profile(CALIBRATED).description + "; first-estimates Jacobians, "
                                      "exact-arc motion"))
 __all__.append("CALIBRATED_FEJ")
-CALIBRATED_INVARIANT = "calibrated-invariant"
-"""``calibrated`` with the invariant EKF's error coordinates (see
-:mod:`trajslam_bench.estimation.invariant`): Jacobians at the current estimate, and still no
-information gained along the unobservable directions."""
 register_profile(replace(get_profile(CALIBRATED), name=CALIBRATED_INVARIANT, linearization="invariant",
                          description=get_profile(CALIBRATED).description + "; invariant EKF error coordinates"))
-__all__.append("CALIBRATED_INVARIANT")
 
 
 # ---------------------------------------------------------------- the filter's noise model

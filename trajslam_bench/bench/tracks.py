@@ -145,16 +145,12 @@ def _plain(value: Any) -> Any:
 
 
 #: What a noise profile decides, read by name: how the profile class stores them does not matter.
-_PROFILE_VALUES = ("sim_q", "sim_r", "q", "r", "cx", "q_cov", "slip", "dt", "motion", "odometry_scale")
+_PROFILE_VALUES = ("sim_q", "sim_r", "q", "r", "cx", "q_cov", "slip", "dt", "motion", "linearization",
+                   "odometry_scale")
 
 
 def _profile_values(profile: Any) -> dict:
-    values = {"name": profile.name, **{k: _plain(getattr(profile, k)) for k in _PROFILE_VALUES}}
-    # the linearization joined the profiles after version 2's digests were pinned: at its
-    # default it changes no episode, and leaving it out keeps those digests
-    if getattr(profile, "linearization", "standard") != "standard":
-        values["linearization"] = profile.linearization
-    return values
+    return {"name": profile.name, **{k: _plain(getattr(profile, k)) for k in _PROFILE_VALUES}}
 
 
 def episode_config_payload(config: EpisodeConfig) -> dict:
@@ -177,7 +173,9 @@ def episode_config_payload(config: EpisodeConfig) -> dict:
 
 #: Version of the built-in tracks. 2: the filter corrects the base's odometry (it over-reads its
 #: turn rate by 2.2 %), which changes every RMSE and, through the estimate, every trajectory.
-TRACK_VERSION = 2
+#: 3: the invariant EKF (``calibrated-invariant``) with exclusive association per tick, the
+#: filter whose pose NEES is closest to its chi-square expectation (README, "Consistency").
+TRACK_VERSION = 3
 
 
 def _low(scenario: str, partner: str, description: str, thesis: str = "") -> Track:
@@ -234,16 +232,16 @@ for _t in (
 #: The built-in tracks' :meth:`Track.config_digest` at ``TRACK_VERSION``. A test compares them:
 #: when a default the episodes use changes, bump ``TRACK_VERSION`` and write the new digests.
 PINNED_DIGESTS: dict[str, str] = {
-    "landmarks-30-low": "089b78b061b810b2",
-    "landmarks-15-high": "4aa99a083e18a294",
-    "wall-1-low": "192ca2f07ef362c4",
-    "wall-1-high": "6b0712f205d36be0",
-    "walls-5-low": "d52d4650a3282004",
-    "walls-5-high": "1ff4c61ad648343b",
-    "walls-15-low": "483bf3c4536c9b3e",
-    "walls-15-high": "6785df1cc9b6f29e",
-    "maze-low": "9e6eaa53d02a9f22",
-    "maze-high": "79f1bd3562c0f731",
+    "landmarks-30-low": "1e1a52c70665d6e6",
+    "landmarks-15-high": "5349ac16ee4fff65",
+    "wall-1-low": "6ce60c9df2a5d00d",
+    "wall-1-high": "8cef7c573224cf9e",
+    "walls-5-low": "4b4b898f42cdeb63",
+    "walls-5-high": "82f7cea749b01298",
+    "walls-15-low": "fc49df67f472e205",
+    "walls-15-high": "9838cfc971d3a00f",
+    "maze-low": "6056a3167ade093e",
+    "maze-high": "1334ba4738b74512",
 }
 
 

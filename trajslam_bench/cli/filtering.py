@@ -6,7 +6,7 @@ import argparse
 
 from trajslam_bench.cli.options import _floats, _noise_matrix, _positive, _seeds
 from trajslam_bench import MAX_EPISODE_STEPS
-from trajslam_bench.noise import CONSISTENCY_PROFILES, LINEARIZATIONS
+from trajslam_bench.noise import ASSOCIATIONS, CONSISTENCY_PROFILES, DEFAULT_ASSOCIATION, LINEARIZATIONS
 from trajslam_bench.seeding import CONSISTENCY_SEEDS
 
 
@@ -111,10 +111,10 @@ def add_filter(sub: argparse._SubParsersAction) -> None:
                         "(default: the --noise profile's, else standard)")
     p.add_argument("--known-correspondence", action="store_true",
                    help="associate by the measurements' id column instead of by Mahalanobis distance")
-    p.add_argument("--association", choices=("nn", "exclusive", "jcbb"), default="exclusive",
+    p.add_argument("--association", choices=ASSOCIATIONS, default=DEFAULT_ASSOCIATION,
                    help="without --known-correspondence: exclusive (default: one gated one-to-one assignment of a "
                         "stamp's measurements, so one reading never puts two on one landmark), nn (each measurement "
-                        "on its own, nearest within the gate: what the benchmark's episodes use) or jcbb (joint "
+                        "on its own, nearest within the gate: the thesis's rule) or jcbb (joint "
                         "compatibility branch and bound over a stamp's measurements)")
     p.add_argument("--gate", type=float, metavar="D2",
                    help="association gate on the squared Mahalanobis distance (default 5.99, chi-square 95 %% "

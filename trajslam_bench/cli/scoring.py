@@ -9,7 +9,7 @@ import sys
 from trajslam_bench.cli.options import (_agent_list, _backend_options, _check_backend, _names, _positive, _seeds,
                                      _trust_option)
 from trajslam_bench import DECISION_TIMEOUT_S, MAX_EPISODE_STEPS
-from trajslam_bench.noise import DEFAULT_FILTER_NOISE, DEFAULT_NOISE
+from trajslam_bench.noise import ASSOCIATIONS, DEFAULT_ASSOCIATION, DEFAULT_FILTER_NOISE, DEFAULT_NOISE
 from trajslam_bench.seeding import TEST_SEEDS
 
 
@@ -21,7 +21,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     _check_backend(args)
     config = EpisodeConfig(scenario=args.scenario, noise=args.noise, filter_noise=args.filter_noise,
                            n_trajectories=args.trajectories, trajectory=args.trajectory,
-                           known_correspondence=args.known_correspondence)
+                           known_correspondence=args.known_correspondence, association=args.association)
     try:
         # the level under test names the JSON's agent and partner: the low level unless only --high was given
         level = args.level or ("high" if args.low is None and args.high not in (None, PRESCRIBED) else "low")
@@ -155,6 +155,10 @@ def add_run(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--filter-noise", default=DEFAULT_FILTER_NOISE,
                    help=f"noise profile the filter assumes (default {DEFAULT_FILTER_NOISE})")
     p.add_argument("--known-correspondence", action="store_true", help="give the filter the true landmark ids")
+    p.add_argument("--association", choices=ASSOCIATIONS, default=DEFAULT_ASSOCIATION,
+                   help=f"without --known-correspondence, how the filter pairs a tick's observations with its "
+                        f"landmarks (default {DEFAULT_ASSOCIATION}: one-to-one per tick; nn: the thesis's nearest "
+                        f"neighbour, each observation on its own)")
     p.add_argument("--json", help="write per-episode metrics here (.json; pandas.read_json reads it: one row per "
                    "episode), the run's settings to NAME.run.json and one row per trajectory to "
                    "NAME.trajectories.json, after every episode")

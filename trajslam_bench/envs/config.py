@@ -7,7 +7,7 @@ from dataclasses import dataclass, field, replace
 from trajslam_bench import MAX_EPISODE_STEPS
 from trajslam_bench.contract import SensingConfig
 from trajslam_bench.control import MAX_V, MAX_W, RotateToHeading
-from trajslam_bench.noise import DEFAULT_FILTER_NOISE, DEFAULT_NOISE
+from trajslam_bench.noise import ASSOCIATIONS, DEFAULT_ASSOCIATION, DEFAULT_FILTER_NOISE, DEFAULT_NOISE
 from trajslam_bench.planning import ACTION_SCALE, N_GOALS
 from trajslam_bench.planning.safety import SafetyConfig
 from trajslam_bench.world import LidarConfig
@@ -44,6 +44,11 @@ class EpisodeConfig:
             (:class:`~trajslam_bench.control.RotateToHeading`); ``None`` is the thesis's
             plain PD tracking.
         known_correspondence: the filter is told the true landmark ids (no association).
+        association: otherwise how the filter pairs a tick's observations with its landmarks:
+            ``"exclusive"`` (the default: one gated one-to-one assignment per tick, so no two
+            observations of one scan update the same landmark), ``"nn"`` (each observation on
+            its own, nearest within the gate, the thesis's rule) or ``"jcbb"`` (joint
+            compatibility); see :class:`~trajslam_bench.estimation.EKFSLAM`.
         max_landmarks: landmark slots of the padded EKF state in observations.
         grid_resolution: occupancy grid resolution (m/px).
         grid_view: the high-level grid observation: ``"egocentric"`` (the thesis's 72 x 72
@@ -66,6 +71,7 @@ class EpisodeConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     rotate: RotateToHeading | None = field(default_factory=RotateToHeading)
     known_correspondence: bool = False
+    association: str = DEFAULT_ASSOCIATION
     max_landmarks: int = 48
     grid_resolution: float = 0.005
     grid_view: str = "egocentric"
@@ -80,6 +86,9 @@ class EpisodeConfig:
             raise ValueError("n_trajectories and n_goals must be >= 1")
         if self.trajectory not in ("bezier", "cubic"):
             raise ValueError(f"trajectory must be 'bezier' or 'cubic', got {self.trajectory!r}")
+        if self.association not in ASSOCIATIONS:
+            raise ValueError(f"association must be one of {', '.join(map(repr, ASSOCIATIONS))}, "
+                             f"got {self.association!r}")
         if self.grid_view not in GRID_VIEWS:
             raise ValueError(f"grid_view must be one of {', '.join(map(repr, GRID_VIEWS))}, got {self.grid_view!r}")
         if abs(self.sensing.max_range - self.lidar.max_range) > 1e-12:

@@ -71,7 +71,7 @@ class Episode:
         arena = self._truth_arena
         cfg = self.config
         self.ekf = EKFSLAM(x0=arena.start_pose, noise=self.filter_profile, dt=self.world.dt,
-                           known_correspondence=cfg.known_correspondence)
+                           known_correspondence=cfg.known_correspondence, association=cfg.association)
         self.spec = arena.grid_spec(cfg.grid_resolution)
         self.mapper = OccupancyGridMapper(self.spec)
         # the follower's own turn-rate limit (4 rad/s) sits well below the wheels' 12.5 rad/s:
