@@ -31,11 +31,11 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.stats import chi2
 
-from trajslam_bench.noise import ASSOCIATIONS, DEFAULT_ASSOCIATION
+from trajslam_bench.noise import ASSOCIATIONS
 
 from .models import observation_jacobians, observation_model, observation_residual
 
-__all__ = ["ASSOCIATIONS", "DEFAULT_ASSOCIATION", "StampDecision", "exclusive_nearest", "jcbb", "JointInnovation", "decide_unpaired",
+__all__ = ["ASSOCIATIONS", "StampDecision", "exclusive_nearest", "jcbb", "JointInnovation", "decide_unpaired",
            "decide_stamp", "filter_joint_innovation"]
 
 
