@@ -20,7 +20,8 @@ from shapely.geometry import box as rectangle
 from trajslam_bench.bench import get_track
 from trajslam_bench.bench.leaderboard import run_leaderboard
 from trajslam_bench.bench.runner import run_episode
-from trajslam_bench.bench.tracks import arena_track
+from trajslam_bench.bench.tracks import TRACK_VERSION, arena_track
+from trajslam_bench.bench.verify import verify_leaderboard
 from trajslam_bench.world import World, get_scenario
 from trajslam_bench.world.ros_map import MAPS_DIR, map_occupancy, read_map
 
@@ -103,6 +104,19 @@ def test_arena_file_is_a_track_at_either_level(tmp_path: Path):
     assert (low.name, low.partner, low.metric) == ("turtlebot3_world-low", "frontier", "rmse_landmarks")
     assert high.scenario_name == "turtlebot3_world" and len(high.seeds) == 5 and high.episodes == 20
     assert high.config_digest() == get_track(f"{MAP}:high").config_digest() != low.config_digest()
+    # the built-in tracks' episode defaults, so their version; the file it came from is kept
+    assert high.version == low.version == TRACK_VERSION and high.source == f"{MAP}:high"
+    # an edited map is another arena: its digest says so though name and version stay
+    edited = tmp_path / "turtlebot3_world.yaml"
+    image = cv2.imread(str(MAPS_DIR / "turtlebot3_world.pgm"), cv2.IMREAD_UNCHANGED)
+    free = np.argwhere(cv2.erode((image == 254).astype(np.uint8), np.ones((15, 15), np.uint8)) > 0)
+    cy, cx = free[len(free) // 2]  # the middle of the cells with room around them
+    image[cy - 3:cy + 3, cx - 3:cx + 3] = 0  # a new pillar there
+    cv2.imwrite(str(tmp_path / "turtlebot3_world.pgm"), image)
+    edited.write_text(MAP.read_text())
+    other = arena_track(f"{edited}:high")
+    assert (other.name, other.version) == (high.name, high.version)
+    assert other.config_digest() != high.config_digest()
     with pytest.raises(KeyError, match="registered track"):
         maze = tmp_path / "maze.yaml"
         maze.write_text(MAP.read_text().replace("turtlebot3_world.pgm", str(MAPS_DIR / "turtlebot3_world.pgm")))
@@ -129,3 +143,7 @@ def test_leaderboard_on_the_real_map_as_a_user_track(tmp_path: Path):
     assert manifest["episode_config"]["turtlebot3_world-high"]["scenario"] == "turtlebot3_world"
     page = (out / "turtlebot3_world-high.md").read_text()
     assert "Scenario `turtlebot3_world`" in page and "`frontier`" in page
+    # the file the track came from travels with the results, so verify rebuilds the track
+    assert manifest["tracks"][0]["source"] == f"{MAP}:high"
+    report = verify_leaderboard(out, sample=2, workers=1, progress=False)
+    assert report.passed and report.counts()["exact"] == 2, report.notes

@@ -38,7 +38,7 @@ from trajslam_bench.envs.episode import EpisodeConfig
 from trajslam_bench.noise import get_profile
 from trajslam_bench.seeding import TEST_SEEDS
 from trajslam_bench.world.mjcf_builder import MJCF_DIR
-from trajslam_bench.world.scenarios import Scenario, get_scenario
+from trajslam_bench.world.scenarios import Scenario, get_scenario, scenario_names
 
 __all__ = ["Track", "TEST_SEEDS", "get_track", "arena_track", "track_names", "register_track", "tracks",
            "episode_config_payload", "PINNED_DIGESTS", "one_off_track"]
@@ -64,6 +64,8 @@ class Track:
         seeds, episodes: the protocol (episodes per seed).
         config: further :class:`~trajslam_bench.envs.episode.EpisodeConfig` fields.
         description: one line; ``thesis``: the thesis table it reproduces (or ``""``).
+        source: the ``PATH:LEVEL`` an arena file's track was made from (:func:`arena_track`),
+            ``""`` for a registered track: kept with the results, so ``verify`` can rebuild it.
     """
 
     name: str
@@ -78,6 +80,7 @@ class Track:
     config: Mapping[str, Any] = field(default_factory=dict)
     description: str = ""
     thesis: str = ""
+    source: str = ""
 
     @property
     def metric(self) -> str:
@@ -122,7 +125,7 @@ class Track:
                 "partner": self.partner, "metric": self.metric, "metrics": list(self.metrics),
                 "higher_is_better": self.higher_is_better, "seeds": list(self.seeds), "episodes": self.episodes,
                 "config": dict(self.config), "config_digest": self.config_digest(),
-                "description": self.description, "thesis": self.thesis}
+                "description": self.description, "thesis": self.thesis, "source": self.source}
 
 
 def _plain(value: Any) -> Any:
@@ -162,6 +165,9 @@ def episode_config_payload(config: EpisodeConfig) -> dict:
     payload = _plain(config)
     scenario = config.scenario if isinstance(config.scenario, Scenario) else get_scenario(config.scenario)
     payload["scenario"] = {"scenario": scenario.name, "version": scenario.version}
+    registered = scenario.name in scenario_names() and get_scenario(scenario.name) is scenario
+    if not registered:  # an arena file, whose edits no version number follows
+        payload["scenario"]["layout"] = scenario.layout_digest
     payload["noise"] = _profile_values(get_profile(config.noise))
     payload["filter_noise"] = _profile_values(get_profile(config.filter_noise or config.noise))
     # the robot and the arena template are files the episodes compile; \r dropped so that a
@@ -277,10 +283,11 @@ def arena_track(spec: str) -> Track:
     file (an MJCF arena, a ROS map YAML with its ``scale:``, a room polygon JSON) and
     ``LEVEL`` ``high`` or ``low``. The track is what the built-in tracks of that level are
     on their arenas: partner ``shortest-path`` under a high-level agent and ``frontier``
-    above a low-level one, the same metrics, the five test seeds x 20 episodes. It is
-    named ``<file stem>-<level>``, version 1. Its records are keyed by that name, so a run
-    that resumes after the file was edited would mix arenas: score an edited map into a new
-    folder or with ``--fresh``.
+    above a low-level one, the same metrics, the five test seeds x 20 episodes, the same
+    ``TRACK_VERSION`` (it takes the same episode defaults). It is named ``<file
+    stem>-<level>`` and keeps ``spec`` as its :attr:`Track.source`. Its digest covers the
+    arena's layout, so ``verify`` reports an edited file; its records are keyed by the name
+    and version, so score an edited map into a new folder or with ``--fresh``.
 
     Raises:
         KeyError: ``spec`` is not ``PATH:LEVEL`` with a known file ending, or its name is a
@@ -297,10 +304,10 @@ def arena_track(spec: str) -> Track:
     if name in _TRACKS:
         raise KeyError(f"{spec!r}: its track name {name!r} is a registered track's; rename the file")
     if level == "high":
-        return Track(name, 1, scenario, "high", DEFAULT_PARTNER["high"], _HIGH_METRICS, True,
-                     description=f"landmark coverage on the arena of {path}")
-    return Track(name, 1, scenario, "low", "frontier", _LOW_METRICS, False,
-                 description=f"trajectory RMSE on the arena of {path}")
+        return Track(name, TRACK_VERSION, scenario, "high", DEFAULT_PARTNER["high"], _HIGH_METRICS, True,
+                     description=f"landmark coverage on the arena of {path}", source=spec)
+    return Track(name, TRACK_VERSION, scenario, "low", "frontier", _LOW_METRICS, False,
+                 description=f"trajectory RMSE on the arena of {path}", source=spec)
 
 
 def get_track(name: str | Track) -> Track:

@@ -240,9 +240,11 @@ def verify_leaderboard(folder: str | Path = "leaderboard", sample: int = 100, wo
     tracks = {}
     recorded_versions = {t["name"]: t.get("version") for t in manifest.get("tracks", [])}
     recorded_digests = {t["name"]: t.get("config_digest") for t in manifest.get("tracks", [])}
+    sources = {t["name"]: t.get("source") or "" for t in manifest.get("tracks", [])}
     for name in sorted({r["track"] for r in records}):
         try:
-            tracks[name] = get_track(name)
+            # an arena file's track is rebuilt from the file it was scored on
+            tracks[name] = get_track(sources.get(name) or name)
         except KeyError as exc:
             raise ValueError(f"{folder}: records of track {name!r}, which this version does not define") from exc
         if recorded_versions.get(name) not in (None, tracks[name].version):

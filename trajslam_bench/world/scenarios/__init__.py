@@ -59,6 +59,20 @@ class Scenario:
         return arena
 
     @cached_property
+    def layout_digest(self) -> str:
+        """sha256 of the arena of seed 0 (boundary, boxes, landmarks, start, sensing
+        locations): what an edited arena file changes."""
+        import hashlib
+        import json
+
+        arena = self.make(0)
+        plain = {"boundary": arena.boundary.tolist(), "landmarks": arena.free_landmarks.tolist(),
+                 "start": arena.start_pose.tolist(), "sensing": arena.sensing_locations.tolist(),
+                 "boxes": [[b.kind, *map(float, b.center), *map(float, b.half_size), float(b.yaw)]
+                           for b in arena.boxes]}
+        return hashlib.sha256(json.dumps(plain, sort_keys=True).encode()).hexdigest()
+
+    @cached_property
     def has_fixed_locations(self) -> bool:
         """Whether the scenario prescribes sensing locations (read once from the arena of seed 0).
 
