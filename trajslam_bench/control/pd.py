@@ -22,13 +22,14 @@ Commands are saturated to ``|v| <= max_v``, ``|w| <= max_w``; pass the robot's r
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from trajslam_bench.geometry import wrap_angle
 
-__all__ = ["PDGains", "PDFollower", "pd_law", "MAX_V", "MAX_W"]
+__all__ = ["PDGains", "PDFollower", "pd_law", "pd_law_scalar", "MAX_V", "MAX_W"]
 
 MAX_V = 0.5
 """The follower's default saturation of the forward speed, m/s."""
@@ -55,6 +56,19 @@ def pd_law(gains: PDGains, e_pos, d_phi, prev_e, prev_phi, dt: float, max_v: flo
     v = gains.kp_v * e_pos + gains.kd_v * (e_pos - prev_e) / dt
     w = gains.kp_w * d_phi + gains.kd_w * wrap_angle(d_phi - prev_phi) / dt
     return np.clip(v, -max_v, max_v), np.clip(w, -max_w, max_w)
+
+
+def pd_law_scalar(gains: PDGains, e_pos: float, d_phi: float, prev_e: float, prev_phi: float, dt: float,
+                  max_v: float, max_w: float) -> tuple[float, float]:
+    """:func:`pd_law` on Python floats, bit for bit, for the one-robot loop's every tick.
+
+    The same operations in the same order; the wrap is ``(a + pi) mod 2 pi - pi`` as in
+    :func:`~trajslam_bench.geometry.wrap_angle` (Python's float modulo and NumPy's agree),
+    and ``min(max(.))`` is :func:`numpy.clip` for any number, NaN included.
+    """
+    v = gains.kp_v * e_pos + gains.kd_v * (e_pos - prev_e) / dt
+    w = gains.kp_w * d_phi + gains.kd_w * ((d_phi - prev_phi + math.pi) % (2.0 * math.pi) - math.pi) / dt
+    return min(max(v, -max_v), max_v), min(max(w, -max_w), max_w)
 
 
 class PDFollower:

@@ -25,14 +25,25 @@ code.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from trajslam_bench.control.pd import MAX_V, MAX_W, PDGains, pd_law
+from trajslam_bench.control.pd import MAX_V, MAX_W, PDGains, pd_law, pd_law_scalar
 from trajslam_bench.geometry import wrap_angle
 
 __all__ = ["RotateToHeading", "GoalTracker"]
+
+
+def _wrap(a: float) -> float:
+    """:func:`~trajslam_bench.geometry.wrap_angle` of a Python float (the same bits)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _norm(dx: float, dy: float) -> float:
+    """``numpy.linalg.norm`` of ``(dx, dy)``: the root of the sum of the squares, as it computes it."""
+    return math.sqrt(dx * dx + dy * dy)
 
 
 @dataclass(frozen=True)
@@ -98,6 +109,8 @@ class GoalTracker:
         self.ticks = 0
         self._prev: tuple[np.ndarray, np.ndarray] | None = None
         self._rows = np.arange(k)
+        # one sequence's goals as floats, for the per-tick path of :meth:`command`
+        self._goal_list: list[list[float]] = self.goals[0].tolist() if self.single else []
 
     @property
     def n_goals(self) -> int:
@@ -115,6 +128,8 @@ class GoalTracker:
 
     def command(self, poses):
         """Commands ``(v, w)`` for ``poses`` ``(K, 3)`` (or ``(3,)``): floats for one sequence."""
+        if self.single:
+            return self._command_one(poses)
         p = np.asarray(poses, float).reshape(-1, 3)
         if len(p) != len(self.goals) or not np.all(np.isfinite(p)):
             raise ValueError(f"need {len(self.goals)} finite poses (x, y, theta), got {poses!r}")
@@ -147,6 +162,50 @@ class GoalTracker:
         self.ticks += 1
         if self.single:
             return float(v[0]), float(w[0])
+        return v, w
+
+    def _command_one(self, pose) -> tuple[float, float]:
+        """:meth:`command` of a single sequence on Python floats, bit for bit the same.
+
+        The closed loop calls it every tick; on one pose the array version's cost is almost
+        all NumPy call overhead. Arithmetic and ``sqrt`` are IEEE-exact either way; the
+        transcendental functions stay NumPy's.
+        """
+        p = np.asarray(pose, float).reshape(-1)
+        if p.shape != (3,) or not (math.isfinite(p[0]) and math.isfinite(p[1]) and math.isfinite(p[2])):
+            raise ValueError(f"need 1 finite poses (x, y, theta), got {pose!r}")
+        x, y, theta = p.tolist()
+        goals = self._goal_list
+        n, index = len(goals), int(self.index[0])
+        gx, gy = goals[min(index, n - 1)]
+        dx, dy = gx - x, gy - y
+        e_pos = float(np.hypot(dx, dy))
+        d_phi = _wrap(float(np.arctan2(dy, dx)) - theta)
+        rotating = False
+        rotate = self.rotate
+        if rotate is not None:
+            # the first remaining goal at least ``lookahead`` away (none: the last ones are all near)
+            ahead = next((j for j in range(index, n) if _norm(goals[j][0] - x, goals[j][1] - y) >= rotate.lookahead),
+                         None)
+            if ahead is not None:
+                px, py = goals[ahead]
+                heading = _wrap(float(np.arctan2(py - y, px - x)) - theta)
+                rotating = abs(heading) > rotate.threshold
+                # a goal millimetres away has no meaningful direction: steer along the path
+                if rotating or e_pos < rotate.lookahead:
+                    d_phi = heading
+        if self._prev is None or rotating != bool(self.rotating[0]):
+            prev_e, prev_phi = e_pos, d_phi
+        else:
+            prev_e, prev_phi = float(self._prev[0][0]), float(self._prev[1][0])
+        v, w = pd_law_scalar(self.gains, e_pos, d_phi, prev_e, prev_phi, self.dt, self.max_v, self.max_w)
+        if rotating:
+            v = 0.0
+            if rotate is not None and rotate.turn_rate is not None:
+                w = min(max(w, -rotate.turn_rate), rotate.turn_rate)
+        self._prev = (np.array([e_pos]), np.array([d_phi]))
+        self.rotating = np.array([rotating])
+        self.ticks += 1
         return v, w
 
     def advance(self) -> None:

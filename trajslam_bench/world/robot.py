@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+import math
 
 import mujoco
 import numpy as np
@@ -65,11 +66,15 @@ class RobotSpec:
         keeps the commanded curvature instead of veering.
         """
         half = self.track / 2
-        speeds = np.array([v - w * half, v + w * half]) / self.wheel_radius
-        peak = np.max(np.abs(speeds))
+        # scalar maths (called every tick): the same IEEE operations as on a 2-array
+        left, right = (v - w * half) / self.wheel_radius, (v + w * half) / self.wheel_radius
+        if math.isnan(left) or math.isnan(right):
+            return np.array([left, right])  # a NaN peak scales nothing
+        peak = max(abs(left), abs(right))
         if peak > self.max_wheel_speed:
-            speeds *= self.max_wheel_speed / peak
-        return speeds
+            scale = self.max_wheel_speed / peak
+            left, right = left * scale, right * scale
+        return np.array([left, right])
 
     def saturate(self, v, w):
         """The body velocities ``(v, w)`` the base really drives for commands ``(v, w)``.

@@ -14,6 +14,7 @@ controls, applied forces, ...) plus the sensor readings and warning counters, an
 
 from __future__ import annotations
 
+import math
 
 import mujoco
 import numpy as np
@@ -131,14 +132,15 @@ class World:
         if self.data is None:
             raise RuntimeError("call reset() before step()")
         u = np.asarray(command, dtype=float).reshape(-1)
-        if u.shape != (2,) or not np.all(np.isfinite(u)):
+        if u.shape != (2,) or not (math.isfinite(u[0]) and math.isfinite(u[1])):
             raise ValueError(f"command must be two finite numbers (v, w), got {command!r}")
         with self.timings.timed("physics"):
             collided = self.physics_step(u)
         with self.timings.timed("sensing"):
+            # fancy indexing copies: the new angles are this tick's and the next tick's reference
             wheels = self.data.qpos[self._wheel_qpos]
             wheel_speeds = (wheels - self._wheel_angles) / self.dt
-            self._wheel_angles = wheels.copy()
+            self._wheel_angles = wheels
             odometry = self.robot.body_velocity(wheel_speeds) + self._rng.normal(0.0, self._odometry_std)
             self.tick += 1
             self.frame = self._sense(odometry, u, collided)
@@ -147,7 +149,7 @@ class World:
     def physics_step(self, u: np.ndarray) -> bool:
         """Run the substeps of one tick under command ``u``; return whether a wall was touched."""
         m, d = self.model, self._live
-        d.ctrl[:] = self.robot.wheel_speeds(u[0], u[1])
+        d.ctrl[:] = self.robot.wheel_speeds(float(u[0]), float(u[1]))
         # the bumper touch sensor sums contact normal forces over the chassis side; reading
         # one float per substep is far cheaper than scanning d.contact from Python
         bumper, touched = self._bumper, 0.0
@@ -160,15 +162,20 @@ class World:
 
     def _check_physics(self) -> None:
         d = self._live
-        if not np.all(np.isfinite(d.qpos)) or not np.all(np.isfinite(d.qvel)):
+        # a NaN or an infinity anywhere makes the sum non-finite, so one reduction per array
+        # decides the common case; only a non-finite sum (also finite values overflowing)
+        # is looked at element by element
+        if not (math.isfinite(d.qpos.sum()) and math.isfinite(d.qvel.sum())) and \
+                not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
             raise PhysicsError(f"non-finite state at tick {self.tick + 1} (episode seed {self.episode_seed})")
         count = self._warning_count()
         if count != self._warnings:
             names = [mujoco.mjtWarning(i).name for i in np.flatnonzero(d.warning.number)]
             self._warnings = count
             raise PhysicsError(f"MuJoCo warnings at tick {self.tick + 1}: {', '.join(names)}")
-        q = d.qpos[self._free_qpos + 3: self._free_qpos + 7]
-        up = 1 - 2 * (q[1] ** 2 + q[2] ** 2)  # z-component of the chassis' up axis
+        a = self._free_qpos + 4
+        qx, qy = float(d.qpos[a]), float(d.qpos[a + 1])
+        up = 1 - 2 * (qx ** 2 + qy ** 2)  # z-component of the chassis' up axis
         if up < _TIP_COS:
             raise PhysicsError(f"robot tipped over at tick {self.tick + 1} (tilt {np.degrees(np.arccos(up)):.0f} deg)")
 
@@ -177,7 +184,7 @@ class World:
 
     def _sense(self, odometry: np.ndarray, command: np.ndarray, collided: bool) -> SensorFrame:
         pose = self.pose
-        origin = np.array([pose[0], pose[1], self._live.qpos[self._free_qpos + 2] + self._lidar_z])
+        origin = np.array([pose[0], pose[1], float(self._live.qpos[self._free_qpos + 2]) + self._lidar_z])
         ranges = self.lidar.scan(self.data, origin, pose[2], self._rng)
         ids, lm_range, lm_bearing = self.detector.observe(self.data, origin, pose[2], self._landmark_std, self._rng)
         return SensorFrame(tick=self.tick, pose_true=pose, odometry=np.asarray(odometry, float),
@@ -240,10 +247,10 @@ class World:
     @property
     def pose(self) -> np.ndarray:
         """True planar pose ``(x, y, theta)`` of the robot."""
-        q = self._live.qpos[self._free_qpos: self._free_qpos + 7]
-        w, x, y, z = q[3:7]
-        theta = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-        return np.array([q[0], q[1], theta])
+        # Python floats: the same IEEE arithmetic as numpy scalars, without their overhead
+        px, py, _, w, x, y, z = self._live.qpos[self._free_qpos: self._free_qpos + 7].tolist()
+        theta = float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+        return np.array([px, py, theta])
 
     @property
     def xml(self) -> str:
