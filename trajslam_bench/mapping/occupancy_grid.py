@@ -24,8 +24,10 @@ The grid is indexed ``grid[row, col]`` with ``col`` growing with x and ``row`` w
 
 from __future__ import annotations
 
-import numpy as np
+import math
+
 import cv2
+import numpy as np
 
 from trajslam_bench.geometry import GridSpec
 
@@ -170,13 +172,15 @@ class OccupancyGridMapper:
         pose = np.asarray(pose_est, dtype=float).reshape(-1)
         angles = np.asarray(scan_angles, dtype=float).reshape(-1)
         ranges = np.asarray(scan_ranges, dtype=float).reshape(-1)
-        if pose.shape != (3,) or not np.isfinite(pose).all():
+        if pose.shape != (3,) or not all(math.isfinite(v) for v in pose.tolist()):
             raise ValueError(f"pose_est must be 3 finite numbers (x, y, theta), got {pose_est!r}")
         if angles.shape != ranges.shape:
             raise ValueError(f"scan_angles {angles.shape} and scan_ranges {ranges.shape} differ")
-        if not np.isfinite(angles).all():
+        # one reduction each: a NaN or infinity makes the sum non-finite, and the minimum is
+        # NaN when any range is; a non-finite sum of finite angles (overflow) is looked at again
+        if angles.size and not math.isfinite(angles.sum()) and not np.isfinite(angles).all():
             raise ValueError("scan_angles contain NaN or inf")
-        if not (ranges >= 0).all():  # also false for NaN
+        if angles.size and not ranges.min() >= 0:
             raise ValueError("scan_ranges must be >= 0 and not NaN")
         if not (np.isfinite(max_range) and max_range > 0):
             raise ValueError(f"max_range must be finite and > 0, got {max_range}")
@@ -188,20 +192,27 @@ class OccupancyGridMapper:
         # Continuous cell coordinates (floor of these is GridSpec.to_cell).
         world = pose[2] + angles
         r_c = np.minimum(ranges, max_range) / spec.resolution
-        start_c = np.array([(pose[0] - spec.x0) / spec.resolution, (pose[1] - spec.y0) / spec.resolution])
+        x, y = float(pose[0]), float(pose[1])
+        sx, sy = (x - spec.x0) / spec.resolution, (y - spec.y0) / spec.resolution
+        start_c = np.array([sx, sy])
         ends_c = np.empty((angles.size, 2))
         np.multiply(r_c, np.cos(world), out=ends_c[:, 0])
         np.multiply(r_c, np.sin(world), out=ends_c[:, 1])
         ends_c += start_c
 
-        lo, hi = ends_c.min(axis=0), ends_c.max(axis=0)
-        if (lo >= self._clip_lo).all() and (hi <= self._clip_hi).all() and \
-                (start_c >= self._clip_lo).all() and (start_c <= self._clip_hi).all():
-            c0, c1 = start_c, ends_c  # the usual case: the whole scan lies on the grid
+        (lo_x, lo_y), (hi_x, hi_y) = ends_c.min(axis=0).tolist(), ends_c.max(axis=0).tolist()
+        (a_x, a_y), (b_x, b_y) = self._clip_lo.tolist(), self._clip_hi.tolist()
+        if a_x <= min(lo_x, sx) and a_y <= min(lo_y, sy) and max(hi_x, sx) <= b_x and max(hi_y, sy) <= b_y:
+            # the usual case: the whole scan lies on the grid. The floor is monotonic, so
+            # the box of the floored end points is the floor of the box of the scan.
+            c0, c1 = start_c, ends_c
+            box = (math.floor(min(lo_x, sx)), math.floor(min(lo_y, sy)),
+                   math.floor(max(hi_x, sx)), math.floor(max(hi_y, sy)))
         else:
             c0, c1, keep = _clip_segments(np.broadcast_to(start_c, ends_c.shape), ends_c,
                                           self._clip_lo, self._clip_hi)
             c0, c1 = c0[keep], c1[keep]
+            box = None
         if len(c1):
             segs = np.empty((len(c1), 2, 2), dtype=np.int32)
             segs[:, 0] = np.floor(c0)
@@ -209,10 +220,10 @@ class OccupancyGridMapper:
             self._draw_free(segs)
             # Binding occupied: the free rays may have crossed earlier obstacles. Only the
             # rays' bounding box can have changed, so re-apply the mask there.
-            flat = segs.reshape(-1, 2)
-            c_lo = np.maximum(flat.min(axis=0), 0)
-            c_hi = flat.max(axis=0) + 1
-            roi = (slice(c_lo[1], c_hi[1]), slice(c_lo[0], c_hi[0]))
+            if box is None:
+                flat = segs.reshape(-1, 2)
+                box = (*flat.min(axis=0).tolist(), *flat.max(axis=0).tolist())
+            roi = (slice(max(box[1], 0), box[3] + 1), slice(max(box[0], 0), box[2] + 1))
             cv2.bitwise_and(self.grid[roi], self._keep[roi], dst=self.grid[roi])
 
         if hit.any():
