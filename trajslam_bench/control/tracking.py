@@ -119,8 +119,9 @@ class GoalTracker:
     @property
     def done(self):
         """``(K,)`` bools (a bool for a single sequence): every goal has had its tick."""
-        d = self.index >= self.n_goals
-        return bool(d[0]) if self.single else d
+        if self.single:
+            return int(self.index[0]) >= self.n_goals
+        return self.index >= self.n_goals
 
     def current_goals(self) -> np.ndarray:
         """``(K, 2)`` goal each sequence tracks now (the last one once done)."""
@@ -210,6 +211,13 @@ class GoalTracker:
 
     def advance(self) -> None:
         """Move every sequence to its next goal, except those waiting for a turn."""
-        wait = self.rotating & (self.held < (self.rotate.max_hold if self.rotate is not None else 0))
+        max_hold = self.rotate.max_hold if self.rotate is not None else 0
+        if self.single:  # the closed loop's every tick: plain integers
+            if self.rotating[0] and self.held[0] < max_hold:
+                self.held[0] += 1
+            elif self.index[0] < self.n_goals:
+                self.index[0] += 1
+            return
+        wait = self.rotating & (self.held < max_hold)
         self.held += wait
         self.index += ~wait & (self.index < self.n_goals)
