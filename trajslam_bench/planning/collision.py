@@ -147,9 +147,14 @@ class ClearanceMap:
         cap = self.horizon + cell
         if not blocked.any():
             return np.full(blocked.shape, cap, np.float32)
-        d = cv2.distanceTransform((~blocked).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-        # from a cell's centre to its corner, so a point anywhere in the cell is not closer
-        return np.minimum(np.maximum(d * cell - cell * np.sqrt(0.5), 0.0), cap).astype(np.float32)
+        d = cv2.distanceTransform(np.logical_not(blocked).view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        # from a cell's centre to its corner, so a point anywhere in the cell is not closer;
+        # the offset (a float64 scalar) makes the rest float64: the clamps work in that one
+        # buffer rather than in a temporary each
+        m = np.subtract(d * cell, cell * np.sqrt(0.5), dtype=np.float64)
+        np.maximum(m, 0.0, out=m)
+        np.minimum(m, cap, out=m)
+        return m.astype(np.float32)
 
     def _region(self) -> tuple[tuple[int, int, int, int], np.ndarray]:
         # _ensure() sets both together
@@ -164,8 +169,9 @@ class ClearanceMap:
             occupied, free = roi == _OCCUPIED, roi == _FREE
             if self.gap_px:
                 kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * self.gap_px + 1,) * 2)
-                free = cv2.morphologyEx(free.astype(np.uint8), cv2.MORPH_CLOSE, kernel).astype(bool)
-            self._unknown = self._distance(~free & ~occupied)
+                # 0 / 1 images both ways: the bool mask's bytes in, the closed bytes out
+                free = cv2.morphologyEx(free.view(np.uint8), cv2.MORPH_CLOSE, kernel).view(bool)
+            self._unknown = self._distance(np.logical_not(free | occupied))
         return self._unknown
 
     def _lookup(self, points, which: str) -> np.ndarray:
