@@ -2,6 +2,11 @@
 
 Run: ``python -m pytest tests/benchmarks/test_speed_loop.py --benchmark-enable --benchmark-only``.
 
+The ``LowLevel-v0 step vs physics`` group times one step of the low-level environment on
+wall-1 (a whole 25-tick trajectory with random actions, and the next sensing location)
+beside the 500 raw ``mj_step`` calls of its physics on the same model, in the same run:
+the step's ``extra_info`` holds the physics median measured alongside and their ratio.
+
 The ``closed-loop tick`` group compares the suite's tick (physics, scan, landmarks, filter
 with 30 landmarks, mapper, controller) with a thesis-style stack driven by the *same*
 physics: a Shapely LIDAR and line-of-sight test, a dense full-width EKF (given the true
@@ -11,6 +16,10 @@ references live in the sibling benchmark modules.
 
 from __future__ import annotations
 
+import time
+
+import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 from shapely.geometry import LineString, Polygon
@@ -131,3 +140,52 @@ def test_low_level_env_steps_per_second_subproc(benchmark, n_envs):
         benchmark.extra_info["env_steps_per_call"] = n_envs
     finally:
         venv.close()
+
+
+def _low_level_wall_1():
+    env = gym.make("trajslam_bench/LowLevel-v0", scenario="wall-1")
+    env.reset(seed=3)
+    env.action_space.seed(3)
+    return env
+
+
+def _raw_physics(world, ticks: int = 25) -> float:
+    """Seconds of ``ticks`` control ticks' worth of bare ``mj_step`` calls from ``world``'s state now."""
+    model = world.model
+    data = mujoco.MjData(model)
+    mujoco.mj_copyData(data, model, world.data)  # the robot where it is, under its last command
+    start = time.perf_counter()
+    mujoco.mj_step(model, data, nstep=ticks * world.n_substeps)
+    return time.perf_counter() - start
+
+
+def test_low_level_env_step_vs_physics(benchmark):
+    """One LowLevel-v0 step (wall-1, random actions); ``extra_info``: the raw physics and the ratio."""
+    benchmark.group = "LowLevel-v0 step vs physics (wall-1)"
+    env = _low_level_wall_1()
+    world = env.unwrapped.episode.world
+    physics: list[float] = []
+
+    def step():
+        # the physics reference interleaved with the steps, so both see the same machine load
+        physics.append(_raw_physics(world, env.unwrapped.config.n_goals))
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            env.reset()
+
+    benchmark(step)
+    reference = float(np.median(physics))
+    step_s = benchmark.stats.stats.median - reference  # the callable times one reference too
+    benchmark.extra_info.update({"physics_median_ms": round(reference * 1e3, 3),
+                                 "step_median_ms": round(step_s * 1e3, 3),
+                                 "step_over_physics": round(step_s / reference, 2)})
+    assert world.tick > 0 and reference > 0
+
+
+def test_low_level_env_physics_only(benchmark):
+    """The physics of one LowLevel-v0 step alone: 25 ticks of bare ``mj_step`` on wall-1's model."""
+    benchmark.group = "LowLevel-v0 step vs physics (wall-1)"
+    env = _low_level_wall_1()
+    world = env.unwrapped.episode.world
+    benchmark(_raw_physics, world, env.unwrapped.config.n_goals)
+    assert world.n_substeps == 20
