@@ -136,6 +136,7 @@ class OccupancyGridMapper:
         # cv2 still sees (and clips) the border crossing itself.
         self._clip_lo = np.array([-1.0, -1.0])
         self._clip_hi = np.array([spec.width + 1.0, spec.height + 1.0])
+        self._clip_box = (-1.0, -1.0, spec.width + 1.0, spec.height + 1.0)  # the same box, as floats
         offs = np.arange(self.hit_width_px)
         self._block = np.stack(np.meshgrid(offs, offs), axis=-1).reshape(-1, 2)  # (w*w, 2) col, row
 
@@ -182,7 +183,7 @@ class OccupancyGridMapper:
             raise ValueError("scan_angles contain NaN or inf")
         if angles.size and not ranges.min() >= 0:
             raise ValueError("scan_ranges must be >= 0 and not NaN")
-        if not (np.isfinite(max_range) and max_range > 0):
+        if not (math.isfinite(max_range) and max_range > 0):
             raise ValueError(f"max_range must be finite and > 0, got {max_range}")
         if angles.size == 0:
             return
@@ -201,21 +202,23 @@ class OccupancyGridMapper:
         ends_c += start_c
 
         (lo_x, lo_y), (hi_x, hi_y) = ends_c.min(axis=0).tolist(), ends_c.max(axis=0).tolist()
-        (a_x, a_y), (b_x, b_y) = self._clip_lo.tolist(), self._clip_hi.tolist()
+        a_x, a_y, b_x, b_y = self._clip_box
         if a_x <= min(lo_x, sx) and a_y <= min(lo_y, sy) and max(hi_x, sx) <= b_x and max(hi_y, sy) <= b_y:
             # the usual case: the whole scan lies on the grid. The floor is monotonic, so
             # the box of the floored end points is the floor of the box of the scan.
-            c0, c1 = start_c, ends_c
+            c1 = ends_c
+            first: tuple[int, int] | np.ndarray = (math.floor(sx), math.floor(sy))
             box = (math.floor(min(lo_x, sx)), math.floor(min(lo_y, sy)),
                    math.floor(max(hi_x, sx)), math.floor(max(hi_y, sy)))
         else:
             c0, c1, keep = _clip_segments(np.broadcast_to(start_c, ends_c.shape), ends_c,
                                           self._clip_lo, self._clip_hi)
             c0, c1 = c0[keep], c1[keep]
+            first = np.floor(c0)
             box = None
         if len(c1):
             segs = np.empty((len(c1), 2, 2), dtype=np.int32)
-            segs[:, 0] = np.floor(c0)
+            segs[:, 0] = first
             segs[:, 1] = np.floor(c1)
             self._draw_free(segs)
             # Binding occupied: the free rays may have crossed earlier obstacles. Only the
