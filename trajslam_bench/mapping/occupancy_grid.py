@@ -234,9 +234,9 @@ class OccupancyGridMapper:
 
     def _draw_free(self, segs: np.ndarray) -> None:
         if self.backend == "polylines":
-            # N two-point polylines, one C call for all rays; handed over as a list of
-            # (2, 2) views, which OpenCV converts faster than the (N, 2, 2) array itself
-            cv2.polylines(self.grid, list(segs), False, FREE, 1, cv2.LINE_8)
+            # A (N, 2, 2) int32 array is N two-point polylines: one C call for all rays.
+            # cv2's stub wants a sequence of point arrays; an (N, 2, 2) array is N of them
+            cv2.polylines(self.grid, segs, False, FREE, 1, cv2.LINE_8)  # type: ignore[call-overload]
         else:
             for (a, b) in segs.tolist():
                 cv2.line(self.grid, a, b, FREE, 1, cv2.LINE_8)
