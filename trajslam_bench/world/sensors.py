@@ -116,12 +116,13 @@ class LandmarkDetector:
         if len(near) == 0:
             return near, dist[near], np.zeros(0)
         k = len(near)
+        dist_near = dist[near]
         vec = self._vec[:k]
-        vec[:, :2] = delta[near] / dist[near, None]
+        vec[:, :2] = delta[near] / dist_near[:, None]
         hit = self._dist[:k]
         mujoco.mj_multiRay(self.model, data, origin, vec.reshape(-1), OBSTACLE_GEOMGROUP, 1, self._exclude,
                            self._geomid[:k], hit, None, k, self.max_range + 1.0)
-        clear = (hit < 0) | (hit >= dist[near] - self.tolerance)
+        clear = (hit < 0) | (hit >= dist_near - self.tolerance)
         ids = near[clear]
         return ids, dist[ids], np.arctan2(delta[ids, 1], delta[ids, 0])
 
