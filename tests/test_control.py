@@ -134,3 +134,36 @@ def test_bad_input():
         f.command((0.0, 0.0, 0.0), (1.0,))
     with pytest.raises(ValueError):
         PDFollower(dt=0.0)
+
+
+def test_scalar_pd_law_is_the_array_law_bit_for_bit():
+    from trajslam_bench.control.pd import pd_law, pd_law_scalar
+
+    rng = np.random.default_rng(0)
+    gains = PDGains()
+    # errors beyond the saturation and heading differences past +-pi on purpose
+    e, phi, pe, pphi = rng.uniform(-3, 3, (4, 2000)) * np.array([[1.0], [4.0], [1.0], [4.0]])
+    v, w = pd_law(gains, e, phi, pe, pphi, 0.1, 0.22, 2.8)
+    for i in range(len(e)):
+        assert pd_law_scalar(gains, e[i], phi[i], pe[i], pphi[i], 0.1, 0.22, 2.8) == (v[i], w[i])
+
+
+@pytest.mark.parametrize("rotate", [None, "default"])
+def test_one_sequence_tracker_commands_as_the_batched_tracker_does(rotate):
+    from trajslam_bench.control import GoalTracker, RotateToHeading
+
+    rotate = RotateToHeading() if rotate else None
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        goals = np.cumsum(rng.normal(0, 0.05, (25, 2)), axis=0) + 1.5
+        one = GoalTracker(goals, rotate=rotate)
+        both = GoalTracker(np.stack([goals, goals[::-1]]), rotate=rotate)
+        pose = np.array([1.5, 1.5, rng.uniform(-np.pi, np.pi)])
+        while not one.done:
+            v, w = one.command(pose)
+            vs, ws = both.command(np.stack([pose, pose]))
+            assert (v, w) == (vs[0], ws[0])  # exactly, not approximately
+            one.advance()
+            both.advance()
+            pose = pose + np.array([v * np.cos(pose[2]), v * np.sin(pose[2]), w]) * 0.1
+        assert bool(both.done[0])
