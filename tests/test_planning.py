@@ -230,6 +230,23 @@ def _clearance(pose, ranges, points) -> np.ndarray:
 COS_EXIT = np.cos(np.radians(60.0))
 
 
+def _ray_clearance(pose, ranges, k, s) -> np.ndarray:
+    """:func:`_clearance` at distances ``s`` along ray ``k``, from each hit's offset along and across the ray.
+
+    ``|o + s u - h|^2 = (s - a)^2 + b^2`` with ``a``, ``b`` the hit's offset along and across
+    ``u``: the same distances as the point-by-point norm, without a ``(K, N, 2)`` array
+    (the random-scan tests call this for every ray of every boxed-in draw).
+    """
+    pts = hit_points(pose, ranges)
+    if not len(pts):
+        return np.full(len(s), np.inf)
+    u = np.array([np.cos(pose[2] + ANGLES[k]), np.sin(pose[2] + ANGLES[k])])
+    rel = pts - np.array(pose[:2])
+    along = rel @ u
+    across2 = (rel[:, 0] * u[1] - rel[:, 1] * u[0]) ** 2
+    return np.sqrt(((np.asarray(s)[:, None] - along[None, :]) ** 2 + across2[None, :]).min(axis=1))
+
+
 def _ray_has_clear_point(pose, ranges, k) -> bool:
     """Brute force: ray ``k`` reaches a point clear of all hits, leaving any margin zone at once.
 
@@ -241,9 +258,8 @@ def _ray_has_clear_point(pose, ranges, k) -> bool:
     hi = min(0.5, float(reading[diff < np.deg2rad(3.0) - 1e-9].min()) - MARGIN)
     if hi < 0:
         return False
-    u = np.array([np.cos(pose[2] + ANGLES[k]), np.sin(pose[2] + ANGLES[k])])
     s = np.linspace(0, hi, 2000)
-    c = _clearance(pose, ranges, np.array(pose[:2]) + s[:, None] * u)
+    c = _ray_clearance(pose, ranges, k, s)
     clear = c >= MARGIN + 1e-6
     if not clear.any():
         return False
@@ -315,6 +331,19 @@ def test_safety_margin_is_measured_from_the_robot_edge():
     assert loc.distance == pytest.approx(0.3 - safety.margin)
     with pytest.raises(ValueError):
         SafetyConfig(clearance=-0.1)
+
+
+def test_ray_clearance_matches_the_pointwise_distance():
+    # The brute-force oracles above walk each ray with _ray_clearance: it must be _clearance.
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        ranges = np.minimum(rng.uniform(0.05, 0.9, 120), MAX_RANGE)
+        pose = (*rng.uniform(-1, 1, 2), rng.uniform(-np.pi, np.pi))
+        s = np.linspace(0, 0.5, 200)
+        for k in (0, 17, 60, 119):
+            u = np.array([np.cos(pose[2] + ANGLES[k]), np.sin(pose[2] + ANGLES[k])])
+            expected = _clearance(pose, ranges, np.array(pose[:2]) + s[:, None] * u)
+            np.testing.assert_allclose(_ray_clearance(pose, ranges, k, s), expected, rtol=0, atol=1e-9)
 
 
 def _no_location_exists(pose, ranges) -> bool:
