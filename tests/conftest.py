@@ -36,6 +36,19 @@ def walls_world() -> World:
     return world
 
 
+@pytest.hookimpl(tryfirst=True)
+def pytest_cmdline_main(config):
+    """``-n N`` / ``-n auto`` hand out whole test files (``--dist loadfile``) unless ``--dist`` says otherwise.
+
+    A file's module-scoped fixtures (trained agents, a Ray instance, recorded episodes) are
+    then built once, by the one worker that runs the file, instead of once per worker. The
+    choice is made here rather than in ``addopts``: a ``--dist`` there would make
+    pytest-benchmark believe xdist is on in every run, and disable the speed benchmarks.
+    """
+    if getattr(config.option, "numprocesses", None) and getattr(config.option, "dist", "no") == "no":
+        config.option.dist = "loadfile"
+
+
 def pytest_ignore_collect(collection_path, config):
     """The speed benchmarks run only when asked (``--benchmark-enable`` or ``--benchmark-only``).
 
