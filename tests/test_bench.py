@@ -22,7 +22,10 @@ TINY = Track("tiny-low", 1, "wall-1", "low", "nearest-landmark", ("rmse_landmark
 
 
 def _env() -> dict:
-    return {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path), "COLUMNS": "250"}
+    # a pytest started here is a session of its own, not an xdist worker (pytest-benchmark reads
+    # PYTEST_XDIST_WORKER and would stop timing)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_XDIST_")}
+    return {**env, "PYTHONPATH": os.pathsep.join(sys.path), "COLUMNS": "250"}
 
 
 class Flaky(Agent):
