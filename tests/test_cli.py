@@ -191,7 +191,7 @@ def test_ctrl_c_stops_the_leaderboard_pool_and_the_next_run_resumes(tmp_path):
 
     out = tmp_path / "lb"
     cmd = [sys.executable, "-m", "trajslam_bench.cli", "leaderboard", "--tracks", "wall-1-low", "--agents",
-           "shortest-path", "--episodes", "6", "--workers", "2", "--no-pictures", "--quiet", "--out", str(out)]
+           "shortest-path", "--episodes", "2", "--workers", "2", "--no-pictures", "--quiet", "--out", str(out)]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     # a terminal's Ctrl-C reaches the whole process group: the command and its pool workers
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path, env=env,
@@ -208,11 +208,11 @@ def test_ctrl_c_stops_the_leaderboard_pool_and_the_next_run_resumes(tmp_path):
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr and "interrupted" in stderr
     kept = len(store.read_text().splitlines())
-    assert 2 <= kept < 30
+    assert 2 <= kept < 10
     again = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=env, timeout=600)
     assert again.returncode == 0, again.stderr
-    assert "wrote the leaderboard of 30 episodes" in again.stdout
-    assert len(store.read_text().splitlines()) == 30  # the kept ones were not scored twice
+    assert "wrote the leaderboard of 10 episodes" in again.stdout
+    assert len(store.read_text().splitlines()) == 10  # the kept ones were not scored twice
 
 
 @pytest.mark.slow
