@@ -44,8 +44,8 @@ def coarsen(grid: np.ndarray, spec: GridSpec, factor: int) -> CoarseGrid:
     Occupied wins so that thin walls survive pooling; free wins over unknown so that a
     block a ray crossed counts as seen. The last row and column of blocks may be partial
     (the rest counts as unknown). A block's minimum and maximum come from one OpenCV
-    erosion and dilation anchored at its corner (about 20x faster than numpy's block
-    reductions on a 620 x 620 grid).
+    erosion and dilation anchored at its corner, which is quicker than numpy's block
+    reductions.
     """
     grid = np.asarray(grid)
     if grid.dtype != np.uint8 or grid.ndim != 2:

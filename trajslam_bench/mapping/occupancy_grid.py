@@ -108,8 +108,8 @@ class OccupancyGridMapper:
             0.005 m/px, the thesis' ``c_image``).
         hit_width_px: side of the square block marked occupied around each hit
             (the thesis draws obstacles 2 px wide).
-        backend: ``"polylines"`` draws all free rays in one ``cv2.polylines`` call (about
-            3x faster than a loop, see ``tests/benchmarks/test_speed_mapper.py``);
+        backend: ``"polylines"`` draws all free rays in one ``cv2.polylines`` call (quicker
+            than a loop, see ``tests/benchmarks/test_speed_mapper.py``);
             ``"lines"`` calls ``cv2.line`` per ray. Both give the same pixels.
 
     Attributes:
