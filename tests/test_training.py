@@ -167,6 +167,7 @@ def test_nan_in_an_observation_stops_training_with_a_message(tmp_path):
         venv.reset()
 
 
+@pytest.mark.slow  # trains: the module's tiny run, then a resume (about 3 s, the fast tier's longest test)
 def test_nan_in_the_loss_stops_training_with_a_message(trained, tmp_path):
     import torch as th
 
