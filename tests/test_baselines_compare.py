@@ -10,9 +10,10 @@ tens of percent, so the per-scenario margin is not asserted (the leaderboard has
 over 100 episodes). One Episode per scenario is reused across seeds and agents.
 
 On landmarks-15, the high-level tracks' arena, ``greedy-uncertainty`` no longer beats
-``random`` since track version 3: 0.0292 against 0.0270 m over three episodes per seed. A likely
-reason, not yet measured: its rollouts predict with a standard EKF, whose covariance gains
-heading information that the invariant filter does not.
+``random`` since track version 3: 0.0292 against 0.0270 m over three episodes per seed. Its
+rollouts are not the cause: they apply zero-innovation updates, which leave the estimate where
+it is, so the invariant filter's re-framing is the identity there (rollouts run with it choose
+the same trajectories, to the last digit of those 30 episodes' RMSE).
 """
 
 from __future__ import annotations
