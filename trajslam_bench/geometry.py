@@ -11,16 +11,24 @@ Conventions used across the suite:
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["wrap_angle", "GridSpec", "rotation"]
+__all__ = ["wrap_angle", "wrap_angle_float", "GridSpec", "rotation"]
 
 
 def wrap_angle(a):
     """Wrap an angle (scalar or array) to ``[-pi, pi)``."""
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def wrap_angle_float(a: float) -> float:
+    """:func:`wrap_angle` of one Python float, the same bits (Python's float modulo and
+    NumPy's agree), without NumPy's per-call cost: for code that runs every tick."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def rotation(theta: float) -> np.ndarray:

@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 
 from trajslam_bench.geometry import GridSpec
-from trajslam_bench.mapping.coarse import CoarseGrid, coarsen
+from trajslam_bench.mapping.coarse import CoarseGrid, coarsen, pooled
 
 __all__ = ["Frontier", "CoarseGrid", "coarsen", "pooled", "frontier_mask", "find_frontiers", "frontier_costs"]
 
@@ -55,11 +55,6 @@ class Frontier:
     size: float
     centroid: np.ndarray
     middle: np.ndarray
-
-
-def pooled(grid: np.ndarray, spec: GridSpec, cell_size: float = 0.02) -> CoarseGrid:
-    """``grid`` pooled to ``cell_size`` (rounded to a whole number of grid pixels, at least one)."""
-    return coarsen(grid, spec, max(1, int(round(cell_size / spec.resolution))))
 
 
 def frontier_mask(coarse: CoarseGrid, close_gaps: bool = True, wall_clearance: int = 1) -> np.ndarray:

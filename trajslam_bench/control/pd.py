@@ -22,12 +22,11 @@ Commands are saturated to ``|v| <= max_v``, ``|w| <= max_w``; pass the robot's r
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from trajslam_bench.geometry import wrap_angle
+from trajslam_bench.geometry import wrap_angle, wrap_angle_float
 
 __all__ = ["PDGains", "PDFollower", "pd_law", "pd_law_scalar", "MAX_V", "MAX_W"]
 
@@ -62,12 +61,11 @@ def pd_law_scalar(gains: PDGains, e_pos: float, d_phi: float, prev_e: float, pre
                   max_v: float, max_w: float) -> tuple[float, float]:
     """:func:`pd_law` on Python floats, bit for bit, for the one-robot loop's every tick.
 
-    The same operations in the same order; the wrap is ``(a + pi) mod 2 pi - pi`` as in
-    :func:`~trajslam_bench.geometry.wrap_angle` (Python's float modulo and NumPy's agree),
-    and ``min(max(.))`` is :func:`numpy.clip` for any number, NaN included.
+    The same operations in the same order (:func:`~trajslam_bench.geometry.wrap_angle_float`
+    for the wrap), and ``min(max(.))`` is :func:`numpy.clip` for any number, NaN included.
     """
     v = gains.kp_v * e_pos + gains.kd_v * (e_pos - prev_e) / dt
-    w = gains.kp_w * d_phi + gains.kd_w * ((d_phi - prev_phi + math.pi) % (2.0 * math.pi) - math.pi) / dt
+    w = gains.kp_w * d_phi + gains.kd_w * wrap_angle_float(d_phi - prev_phi) / dt
     return min(max(v, -max_v), max_v), min(max(w, -max_w), max_w)
 
 

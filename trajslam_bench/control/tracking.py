@@ -31,14 +31,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from trajslam_bench.control.pd import MAX_V, MAX_W, PDGains, pd_law, pd_law_scalar
-from trajslam_bench.geometry import wrap_angle
+from trajslam_bench.geometry import wrap_angle, wrap_angle_float
 
 __all__ = ["RotateToHeading", "GoalTracker"]
-
-
-def _wrap(a: float) -> float:
-    """:func:`~trajslam_bench.geometry.wrap_angle` of a Python float (the same bits)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _norm(dx: float, dy: float) -> float:
@@ -181,7 +176,7 @@ class GoalTracker:
         gx, gy = goals[min(index, n - 1)]
         dx, dy = gx - x, gy - y
         e_pos = float(np.hypot(dx, dy))
-        d_phi = _wrap(float(np.arctan2(dy, dx)) - theta)
+        d_phi = wrap_angle_float(float(np.arctan2(dy, dx)) - theta)
         rotating = False
         rotate = self.rotate
         if rotate is not None:
@@ -190,7 +185,7 @@ class GoalTracker:
                          None)
             if ahead is not None:
                 px, py = goals[ahead]
-                heading = _wrap(float(np.arctan2(py - y, px - x)) - theta)
+                heading = wrap_angle_float(float(np.arctan2(py - y, px - x)) - theta)
                 rotating = abs(heading) > rotate.threshold
                 # a goal millimetres away has no meaningful direction: steer along the path
                 if rotating or e_pos < rotate.lookahead:

@@ -15,7 +15,7 @@ import numpy as np
 
 from trajslam_bench.geometry import GridSpec
 
-__all__ = ["CoarseGrid", "coarsen"]
+__all__ = ["CoarseGrid", "coarsen", "pooled"]
 
 _OCCUPIED, _FREE = 0, 255
 
@@ -67,3 +67,8 @@ def coarsen(grid: np.ndarray, spec: GridSpec, factor: int) -> CoarseGrid:
     unknown = ~(occupied | free)
     coarse_spec = GridSpec(spec.x0, spec.y0, spec.resolution * f, cols, rows)
     return CoarseGrid(occupied, free, unknown, coarse_spec, f)
+
+
+def pooled(grid: np.ndarray, spec: GridSpec, cell_size: float) -> CoarseGrid:
+    """``grid`` pooled to ``cell_size`` metres (rounded to a whole number of grid pixels, at least one)."""
+    return coarsen(grid, spec, max(1, int(round(cell_size / spec.resolution))))

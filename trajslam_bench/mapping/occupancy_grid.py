@@ -134,9 +134,8 @@ class OccupancyGridMapper:
         self._keep = np.full(spec.shape, 255, dtype=np.uint8)
         # Clip box in continuous cell coordinates, one cell beyond the grid so that
         # cv2 still sees (and clips) the border crossing itself.
-        self._clip_lo = np.array([-1.0, -1.0])
-        self._clip_hi = np.array([spec.width + 1.0, spec.height + 1.0])
-        self._clip_box = (-1.0, -1.0, spec.width + 1.0, spec.height + 1.0)  # the same box, as floats
+        self._clip_box = (-1.0, -1.0, spec.width + 1.0, spec.height + 1.0)  # floats for the usual case's test
+        self._clip_lo, self._clip_hi = np.array(self._clip_box[:2]), np.array(self._clip_box[2:])
         offs = np.arange(self.hit_width_px)
         self._block = np.stack(np.meshgrid(offs, offs), axis=-1).reshape(-1, 2)  # (w*w, 2) col, row
 

@@ -18,7 +18,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from trajslam_bench.geometry import GridSpec
-from trajslam_bench.mapping.coarse import CoarseGrid, coarsen
+from trajslam_bench.mapping.coarse import CoarseGrid, pooled
 
 __all__ = ["FreeSpacePaths"]
 
@@ -79,7 +79,7 @@ class FreeSpacePaths:
         if not (margin >= robot_radius >= 0 and cell_size > 0 and zone_cost >= 1):
             raise ValueError("need margin >= robot_radius >= 0, cell_size > 0 and zone_cost >= 1")
         if coarse is None:
-            coarse = coarsen(grid, spec, max(1, int(round(cell_size / spec.resolution))))
+            coarse = pooled(grid, spec, cell_size)
         occupied, free = coarse.occupied, coarse.free
         rows, cols = occupied.shape
         # fill the slivers of unknown between far LIDAR rays, never across a wall
