@@ -141,7 +141,7 @@ def test_a_dying_worker_costs_only_its_batch(tmp_path):
         by[r.low].append(r)
     # the agent runs in a process of its own, under its worker: that process is the one that dies
     assert all(r.status == "failed" and "process running it died 2 times" in r.error for r in by["dies"])
-    assert all(r.status == "ok" for r in by["shortest-path"])
+    assert all(r.status == "ok" for r in by["shortest-path"]), [r.error for r in by["shortest-path"]]
 
 
 @pytest.mark.slow
@@ -328,3 +328,32 @@ def test_bootstrap_intervals_repeat_whatever_the_global_random_state():
     assert np.random.random() == after  # the caller's global stream is left as it was
     np.random.random(5)
     assert np.array_equal(stats.per_seed_intervals(scores["a"]), stats.per_seed_intervals(scores["a"]))
+
+
+def test_the_interquartile_mean_is_rliables_bit_for_bit():
+    from rliable import metrics
+
+    from trajslam_bench.bench import stats
+
+    rng = np.random.default_rng(5)
+    shapes = [(1, 1), (2, 1), (3, 5), (20, 5), (7, 3), (100, 5)]
+    for shape in shapes:
+        for x in (rng.random(shape), rng.integers(0, 4, shape).astype(float), np.full(shape, 0.03)):
+            assert stats.iqm(x) == float(metrics.aggregate_iqm(x)), shape  # ties and constants too
+    assert np.isnan(stats.iqm(np.zeros((0, 5))))
+    # the leaderboard's intervals are rliable's own, with its aggregate
+    scores = {"a": rng.random((20, 5)), "b": rng.random((20, 5)) * 0.1}
+    mine = stats.interval_estimates(scores)
+
+    @stats._quiet
+    def reference():
+        from rliable import library
+        point, ci = library.get_interval_estimates(
+            scores, lambda x: np.array([metrics.aggregate_mean(x), metrics.aggregate_iqm(x)]),
+            reps=stats.BOOTSTRAP_REPS, random_state=np.random.RandomState(0))
+        return point, ci
+
+    point, ci = reference()
+    for k in scores:
+        assert mine[k]["iqm"] == float(point[k][1]) and mine[k]["iqm_ci"] == [float(ci[k][0, 1]), float(ci[k][1, 1])]
+        assert mine[k]["mean_ci"] == [float(ci[k][0, 0]), float(ci[k][1, 0])]

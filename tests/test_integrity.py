@@ -167,10 +167,11 @@ def rogue_env(tmp_path):
     return env
 
 
-@pytest.mark.parametrize("workers", ["1", "2"])
 @pytest.mark.slow
-def test_a_leaderboard_with_exiting_and_dying_agents_completes(tmp_path, rogue_env, workers):
-    out = tmp_path / "lb"
+def test_a_leaderboard_with_exiting_and_dying_agents_completes(tmp_path, rogue_env):
+    # the pool of two workers; one worker meets the same agents in
+    # test_exit_hang_and_os_exit_become_failed_records_with_one_worker
+    out, workers = tmp_path / "lb", "2"
     cmd = [sys.executable, "-m", "trajslam_bench.cli", "leaderboard", "--tracks", "wall-1-low", "--agents",
            "rogue-exit,rogue-die,shortest-path", "--episodes", "1", "--no-pictures", "--quiet", "--workers", workers,
            "--out", str(out)]

@@ -86,8 +86,8 @@ def _numba_cpu() -> str | None:
         from llvmlite import binding
     except ImportError:
         return None
-    # numba.config sets CPU_NAME at import (from NUMBA_CPU_NAME); its type information leaves it out
-    return numba.config.CPU_NAME or binding.get_host_cpu_name()  # type: ignore[attr-defined]
+    # numba.config sets CPU_NAME at import (from NUMBA_CPU_NAME)
+    return numba.config.CPU_NAME or binding.get_host_cpu_name()
 
 
 def environment_fingerprint() -> dict[str, Any]:

@@ -188,10 +188,10 @@ class SharedEncoderTD3Policy(TD3Policy):
         self.actor = self.make_actor(features_extractor=shared)
         self.actor_target = self.make_actor(features_extractor=shared_target)
         self.actor_target.load_state_dict(self.actor.state_dict())
-        # torch's Optimizer base takes (params, defaults); its subclasses (Adam, ...) take lr (as in SB3)
-        self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1),  # type: ignore[call-arg]
+        # the optimizer's class takes lr as SB3's own policies pass it (Adam, ...)
+        self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1),
                                                     **self.optimizer_kwargs)
-        self.critic.optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1),  # type: ignore[call-arg]
+        self.critic.optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1),
                                                      **self.optimizer_kwargs)
         self.actor_target.set_training_mode(False)
         self.critic_target.set_training_mode(False)

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["score_matrix", "interval_estimates", "probability_of_improvement", "per_seed_intervals", "WORST",
+__all__ = ["score_matrix", "interval_estimates", "iqm", "probability_of_improvement", "per_seed_intervals", "WORST",
            "RMSE_CAP_M", "worst_score"]
 
 RMSE_CAP_M = 10.0
@@ -108,6 +108,22 @@ def score_matrix(records, metric: str, seeds) -> tuple[np.ndarray, int]:
     return out, filled
 
 
+def iqm(scores: np.ndarray) -> float:
+    """The interquartile mean (25 % trimmed mean) over all entries: rliable's ``aggregate_iqm``.
+
+    The same NumPy operations as ``scipy.stats.trim_mean(scores, 0.25, axis=None)``, which
+    rliable calls, so the same numbers bit for bit on finite scores; without SciPy's
+    per-call argument handling, which costs more than the arithmetic at the bootstrap's
+    thousands of calls per agent.
+    """
+    a = np.asarray(scores, dtype=float).ravel()
+    if a.size == 0:
+        return float("nan")
+    low = int(0.25 * a.size)
+    high = a.size - low
+    return float(np.mean(np.partition(a, (low, high - 1))[low:high]))
+
+
 @_quiet
 def interval_estimates(scores: dict[str, np.ndarray]) -> dict[str, dict]:
     """Per agent: ``mean``, ``mean_ci`` (95 %), ``iqm``, ``iqm_ci``, by stratified bootstrap."""
@@ -115,7 +131,7 @@ def interval_estimates(scores: dict[str, np.ndarray]) -> dict[str, dict]:
     usable = {k: v for k, v in scores.items() if v.size and np.all(np.isfinite(v))}
 
     def aggregate(x):
-        return np.array([metrics.aggregate_mean(x), metrics.aggregate_iqm(x)])
+        return np.array([metrics.aggregate_mean(x), iqm(x)])
 
     out = {}
     if usable:

@@ -47,7 +47,6 @@ from .invariant import reframe
 from .models import (inverse_observation, inverse_observation_jacobians, motion_step, observation_jacobians,
                      observation_model, observation_residual)
 from .state import SlamState
-from .textbook import FilterpyCorrection
 
 __all__ = ["Correction", "NumpyCorrection", "NumbaCorrection", "InvariantNumpyCorrection",
            "InvariantNumbaCorrection", "make_correction", "innovation", "load_kernels",
@@ -368,6 +367,9 @@ def make_correction(method: str, backend: str, linearization: str) -> Correction
     if method == "filterpy":
         if linearization != "standard":
             raise EstimationError("method='filterpy' implements the standard linearization only")
+        # imported here: filterpy brings scipy.stats, over a second of every process's start-up
+        from .textbook import FilterpyCorrection
+
         return FilterpyCorrection()
     if linearization == "invariant":
         if backend != "numpy" and load_kernels().HAVE_NUMBA:

@@ -28,8 +28,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
-from scipy.stats import chi2
 
 from trajslam_bench.noise import ASSOCIATIONS
 
@@ -106,6 +104,8 @@ def exclusive_nearest(d2: np.ndarray, gate: float, new_landmark: float | None = 
         # assignment first maximises the number of gated pairings, then minimises their sum
         big = gate * (k + 1)
         cost = np.where(ok, d2, big)
+        from scipy.optimize import linear_sum_assignment  # here: scipy.optimize costs every process 0.15 s to import
+
         rows, cols = linear_sum_assignment(cost)
         for i, j in zip(rows.tolist(), cols.tolist(), strict=True):
             if ok[i, j]:
@@ -131,6 +131,8 @@ def jcbb(d2: np.ndarray, joint_d2: Callable[[Sequence[tuple[int, int]]], float],
     Returns:
         One :class:`StampDecision` per observation, in order.
     """
+    from scipy.stats import chi2  # here: scipy.stats costs every process over a second to import
+
     d2 = np.asarray(d2, float)
     k, m = d2.shape
     level = float(chi2.cdf(gate, 2)) if confidence is None else float(confidence)
