@@ -330,7 +330,7 @@ def test_bootstrap_intervals_repeat_whatever_the_global_random_state():
     assert np.array_equal(stats.per_seed_intervals(scores["a"]), stats.per_seed_intervals(scores["a"]))
 
 
-def test_the_interquartile_mean_is_rliables_bit_for_bit():
+def test_the_mean_and_the_interquartile_mean_are_rliables_bit_for_bit():
     from rliable import metrics
 
     from trajslam_bench.bench import stats
@@ -340,6 +340,7 @@ def test_the_interquartile_mean_is_rliables_bit_for_bit():
     for shape in shapes:
         for x in (rng.random(shape), rng.integers(0, 4, shape).astype(float), np.full(shape, 0.03)):
             assert stats.iqm(x) == float(metrics.aggregate_iqm(x)), shape  # ties and constants too
+            assert stats.mean_of_means(x) == float(metrics.aggregate_mean(x)), shape
     assert np.isnan(stats.iqm(np.zeros((0, 5))))
     # the leaderboard's intervals are rliable's own, with its aggregate
     scores = {"a": rng.random((20, 5)), "b": rng.random((20, 5)) * 0.1}

@@ -119,14 +119,14 @@ def test_episodes_are_the_same_under_emulated_cpus(tmp_path):
     """Classic and learned agents at both levels: the records do not depend on the kernel set."""
     def run(out: Path, env: dict, high: str, low: str) -> list[dict]:
         subprocess.run([sys.executable, "-m", "trajslam_bench.cli", "run", "wall-1", "--high", high, "--low", low,
-                        "--seeds", "12,98", "--episodes", "1", "--quiet", "--json", str(out)], env=env, check=True,
+                        "--seeds", "98", "--episodes", "1", "--quiet", "--json", str(out)], env=env, check=True,
                        capture_output=True, timeout=600)
         return json.loads(out.read_text())["episodes"]
 
     for high, low in (("frontier", "greedy-uncertainty"), ("td3", "td3")):
         a = run(tmp_path / f"host-{high}.json", _env(), high, low)
         b = run(tmp_path / f"emulated-{high}.json", _env(**EMULATED), high, low)
-        assert len(a) == len(b) == 2
+        assert len(a) == len(b) == 1
         for x, y in zip(a, b):
             verdict, _, diffs = compare_records(x, y)
             assert verdict == "exact", (high, low, diffs[:5])

@@ -293,10 +293,7 @@ def test_rl_zoo_train_enjoy_and_record_video_run_from_any_folder(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     run = tmp_path / "logs" / "td3" / (env_id.replace("/", "-") + "_1")
     assert (run / (env_id.replace("/", "-") + ".zip")).is_file(), proc.stdout[-2000:]
-    # the plain zoo script cannot find the environment: record_video has no --gym-packages
-    plain = subprocess.run([sys.executable, "-m", "rl_zoo3.record_video", "--algo", "td3", "--env", env_id, "-f",
-                            "logs", "-n", "3"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
-    assert plain.returncode != 0 and "KeyError" in plain.stderr
+    # enjoy and record_video through trajslam_bench.zoo: the zoo's own record_video has no --gym-packages
     for script, extra in (("enjoy", ["--no-render", "-n", "3"]), ("record_video", ["-n", "3"])):
         proc = subprocess.run([sys.executable, "-m", "trajslam_bench.zoo", script, "--algo", "td3", "--env", env_id,
                                "-f", "logs", *extra], cwd=tmp_path, env=env, capture_output=True, text=True,

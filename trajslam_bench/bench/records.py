@@ -156,7 +156,9 @@ class EpisodeRecord:
 
     def as_dict(self) -> dict:
         """Strict-JSON dictionary (non-finite metrics become ``None``)."""
-        return strict_json(asdict(self))
+        # strict_json builds new containers all the way down, so dataclasses.asdict's deep
+        # copy before it would only double the work (most of writing a full leaderboard's JSON)
+        return strict_json({f.name: getattr(self, f.name) for f in fields(self)})
 
     @classmethod
     def from_dict(cls, data: dict) -> EpisodeRecord:

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["score_matrix", "interval_estimates", "iqm", "probability_of_improvement", "per_seed_intervals", "WORST",
+__all__ = ["score_matrix", "interval_estimates", "iqm", "mean_of_means", "probability_of_improvement", "per_seed_intervals", "WORST",
            "RMSE_CAP_M", "worst_score"]
 
 RMSE_CAP_M = 10.0
@@ -108,6 +108,17 @@ def score_matrix(records, metric: str, seeds) -> tuple[np.ndarray, int]:
     return out, filled
 
 
+def mean_of_means(scores: np.ndarray) -> float:
+    """The mean over seeds (columns) of the per-seed means: rliable's ``aggregate_mean``.
+
+    The reductions ``numpy.mean`` makes, without its per-call argument handling: the same
+    numbers bit for bit, for the bootstrap's hundreds of thousands of calls.
+    """
+    a = np.asarray(scores, dtype=float)
+    per_seed = np.add.reduce(a, axis=0) / a.shape[0]
+    return float(np.add.reduce(per_seed, axis=0) / per_seed.shape[0])
+
+
 def iqm(scores: np.ndarray) -> float:
     """The interquartile mean (25 % trimmed mean) over all entries: rliable's ``aggregate_iqm``.
 
@@ -131,7 +142,7 @@ def interval_estimates(scores: dict[str, np.ndarray]) -> dict[str, dict]:
     usable = {k: v for k, v in scores.items() if v.size and np.all(np.isfinite(v))}
 
     def aggregate(x):
-        return np.array([metrics.aggregate_mean(x), iqm(x)])
+        return np.array([mean_of_means(x), iqm(x)])
 
     out = {}
     if usable:
@@ -166,7 +177,7 @@ def per_seed_intervals(scores: np.ndarray) -> np.ndarray:
         col = scores[:, j:j + 1]
         if not np.all(np.isfinite(col)):
             continue
-        point, ci = library.get_interval_estimates({"x": col}, lambda s: np.array([metrics.aggregate_mean(s)]),
+        point, ci = library.get_interval_estimates({"x": col}, lambda s: np.array([mean_of_means(s)]),
                                                    reps=BOOTSTRAP_REPS, random_state=np.random.RandomState(_SEED))
         out[j] = [point["x"][0], ci["x"][0, 0], ci["x"][1, 0]]
     return out
