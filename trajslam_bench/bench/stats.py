@@ -26,8 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["score_matrix", "interval_estimates", "iqm", "mean_of_means", "probability_of_improvement", "per_seed_intervals", "WORST",
-           "RMSE_CAP_M", "worst_score"]
+__all__ = ["score_matrix", "interval_estimates", "iqm", "mean_of_means", "probability_of_improvement",
+           "per_seed_intervals", "WORST", "RMSE_CAP_M", "worst_score"]
 
 RMSE_CAP_M = 10.0
 """The RMSE (m) a failed episode scores: larger than every arena of the suite is wide, so no

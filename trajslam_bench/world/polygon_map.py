@@ -28,6 +28,7 @@ from trajslam_bench.world.arena import Arena
 from trajslam_bench.world.errors import ArenaError
 from trajslam_bench.world.layout import boundary_walls
 from trajslam_bench.world.ros_map import CORNER_TOLERANCE, LANDMARK_SEPARATION, corner_landmarks, spawn
+from trajslam_bench.world.scenario import Scenario
 
 __all__ = ["POLYGON_SUFFIXES", "read_polygon", "load_polygon_arena", "polygon_scenario"]
 
@@ -90,9 +91,7 @@ def load_polygon_arena(path: str | Path, rng: np.random.Generator | None = None,
 
 def polygon_scenario(path: str | Path, *, scale: float | None = None, name: str | None = None, version: int = 1,
                      description: str = ""):
-    """A :class:`~trajslam_bench.world.scenarios.Scenario` of the room polygon ``path``, checked now."""
-    from trajslam_bench.world.scenarios import Scenario
-
+    """A :class:`~trajslam_bench.world.scenario.Scenario` of the room polygon ``path``, checked now."""
     _, scale = read_polygon(path, scale)
     load_polygon_arena(path, scale=scale, name=name)
     stem = name or Path(path).stem

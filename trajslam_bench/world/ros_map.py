@@ -58,6 +58,7 @@ from trajslam_bench.geometry import rotation
 from trajslam_bench.world.arena import WALL_THICKNESS, Arena, Box
 from trajslam_bench.world.errors import ArenaError
 from trajslam_bench.world.layout import START_CLEARANCE, LayoutError, sample_start_pose
+from trajslam_bench.world.scenario import Scenario
 
 __all__ = ["RosMap", "read_map", "map_occupancy", "load_map_arena", "map_scenario", "corner_landmarks",
            "spawn", "MAP_SUFFIXES",
@@ -381,12 +382,10 @@ def spawn(arena: Arena, rng: np.random.Generator | None, error) -> Arena:
 
 def map_scenario(path: str | Path, *, scale: float | None = None, name: str | None = None, version: int = 1,
                  description: str = ""):
-    """A :class:`~trajslam_bench.world.scenarios.Scenario` importing the ROS map ``path``.
+    """A :class:`~trajslam_bench.world.scenario.Scenario` importing the ROS map ``path``.
 
     The map is read and checked now, so a bad map fails here; each seed draws a start pose.
     """
-    from trajslam_bench.world.scenarios import Scenario
-
     m = read_map(path, scale)
     load_map_arena(path, scale=m.scale, name=name)  # validate now, not at the first reset
     stem = name or Path(path).stem

@@ -51,6 +51,7 @@ from trajslam_bench.world.arena import Arena, Box, BoxKind
 from trajslam_bench.world.errors import ArenaError
 from trajslam_bench.world.layout import START_CLEARANCE, LayoutError, sample_start_pose
 from trajslam_bench.world.robot import ROBOT_RADIUS
+from trajslam_bench.world.scenario import Scenario
 
 __all__ = ["load_arena", "mjcf_scenario", "GAP_TOLERANCE", "MJCF_SUFFIXES"]
 
@@ -334,13 +335,11 @@ def load_arena(path: str | Path, rng: np.random.Generator | None = None, name: s
 
 
 def mjcf_scenario(path: str | Path, *, name: str | None = None, version: int = 1, description: str = ""):
-    """A :class:`~trajslam_bench.world.scenarios.Scenario` reading ``path``.
+    """A :class:`~trajslam_bench.world.scenario.Scenario` reading ``path``.
 
     The file is parsed and validated now, so a bad file fails at registration. The arena
     is fixed when the file has a start site; otherwise each seed draws a start pose.
     """
-    from trajslam_bench.world.scenarios import Scenario
-
     path = Path(path)
     if not path.is_file():
         raise ArenaError(f"arena file {str(path)!r} does not exist")

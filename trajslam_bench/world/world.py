@@ -43,7 +43,7 @@ class World:
 
     Args:
         scenario: a registered scenario name, a path to an MJCF arena file, or a
-            :class:`~trajslam_bench.world.scenarios.Scenario`.
+            :class:`~trajslam_bench.world.scenario.Scenario`.
         noise: noise profile (name or object) whose ``sim_q`` / ``sim_r`` the sensors use.
         lidar: the LIDAR fan; default 120 rays at 3 deg, 0.6 m.
         dt: control tick (s); must be a whole number of physics timesteps.
