@@ -2,12 +2,10 @@
 
 The graph is read from the source with :mod:`ast` (nothing is imported): an edge ``a -> b``
 for every ``import`` of package module ``b`` that module ``a`` runs when it is imported,
-that is at module level, including inside ``if``/``try`` blocks there. Imports inside a
-function or method body run only when it is called, after both modules have loaded, so
-they are not edges: a lazy import that keeps a heavy dependency (or a backend) off the
-import path is allowed, one that merely hides a cycle at import time is not possible,
-because it would show here as soon as it moved to module level. ``if TYPE_CHECKING:``
-blocks are left out too (they never run).
+that is at module level, including inside ``if``/``try`` blocks there. A second test also
+counts the imports inside function bodies, which run only when called: a lazy import may
+keep a heavy dependency (or a backend) off the import path, never hide two modules that
+need each other. ``if TYPE_CHECKING:`` blocks are left out (they never run).
 
 ``from package import name`` is an edge to ``package.name`` when that is a module, else to
 ``package`` itself (its ``__init__``). A module's package ``__init__`` is not counted as
@@ -42,12 +40,14 @@ def _is_type_checking(node: ast.If) -> bool:
         isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
 
 
-def _module_level_imports(tree: ast.Module):
+def _module_level_imports(tree: ast.Module, functions: bool = False):
     stack: list[ast.stmt] = list(tree.body)
     while stack:
         node = stack.pop()
         if isinstance(node, (ast.Import, ast.ImportFrom)):
             yield node
+        elif functions and isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            stack += node.body
         elif isinstance(node, ast.If):
             if not _is_type_checking(node):
                 stack += node.body + node.orelse
@@ -60,13 +60,13 @@ def _module_level_imports(tree: ast.Module):
             stack += node.body
 
 
-def _graph() -> dict[str, set[str]]:
+def _graph(functions: bool = False) -> dict[str, set[str]]:
     modules = _modules()
     graph: dict[str, set[str]] = {name: set() for name in modules}
     for name, path in modules.items():
         is_package = path.name == "__init__.py"
         package = name if is_package else name.rpartition(".")[0]
-        for node in _module_level_imports(ast.parse(path.read_text(), str(path))):
+        for node in _module_level_imports(ast.parse(path.read_text(), str(path)), functions):
             targets: list[str] = []
             if isinstance(node, ast.Import):
                 targets = [a.name for a in node.names]
@@ -137,3 +137,12 @@ def test_a_cycle_is_found_when_there_is_one():
 def test_no_import_cycle_between_package_modules():
     cycles = _cycles(_graph())
     assert cycles == [], "import cycles: " + "; ".join(" <-> ".join(c) for c in cycles)
+
+
+def test_no_loop_of_lazy_imports_either():
+    """Function-level imports counted as edges too: lazy imports keep heavy dependencies
+    off the import path, never two modules that need each other."""
+    graph = _graph(functions=True)
+    assert "trajslam_bench.estimation.textbook" in graph["trajslam_bench.estimation.corrections"]  # a lazy one
+    cycles = _cycles(graph)
+    assert cycles == [], "loops of imports: " + "; ".join(" <-> ".join(c) for c in cycles)
