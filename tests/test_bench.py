@@ -358,3 +358,34 @@ def test_the_mean_and_the_interquartile_mean_are_rliables_bit_for_bit():
     for k in scores:
         assert mine[k]["iqm"] == float(point[k][1]) and mine[k]["iqm_ci"] == [float(ci[k][0, 1]), float(ci[k][1, 1])]
         assert mine[k]["mean_ci"] == [float(ci[k][0, 0]), float(ci[k][1, 0])]
+
+
+def test_the_vectorised_bootstrap_gives_rliables_intervals_bit_for_bit():
+    from rliable import library, metrics
+
+    from trajslam_bench.bench import stats
+
+    def rliable_intervals(scores, func):
+        return stats._quiet(lambda: library.get_interval_estimates(
+            scores, func, reps=stats.BOOTSTRAP_REPS, random_state=np.random.RandomState(0)))()
+
+    rng = np.random.default_rng(11)
+    # few and many episodes (numpy sums more than 8 numbers pairwise), one and five seeds, ties,
+    # a failed episode's worst score, agents in a row drawing from one stream
+    for n, m in ((1, 5), (2, 5), (3, 1), (20, 5), (33, 5), (150, 1)):
+        scores = {f"agent-{i}": np.round(rng.random((n, m)) * 10.0 ** rng.uniform(-2, 2), int(rng.integers(2, 12)))
+                  for i in range(3)}
+        scores["agent-0"][0, 0] = stats.RMSE_CAP_M
+        mine = stats.interval_estimates(scores)
+        point, ci = rliable_intervals(scores, lambda x: np.array([metrics.aggregate_mean(x), metrics.aggregate_iqm(x)]))
+        for k in scores:
+            assert [mine[k]["mean"], mine[k]["iqm"]] == point[k].tolist(), (n, m, k)
+            assert mine[k]["mean_ci"] + mine[k]["iqm_ci"] == [ci[k][0, 0], ci[k][1, 0], ci[k][0, 1], ci[k][1, 1]]
+        per_seed = stats.per_seed_intervals(scores["agent-1"])
+        expected = []
+        stream = stats._quiet(lambda: [library.get_interval_estimates(
+            {"x": scores["agent-1"][:, j:j + 1]}, lambda s: np.array([metrics.aggregate_mean(s)]),
+            reps=stats.BOOTSTRAP_REPS, random_state=np.random.RandomState(0)) for j in range(m)])()
+        for p, c in stream:
+            expected.append([p["x"][0], c["x"][0, 0], c["x"][1, 0]])
+        assert per_seed.tolist() == expected, (n, m)

@@ -135,22 +135,53 @@ def iqm(scores: np.ndarray) -> float:
     return float(np.mean(np.partition(a, (low, high - 1))[low:high]))
 
 
+def _stratified_interval(scores: np.ndarray, statistic) -> tuple[np.ndarray, np.ndarray]:
+    """The 95 % percentile interval of ``statistic`` by rliable's stratified bootstrap.
+
+    rliable (``library.get_interval_estimates``, on arch's ``IIDBootstrap.conf_int``) draws
+    one ``np.random.choice(n, (n, m))`` of episode indices per replicate from NumPy's global
+    generator, evaluates the statistic on each resampled matrix in a Python loop and takes
+    ``np.percentile`` of the replicates. Here the same draws come in one call (the global
+    stream gives the same numbers in one draw as in ``BOOTSTRAP_REPS`` draws), and
+    ``statistic`` evaluates all replicates at once, ``(reps, n, m) -> (reps, k)``, with the
+    reductions of the per-replicate functions: the same intervals bit for bit, without the
+    loop, which took most of writing a leaderboard's pages. ``tests/test_bench.py`` checks
+    them against rliable.
+    """
+    n, m = scores.shape
+    draws = np.random.choice(n, (BOOTSTRAP_REPS, n, m), replace=True)
+    results = np.asarray(statistic(scores[draws, np.arange(m)]), dtype=float)
+    alpha = (1.0 - 0.95) / 2  # arch's two-sided tail, written as it computes it
+    percentiles = [100 * alpha, 100 * (1.0 - alpha)]
+    lower, upper = np.zeros(results.shape[1]), np.zeros(results.shape[1])
+    for i in range(results.shape[1]):
+        lower[i], upper[i] = np.percentile(results[:, i], percentiles)
+    return lower, upper
+
+
+def _means_of_means(resampled: np.ndarray) -> np.ndarray:
+    """:func:`mean_of_means` of each replicate of a ``(reps, n, m)`` stack."""
+    reps, n, m = resampled.shape
+    return np.add.reduce(np.add.reduce(resampled, axis=1) / n, axis=1) / m
+
+
+def _iqms(resampled: np.ndarray) -> np.ndarray:
+    """:func:`iqm` of each replicate of a ``(reps, n, m)`` stack."""
+    flat = resampled.reshape(len(resampled), -1)
+    low = int(0.25 * flat.shape[1])
+    high = flat.shape[1] - low
+    return np.mean(np.partition(flat, (low, high - 1), axis=1)[:, low:high], axis=1)
+
+
 @_quiet
 def interval_estimates(scores: dict[str, np.ndarray]) -> dict[str, dict]:
-    """Per agent: ``mean``, ``mean_ci`` (95 %), ``iqm``, ``iqm_ci``, by stratified bootstrap."""
-    library, metrics = _rly()
-    usable = {k: v for k, v in scores.items() if v.size and np.all(np.isfinite(v))}
-
-    def aggregate(x):
-        return np.array([mean_of_means(x), iqm(x)])
-
+    """Per agent: ``mean``, ``mean_ci`` (95 %), ``iqm``, ``iqm_ci``, by rliable's stratified bootstrap."""
     out = {}
-    if usable:
-        point, ci = library.get_interval_estimates(usable, aggregate, reps=BOOTSTRAP_REPS,
-                                                   random_state=np.random.RandomState(_SEED))
-        for k in usable:
-            out[k] = {"mean": float(point[k][0]), "mean_ci": [float(ci[k][0, 0]), float(ci[k][1, 0])],
-                      "iqm": float(point[k][1]), "iqm_ci": [float(ci[k][0, 1]), float(ci[k][1, 1])]}
+    for k, v in scores.items():
+        if v.size and np.all(np.isfinite(v)):
+            lower, upper = _stratified_interval(v, lambda r: np.stack([_means_of_means(r), _iqms(r)], axis=1))
+            out[k] = {"mean": mean_of_means(v), "mean_ci": [float(lower[0]), float(upper[0])],
+                      "iqm": iqm(v), "iqm_ci": [float(lower[1]), float(upper[1])]}
     for k in scores:
         if k not in out:
             v = scores[k]
@@ -170,14 +201,12 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray, higher_is_better: b
 
 @_quiet
 def per_seed_intervals(scores: np.ndarray) -> np.ndarray:
-    """``(seeds, 3)``: per seed the mean and its 95 % bootstrap interval (rliable, one task each)."""
-    library, metrics = _rly()
+    """``(seeds, 3)``: per seed the mean and its 95 % bootstrap interval (rliable's, one task each)."""
     out = np.full((scores.shape[1], 3), np.nan)
     for j in range(scores.shape[1]):
         col = scores[:, j:j + 1]
         if not np.all(np.isfinite(col)):
             continue
-        point, ci = library.get_interval_estimates({"x": col}, lambda s: np.array([mean_of_means(s)]),
-                                                   reps=BOOTSTRAP_REPS, random_state=np.random.RandomState(_SEED))
-        out[j] = [point["x"][0], ci["x"][0, 0], ci["x"][1, 0]]
+        lower, upper = _stratified_interval(col, lambda r: _means_of_means(r)[:, None])
+        out[j] = [mean_of_means(col), lower[0], upper[0]]
     return out
