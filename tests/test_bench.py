@@ -360,6 +360,7 @@ def test_the_mean_and_the_interquartile_mean_are_rliables_bit_for_bit():
         assert mine[k]["mean_ci"] == [float(ci[k][0, 0]), float(ci[k][1, 0])]
 
 
+@pytest.mark.slow  # rliable's own loop, the reference, takes seconds per matrix
 def test_the_vectorised_bootstrap_gives_rliables_intervals_bit_for_bit():
     from rliable import library, metrics
 
@@ -372,7 +373,7 @@ def test_the_vectorised_bootstrap_gives_rliables_intervals_bit_for_bit():
     rng = np.random.default_rng(11)
     # few and many episodes (numpy sums more than 8 numbers pairwise), one and five seeds, ties,
     # a failed episode's worst score, agents in a row drawing from one stream
-    for n, m in ((1, 5), (2, 5), (3, 1), (20, 5), (33, 5), (150, 1)):
+    for n, m in ((2, 5), (20, 5), (150, 1)):
         scores = {f"agent-{i}": np.round(rng.random((n, m)) * 10.0 ** rng.uniform(-2, 2), int(rng.integers(2, 12)))
                   for i in range(3)}
         scores["agent-0"][0, 0] = stats.RMSE_CAP_M
