@@ -16,7 +16,11 @@ is the normal way to re-export them).
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
+
+import pytest
 
 import trajslam_bench
 
@@ -146,3 +150,13 @@ def test_no_loop_of_lazy_imports_either():
     assert "trajslam_bench.estimation.textbook" in graph["trajslam_bench.estimation.corrections"]  # a lazy one
     cycles = _cycles(graph)
     assert cycles == [], "loops of imports: " + "; ".join(" <-> ".join(c) for c in cycles)
+
+
+@pytest.mark.slow  # a fresh interpreter
+def test_the_episode_worker_imports_neither_filterpy_nor_scipy_stats():
+    """Every worker, agent process and CLI run starts with these imports: filterpy (the
+    reference filter) and ``scipy.stats`` are imported where they are used, not up front."""
+    code = ("import sys, trajslam_bench.bench.worker, trajslam_bench.envs, trajslam_bench.agents.frontier; "
+            "print(sorted(m for m in ('filterpy', 'scipy.stats', 'scipy.optimize', 'torch') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.split() == ["[]"], out.stdout + out.stderr

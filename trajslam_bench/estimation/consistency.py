@@ -50,7 +50,7 @@ def nees(pose_true: np.ndarray, pose_est: np.ndarray, pose_cov: np.ndarray) -> n
 
 def chi2_interval(dof: int, n: int = 1, alpha: float = 0.05) -> tuple[float, float]:
     """Two-sided ``1 - alpha`` interval of the mean of ``n`` independent chi2(dof) values."""
-    from scipy.stats import chi2  # here: scipy.stats costs every process over a second to import
+    from scipy.stats import chi2  # here: scipy.stats is slow to import and most processes never call this
 
     return (float(chi2.ppf(alpha / 2, n * dof) / n), float(chi2.ppf(1 - alpha / 2, n * dof) / n))
 

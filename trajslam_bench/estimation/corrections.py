@@ -367,7 +367,7 @@ def make_correction(method: str, backend: str, linearization: str) -> Correction
     if method == "filterpy":
         if linearization != "standard":
             raise EstimationError("method='filterpy' implements the standard linearization only")
-        # imported here: filterpy brings scipy.stats, over a second of every process's start-up
+        # imported here: filterpy brings scipy.stats, slow to import, into every process otherwise
         from .textbook import FilterpyCorrection
 
         return FilterpyCorrection()

@@ -104,7 +104,7 @@ def exclusive_nearest(d2: np.ndarray, gate: float, new_landmark: float | None = 
         # assignment first maximises the number of gated pairings, then minimises their sum
         big = gate * (k + 1)
         cost = np.where(ok, d2, big)
-        from scipy.optimize import linear_sum_assignment  # here: scipy.optimize costs every process 0.15 s to import
+        from scipy.optimize import linear_sum_assignment  # here: only this rule needs scipy.optimize
 
         rows, cols = linear_sum_assignment(cost)
         for i, j in zip(rows.tolist(), cols.tolist(), strict=True):
@@ -131,7 +131,7 @@ def jcbb(d2: np.ndarray, joint_d2: Callable[[Sequence[tuple[int, int]]], float],
     Returns:
         One :class:`StampDecision` per observation, in order.
     """
-    from scipy.stats import chi2  # here: scipy.stats costs every process over a second to import
+    from scipy.stats import chi2  # here: scipy.stats is slow to import and most processes never call this
 
     d2 = np.asarray(d2, float)
     k, m = d2.shape
