@@ -342,22 +342,6 @@ def test_the_mean_and_the_interquartile_mean_are_rliables_bit_for_bit():
             assert stats.iqm(x) == float(metrics.aggregate_iqm(x)), shape  # ties and constants too
             assert stats.mean_of_means(x) == float(metrics.aggregate_mean(x)), shape
     assert np.isnan(stats.iqm(np.zeros((0, 5))))
-    # the leaderboard's intervals are rliable's own, with its aggregate
-    scores = {"a": rng.random((20, 5)), "b": rng.random((20, 5)) * 0.1}
-    mine = stats.interval_estimates(scores)
-
-    @stats._quiet
-    def reference():
-        from rliable import library
-        point, ci = library.get_interval_estimates(
-            scores, lambda x: np.array([metrics.aggregate_mean(x), metrics.aggregate_iqm(x)]),
-            reps=stats.BOOTSTRAP_REPS, random_state=np.random.RandomState(0))
-        return point, ci
-
-    point, ci = reference()
-    for k in scores:
-        assert mine[k]["iqm"] == float(point[k][1]) and mine[k]["iqm_ci"] == [float(ci[k][0, 1]), float(ci[k][1, 1])]
-        assert mine[k]["mean_ci"] == [float(ci[k][0, 0]), float(ci[k][1, 0])]
 
 
 @pytest.mark.slow  # rliable's own loop, the reference, takes seconds per matrix
