@@ -43,10 +43,10 @@ _SEED = 0
 
 def _rly():
     try:
-        from rliable import library, metrics
+        from rliable import metrics
     except ImportError as exc:  # pragma: no cover - rliable is a dependency
         raise ImportError("the leaderboard needs rliable: pip install rliable") from exc
-    return library, metrics
+    return metrics
 
 
 def _quiet(fn):
@@ -109,30 +109,14 @@ def score_matrix(records, metric: str, seeds) -> tuple[np.ndarray, int]:
 
 
 def mean_of_means(scores: np.ndarray) -> float:
-    """The mean over seeds (columns) of the per-seed means: rliable's ``aggregate_mean``.
-
-    The reductions ``numpy.mean`` makes, without its per-call argument handling: the same
-    numbers bit for bit, for the bootstrap's hundreds of thousands of calls.
-    """
-    a = np.asarray(scores, dtype=float)
-    per_seed = np.add.reduce(a, axis=0) / a.shape[0]
-    return float(np.add.reduce(per_seed, axis=0) / per_seed.shape[0])
+    """The mean over seeds (columns) of the per-seed means: rliable's ``aggregate_mean``, bit for bit."""
+    return float(_means_of_means(np.asarray(scores, dtype=float)[None])[0])
 
 
 def iqm(scores: np.ndarray) -> float:
-    """The interquartile mean (25 % trimmed mean) over all entries: rliable's ``aggregate_iqm``.
-
-    The same NumPy operations as ``scipy.stats.trim_mean(scores, 0.25, axis=None)``, which
-    rliable calls, so the same numbers bit for bit on finite scores; without SciPy's
-    per-call argument handling, which costs more than the arithmetic at the bootstrap's
-    thousands of calls per agent.
-    """
-    a = np.asarray(scores, dtype=float).ravel()
-    if a.size == 0:
-        return float("nan")
-    low = int(0.25 * a.size)
-    high = a.size - low
-    return float(np.mean(np.partition(a, (low, high - 1))[low:high]))
+    """The interquartile mean (25 % trimmed mean) over all entries: rliable's ``aggregate_iqm``, bit for bit."""
+    a = np.asarray(scores, dtype=float)
+    return float(_iqms(a[None])[0]) if a.size else float("nan")
 
 
 def _stratified_interval(scores: np.ndarray, statistic) -> tuple[np.ndarray, np.ndarray]:
@@ -160,13 +144,22 @@ def _stratified_interval(scores: np.ndarray, statistic) -> tuple[np.ndarray, np.
 
 
 def _means_of_means(resampled: np.ndarray) -> np.ndarray:
-    """:func:`mean_of_means` of each replicate of a ``(reps, n, m)`` stack."""
+    """:func:`mean_of_means` of each matrix of a ``(reps, n, m)`` stack.
+
+    The reductions ``numpy.mean`` makes (rliable's ``aggregate_mean``), without its per-call
+    argument handling; over a stack they give each matrix's numbers bit for bit.
+    """
     reps, n, m = resampled.shape
     return np.add.reduce(np.add.reduce(resampled, axis=1) / n, axis=1) / m
 
 
 def _iqms(resampled: np.ndarray) -> np.ndarray:
-    """:func:`iqm` of each replicate of a ``(reps, n, m)`` stack."""
+    """:func:`iqm` of each matrix of a ``(reps, n, m)`` stack.
+
+    The NumPy operations of ``scipy.stats.trim_mean(x, 0.25, axis=None)``, which rliable's
+    ``aggregate_iqm`` calls (a partition at the two cuts, the mean between them), without
+    SciPy's per-call argument handling.
+    """
     flat = resampled.reshape(len(resampled), -1)
     low = int(0.25 * flat.shape[1])
     high = flat.shape[1] - low
@@ -192,7 +185,7 @@ def interval_estimates(scores: dict[str, np.ndarray]) -> dict[str, dict]:
 
 def probability_of_improvement(x: np.ndarray, y: np.ndarray, higher_is_better: bool) -> float:
     """P(an episode of ``x`` beats one of ``y`` on the same seed), averaged over seeds."""
-    _, metrics = _rly()
+    metrics = _rly()
     if x.shape[1] != y.shape[1] or not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
         return float("nan")
     sign = 1.0 if higher_is_better else -1.0

@@ -38,7 +38,7 @@ from trajslam_bench.envs.episode import EpisodeConfig
 from trajslam_bench.noise import get_profile
 from trajslam_bench.seeding import TEST_SEEDS
 from trajslam_bench.world.mjcf_builder import MJCF_DIR
-from trajslam_bench.world.scenarios import Scenario, get_scenario, scenario_names
+from trajslam_bench.world.scenarios import Scenario, get_scenario, is_registered
 
 __all__ = ["Track", "TEST_SEEDS", "get_track", "arena_track", "track_names", "register_track", "tracks",
            "episode_config_payload", "PINNED_DIGESTS", "one_off_track"]
@@ -165,8 +165,7 @@ def episode_config_payload(config: EpisodeConfig) -> dict:
     payload = _plain(config)
     scenario = config.scenario if isinstance(config.scenario, Scenario) else get_scenario(config.scenario)
     payload["scenario"] = {"scenario": scenario.name, "version": scenario.version}
-    registered = scenario.name in scenario_names() and get_scenario(scenario.name) is scenario
-    if not registered:  # an arena file, whose edits no version number follows
+    if not is_registered(scenario):  # an arena file, whose edits no version number follows
         payload["scenario"]["layout"] = scenario.layout_digest
     payload["noise"] = _profile_values(get_profile(config.noise))
     payload["filter_noise"] = _profile_values(get_profile(config.filter_noise or config.noise))

@@ -37,7 +37,6 @@ __all__ = ["ASSOCIATIONS", "StampDecision", "exclusive_nearest", "jcbb", "JointI
            "decide_stamp", "filter_joint_innovation"]
 
 
-
 @dataclass(frozen=True)
 class StampDecision:
     """The outcome for one observation of a stamp.

@@ -26,7 +26,7 @@ from trajslam_bench.world.errors import ArenaError, PhysicsError
 from trajslam_bench.world.frame import SensorFrame
 from trajslam_bench.world.mjcf_builder import ROBOT_PREFIX, build_spec, compile_model
 from trajslam_bench.world.robot import RobotSpec
-from trajslam_bench.world.scenarios import Scenario, get_scenario, scenario_names
+from trajslam_bench.world.scenarios import Scenario, get_scenario, is_registered
 from trajslam_bench.world.sensors import LandmarkDetector, Lidar, LidarConfig
 
 __all__ = ["World", "CONTROL_DT"]
@@ -196,7 +196,7 @@ class World:
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         state["_mjspec"] = None  # MjSpec does not pickle; rebuilt from the arena on demand
-        if self.scenario.name in scenario_names() and get_scenario(self.scenario.name) is self.scenario:
+        if is_registered(self.scenario):
             # a registered scenario travels as its name (its generator may be a closure)
             state["scenario"] = (self.scenario.name, self.scenario.version)
         data = state.pop("data")

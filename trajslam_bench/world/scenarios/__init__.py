@@ -25,8 +25,8 @@ from trajslam_bench.world.arena import Arena
 from trajslam_bench.world.errors import ArenaError
 from trajslam_bench.world.scenario import Scenario
 
-__all__ = ["Scenario", "register", "register_mjcf", "register_map", "get_scenario", "scenario_names", "make_arena",
-           "TEST_SEEDS"]
+__all__ = ["Scenario", "register", "register_mjcf", "register_map", "get_scenario", "scenario_names", "is_registered",
+           "make_arena", "TEST_SEEDS"]
 
 
 _BUILTIN_MODULES = ("fixed_sensing", "reward_compare", "landmarks", "walls", "maze")
@@ -103,6 +103,12 @@ def scenario_names() -> list[str]:
     """Names of all registered scenarios, built-in first."""
     _load_builtins()
     return list(_REGISTRY)
+
+
+def is_registered(scenario: Scenario) -> bool:
+    """Whether ``scenario`` is the one registered under its name (not an arena file's, or a copy)."""
+    _load_builtins()
+    return _REGISTRY.get(scenario.name) is scenario
 
 
 def make_arena(name: str | Path | Scenario, seed: int | None = 0) -> Arena:
