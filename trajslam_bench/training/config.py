@@ -93,6 +93,9 @@ class TrainConfig:
                                            "still poor, a deterministic actor otherwise runs to a corner of the "
                                            "action box and the data it then collects cannot tell the critic better",
                                   type=float)
+    action_prior_steps: int | None = setting(None, doc="environment steps after which the prior is switched off, "
+                                                       "once the critic is warm (default: never; the prior "
+                                                       "stays on)", type=positive)
     prior_action: tuple[float, ...] | None = setting(None, doc="the action the prior pulls towards, comma-separated "
                                                                "(default zeros: the straight line at the low level, "
                                                                "straight ahead at mid distance at the high level)",
@@ -141,7 +144,7 @@ class TrainConfig:
                 raise ValueError(f"--reward-weight {term}: the weight must be a number, got {weight!r}")
         self.reward_weights = {str(k): float(v) for k, v in dict(self.reward_weights).items()}
         for name in ("steps", "n_envs", "batch_size", "policy_delay", "train_freq", "gradient_steps", "eval_every",
-                     "eval_episodes", "checkpoint_every", "torch_threads", "features_dim"):
+                     "eval_episodes", "checkpoint_every", "torch_threads", "features_dim", "action_prior_steps"):
             if getattr(self, name) is not None and int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
         if self.learning_starts_episodes < 0:
@@ -198,8 +201,8 @@ class TrainConfig:
     def hyperparameters(self) -> dict[str, Any]:
         """The TD3 settings (for manifests and logs)."""
         keys = ("batch_size", "gamma", "tau", "learning_rate", "learning_starts_episodes", "policy_noise",
-                "noise_clip", "policy_delay", "action_noise", "action_prior", "prior_action", "train_freq",
-                "gradient_steps", "buffer_size",
+                "noise_clip", "policy_delay", "action_noise", "action_prior", "action_prior_steps", "prior_action",
+                "train_freq", "gradient_steps", "buffer_size",
                 "features_dim", "net_arch", "critic_encoder", "n_envs")
         out = {k: getattr(self, k) for k in keys}
         out["net_arch"] = list(self.net_arch)

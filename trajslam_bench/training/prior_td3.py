@@ -30,17 +30,30 @@ class ActionPriorTD3(TD3):
         action_prior: weight of the pull, scaled by the batch's mean ``|Q|`` as in TD3+BC
             (0: plain TD3, and :meth:`train` is SB3's own).
         prior_action: the action the actor is pulled towards (default zeros).
+        action_prior_steps: environment steps (``num_timesteps``) after which the pull is
+            switched off, once the critic is warm (default ``None``: it stays on).
         **kwargs: the other :class:`stable_baselines3.TD3` arguments.
     """
 
     def __init__(self, policy: Any, env: Any, action_prior: float = 0.0,
-                 prior_action: Sequence[float] | None = None, **kwargs: Any) -> None:
+                 prior_action: Sequence[float] | None = None, action_prior_steps: int | None = None,
+                 **kwargs: Any) -> None:
         if action_prior < 0:
             raise ValueError(f"action_prior must be >= 0, got {action_prior!r}")
+        if action_prior_steps is not None and action_prior_steps < 1:
+            raise ValueError(f"action_prior_steps must be >= 1 or None, got {action_prior_steps!r}")
         # plain floats, so that save() writes them as JSON and load() restores them without unpickling
         self.action_prior = float(action_prior)
         self.prior_action = None if prior_action is None else [float(a) for a in prior_action]
+        self.action_prior_steps = None if action_prior_steps is None else int(action_prior_steps)
         super().__init__(policy, env, **kwargs)
+
+    @property
+    def prior_weight(self) -> float:
+        """The pull's weight now: ``action_prior``, or 0 once ``action_prior_steps`` are played."""
+        if self.action_prior_steps is not None and self.num_timesteps >= self.action_prior_steps:
+            return 0.0
+        return self.action_prior
 
     def _prior_target(self) -> th.Tensor:
         shape = self.action_space.shape
@@ -53,7 +66,7 @@ class ActionPriorTD3(TD3):
         actions = self.actor(observations)
         q = self.critic.q1_forward(observations, actions)
         scale = q.abs().mean().detach()
-        return q - self.action_prior * scale * ((actions - target) ** 2).mean(dim=1, keepdim=True)
+        return q - self.prior_weight * scale * ((actions - target) ** 2).mean(dim=1, keepdim=True)
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         """SB3's ``TD3.train``, with :meth:`actor_objective` as the actor's loss when the prior is on.
@@ -66,7 +79,7 @@ class ActionPriorTD3(TD3):
         gradient, so the numbers are the same and a gradient step does less work.
         """
         shared = bool(getattr(self.policy, "critic_encoder", False))
-        if self.action_prior == 0 and not shared:
+        if self.prior_weight == 0 and not shared:
             super().train(gradient_steps, batch_size)
             return
         self.policy.set_training_mode(True)
@@ -131,7 +144,8 @@ class ActionPriorTD3(TD3):
             features = self.critic.extract_features(observations, self.critic.features_extractor)
         actions = self.actor.mu(features)
         q = self.critic.q_networks[0](th.cat([features, actions], dim=1))
-        if self.action_prior == 0:
+        weight = self.prior_weight
+        if weight == 0:
             return q
         scale = q.abs().mean().detach()
-        return q - self.action_prior * scale * ((actions - target) ** 2).mean(dim=1, keepdim=True)
+        return q - weight * scale * ((actions - target) ** 2).mean(dim=1, keepdim=True)

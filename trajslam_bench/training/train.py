@@ -64,6 +64,7 @@ def _make_model(config: TrainConfig, venv: Any, out: Path) -> Any:
     d = venv.action_space.shape[0]
     return ActionPriorTD3(
         SharedEncoderTD3Policy, venv, action_prior=config.action_prior, prior_action=config.prior_action,
+        action_prior_steps=config.action_prior_steps,
         learning_rate=config.learning_rate,
         buffer_size=int(config.buffer_size or config.steps), learning_starts=config.learning_starts,
         batch_size=config.batch_size, tau=config.tau, gamma=config.gamma, train_freq=(config.train_freq, "step"),
@@ -112,12 +113,14 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
     from trajslam_bench.training.checks import FiniteCheck
     from trajslam_bench.training.envs import make_vec_env
     from trajslam_bench.training.manifest import write_manifest
+    from trajslam_bench.training.allocator import keep_freed_memory
     from trajslam_bench.training.prior_td3 import ActionPriorTD3
 
     out = Path(config.out)
     state = _check_resume(config, out, resume)
     out.mkdir(parents=True, exist_ok=True)
     th.set_num_threads(int(config.torch_threads))
+    keep_freed_memory()
 
     options = config.env_options()
     venv = FiniteCheck(make_vec_env(config.level, options, config.seed, config.n_envs,
