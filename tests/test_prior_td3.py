@@ -98,11 +98,30 @@ def test_a_strong_prior_pulls_the_actions_towards_the_prior_action():
 
 
 @pytest.mark.slow
+def test_a_prior_switched_off_after_its_steps_trains_on_as_plain_td3_from_there():
+    # learning starts at step 2 and the prior is off from step 6: the run differs from plain TD3 (its first
+    # updates were pulled) and from a prior that stays on (its later updates were not)
+    limited = _trained(ActionPriorTD3, 14, action_prior=50.0, prior_action=PRIOR, action_prior_steps=6)
+    always = _trained(ActionPriorTD3, 14, action_prior=50.0, prior_action=PRIOR)
+    plain = _trained(ActionPriorTD3, 14)
+    assert limited.prior_weight == 0.0 and always.prior_weight == 50.0
+    a, b, c = _weights(limited), _weights(always), _weights(plain)
+    actor = [k for k in a if k.startswith("actor.")]
+    assert any(not np.array_equal(a[k], b[k]) for k in actor)
+    assert any(not np.array_equal(a[k], c[k]) for k in actor)
+
+
+def test_the_prior_s_steps_must_be_positive():
+    with pytest.raises(ValueError, match="action_prior_steps"):
+        _model(ActionPriorTD3, action_prior=1.0, action_prior_steps=0)
+
+
+@pytest.mark.slow
 def test_the_prior_is_saved_and_loaded_by_sb3_and_the_safe_loader_rebuilds_the_policy(tmp_path):
-    model = _trained(ActionPriorTD3, 4, action_prior=0.25, prior_action=PRIOR)
+    model = _trained(ActionPriorTD3, 4, action_prior=0.25, prior_action=PRIOR, action_prior_steps=3)
     model.save(tmp_path / "m.zip")
     loaded = ActionPriorTD3.load(tmp_path / "m.zip", device="cpu")
-    assert loaded.action_prior == 0.25 and loaded.prior_action == list(PRIOR)
+    assert loaded.action_prior == 0.25 and loaded.prior_action == list(PRIOR) and loaded.action_prior_steps == 3
     # a plain TD3 policy: the pickle-free loader builds it, and it acts as the model does
     policy = load_policy(tmp_path / "m.zip", "low")
     for obs in _fixed_observations("low"):
