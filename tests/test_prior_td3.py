@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -55,8 +56,8 @@ def _patched_like_before(model, weight: float, prior) -> None:
     critic.q1_forward = q1_with_prior
 
 
-def _fixed_observations(level: str, n: int = 3) -> list[dict]:
-    env = (LowLevelEnv if level == "low" else HighLevelEnv)("wall-1", n_trajectories=n + 1)
+def _fixed_observations(level: str, n: int = 3, **config) -> list[dict]:
+    env = (LowLevelEnv if level == "low" else HighLevelEnv)("wall-1", n_trajectories=n + 1, **config)
     obs, _ = env.reset(seed=12)
     out = [obs]
     rng = np.random.default_rng(0)
@@ -134,8 +135,10 @@ def test_the_prior_is_saved_and_loaded_by_sb3_and_the_safe_loader_rebuilds_the_p
 @pytest.mark.slow
 def test_the_shipped_checkpoints_load_as_action_prior_models_and_act_as_the_safe_loader_does(level):
     path = SHIPPED / f"td3-{level}" / "model.zip"
+    manifest = json.loads((path.parent / "manifest.json").read_text())
     model = ActionPriorTD3.load(path, device="cpu")
-    assert model.action_prior == 0.0  # written before the prior was a model setting: plain TD3
+    # a checkpoint written before the prior was a model setting loads as plain TD3
+    assert model.action_prior in (0.0, manifest["hyperparameters"]["action_prior"])
     policy = load_policy(path, level)
-    for obs in _fixed_observations(level):
+    for obs in _fixed_observations(level, **manifest["config"]["env_kwargs"]):
         assert np.array_equal(model.predict(obs, deterministic=True)[0], policy.predict(obs, deterministic=True)[0])

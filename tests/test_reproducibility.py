@@ -74,6 +74,7 @@ def test_the_pytest_benchmark_option_fits_the_installed_version(tmp_path):
 _ACTIONS = """
 import json, numpy as np
 from trajslam_bench.envs import HighLevelEnv, LowLevelEnv
+from trajslam_bench.envs.observations import context_grid
 from trajslam_bench.registry import agent_spec
 out = {}
 for level, Env in (("low", LowLevelEnv), ("high", HighLevelEnv)):
@@ -82,8 +83,11 @@ for level, Env in (("low", LowLevelEnv), ("high", HighLevelEnv)):
     obs, _ = env.reset(seed=98)
     acts, gaps = [], []
     for _ in range(4):
-        a = agent.act(obs)
-        b, _ = agent.model.predict(obs, deterministic=True)
+        context = env.episode.context(level)
+        a = agent.act(obs, context)
+        # an agent trained on map channels draws them from the context, as it does on a track
+        seen = {**obs, "grid": context_grid(context)} if getattr(agent, "grid_view", None) == "maps" else obs
+        b, _ = agent.model.predict(seen, deterministic=True)
         acts.append(a.hex() if hasattr(a, "hex") else [float(x).hex() for x in a])
         gaps.append(float(np.abs(a - b).max()))
         obs, _, term, trunc, _ = env.step(a)

@@ -28,7 +28,9 @@ def test_shipped_agent_is_registered_with_its_training_manifest(level):
     for key in ("scenario", "reward", "partner", "steps", "seed", "wall_time_s", "commit", "observation_fingerprint",
                 "eval", "command", "hyperparameters"):
         assert key in m, key
-    assert m["observation_fingerprint"] == observation_fingerprint(level, EpisodeConfig())
+    # the layout of the grid view it was trained on (the thesis's egocentric window or the map channels)
+    view = m["config"]["env_kwargs"].get("grid_view", "egocentric")
+    assert m["observation_fingerprint"] == observation_fingerprint(level, EpisodeConfig(grid_view=view))
     assert m["wall_time_s"] <= 2 * 3600
     folder = SHIPPED[level]
     assert (folder / m["files"]["learning_curve"]).is_file() and (folder / "progress.csv").is_file()
