@@ -139,6 +139,6 @@ def test_the_shipped_checkpoints_load_as_action_prior_models_and_act_as_the_safe
     model = ActionPriorTD3.load(path, device="cpu")
     # a checkpoint written before the prior was a model setting loads as plain TD3
     assert model.action_prior in (0.0, manifest["hyperparameters"]["action_prior"])
-    policy = load_policy(path, level)
+    policy = load_policy(path, level, manifest=manifest)
     for obs in _fixed_observations(level, **manifest["config"]["env_kwargs"]):
         assert np.array_equal(model.predict(obs, deterministic=True)[0], policy.predict(obs, deterministic=True)[0])

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from trajslam_bench.agents.inference import CPUIndependentActor
 from trajslam_bench.agents.sb3_policy import CheckpointError, SB3Policy, load_policy, load_sb3_model
 from trajslam_bench.bench import evaluate, plan
 from trajslam_bench.bench.register import register_checkpoint
@@ -23,10 +24,10 @@ from test_integrity import ONE
 BASELINES = Path(__file__).resolve().parents[1] / "baselines"
 
 
-def _observations(level: str, n: int = 6) -> list[dict]:
+def _observations(level: str, n: int = 6, **config) -> list[dict]:
     from trajslam_bench.envs import HighLevelEnv, LowLevelEnv
 
-    env = (HighLevelEnv if level == "high" else LowLevelEnv)(scenario="wall-1", n_trajectories=n + 1)
+    env = (HighLevelEnv if level == "high" else LowLevelEnv)(scenario="wall-1", n_trajectories=n + 1, **config)
     obs, _ = env.reset(seed=12)
     out = [obs]
     rng = np.random.default_rng(0)
@@ -47,13 +48,15 @@ def test_shipped_agents_act_bit_identically_to_the_sb3_load(level):
     agent = SB3Policy(folder / "model.zip", folder / "manifest.json")
     old = load_sb3_model(folder / "model.zip")
     assert not hasattr(agent.model, "replay_buffer")  # a bare policy, not an unpickled algorithm
-    for obs in _observations(level):
+    # the agent acts through a float64 copy of it, rounded; an agent on map channels draws its grid from the
+    # decision context first, so here the copy is given the observation itself
+    act = CPUIndependentActor(agent.model)
+    for obs in _observations(level, **({"grid_view": agent.grid_view} if level == "high" else {})):
         expected, _ = old.predict(obs, deterministic=True)
         rebuilt, _ = agent.model.predict(obs, deterministic=True)
         assert np.array_equal(rebuilt, expected)  # the same policy, bit for bit
-        # the agent acts through a float64 copy of it, rounded (agents/inference.py): the same action to
-        # float32's digits (sampled observations reach far outside the real ones, hence 1e-4)
-        np.testing.assert_allclose(agent.act(obs), np.asarray(expected, dtype=float).reshape(-1), rtol=0, atol=1e-4)
+        # the same action to float32's digits (sampled observations reach far outside the real ones, hence 1e-4)
+        np.testing.assert_allclose(act(obs), np.asarray(expected, dtype=float).reshape(-1), rtol=0, atol=1e-4)
 
 
 class _Payload:
