@@ -64,9 +64,15 @@ class ActionPriorTD3(TD3):
     def actor_objective(self, observations: Any, target: th.Tensor) -> th.Tensor:
         """Per-sample objective the actor maximises: ``Q1(s, pi(s))`` less the prior's pull."""
         actions = self.actor(observations)
-        q = self.critic.q1_forward(observations, actions)
+        return self._pulled(self.critic.q1_forward(observations, actions), actions, target)
+
+    def _pulled(self, q: th.Tensor, actions: th.Tensor, target: th.Tensor) -> th.Tensor:
+        """``q`` less the prior's pull on ``actions`` at its weight now (``q`` itself at weight 0)."""
+        weight = self.prior_weight
+        if weight == 0:
+            return q
         scale = q.abs().mean().detach()
-        return q - self.prior_weight * scale * ((actions - target) ** 2).mean(dim=1, keepdim=True)
+        return q - weight * scale * ((actions - target) ** 2).mean(dim=1, keepdim=True)
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         """SB3's ``TD3.train``, with :meth:`actor_objective` as the actor's loss when the prior is on.
@@ -143,9 +149,4 @@ class ActionPriorTD3(TD3):
         with th.no_grad():
             features = self.critic.extract_features(observations, self.critic.features_extractor)
         actions = self.actor.mu(features)
-        q = self.critic.q_networks[0](th.cat([features, actions], dim=1))
-        weight = self.prior_weight
-        if weight == 0:
-            return q
-        scale = q.abs().mean().detach()
-        return q - weight * scale * ((actions - target) ** 2).mean(dim=1, keepdim=True)
+        return self._pulled(self.critic.q_networks[0](th.cat([features, actions], dim=1)), actions, target)

@@ -109,11 +109,11 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
 
     from trajslam_bench.io import git_commit
     from trajslam_bench.envs import HighLevelEnv, LowLevelEnv
+    from trajslam_bench.training.allocator import keep_freed_memory
     from trajslam_bench.training.callbacks import TrainingMonitor
     from trajslam_bench.training.checks import FiniteCheck
     from trajslam_bench.training.envs import make_vec_env
     from trajslam_bench.training.manifest import write_manifest
-    from trajslam_bench.training.allocator import keep_freed_memory
     from trajslam_bench.training.prior_td3 import ActionPriorTD3
 
     out = Path(config.out)
