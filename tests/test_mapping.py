@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -11,6 +12,7 @@ from trajslam_bench.mapping import (
     OCCUPIED,
     UNKNOWN,
     OccupancyGridMapper,
+    kernels,
     map_quality,
     to_float_view,
 )
@@ -133,13 +135,68 @@ def test_hits_are_two_pixels_wide(spec):
 
 
 def test_backends_agree(spec):
-    a = OccupancyGridMapper(spec, backend="polylines")
-    b = OccupancyGridMapper(spec, backend="lines")
-    for pose in POSES:
+    mappers = [OccupancyGridMapper(spec, backend=b) for b in ("kernel", "polylines", "lines")]
+    # the poses in the room, and one near the grid's edge whose rays leave it (the kernel's
+    # fallback to OpenCV's clipping)
+    for pose in [*POSES, (spec.x0 + 0.02, 0.5, 2.5)]:
         r = cast_scan(pose, room_segments())
-        a.update(pose, ANGLES, r, MAX_RANGE)
-        b.update(pose, ANGLES, r, MAX_RANGE)
-    assert np.array_equal(a.grid, b.grid)
+        for m in mappers:
+            m.update(pose, ANGLES, r, MAX_RANGE)
+    for m in mappers[1:]:
+        assert np.array_equal(mappers[0].grid, m.grid) and np.array_equal(mappers[0].occupied, m.occupied)
+
+
+def test_unknown_backend_is_refused(spec):
+    with pytest.raises(ValueError, match="backend"):
+        OccupancyGridMapper(spec, backend="bresenham")
+
+
+@pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba is not installed")
+def test_kernel_draws_opencvs_lines_pixel_for_pixel():
+    """Every end point of a grid from three origins (all octants, the axes, the diagonals)."""
+    h, w = 41, 53
+    for sx, sy in ((20, 17), (0, 0), (52, 3)):
+        for ex in range(w):
+            for ey in range(h):
+                ref = np.full((h, w), UNKNOWN, np.uint8)
+                cv2.line(ref, (sx, sy), (ex, ey), FREE, 1, cv2.LINE_8)
+                grid = np.full((h, w), UNKNOWN, np.uint8)
+                keep = np.full((h, w), 255, np.uint8)
+                # continuous coordinates anywhere inside the cells
+                drawn = kernels.draw_scan(grid, keep, sx + 0.3, sy + 0.9, np.array([[ex + 0.5, ey + 0.01]]),
+                                          np.zeros(1, bool), 2)
+                assert drawn and np.array_equal(grid, ref), (sx, sy, ex, ey)
+
+
+@pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba is not installed")
+def test_kernel_scans_equal_polylines_and_the_binding_mask():
+    """Random fans over a grid with earlier obstacles: free rays, the AND with the mask, hits."""
+    rng = np.random.default_rng(0)
+    h, w = 90, 70
+    for _ in range(300):
+        grid = np.full((h, w), UNKNOWN, np.uint8)
+        keep = np.full((h, w), 255, np.uint8)
+        blocked = rng.random((h, w)) < 0.02  # obstacles already on the map
+        grid[blocked], keep[blocked] = OCCUPIED, 0
+        n = int(rng.integers(1, 40))
+        start = rng.uniform(0, (w, h))
+        ends = np.clip(start + rng.uniform(-60, 60, (n, 2)), 0, (w - 1e-9, h - 1e-9))
+        hit = rng.random(n) < 0.5
+        ref, ref_keep = grid.copy(), keep.copy()
+        segs = np.empty((n, 2, 2), np.int32)
+        segs[:, 0], segs[:, 1] = np.floor(start), np.floor(ends)
+        cv2.polylines(ref, segs, False, FREE, 1, cv2.LINE_8)
+        cv2.bitwise_and(ref, ref_keep, dst=ref)
+        first = np.floor(ends[hit] - 0.5).astype(int)
+        for c, r in first:
+            ref[max(r, 0):r + 2, max(c, 0):c + 2] = OCCUPIED
+            ref_keep[max(r, 0):r + 2, max(c, 0):c + 2] = 0
+        assert kernels.draw_scan(grid, keep, *start.tolist(), ends, hit, 2)
+        assert np.array_equal(grid, ref) and np.array_equal(keep, ref_keep)
+    # an end point off the grid: nothing drawn, the caller clips with OpenCV
+    grid = np.full((h, w), UNKNOWN, np.uint8)
+    assert not kernels.draw_scan(grid, keep, 5.0, 5.0, np.array([[3.0, 4.0], [w + 0.5, 4.0]]), np.ones(2, bool), 2)
+    assert np.all(grid == UNKNOWN)
 
 
 def test_rays_leaving_the_grid_are_clipped(spec):

@@ -4,8 +4,9 @@ Run: ``python -m pytest tests/benchmarks/test_speed_loop.py --benchmark-enable -
 
 The ``LowLevel-v0 step vs physics`` group times one step of the low-level environment on
 wall-1 (a whole 25-tick trajectory with random actions, and the next sensing location)
-beside the 500 raw ``mj_step`` calls of its physics on the same model, in the same run:
-the step's ``extra_info`` holds the physics median measured alongside and their ratio.
+beside the raw ``mj_step`` calls of its own physics (its ticks' wheel commands replayed from
+the state it started in), in the same run: the step's ``extra_info`` holds the physics
+median measured alongside and their ratio.
 
 The ``closed-loop tick`` group compares the suite's tick (physics, scan, landmarks, filter
 with 30 landmarks, mapper, controller) with a thesis-style stack driven by the *same*
@@ -159,27 +160,74 @@ def _raw_physics(world, ticks: int = 25) -> float:
     return time.perf_counter() - start
 
 
+def _replay(model, start: mujoco.MjData, controls: list[np.ndarray], n_substeps: int) -> tuple[float, np.ndarray]:
+    """Seconds of the bare ``mj_step`` calls of a step's own ticks, replayed from its start state."""
+    data = mujoco.MjData(model)
+    mujoco.mj_copyData(data, model, start)
+    t0 = time.perf_counter()
+    for ctrl in controls:
+        data.ctrl[:] = ctrl
+        mujoco.mj_step(model, data, nstep=n_substeps)
+    return time.perf_counter() - t0, data.qpos.copy()
+
+
 def test_low_level_env_step_vs_physics(benchmark):
-    """One LowLevel-v0 step (wall-1, random actions); ``extra_info``: the raw physics and the ratio."""
+    """One LowLevel-v0 step (wall-1, random actions) against its own physics.
+
+    Each round records the wheel commands the step's ticks send and, outside the timed
+    step, replays them with bare ``mj_step`` calls from the state the step started in: the
+    same integration, so the same final state. ``extra_info`` holds that reference
+    (``own_physics_median_ms``) and ``step_over_own_physics``, and also the older reference
+    (``still_physics_*``: as many ticks as a trajectory has goals, from where the step
+    ended, under its last command, where the robot has stopped and the solver has little
+    to do, so it flatters the ratio's denominator about 2x).
+    """
     benchmark.group = "LowLevel-v0 step vs physics (wall-1)"
     env = _low_level_wall_1()
     world = env.unwrapped.episode.world
-    physics: list[float] = []
+    n_goals = env.unwrapped.config.n_goals
+    controls: list[np.ndarray] = []
+    physics_step = world.physics_step
+
+    def recording(u):
+        touched = physics_step(u)
+        controls.append(world.data.ctrl.copy())
+        return touched
+
+    world.physics_step = recording
+    own: list[float] = []
+    still: list[float] = []
+    pending: dict = {}
+
+    def settle() -> None:
+        # the previous round's reference, then a fresh start state (untimed)
+        if pending:
+            seconds, qpos = _replay(world.model, pending["start"], pending["controls"], world.n_substeps)
+            assert np.array_equal(qpos, world.data.qpos), "the replay must integrate the same physics"
+            own.append(seconds)
+            still.append(_raw_physics(world, n_goals))
+        if pending.get("done"):
+            env.reset()
+        start = mujoco.MjData(world.model)
+        mujoco.mj_copyData(start, world.model, world.data)
+        controls.clear()
+        pending.clear()
+        pending.update(start=start, controls=controls)
 
     def step():
-        # the physics reference interleaved with the steps, so both see the same machine load
-        physics.append(_raw_physics(world, env.unwrapped.config.n_goals))
         _, _, terminated, truncated, _ = env.step(env.action_space.sample())
-        if terminated or truncated:
-            env.reset()
+        pending["done"] = terminated or truncated
 
-    benchmark(step)
-    reference = float(np.median(physics))
-    step_s = benchmark.stats.stats.median - reference  # the callable times one reference too
-    benchmark.extra_info.update({"physics_median_ms": round(reference * 1e3, 3),
+    benchmark.pedantic(step, setup=settle, rounds=40, warmup_rounds=0, iterations=1)
+    settle()
+    step_s = benchmark.stats.stats.median
+    own_s, still_s = float(np.median(own)), float(np.median(still))
+    benchmark.extra_info.update({"own_physics_median_ms": round(own_s * 1e3, 3),
                                  "step_median_ms": round(step_s * 1e3, 3),
-                                 "step_over_physics": round(step_s / reference, 2)})
-    assert world.tick > 0 and reference > 0
+                                 "step_over_own_physics": round(step_s / own_s, 2),
+                                 "still_physics_median_ms": round(still_s * 1e3, 3),
+                                 "step_over_still_physics": round(step_s / still_s, 2)})
+    assert world.tick > 0 and own_s > 0
 
 
 def test_low_level_env_physics_only(benchmark):

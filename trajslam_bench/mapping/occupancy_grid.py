@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 
 from trajslam_bench.geometry import GridSpec
+from trajslam_bench.mapping import kernels
 
 __all__ = [
     "OCCUPIED",
@@ -43,6 +44,8 @@ __all__ = [
 OCCUPIED: int = 0
 UNKNOWN: int = 127
 FREE: int = 255
+
+_BACKENDS = ("kernel", "polylines", "lines")
 
 # uint8 -> Table 4.1 value; 127 must read as exactly 0.5, not 127/255.
 _FLOAT_LUT = np.arange(256, dtype=np.float32) / 255.0
@@ -110,9 +113,12 @@ class OccupancyGridMapper:
             0.005 m/px, the thesis' ``c_image``).
         hit_width_px: side of the square block marked occupied around each hit
             (the thesis draws obstacles 2 px wide).
-        backend: ``"polylines"`` draws all free rays in one ``cv2.polylines`` call (quicker
-            than a loop, see ``tests/benchmarks/test_speed_mapper.py``);
-            ``"lines"`` calls ``cv2.line`` per ray. Both give the same pixels.
+        backend: ``"kernel"`` (the default) draws a scan that lies on the grid with the
+            compiled :func:`.kernels.draw_scan` and any other with ``cv2.polylines``
+            (OpenCV alone where numba is missing); ``"polylines"`` draws all free rays in
+            one ``cv2.polylines`` call (quicker than a loop, see
+            ``tests/benchmarks/test_speed_mapper.py``); ``"lines"`` calls ``cv2.line`` per
+            ray. All three give the same pixels.
 
     Attributes:
         grid: ``(height, width)`` uint8 array, 0 occupied / 127 unknown / 255 free.
@@ -120,14 +126,15 @@ class OccupancyGridMapper:
             on each access).
     """
 
-    def __init__(self, spec: GridSpec, hit_width_px: int = 2, backend: str = "polylines") -> None:
+    def __init__(self, spec: GridSpec, hit_width_px: int = 2, backend: str = "kernel") -> None:
         if hit_width_px < 1:
             raise ValueError(f"hit_width_px must be >= 1, got {hit_width_px}")
-        if backend not in ("polylines", "lines"):
-            raise ValueError(f"backend must be 'polylines' or 'lines', got {backend!r}")
+        if backend not in _BACKENDS:
+            raise ValueError(f"backend must be one of {', '.join(map(repr, _BACKENDS))}, got {backend!r}")
         self.spec = spec
         self.hit_width_px = int(hit_width_px)
         self.backend = backend
+        self._kernel = backend == "kernel" and kernels.HAVE_NUMBA
         self.grid = np.full(spec.shape, UNKNOWN, dtype=np.uint8)
         # 0 where occupied, 255 elsewhere: a bitwise AND with it re-applies the binding
         # occupied pixels in one OpenCV call.
@@ -199,6 +206,8 @@ class OccupancyGridMapper:
         np.multiply(r_c, np.cos(world), out=ends_c[:, 0])
         np.multiply(r_c, np.sin(world), out=ends_c[:, 1])
         ends_c += start_c
+        if self._kernel and kernels.draw_scan(self.grid, self._keep, sx, sy, ends_c, hit, self.hit_width_px):
+            return
 
         (lo_x, lo_y), (hi_x, hi_y) = ends_c.min(axis=0).tolist(), ends_c.max(axis=0).tolist()
         a_x, a_y, b_x, b_y = self._clip_box
@@ -232,7 +241,7 @@ class OccupancyGridMapper:
             self._mark_hits(ends_c[hit])
 
     def _draw_free(self, segs: np.ndarray) -> None:
-        if self.backend == "polylines":
+        if self.backend != "lines":
             # A (N, 2, 2) int32 array is N two-point polylines: one C call for all rays.
             # cv2's stub wants a sequence of point arrays; an (N, 2, 2) array is N of them
             cv2.polylines(self.grid, segs, False, FREE, 1, cv2.LINE_8)  # type: ignore[call-overload]
