@@ -182,6 +182,21 @@ def test_nan_in_the_loss_stops_training_with_a_message(trained, tmp_path):
         train(cfg, resume=True, progress=False)
 
 
+@pytest.mark.slow
+def test_a_high_level_agent_trains_on_a_mixture_of_scenarios(tmp_path):
+    config = TrainConfig("high", "wall-1+maze", 6, str(tmp_path / "mix"), n_envs=1, seed=2,
+                         **{**TINY, "env_kwargs": {"n_trajectories": 2, "grid_view": "maps"}})
+    result = train(config, progress=False)
+    manifest = json.loads(Path(result.manifest).read_text())
+    assert manifest["scenario"] == "wall-1+maze" and manifest["config"]["scenario"] == "wall-1+maze"
+    assert result.steps >= 6
+    # the training episodes came from both members: the sequence's seeds, drawn as the mixture draws
+    from trajslam_bench.world.scenarios import get_scenario
+    mix = get_scenario("wall-1+maze")
+    played = {mix.member_of(episode_seed(config.seed, k)).name for k in range(result.episodes)}
+    assert played == {"wall-1", "maze"}
+
+
 def test_training_plays_the_seed_sequence_and_evaluates_on_held_out_episodes():
     env = EpisodeSequence(LowLevelEnv("landmarks-15", n_trajectories=1), seed=1, start=1, stride=2)
     seeds = []

@@ -53,7 +53,8 @@ class TrainConfig:
 
     level: str = setting(doc="the level to train: low (trajectories) or high (sensing locations)",
                          kind="positional", choices=("low", "high"))
-    scenario: str = setting(doc="the training scenario (see `trajslam-bench scenarios`)", kind="positional")
+    scenario: str = setting(doc="the training scenario (see `trajslam-bench scenarios`), or several joined by + "
+                                 "(wall-1+walls-5+maze: each episode one of them)", kind="positional")
     steps: int = setting(doc="environment steps (decisions) to train for, over all environments", type=positive)
     out: str = setting(doc="output folder: model.zip, manifest.json, curves, logs, checkpoints "
                            "(baselines/NAME-LEVEL makes it a baseline)")

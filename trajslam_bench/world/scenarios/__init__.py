@@ -23,6 +23,7 @@ import numpy as np
 from trajslam_bench.seeding import TEST_SEEDS
 from trajslam_bench.world.arena import Arena
 from trajslam_bench.world.errors import ArenaError
+from trajslam_bench.world.mixture import SEPARATOR, MixedScenario, mixture
 from trajslam_bench.world.scenario import Scenario
 
 __all__ = ["Scenario", "register", "register_mjcf", "register_map", "get_scenario", "scenario_names", "is_registered",
@@ -75,13 +76,17 @@ def register_map(name: str, path: str | Path, *, scale: float | None = None, ver
 def get_scenario(name: str | Path | Scenario) -> Scenario:
     """A scenario by registry name, the scenario of an MJCF file path (``*.xml``, ``*.mjcf``), or of a
     ROS map YAML (``*.yaml``, ``*.yml``; see :mod:`trajslam_bench.world.ros_map`), or of a room
-    polygon JSON (``*.json``, HouseExpo's format; see :mod:`trajslam_bench.world.polygon_map`)."""
+    polygon JSON (``*.json``, HouseExpo's format; see :mod:`trajslam_bench.world.polygon_map`), or
+    the mixture of registered scenarios joined by ``+`` (``wall-1+maze``: each seed plays one
+    member's episode of that seed; see :mod:`trajslam_bench.world.mixture`)."""
     if isinstance(name, Scenario):
         return name
     _load_builtins()
     key = str(name)
     if key in _REGISTRY:
         return _REGISTRY[key]
+    if SEPARATOR in key and not Path(key).suffix:
+        return _mixture_of(key)
     from trajslam_bench.world.user_arena import MJCF_SUFFIXES, mjcf_scenario
 
     from trajslam_bench.world.ros_map import MAP_SUFFIXES, map_scenario
@@ -106,9 +111,26 @@ def scenario_names() -> list[str]:
 
 
 def is_registered(scenario: Scenario) -> bool:
-    """Whether ``scenario`` is the one registered under its name (not an arena file's, or a copy)."""
+    """Whether ``scenario`` is the one registered under its name (not an arena file's, or a copy),
+    or the mixture of registered scenarios that name gives."""
     _load_builtins()
-    return _REGISTRY.get(scenario.name) is scenario
+    return _REGISTRY.get(scenario.name) is scenario or _MIXTURES.get(scenario.name) is scenario
+
+
+_MIXTURES: dict[str, MixedScenario] = {}
+
+
+def _mixture_of(key: str) -> MixedScenario:
+    """The mixture ``a+b+...`` of registered scenarios (one object per name, like the registry's)."""
+    if key not in _MIXTURES:
+        members = []
+        for part in key.split(SEPARATOR):
+            if part not in _REGISTRY:
+                raise ArenaError(f"unknown scenario {part!r} in the mixture {key!r}; "
+                                 f"known: {', '.join(scenario_names())}")
+            members.append(_REGISTRY[part])
+        _MIXTURES[key] = mixture(members)
+    return _MIXTURES[key]
 
 
 def make_arena(name: str | Path | Scenario, seed: int | None = 0) -> Arena:
