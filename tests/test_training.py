@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import shlex
@@ -75,6 +76,13 @@ def test_train_writes_a_loadable_agent_that_acts_like_the_saved_model(trained, t
                 "command", "sha256"):
         assert key in m, key
     assert m["environment"]["packages"]["stable-baselines3"] and m["environment"]["cpu"]["torch_capability"]
+    # the best held-out evaluation's model is kept beside the final one (SB3 EvalCallback's best_model)
+    scores = [float(r["rmse_landmarks" if level == "low" else "coverage"])
+              for r in csv.DictReader((out / "eval.csv").open())]
+    best = min(scores) if level == "low" else max(scores)
+    assert m["best_eval"]["score"] == pytest.approx(best, rel=1e-5) and m["best_eval"]["weights"] == "best_model.zip"
+    assert 0 < m["best_eval"]["step"] <= m["steps"]
+    TD3.load(out / "best_model.zip")
     # the manifest's command parses back into the same configuration
     args = build_parser().parse_args(m["command"].split()[1:])
     assert TrainConfig.from_dict(m["config"]).differences(config_from_args(args)) == {}

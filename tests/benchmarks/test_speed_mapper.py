@@ -1,8 +1,9 @@
-"""Speed of one mapper update: OpenCV mapper vs a pure-Python Bresenham reference.
+"""Speed of one mapper update: the mapper's backends vs a pure-Python Bresenham reference.
 
 Run ``python -m pytest tests/benchmarks/test_speed_mapper.py --benchmark-only``; the
-``mapper-update`` group compares the three ways of drawing the same scan into an 800 x 800
-grid. With ``--benchmark-disable`` every body runs once, as a correctness check.
+``mapper-update`` group compares the mapper's three backends (the compiled kernel, one
+``cv2.polylines`` call, ``cv2.line`` per ray: the same pixels) and the reference, each
+drawing the same scan into an 800 x 800 grid. With ``--benchmark-disable`` every body runs once, as a correctness check.
 """
 
 from __future__ import annotations
@@ -66,6 +67,17 @@ def reference_update(grid, occupied, spec, pose, angles, ranges, max_range, eps=
                     if 0 <= c < w and 0 <= r < h:
                         occupied[r, c] = True
                         grid[r, c] = OCCUPIED
+
+
+@pytest.mark.benchmark(group="mapper-update")
+def test_update_kernel(benchmark):
+    """The default: the compiled line walk (the same pixels as ``cv2.polylines``)."""
+    mapper = OccupancyGridMapper(SPEC, backend="kernel")
+    ranges = scan()
+    benchmark(mapper.update, POSE, ANGLES, ranges, MAX_RANGE)
+    reference = OccupancyGridMapper(SPEC, backend="polylines")
+    reference.update(POSE, ANGLES, ranges, MAX_RANGE)
+    assert np.array_equal(mapper.grid, reference.grid) and np.array_equal(mapper.occupied, reference.occupied)
 
 
 @pytest.mark.benchmark(group="mapper-update")

@@ -1,8 +1,10 @@
 """The Stable-Baselines3 callback of a training run: :class:`TrainingMonitor`.
 
 It keeps the episode log (``progress.csv``), runs the held-out evaluations (``eval.csv``),
-writes the checkpoints, shows the progress bar, stops on a non-finite loss or at the time
-limit, and measures where the time goes (rollouts against gradient steps).
+keeps the model of the best evaluation so far (``best_model.zip``, as SB3's ``EvalCallback``
+keeps its ``best_model``), writes the checkpoints, shows the progress bar, stops on a
+non-finite loss or at the time limit, and measures where the time goes (rollouts against
+gradient steps).
 """
 
 from __future__ import annotations
@@ -21,7 +23,10 @@ from trajslam_bench.training.curves import EPISODE_FIELDS, EVAL_FIELDS, CsvLog
 from trajslam_bench.training.envs import held_out_seeds
 from trajslam_bench.training.evaluation import INFO_KEYS, episode_metrics, evaluate_policy
 
-__all__ = ["TrainingMonitor"]
+__all__ = ["TrainingMonitor", "BEST_MODEL"]
+
+BEST_MODEL = "best_model.zip"
+"""The model of the run's best held-out evaluation so far, beside ``model.zip``."""
 
 
 class TrainingMonitor(BaseCallback):
@@ -55,7 +60,8 @@ class TrainingMonitor(BaseCallback):
         self.timing = dict(st.get("timing", {"rollout_s": 0.0, "train_s": 0.0}))
         self.last_checkpoint = int(st.get("num_timesteps", 0))
         self.last_eval = int(st.get("last_eval_step", 0))
-        self.best = st.get("best_eval")
+        self.best = st.get("best_eval")  # the last evaluation's score (the progress bar shows it)
+        self.best_model: dict | None = st.get("best_model")  # step and score of best_model.zip
         self.commit: str | None = st.get("commit")
         self.stopped_by: str | None = None
         self.returns: list[float] = []
@@ -161,7 +167,20 @@ class TrainingMonitor(BaseCallback):
             if np.isfinite(result[k]):
                 model.logger.record(f"eval/{k}", result[k])
         self.best = result["rmse_landmarks"] if self.config.level == "low" else result["coverage"]
+        self._keep_if_best(model, self.best)
         return result
+
+    def _keep_if_best(self, model: Any, score: float) -> None:
+        # lower landmark RMSE is better at the low level, higher coverage at the high level
+        if not np.isfinite(score):
+            return
+        sign = -1.0 if self.config.level == "low" else 1.0
+        if self.best_model is None or sign * score > sign * float(self.best_model["score"]):
+            t = time.perf_counter()
+            model.save(self.out / BEST_MODEL)
+            self.t_mark += time.perf_counter() - t
+            self.best_model = {"step": int(model.num_timesteps), "score": float(score),
+                               "metric": "rmse_landmarks" if self.config.level == "low" else "coverage"}
 
     def state(self, model: Any) -> dict:
         """What a resumed run needs to continue from ``model`` (see :mod:`.checkpoints`)."""
@@ -169,7 +188,8 @@ class TrainingMonitor(BaseCallback):
         return {"num_timesteps": int(model.num_timesteps), "episode_rows": self.n_episodes,
                 "eval_rows": self.n_evals, "next_episode": [c + n for c in self.current],
                 "wall_time_s": round(self.wall(), 3), "timing": self.timing, "last_eval_step": self.last_eval,
-                "best_eval": self.best, "config": self.config.as_dict(), "commit": self.commit,
+                "best_eval": self.best, "best_model": self.best_model, "config": self.config.as_dict(),
+                "commit": self.commit,
                 "saved": utc_now()}
 
     def checkpoint(self, model: Any) -> Path:

@@ -86,6 +86,9 @@ def write_manifest(config: TrainConfig, out: Path, model_path: Path, model: Any,
         "config": config.as_dict(),
         "command": config.command(steps if steps != config.steps else None),
     }
+    if monitor.best_model is not None:
+        # the run's best held-out evaluation and its model (best_model.zip), beside the final one
+        manifest["best_eval"] = {**monitor.best_model, "weights": "best_model.zip"}
     if monitor.stopped_by:
         manifest["stopped_by"] = monitor.stopped_by
     if monitor.commit != git_commit():
