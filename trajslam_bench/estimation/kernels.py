@@ -28,24 +28,15 @@ numba cannot be imported; the filter then uses its numpy path.
 
 from __future__ import annotations
 
-import importlib
 import math
 import time
-from types import ModuleType
 
 import numpy as np
 
+from trajslam_bench.compiled import HAVE_NUMBA, numba
+
 __all__ = ["HAVE_NUMBA", "COMPILE_SECONDS", "mahalanobis_to_landmarks", "UPDATE_OK", "UPDATE_NOT_PD",
            "UPDATE_COINCIDENT", "UPDATE_INFO_SIZE"]
-
-# imported by name so that the module is typed as what it may be: absent (None)
-numba: ModuleType | None
-try:
-    numba = importlib.import_module("numba")
-except ImportError:  # pragma: no cover - exercised only where numba is absent
-    numba = None
-
-HAVE_NUMBA = numba is not None
 
 #: status codes in ``info[0]`` after :func:`sparse_update`
 UPDATE_OK = 0

@@ -27,19 +27,11 @@ be imported and the mapper then draws with OpenCV only.
 
 from __future__ import annotations
 
-import importlib
 import math
-from types import ModuleType
+
+from trajslam_bench.compiled import HAVE_NUMBA, numba
 
 __all__ = ["HAVE_NUMBA"]
-
-numba: ModuleType | None
-try:
-    numba = importlib.import_module("numba")
-except ImportError:  # pragma: no cover - exercised only where numba is absent
-    numba = None
-
-HAVE_NUMBA = numba is not None
 
 if numba is not None:  # HAVE_NUMBA
     _u8 = numba.uint8[:, ::1]

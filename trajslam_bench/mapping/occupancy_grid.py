@@ -25,12 +25,12 @@ The grid is indexed ``grid[row, col]`` with ``col`` growing with x and ``row`` w
 from __future__ import annotations
 
 import math
+from types import ModuleType
 
 import cv2
 import numpy as np
 
 from trajslam_bench.geometry import GridSpec
-from trajslam_bench.mapping import kernels
 
 __all__ = [
     "OCCUPIED",
@@ -46,6 +46,18 @@ UNKNOWN: int = 127
 FREE: int = 255
 
 _BACKENDS = ("kernel", "polylines", "lines")
+
+_kernels: ModuleType | None = None
+
+
+def _load_kernels() -> ModuleType:
+    """:mod:`.kernels`, imported on first use: numba takes about 0.2 s to import, which a
+    program that never draws a map should not pay (as the filter's kernels are loaded)."""
+    global _kernels
+    if _kernels is None:
+        from trajslam_bench.mapping import kernels
+        _kernels = kernels
+    return _kernels
 
 # uint8 -> Table 4.1 value; 127 must read as exactly 0.5, not 127/255.
 _FLOAT_LUT = np.arange(256, dtype=np.float32) / 255.0
@@ -134,7 +146,7 @@ class OccupancyGridMapper:
         self.spec = spec
         self.hit_width_px = int(hit_width_px)
         self.backend = backend
-        self._kernel = backend == "kernel" and kernels.HAVE_NUMBA
+        self._kernel = backend == "kernel" and _load_kernels().HAVE_NUMBA
         self.grid = np.full(spec.shape, UNKNOWN, dtype=np.uint8)
         # 0 where occupied, 255 elsewhere: a bitwise AND with it re-applies the binding
         # occupied pixels in one OpenCV call.
@@ -206,7 +218,7 @@ class OccupancyGridMapper:
         np.multiply(r_c, np.cos(world), out=ends_c[:, 0])
         np.multiply(r_c, np.sin(world), out=ends_c[:, 1])
         ends_c += start_c
-        if self._kernel and kernels.draw_scan(self.grid, self._keep, sx, sy, ends_c, hit, self.hit_width_px):
+        if self._kernel and _load_kernels().draw_scan(self.grid, self._keep, sx, sy, ends_c, hit, self.hit_width_px):
             return
 
         (lo_x, lo_y), (hi_x, hi_y) = ends_c.min(axis=0).tolist(), ends_c.max(axis=0).tolist()
