@@ -167,6 +167,22 @@ def test_leaderboard_is_generated_and_regenerates_identically(tmp_path):
     assert set(table["level"]) == {"low"} and set(table["agent"]) == {"random", "shortest-path"}
 
 
+@pytest.mark.slow  # two episodes
+def test_a_held_out_leaderboard_runs_on_other_seeds_and_its_pages_follow_them(tmp_path):
+    from trajslam_bench.bench.leaderboard import run_leaderboard
+    from trajslam_bench.cli import build_parser
+
+    assert build_parser().parse_args(["leaderboard", "--seeds", "7,8"]).seeds == [7, 8]
+    with pytest.raises(ValueError, match="distinct"):
+        get_track("wall-1-low").on_seeds([7, 7])
+    records = run_leaderboard(["wall-1-low"], ["shortest-path"], episodes=1, out=tmp_path / "lb", workers=1,
+                              pictures=False, progress=False, seeds=[7, 8])
+    assert sorted(r.seed for r in records) == [7, 8] and all(r.status == "ok" for r in records)
+    page = (tmp_path / "lb" / "wall-1-low.md").read_text()
+    assert "| 7 | 8 |" in page and "| 12 |" not in page
+    assert "held-out seeds 7, 8 (none of them a test seed)" in (tmp_path / "lb" / "README.md").read_text()
+
+
 def test_tidy_rows_name_the_agent_of_either_level():
     from trajslam_bench.bench.records import columns, tidy_row, trajectory_rows
 

@@ -107,6 +107,17 @@ class Track:
         """The same track with ``episodes`` per seed (smoke runs)."""
         return replace(self, episodes=int(episodes))
 
+    def on_seeds(self, seeds: Sequence[int]) -> Track:
+        """The same track on other protocol seeds (held-out checks: anything but the test seeds).
+
+        Raises:
+            ValueError: no seed, a repeated one or a negative one.
+        """
+        chosen = tuple(int(s) for s in seeds)
+        if not chosen or len(set(chosen)) != len(chosen) or min(chosen) < 0:
+            raise ValueError(f"need distinct seeds >= 0, got {list(seeds)}")
+        return replace(self, seeds=chosen)
+
     def config_digest(self) -> str:
         """16 hex digits of sha256 over everything that fixes the track's episodes.
 

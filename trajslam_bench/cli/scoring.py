@@ -78,7 +78,7 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
                                   resume=not args.fresh, pictures=not args.no_pictures, progress=not args.quiet,
                                   backend=args.backend, ray_address=args.ray_address,
                                   decision_timeout=args.decision_timeout or None,
-                                  episode_timeout=args.episode_timeout or None)
+                                  episode_timeout=args.episode_timeout or None, seeds=args.seeds)
     except KeyboardInterrupt:
         print(f"trajslam-bench: interrupted; every finished episode is kept in {args.out}/.cache/ and the next "
               f"run resumes from there", file=sys.stderr)
@@ -182,6 +182,9 @@ def add_leaderboard(sub: argparse._SubParsersAction) -> None:
                         "polygon JSON or MJCF arena; default: every registered track)")
     p.add_argument("--agents", type=_names, default=None, help="comma-separated agents (default: all registered)")
     p.add_argument("--episodes", type=_positive, default=None, help="episodes per seed (default: each track's 20)")
+    p.add_argument("--seeds", type=_seeds, default=None,
+                   help="comma-separated protocol seeds instead of the five test seeds (a held-out check: seeds "
+                        "that are not test seeds, e.g. 7,8,9,10, to choose among trained agents)")
     p.add_argument("--out", default="leaderboard", help="output folder (default ./leaderboard)")
     p.add_argument("--workers", type=_positive, default=None,
                    help="worker processes (default: the CPUs available); with --backend ray, the CPUs of the local "
