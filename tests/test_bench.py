@@ -183,6 +183,14 @@ def test_a_held_out_leaderboard_runs_on_other_seeds_and_its_pages_follow_them(tm
     assert "held-out seeds 7, 8 (none of them a test seed)" in (tmp_path / "lb" / "README.md").read_text()
 
 
+def test_the_run_manifest_names_the_shipped_weights_relative_to_the_package():
+    manifest = make_manifest([TINY], [agent_spec("low", "td3"), agent_spec("low", "random")])
+    td3, rand = manifest.agents
+    assert td3["source"] == "baseline trajslam_bench/baselines/td3-low"
+    assert td3["weights"] == "trajslam_bench/baselines/td3-low/model.zip"
+    assert rand["source"] == "built-in" and rand["weights"] is None
+
+
 def test_tidy_rows_name_the_agent_of_either_level():
     from trajslam_bench.bench.records import columns, tidy_row, trajectory_rows
 

@@ -306,11 +306,37 @@ def make_manifest(tracks: Sequence[Track], specs: Sequence[AgentSpec]) -> RunMan
     prints = {}
     for t in tracks:
         prints[t.level] = observation_fingerprint(t.level, t.episode_config())
-    return RunManifest(tracks=[t.as_dict() for t in tracks], agents=[s.as_dict() for s in specs],
+    return RunManifest(tracks=[t.as_dict() for t in tracks], agents=[_portable(s.as_dict()) for s in specs],
                        episode_config=configs, observation_fingerprint=prints,
                        package_version=trajslam_bench.__version__, git_commit=git_commit(),
                        created=_dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat(),
                        environment=environment_fingerprint())
+
+
+def _portable(agent: dict) -> dict:
+    """An agent's metadata with the shipped baselines' paths relative to the installed package
+    (``trajslam_bench/baselines/td3-high``): the committed manifest names no machine's folders.
+    Other paths (a user's baselines) stay as they are."""
+    import os
+
+    import trajslam_bench
+
+    # absolute, not resolved: the package's baselines folder may be a link to the checkout's
+    root = Path(os.path.abspath(Path(trajslam_bench.__file__).parent))
+
+    def relative(path: str) -> str:
+        try:
+            return (Path("trajslam_bench") / Path(os.path.abspath(path)).relative_to(root)).as_posix()
+        except ValueError:
+            return path
+
+    out = dict(agent)
+    if isinstance(out.get("weights"), str):
+        out["weights"] = relative(out["weights"])
+    source = out.get("source")
+    if isinstance(source, str) and source.startswith("baseline "):
+        out["source"] = "baseline " + relative(source[len("baseline "):])
+    return out
 
 
 def _seeds_phrase(seeds: Sequence[int]) -> str:
