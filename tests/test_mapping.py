@@ -136,8 +136,7 @@ def test_hits_are_two_pixels_wide(spec):
 
 def test_backends_agree(spec):
     mappers = [OccupancyGridMapper(spec, backend=b) for b in ("kernel", "polylines", "lines")]
-    # the poses in the room, and one near the grid's edge whose rays leave it (the kernel's
-    # fallback to OpenCV's clipping)
+    # the poses in the room, and one near the grid's edge whose rays leave it (clipped)
     for pose in [*POSES, (spec.x0 + 0.02, 0.5, 2.5)]:
         r = cast_scan(pose, room_segments())
         for m in mappers:
@@ -169,6 +168,27 @@ def test_kernel_draws_opencvs_lines_pixel_for_pixel():
 
 
 @pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba is not installed")
+def test_kernel_clips_as_opencv_clips():
+    """``clip_line`` against ``cv2.clipLine``, and whole scans from on, near and off the grid."""
+    rng = np.random.default_rng(1)
+    for _ in range(20000):
+        x1, y1, x2, y2 = (int(v) for v in rng.integers(-60, 100, 4))
+        inside, p1, p2 = cv2.clipLine((0, 0, 37, 29), (x1, y1), (x2, y2))
+        ours = kernels.clip_line(37, 29, x1, y1, x2, y2)
+        assert ours[0] == inside and (not inside or ours[1:] == (*p1, *p2)), (x1, y1, x2, y2)
+    spec = GridSpec(0.0, 0.0, 0.005, 120, 90)
+    for _ in range(200):
+        a, b = OccupancyGridMapper(spec, backend="kernel"), OccupancyGridMapper(spec, backend="polylines")
+        for _ in range(3):
+            pose = (rng.uniform(-0.4, 1.0), rng.uniform(-0.4, 0.85), rng.uniform(-4, 4))
+            max_range = float(rng.choice([0.6, 2.0]))
+            ranges = np.where(rng.random(120) < 0.3, max_range, rng.uniform(0, max_range, 120))
+            a.update(pose, ANGLES, ranges, max_range)
+            b.update(pose, ANGLES, ranges, max_range)
+        assert np.array_equal(a.grid, b.grid) and np.array_equal(a.occupied, b.occupied)
+
+
+@pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba is not installed")
 def test_kernel_scans_equal_polylines_and_the_binding_mask():
     """Random fans over a grid with earlier obstacles: free rays, the AND with the mask, hits."""
     rng = np.random.default_rng(0)
@@ -193,10 +213,6 @@ def test_kernel_scans_equal_polylines_and_the_binding_mask():
             ref_keep[max(r, 0):r + 2, max(c, 0):c + 2] = 0
         assert kernels.draw_scan(grid, keep, *start.tolist(), ends, hit, 2)
         assert np.array_equal(grid, ref) and np.array_equal(keep, ref_keep)
-    # an end point off the grid: nothing drawn, the caller clips with OpenCV
-    grid = np.full((h, w), UNKNOWN, np.uint8)
-    assert not kernels.draw_scan(grid, keep, 5.0, 5.0, np.array([[3.0, 4.0], [w + 0.5, 4.0]]), np.ones(2, bool), 2)
-    assert np.all(grid == UNKNOWN)
 
 
 def test_rays_leaving_the_grid_are_clipped(spec):

@@ -125,9 +125,8 @@ class OccupancyGridMapper:
             0.005 m/px, the thesis' ``c_image``).
         hit_width_px: side of the square block marked occupied around each hit
             (the thesis draws obstacles 2 px wide).
-        backend: ``"kernel"`` (the default) draws a scan that lies on the grid with the
-            compiled :func:`.kernels.draw_scan` and any other with ``cv2.polylines``
-            (OpenCV alone where numba is missing); ``"polylines"`` draws all free rays in
+        backend: ``"kernel"`` (the default) draws with the compiled
+            :func:`.kernels.draw_scan` (``"polylines"`` where numba is missing); ``"polylines"`` draws all free rays in
             one ``cv2.polylines`` call (quicker than a loop, see
             ``tests/benchmarks/test_speed_mapper.py``); ``"lines"`` calls ``cv2.line`` per
             ray. All three give the same pixels.
@@ -218,7 +217,8 @@ class OccupancyGridMapper:
         np.multiply(r_c, np.cos(world), out=ends_c[:, 0])
         np.multiply(r_c, np.sin(world), out=ends_c[:, 1])
         ends_c += start_c
-        if self._kernel and _load_kernels().draw_scan(self.grid, self._keep, sx, sy, ends_c, hit, self.hit_width_px):
+        if self._kernel:
+            _load_kernels().draw_scan(self.grid, self._keep, sx, sy, ends_c, hit, self.hit_width_px)
             return
 
         (lo_x, lo_y), (hi_x, hi_y) = ends_c.min(axis=0).tolist(), ends_c.max(axis=0).tolist()
