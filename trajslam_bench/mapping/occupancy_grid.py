@@ -126,10 +126,10 @@ class OccupancyGridMapper:
         hit_width_px: side of the square block marked occupied around each hit
             (the thesis draws obstacles 2 px wide).
         backend: ``"kernel"`` (the default) draws with the compiled
-            :func:`.kernels.draw_scan` (``"polylines"`` where numba is missing); ``"polylines"`` draws all free rays in
-            one ``cv2.polylines`` call (quicker than a loop, see
-            ``tests/benchmarks/test_speed_mapper.py``); ``"lines"`` calls ``cv2.line`` per
-            ray. All three give the same pixels.
+            :func:`.kernels.draw_scan` (``"polylines"`` where numba is missing);
+            ``"polylines"`` draws all free rays in one ``cv2.polylines`` call (quicker than
+            a loop, see ``tests/benchmarks/test_speed_mapper.py``); ``"lines"`` calls
+            ``cv2.line`` per ray. All three give the same pixels.
 
     Attributes:
         grid: ``(height, width)`` uint8 array, 0 occupied / 127 unknown / 255 free.

@@ -62,6 +62,8 @@ class TrainingMonitor(BaseCallback):
         self.last_eval = int(st.get("last_eval_step", 0))
         self.best = st.get("best_eval")  # the last evaluation's score (the progress bar shows it)
         self.best_model: dict | None = st.get("best_model")  # step and score of best_model.zip
+        # the level's score: lower landmark RMSE is better at the low level, higher coverage at the high
+        self.metric = "rmse_landmarks" if config.level == "low" else "coverage"
         self.commit: str | None = st.get("commit")
         self.stopped_by: str | None = None
         self.returns: list[float] = []
@@ -130,9 +132,8 @@ class TrainingMonitor(BaseCallback):
                 self.returns.append(m["return"])
                 model.logger.record("episode/return", m["return"])
                 model.logger.record("episode/return_ma20", float(np.mean(self.returns[-20:])))
-                metric = "rmse_landmarks" if cfg.level == "low" else "coverage"
-                if np.isfinite(m[metric]):
-                    model.logger.record(f"episode/{metric}", m[metric])
+                if np.isfinite(m[self.metric]):
+                    model.logger.record(f"episode/{self.metric}", m[self.metric])
                 model.logger.record("episode/collided", float(m["collided"]))
                 self.current[i] += cfg.n_envs
                 self.acc[i] = self._fresh()
@@ -166,21 +167,19 @@ class TrainingMonitor(BaseCallback):
         for k in ("return", "coverage", "rmse_landmarks", "rmse_position", "collided"):
             if np.isfinite(result[k]):
                 model.logger.record(f"eval/{k}", result[k])
-        self.best = result["rmse_landmarks"] if self.config.level == "low" else result["coverage"]
+        self.best = result[self.metric]
         self._keep_if_best(model, self.best)
         return result
 
     def _keep_if_best(self, model: Any, score: float) -> None:
-        # lower landmark RMSE is better at the low level, higher coverage at the high level
         if not np.isfinite(score):
             return
-        sign = -1.0 if self.config.level == "low" else 1.0
+        sign = -1.0 if self.metric == "rmse_landmarks" else 1.0
         if self.best_model is None or sign * score > sign * float(self.best_model["score"]):
             t = time.perf_counter()
             model.save(self.out / BEST_MODEL)
             self.t_mark += time.perf_counter() - t
-            self.best_model = {"step": int(model.num_timesteps), "score": float(score),
-                               "metric": "rmse_landmarks" if self.config.level == "low" else "coverage"}
+            self.best_model = {"step": int(model.num_timesteps), "score": float(score), "metric": self.metric}
 
     def state(self, model: Any) -> dict:
         """What a resumed run needs to continue from ``model`` (see :mod:`.checkpoints`)."""

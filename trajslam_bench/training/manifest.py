@@ -10,6 +10,7 @@ from typing import Any
 
 from trajslam_bench.io import atomic_write_text, git_commit, strict_json
 from trajslam_bench.fingerprint import environment_fingerprint
+from trajslam_bench.training.callbacks import BEST_MODEL
 from trajslam_bench.training.checkpoints import utc_now
 from trajslam_bench.training.config import TrainConfig
 
@@ -88,7 +89,7 @@ def write_manifest(config: TrainConfig, out: Path, model_path: Path, model: Any,
     }
     if monitor.best_model is not None:
         # the run's best held-out evaluation and its model (best_model.zip), beside the final one
-        manifest["best_eval"] = {**monitor.best_model, "weights": "best_model.zip"}
+        manifest["best_eval"] = {**monitor.best_model, "weights": BEST_MODEL}
     if monitor.stopped_by:
         manifest["stopped_by"] = monitor.stopped_by
     if monitor.commit != git_commit():
