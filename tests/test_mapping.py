@@ -162,9 +162,9 @@ def test_kernel_draws_opencvs_lines_pixel_for_pixel():
                 grid = np.full((h, w), UNKNOWN, np.uint8)
                 keep = np.full((h, w), 255, np.uint8)
                 # continuous coordinates anywhere inside the cells
-                drawn = kernels.draw_scan(grid, keep, sx + 0.3, sy + 0.9, np.array([[ex + 0.5, ey + 0.01]]),
-                                          np.zeros(1, bool), 2)
-                assert drawn and np.array_equal(grid, ref), (sx, sy, ex, ey)
+                kernels.draw_scan(grid, keep, sx + 0.3, sy + 0.9, np.array([[ex + 0.5, ey + 0.01]]),
+                                  np.zeros(1, bool), 2)
+                assert np.array_equal(grid, ref), (sx, sy, ex, ey)
 
 
 @pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba is not installed")
@@ -211,7 +211,7 @@ def test_kernel_scans_equal_polylines_and_the_binding_mask():
         for c, r in first:
             ref[max(r, 0):r + 2, max(c, 0):c + 2] = OCCUPIED
             ref_keep[max(r, 0):r + 2, max(c, 0):c + 2] = 0
-        assert kernels.draw_scan(grid, keep, *start.tolist(), ends, hit, 2)
+        kernels.draw_scan(grid, keep, *start.tolist(), ends, hit, 2)
         assert np.array_equal(grid, ref) and np.array_equal(keep, ref_keep)
 
 

@@ -137,7 +137,7 @@ if numba is not None:  # HAVE_NUMBA
         c1x, c1y = (p0x + t1 * dx, p0y + t1 * dy) if t1 < 1 else (p1x, p1y)
         return keep, c0x, c0y, c1x, c1y
 
-    @numba.njit([numba.boolean(_u8, _u8, _f8, _f8, _f8[:, ::1], numba.boolean[::1], numba.intp)], cache=True)
+    @numba.njit([numba.void(_u8, _u8, _f8, _f8, _f8[:, ::1], numba.boolean[::1], numba.intp)], cache=True)
     def draw_scan(grid, keep, sx, sy, ends, hit, hit_width):
         """Draw one scan into ``grid`` and ``keep`` (both ``(h, w)`` uint8) in place.
 
@@ -152,9 +152,6 @@ if numba is not None:  # HAVE_NUMBA
             ends: ``(n, 2)`` ray end points in continuous cell coordinates.
             hit: ``(n,)`` which rays ended on an obstacle.
             hit_width: side of the occupied block around each hit, in cells.
-
-        Returns:
-            ``True`` (the scan is drawn).
         """
         h, w = grid.shape
         lox, loy, hix, hiy = -1.0, -1.0, w + 1.0, h + 1.0
@@ -185,6 +182,5 @@ if numba is not None:  # HAVE_NUMBA
                     if 0 <= c < w:
                         keep[r, c] = 0
                         grid[r, c] = 0
-        return True
 
     __all__ += ["draw_scan", "clip_line"]

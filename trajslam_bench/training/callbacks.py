@@ -60,7 +60,8 @@ class TrainingMonitor(BaseCallback):
         self.timing = dict(st.get("timing", {"rollout_s": 0.0, "train_s": 0.0}))
         self.last_checkpoint = int(st.get("num_timesteps", 0))
         self.last_eval = int(st.get("last_eval_step", 0))
-        self.best = st.get("best_eval")  # the last evaluation's score (the progress bar shows it)
+        # the last evaluation's score, for the progress bar (older checkpoints call it best_eval)
+        self.last_score = st.get("last_eval_score", st.get("best_eval"))
         self.best_model: dict | None = st.get("best_model")  # step and score of best_model.zip
         # the level's score: lower landmark RMSE is better at the low level, higher coverage at the high
         self.metric = "rmse_landmarks" if config.level == "low" else "coverage"
@@ -142,8 +143,8 @@ class TrainingMonitor(BaseCallback):
             post: dict[str, Any] = {"ep": self.n_episodes}
             if self.returns:
                 post["ret20"] = f"{np.mean(self.returns[-20:]):.3g}"
-            if self.best is not None:
-                post["eval"] = f"{self.best:.3g}"
+            if self.last_score is not None:
+                post["eval"] = f"{self.last_score:.3g}"
             self.bar.set_postfix(post, refresh=False)
         if model.num_timesteps - self.last_eval >= cfg.eval_every:
             self.evaluate(model)
@@ -167,8 +168,8 @@ class TrainingMonitor(BaseCallback):
         for k in ("return", "coverage", "rmse_landmarks", "rmse_position", "collided"):
             if np.isfinite(result[k]):
                 model.logger.record(f"eval/{k}", result[k])
-        self.best = result[self.metric]
-        self._keep_if_best(model, self.best)
+        self.last_score = result[self.metric]
+        self._keep_if_best(model, self.last_score)
         return result
 
     def _keep_if_best(self, model: Any, score: float) -> None:
@@ -187,7 +188,7 @@ class TrainingMonitor(BaseCallback):
         return {"num_timesteps": int(model.num_timesteps), "episode_rows": self.n_episodes,
                 "eval_rows": self.n_evals, "next_episode": [c + n for c in self.current],
                 "wall_time_s": round(self.wall(), 3), "timing": self.timing, "last_eval_step": self.last_eval,
-                "best_eval": self.best, "best_model": self.best_model, "config": self.config.as_dict(),
+                "last_eval_score": self.last_score, "best_model": self.best_model, "config": self.config.as_dict(),
                 "commit": self.commit,
                 "saved": utc_now()}
 
