@@ -21,7 +21,8 @@ from trajslam_bench.training.checkpoints import CHECKPOINTS, TrainingError, utc_
 from trajslam_bench.training.config import TrainConfig
 from trajslam_bench.training.curves import EPISODE_FIELDS, EVAL_FIELDS, CsvLog
 from trajslam_bench.training.envs import held_out_seeds
-from trajslam_bench.training.evaluation import INFO_KEYS, episode_metrics, evaluate_policy
+from trajslam_bench.training.evaluation import (HIGHER_IS_BETTER, INFO_KEYS, LEVEL_METRIC, episode_metrics,
+                                                 evaluate_policy)
 
 __all__ = ["TrainingMonitor", "BEST_MODEL"]
 
@@ -63,8 +64,7 @@ class TrainingMonitor(BaseCallback):
         # the last evaluation's score, for the progress bar (older checkpoints call it best_eval)
         self.last_score = st.get("last_eval_score", st.get("best_eval"))
         self.best_model: dict | None = st.get("best_model")  # step and score of best_model.zip
-        # the level's score: lower landmark RMSE is better at the low level, higher coverage at the high
-        self.metric = "rmse_landmarks" if config.level == "low" else "coverage"
+        self.metric = LEVEL_METRIC[config.level]
         self.commit: str | None = st.get("commit")
         self.stopped_by: str | None = None
         self.returns: list[float] = []
@@ -175,7 +175,7 @@ class TrainingMonitor(BaseCallback):
     def _keep_if_best(self, model: Any, score: float) -> None:
         if not np.isfinite(score):
             return
-        sign = -1.0 if self.metric == "rmse_landmarks" else 1.0
+        sign = 1.0 if self.metric in HIGHER_IS_BETTER else -1.0
         if self.best_model is None or sign * score > sign * float(self.best_model["score"]):
             t = time.perf_counter()
             model.save(self.out / BEST_MODEL)

@@ -18,7 +18,7 @@ import numpy as np
 from trajslam_bench.seeding import TEST_SEEDS
 from trajslam_bench.seeding import MAX_SEED
 
-__all__ = ["EpisodeSequence", "make_env", "make_vec_env", "held_out_seeds"]
+__all__ = ["EpisodeSequence", "level_env", "make_env", "make_vec_env", "held_out_seeds"]
 
 
 class _SeedStream:
@@ -70,12 +70,16 @@ class EpisodeSequence(gym.Wrapper):
         return obs, info
 
 
-def make_env(level: str, env_options: dict[str, Any], seed: int, start: int = 0, stride: int = 1) -> gym.Env:
-    """One environment of ``level`` playing ``seed``'s episodes ``start, start + stride, ...``."""
+def level_env(level: str, env_options: dict[str, Any]) -> gym.Env:
+    """The Gymnasium environment of ``level`` (``"low"`` or ``"high"``) built with ``env_options``."""
     from trajslam_bench.envs import HighLevelEnv, LowLevelEnv
 
-    cls = LowLevelEnv if level == "low" else HighLevelEnv
-    return EpisodeSequence(cls(**env_options), seed, start, stride)
+    return (LowLevelEnv if level == "low" else HighLevelEnv)(**env_options)
+
+
+def make_env(level: str, env_options: dict[str, Any], seed: int, start: int = 0, stride: int = 1) -> gym.Env:
+    """One environment of ``level`` playing ``seed``'s episodes ``start, start + stride, ...``."""
+    return EpisodeSequence(level_env(level, env_options), seed, start, stride)
 
 
 def _factory(level: str, env_options: dict[str, Any], seed: int, start: int, stride: int) -> Callable[[], gym.Env]:

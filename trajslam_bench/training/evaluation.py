@@ -6,10 +6,16 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["evaluate_policy", "episode_metrics", "INFO_KEYS"]
+__all__ = ["evaluate_policy", "episode_metrics", "INFO_KEYS", "LEVEL_METRIC", "HIGHER_IS_BETTER"]
 
 INFO_KEYS = ("collided", "coverage", "rmse_position", "rmse_orientation", "rmse_landmarks")
 """The step-info entries an episode's metrics are computed from."""
+
+LEVEL_METRIC = {"low": "rmse_landmarks", "high": "coverage"}
+"""The score a level's evaluations are judged by (the one its tracks rank by)."""
+
+HIGHER_IS_BETTER = frozenset({"coverage", "explored_share"})
+"""The metrics where more is better; lower is better for the rest (the RMSEs)."""
 
 
 def episode_metrics(infos: list[dict], total: float, steps: int) -> dict[str, float]:

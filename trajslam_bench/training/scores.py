@@ -17,6 +17,7 @@ import numpy as np
 
 from trajslam_bench.io import atomic_write_text, strict_json
 from trajslam_bench.bench.tracks import get_track
+from trajslam_bench.training.evaluation import HIGHER_IS_BETTER
 
 __all__ = ["track_scores", "attach_scores", "per_seed_wins"]
 
@@ -69,7 +70,7 @@ def per_seed_wins(records_csv: str | Path, agent: str, other: str, track: str, m
     b = track_scores(records_csv, other, [track]).get(track)
     if a is None or b is None:
         raise KeyError(f"{records_csv}: no episodes of {agent if a is None else other!r} on {track}")
-    better_high = t.higher_is_better if metric == t.metric else metric in ("coverage", "explored_share")
+    better_high = t.higher_is_better if metric == t.metric else metric in HIGHER_IS_BETTER
     seeds = sorted(set(a["seeds"]) & set(b["seeds"]))
     wins = sum((a["seeds"][s][metric] > b["seeds"][s][metric]) if better_high
                else (a["seeds"][s][metric] < b["seeds"][s][metric]) for s in seeds)

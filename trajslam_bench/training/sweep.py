@@ -30,6 +30,7 @@ import numpy as np
 from trajslam_bench.training.config import TrainConfig
 from trajslam_bench.io import atomic_write_text
 from trajslam_bench.training.curves import read_csv, save_figure
+from trajslam_bench.training.evaluation import LEVEL_METRIC
 from trajslam_bench.training.train import TrainResult, train
 
 __all__ = ["SweepResult", "sweep", "summarise_sweep", "SWEEP_BACKENDS"]
@@ -130,7 +131,7 @@ def summarise_sweep(out: str | Path, runs: dict[int, TrainResult], level: str,
     ``max_minutes`` shortens the table, it does not bias its tail).
     """
     out = Path(out)
-    metric = "rmse_landmarks" if level == "low" else "coverage"
+    metric = LEVEL_METRIC[level]
     evals = {s: read_csv(Path(r.out) / "eval.csv") for s, r in runs.items()}
     common = sorted(set.intersection(*(set(e.get("step", np.array([])).astype(int).tolist()) for e in evals.values())))
     rows = []

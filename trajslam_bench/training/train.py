@@ -108,11 +108,10 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
     import torch as th
 
     from trajslam_bench.io import git_commit
-    from trajslam_bench.envs import HighLevelEnv, LowLevelEnv
     from trajslam_bench.training.allocator import keep_freed_memory
     from trajslam_bench.training.callbacks import TrainingMonitor
     from trajslam_bench.training.checks import FiniteCheck
-    from trajslam_bench.training.envs import make_vec_env
+    from trajslam_bench.training.envs import level_env, make_vec_env
     from trajslam_bench.training.manifest import write_manifest
     from trajslam_bench.training.prior_td3 import ActionPriorTD3
 
@@ -125,7 +124,7 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
     options = config.env_options()
     venv = FiniteCheck(make_vec_env(config.level, options, config.seed, config.n_envs,
                                     first_episode=state["next_episode"] if state else None), out / CHECKPOINTS)
-    eval_env = (LowLevelEnv if config.level == "low" else HighLevelEnv)(**options)
+    eval_env = level_env(config.level, options)
     monitor = TrainingMonitor(config, out, state, eval_env, progress)
     if state is None:
         monitor.commit = git_commit()
