@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from trajslam_bench.agents import Agent, make_agent
-from trajslam_bench.bench import ResultStore, Track, evaluate, get_track, plan, run_episode, write_leaderboard
+from trajslam_bench.bench import (ResultStore, Track, WorkerPool, evaluate, get_track, plan, run_episode,
+                                   write_leaderboard)
 from trajslam_bench.bench.leaderboard import load_records, make_manifest
 from trajslam_bench.registry import AgentSpec, RegistryError, agent_spec, agent_specs, register_agent
 
@@ -191,6 +192,19 @@ def test_the_run_manifest_names_the_shipped_weights_relative_to_the_package():
     assert rand["source"] == "built-in" and rand["weights"] is None
 
 
+def test_the_readmes_leaderboard_table_is_the_committed_pages():
+    root = Path(__file__).resolve().parents[1]
+
+    def table(text: str) -> list[str]:
+        lines = text.splitlines()
+        start = next(i for i, line in enumerate(lines) if line.startswith("| rank | agent | 12 |"))
+        end = next(i for i in range(start, len(lines) + 1) if i == len(lines) or not lines[i].startswith("|"))
+        return lines[start:end]
+
+    quoted = table((root / "README.md").read_text(encoding="utf-8"))
+    assert quoted == table((root / "leaderboard" / "wall-1-low.md").read_text(encoding="utf-8"))
+
+
 def test_tidy_rows_name_the_agent_of_either_level():
     from trajslam_bench.bench.records import columns, tidy_row, trajectory_rows
 
@@ -264,6 +278,38 @@ def test_a_plugin_package_is_listed_scored_and_ranked(tmp_path):
     # its straight line is the same agent as the built-in shortest path: same scores
     records = load_records(out)
     assert sum(r["low"] == "plugin-straight" and r["status"] == "ok" for r in records) == 5
+
+
+@pytest.mark.slow
+def test_a_worker_pool_serves_one_run_after_another(tmp_path):
+    tasks = plan([TINY.shortened(1)], ["random", "shortest-path"])
+    solo = evaluate(tasks, None, workers=1, progress=False)
+    strip = lambda r: {k: v for k, v in r.as_dict().items() if k not in ("wall_time_s", "timings_s")}  # noqa: E731
+    with WorkerPool() as pool:
+        # each call has one batch of each agent, so both workers run in both
+        first = evaluate([tasks[1], tasks[2]], None, workers=2, progress=False, pool=pool)
+        pids = pool.pids
+        assert len(pids) == 2
+        second = evaluate([tasks[0], tasks[3]], None, workers=2, progress=False, pool=pool)
+        assert sorted(pool.pids) == sorted(pids)  # the same processes ran both calls
+        assert [strip(r) for r in [second[0], *first, second[1]]] == [strip(r) for r in solo]
+        # a worker killed by its (in-process) agent is replaced for the rest of its batch;
+        # the worker this call did not need stays in the pool
+        dying = AgentSpec("dies-in-worker", "low", Flaky, kwargs={"mode": "die", "when": 1}, privileged=True)
+        died = evaluate(plan([TINY.shortened(1)], [dying]), None, workers=1, progress=False, pool=pool)
+        assert len(died) == 2
+        assert all(r.status == "failed" and "worker process running it died" in r.error for r in died)
+        assert len(pool.pids) == 1 and pool.pids[0] in pids
+        assert evaluate(tasks[:1], None, workers=2, progress=False, pool=pool)[0].status == "ok"
+        # other settings, other workers
+        kept = pool.pids
+        again = evaluate(tasks[:1], None, workers=1, progress=False, isolation=False, pool=pool)
+        assert [strip(r) for r in again] == [strip(r) for r in solo[:1]] and pool.pids != kept
+        held = pool.pids
+    assert pool.pids == []
+    for pid in held:  # closing the pool ended its workers
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
 
 
 @pytest.mark.slow

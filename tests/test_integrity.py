@@ -292,6 +292,34 @@ def test_a_second_writer_on_one_store_is_refused(tmp_path):
     assert len(evaluate(plan([ONE], ["shortest-path"]), ResultStore(path), workers=1, progress=False)) == 2
 
 
+@pytest.mark.skipif("fork" not in __import__("multiprocessing").get_all_start_methods(), reason="needs fork")
+def test_a_process_forked_by_the_writer_does_not_keep_the_store_locked(tmp_path):
+    import multiprocessing as mp
+    import time
+
+    path = tmp_path / "records.jsonl"
+    writer = ResultStore(path)
+    writer.acquire()
+    ctx = mp.get_context("fork")
+    running = ctx.Event()
+
+    def kept_worker():  # runs after the fork's handlers
+        running.set()
+        time.sleep(60)
+
+    child = ctx.Process(target=kept_worker, daemon=True)
+    child.start()
+    try:
+        assert running.wait(30)
+        writer.release()
+        other = ResultStore(path)
+        other.acquire()  # refused with StoreLocked if the child still shared the lock
+        other.release()
+    finally:
+        child.kill()
+        child.join()
+
+
 def test_a_replaced_agent_never_inherits_records_and_builtins_cannot_be_replaced():
     with pytest.raises(RegistryError, match="built-in agent cannot be replaced"):
         register_agent("low", "random", Flaky, overwrite=True)

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from trajslam_bench.bench.harness import contenders, evaluate, plan
+from trajslam_bench.bench.harness import WorkerPool, contenders, evaluate, plan
 from trajslam_bench.bench.leaderboard import STORE_NAME
 from trajslam_bench.bench.pytest_plugin import session_state
 from trajslam_bench.bench.stats import interval_estimates, score_matrix
@@ -57,10 +57,15 @@ def bench_store(pytestconfig: pytest.Config) -> ResultStore:
 
 @pytest.fixture(scope="session")
 def bench_backend(pytestconfig: pytest.Config):
-    """The backend's keyword arguments of :func:`evaluate`; Ray, when asked for, runs for the whole session."""
+    """The backend's keyword arguments of :func:`evaluate`: both backends run for the whole session.
+
+    Locally one :class:`WorkerPool` serves every test, so a worker builds each track's
+    episode and starts each agent's process once per session, not once per test.
+    """
     backend = pytestconfig.getoption("bench_backend")
     if backend != "ray":
-        yield {"backend": backend}
+        with WorkerPool() as pool:
+            yield {"backend": backend, "pool": pool}
         return
     from trajslam_bench.bench.ray_backend import ray_session
 

@@ -58,7 +58,7 @@ from trajslam_bench.bench.worker import (DECISION_TIMEOUT_S, AgentFailure, Episo
                                          partner_specs, run_batch)
 from trajslam_bench.registry import AgentSpec, agent_spec, agent_specs
 
-__all__ = ["EpisodeTask", "AgentFailure", "plan", "contenders", "evaluate", "run_batch", "partner_specs",
+__all__ = ["EpisodeTask", "AgentFailure", "plan", "contenders", "evaluate", "WorkerPool", "run_batch", "partner_specs",
            "default_workers", "BACKENDS", "DECISION_TIMEOUT_S"]
 
 BACKENDS = ("local", "ray")
@@ -124,7 +124,8 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
              batch_size: int = 5, progress: bool = True, retries: int = 2,
              on_record: Callable[[str, EpisodeRecord], None] | None = None, backend: str = "local",
              ray_address: str | None = None, decision_timeout: float | None = DECISION_TIMEOUT_S,
-             episode_timeout: float | None = None, isolation: bool = True) -> list[EpisodeRecord]:
+             episode_timeout: float | None = None, isolation: bool = True,
+             pool: WorkerPool | None = None) -> list[EpisodeRecord]:
     """Score every task not already in ``store``; the records of all tasks, in task order.
 
     Args:
@@ -151,6 +152,8 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
             own (the default; see :mod:`~trajslam_bench.bench.agent_process`). ``False``
             runs it in the worker beside the episode, where it could reach the ground
             truth: for measuring what isolation costs, never for leaderboard scores.
+        pool: a :class:`WorkerPool` whose workers run the episodes and are kept for the
+            next call (local backend; default: workers started for this call alone).
 
     Raises:
         ValueError: an unknown backend.
@@ -192,7 +195,7 @@ def evaluate(tasks: Sequence[EpisodeTask], store: ResultStore | None = None, wor
                                     decision_timeout=decision_timeout)
         elif todo:
             _supervise(_batches(todo, batch_size), workers, finished, partners, decision_timeout, episode_timeout,
-                       retries, isolation)
+                       retries, isolation, keep=pool)
     finally:
         bar.close()
         release = getattr(results, "release", None)
@@ -209,11 +212,14 @@ def _worker_main(conn, clock, partners, settings) -> None:
     one_thread()  # measured: pool episodes of a TD3 agent ran at half speed without
     while True:
         try:
-            task = conn.recv()
+            message = conn.recv()
         except (EOFError, OSError):  # the parent is gone
             os._exit(1)
-        if task is None:
+        if message is None:
             return
+        task, changed = message
+        if changed is not None:  # a kept worker's next run: its partners' specs
+            partners = changed
         conn.send(run_batch([task], partners, **settings)[0])
 
 
@@ -223,6 +229,7 @@ class _Worker:
     def __init__(self, ctx, partners, settings) -> None:
         self.conn, child = ctx.Pipe()
         self.clock = ctx.RawValue("d", 0.0)
+        self.settings, self.partners = settings, partners
         self.proc = ctx.Process(target=_worker_main, args=(child, self.clock, partners, settings), daemon=True,
                                 name="trajslam-bench worker")
         self.proc.start()
@@ -231,10 +238,13 @@ class _Worker:
         self.batch: deque[EpisodeTask] = deque()  # the rest of the batch this worker is running
         self.started = 0.0
 
-    def send(self, task: EpisodeTask) -> None:
+    def send(self, task: EpisodeTask, partners) -> None:
+        """Start ``task``; ``partners`` go with it only when they are not the ones the worker holds."""
         self.task, self.started = task, time.monotonic()
         self.clock.value = 0.0
-        self.conn.send(task)
+        changed = None if partners is self.partners else partners
+        self.partners = partners
+        self.conn.send((task, changed))
 
     def kill(self) -> None:
         if self.proc.is_alive():
@@ -251,15 +261,66 @@ class _Worker:
         self.kill()
 
 
+class WorkerPool:
+    """Supervised worker processes kept alive between :func:`evaluate` calls.
+
+    Each :func:`evaluate` call otherwise starts its workers afresh, and every worker builds
+    its tracks' episodes and starts its agents' processes again. A caller that scores many
+    small runs one after another (``pytest --benchmark``: one per track and agent) passes
+    one pool to all of them, so what a worker built for one run serves the next. Workers
+    that failed, or whose settings (isolation, time limit, retries) differ from a call's,
+    are replaced; records do not depend on which worker ran an episode.
+
+    Use it as a context manager (or call :meth:`close`): the workers end with it.
+    """
+
+    def __init__(self) -> None:
+        self._idle: list[_Worker] = []
+
+    def take(self, ctx, partners, settings: dict, n: int) -> list[_Worker]:
+        """``n`` workers with ``settings``: kept ones first, new ones for the rest.
+
+        Kept workers with other settings, or dead, are ended; spare ones stay in the pool.
+        """
+        fit = [w for w in self._idle if w.settings == settings and w.proc.is_alive()]
+        for w in self._idle:
+            if w not in fit:
+                w.stop()
+        taken, self._idle = fit[:n], fit[n:]
+        return taken + [_Worker(ctx, partners, settings) for _ in range(n - len(taken))]
+
+    @property
+    def pids(self) -> list[int]:
+        """The process ids of the idle workers it holds."""
+        return [w.proc.pid for w in self._idle if w.proc.pid is not None]
+
+    def keep(self, workers: list[_Worker]) -> None:
+        """Hold ``workers`` (idle, alive) for the next call."""
+        self._idle += workers
+
+    def close(self) -> None:
+        """End every worker the pool holds."""
+        for w in self._idle:
+            w.stop()
+        self._idle = []
+
+    def __enter__(self) -> WorkerPool:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def _supervise(batches: Sequence[Sequence[EpisodeTask]], workers: int, finished, partners,
                decision_timeout: float | None, episode_timeout: float | None, retries: int,
-               isolation: bool = True) -> None:
+               isolation: bool = True, keep: WorkerPool | None = None) -> None:
     """Run ``batches`` on ``workers`` supervised processes (see the module docstring).
 
     A worker takes a whole batch (one track and agent: it reuses what it built) and is sent
     its episodes one at a time, so the parent always knows which episode a dead or stuck
     worker was running. An idle worker with no batch left takes episodes from the longest
-    batch another worker still has.
+    batch another worker still has. With ``keep``, the workers come from that pool and go
+    back to it after a clean run.
     """
     from collections import Counter
 
@@ -267,7 +328,9 @@ def _supervise(batches: Sequence[Sequence[EpisodeTask]], workers: int, finished,
     queue = deque(deque(b) for b in batches if b)
     deaths: Counter = Counter()
     settings = {"isolation": isolation, "decision_timeout": decision_timeout, "retries": retries}
-    pool: list[_Worker] = [_Worker(ctx, partners, settings) for _ in range(min(workers, len(queue)))]
+    n = min(workers, len(queue))
+    pool: list[_Worker] = (keep.take(ctx, partners, settings, n) if keep is not None
+                           else [_Worker(ctx, partners, settings) for _ in range(n)])
     clean = False
     try:
         while queue or any(w.task is not None or w.batch for w in pool):
@@ -281,7 +344,7 @@ def _supervise(batches: Sequence[Sequence[EpisodeTask]], workers: int, finished,
                     if donor is not None:
                         w.batch.append(donor.batch.pop())
                 if w.batch:
-                    w.send(w.batch.popleft())
+                    w.send(w.batch.popleft(), partners)
             busy = [w for w in pool if w.task is not None]
             wait_ready([w.conn for w in busy] + [w.proc.sentinel for w in busy], timeout=0.25)
             now = time.monotonic()
@@ -326,8 +389,11 @@ def _supervise(batches: Sequence[Sequence[EpisodeTask]], workers: int, finished,
                     pool.append(fresh)
         clean = True
     finally:
-        for w in pool:
-            (w.stop if clean else w.kill)()
+        if clean and keep is not None:
+            keep.keep(pool)
+        else:
+            for w in pool:
+                (w.stop if clean else w.kill)()
 
 
 class _MemoryStore(dict):

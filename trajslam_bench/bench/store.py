@@ -25,7 +25,9 @@ Integrity:
   every field in;
 * one writer at a time: :meth:`ResultStore.acquire` takes an exclusive ``flock`` on
   ``records.jsonl.lock`` (POSIX systems), and a second run on the same folder refuses with
-  :class:`StoreLocked` before it scores anything.
+  :class:`StoreLocked` before it scores anything. A process forked while the lock is held
+  (a worker kept for later runs) closes its copy of the lock, so the lock ends when the
+  writer releases it.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ import importlib
 import json
 import os
 import warnings
+import weakref
 from pathlib import Path
 from types import ModuleType
 from typing import TextIO
@@ -45,6 +48,21 @@ from trajslam_bench.bench.records import EpisodeRecord
 __all__ = ["ResultStore", "episode_key", "StoreError", "StoreLocked", "source_tag"]
 
 _VOLATILE = ("wall_time_s", "timings_s")  # differ between two runs of one episode
+_LOCKED: weakref.WeakSet[ResultStore] = weakref.WeakSet()  # the stores of this process that hold their lock
+
+
+def _drop_inherited_locks() -> None:
+    # a forked child shares the parent's open lock file, and with it the flock: a child that
+    # outlives the parent's release (a kept worker) would hold the store locked
+    for store in list(_LOCKED):
+        if store._lock is not None:
+            store._lock.close()
+            store._lock = None
+    _LOCKED.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_drop_inherited_locks)
 
 
 class StoreError(RuntimeError):
@@ -194,6 +212,7 @@ class ResultStore:
         fh.write(f"process {os.getpid()}\n")
         fh.flush()
         self._lock = fh
+        _LOCKED.add(self)
         if self._fresh:
             self._fresh = False
             if self.path.exists():
@@ -221,6 +240,7 @@ class ResultStore:
         if self._lock is not None:
             self._lock.close()  # closing the file releases its flock
             self._lock = None
+            _LOCKED.discard(self)
 
     def add(self, key: str, record: EpisodeRecord) -> None:
         """Append one record and flush it to disk (taking the writer's lock first, if not held)."""
