@@ -16,6 +16,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch as th
 from stable_baselines3 import TD3
 
 import trajslam_bench
@@ -205,6 +206,40 @@ def test_a_high_level_agent_trains_on_a_mixture_of_scenarios(tmp_path):
     assert played == {"wall-1", "maze"}
 
 
+@pytest.mark.slow
+def test_overlapped_training_takes_every_update_while_the_environments_step(tmp_path):
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    from trajslam_bench.training.overlap import OverlappedVecEnv
+    from trajslam_bench.training.prior_td3 import ActionPriorTD3
+
+    plain = train(_config(tmp_path / "plain", "low", steps=12, n_envs=2), progress=False)
+    runs = [train(_config(tmp_path / f"overlap-{i}", "low", steps=12, n_envs=2, overlap=True), progress=False)
+            for i in range(2)]
+    manifests = [json.loads(r.manifest.read_text()) for r in (plain, *runs)]
+    assert [m["hyperparameters"]["overlap"] for m in manifests] == [False, True, True]
+    models = [ActionPriorTD3.load(r.model, device="cpu") for r in (plain, *runs)]
+    # the same gradient steps (the last phase's too, run before learn() returns), none left over
+    assert models[0]._n_updates == models[1]._n_updates == models[2]._n_updates > 0
+    assert manifests[1]["throughput"]["train_s"] > 0
+    # deterministic, and not the plain run's numbers (each action comes from an older policy)
+    weights = [m.policy.state_dict() for m in models]
+    assert all(th.equal(weights[1][k], weights[2][k]) for k in weights[1])
+    assert not all(th.equal(weights[0][k], weights[1][k]) for k in weights[0])
+
+    # the held-back updates run between sending the actions and collecting the results
+    order = []
+    venv = make_vec_env("low", {"scenario": "landmarks-15", "n_trajectories": 2}, 1, 1, subprocess=True)
+    assert isinstance(venv, SubprocVecEnv)
+    wrapped = OverlappedVecEnv(venv, hook=lambda: order.append(("hook", venv.waiting)))
+    try:
+        wrapped.reset()
+        wrapped.step(np.zeros((1, 3), np.float32))
+    finally:
+        wrapped.close()
+    assert order == [("hook", True)]  # the environment's process was stepping while the hook ran
+
+
 def test_training_plays_the_seed_sequence_and_evaluates_on_held_out_episodes():
     env = EpisodeSequence(LowLevelEnv("landmarks-15", n_trajectories=1), seed=1, start=1, stride=2)
     seeds = []
@@ -229,7 +264,8 @@ def test_every_training_setting_is_a_train_option_and_a_run_s_command_parses_bac
                       batch_size=16, gamma=0.9, tau=0.01, learning_rate=0.001, learning_starts_episodes=2,
                       policy_noise=0.3, noise_clip=0.4, policy_delay=3, action_noise=0.2, action_prior=0.5,
                       action_prior_steps=40, prior_action=(0.1, -0.123456789), train_freq=2, gradient_steps=3, buffer_size=1000,
-                      features_dim=32, net_arch=(32, 16), critic_encoder=False, eval_every=10, eval_episodes=2,
+                      features_dim=32, net_arch=(32, 16), critic_encoder=False, overlap=True, eval_every=10,
+                      eval_episodes=2,
                       eval_seed=8, checkpoint_every=20, torch_threads=2, max_minutes=1.5,
                       env_kwargs={"n_trajectories": 4, "trajectory": "cubic", "known_correspondence": True})
     required = {"level", "scenario", "steps", "out"}

@@ -96,7 +96,12 @@ class TrainingMonitor(BaseCallback):
 
     def _on_rollout_end(self) -> None:
         now = time.perf_counter()
-        self.timing["rollout_s"] += now - self.t_mark
+        # with --overlap the gradient steps ran inside the rollout's vector steps: they count as training
+        overlapped = float(getattr(self.model, "overlapped_train_s", 0.0))
+        if overlapped:
+            setattr(self.model, "overlapped_train_s", 0.0)  # noqa: B010 (an ActionPriorTD3 attribute)
+        self.timing["rollout_s"] += now - self.t_mark - overlapped
+        self.timing["train_s"] += overlapped
         self.t_mark = now
 
     def _on_training_end(self) -> None:

@@ -113,6 +113,11 @@ class TrainConfig:
                                         kind="list")
     critic_encoder: bool = setting(True, doc="give actor and critic their own extractors (default: the actor "
                                              "reads the critic's)", flag="--separate-extractors", kind="off-switch")
+    overlap: bool = setting(False, doc="step the environments in their own processes while the learner runs the "
+                                       "previous decision's gradient steps, so the environments and the learner "
+                                       "use two cores at once; each action then comes from the policy one "
+                                       "gradient phase older than without it (the updates themselves see the same "
+                                       "replay data)", kind="switch")
     eval_every: int = setting(2000, doc="steps between held-out evaluations", type=positive)
     eval_episodes: int = setting(10, doc="episodes per held-out evaluation", type=positive)
     eval_seed: int = setting(7, doc="protocol seed of the held-out evaluation episodes", type=int)
@@ -204,7 +209,7 @@ class TrainConfig:
         keys = ("batch_size", "gamma", "tau", "learning_rate", "learning_starts_episodes", "policy_noise",
                 "noise_clip", "policy_delay", "action_noise", "action_prior", "action_prior_steps", "prior_action",
                 "train_freq", "gradient_steps", "buffer_size",
-                "features_dim", "net_arch", "critic_encoder", "n_envs")
+                "features_dim", "net_arch", "critic_encoder", "n_envs", "overlap")
         out = {k: getattr(self, k) for k in keys}
         out["net_arch"] = list(self.net_arch)
         out["prior_action"] = list(self.prior_action) if self.prior_action is not None else None

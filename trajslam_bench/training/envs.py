@@ -89,8 +89,11 @@ def _factory(level: str, env_options: dict[str, Any], seed: int, start: int, str
 
 
 def make_vec_env(level: str, env_options: dict[str, Any], seed: int, n_envs: int,
-                 first_episode: list[int] | None = None, subprocess: bool = True):
-    """``n_envs`` environments as one SB3 VecEnv (one process each unless ``subprocess=False``).
+                 first_episode: list[int] | None = None, subprocess: bool | None = None):
+    """``n_envs`` environments as one SB3 VecEnv.
+
+    ``subprocess``: one process each (default: when there are several; ``True`` also for one,
+    which :class:`OverlappedVecEnv` needs, ``False`` never).
 
     ``first_episode[i]`` is the first episode index worker ``i`` plays (default ``i``); it
     must be ``i`` modulo ``n_envs``.
@@ -102,7 +105,7 @@ def make_vec_env(level: str, env_options: dict[str, Any], seed: int, n_envs: int
         raise ValueError(f"first_episode must hold, for each of the {n_envs} workers, an index equal to the worker "
                          f"modulo {n_envs}; got {first}")
     fns = [_factory(level, env_options, seed, first[i], n_envs) for i in range(n_envs)]
-    if subprocess and n_envs > 1:
+    if subprocess or (subprocess is None and n_envs > 1):
         return SubprocVecEnv(fns)
     return DummyVecEnv(fns)
 

@@ -25,9 +25,10 @@ from typing import Any, Literal
 __all__ = ["setting", "add_arguments", "from_namespace", "to_arguments", "attributes_doc", "positive", "floats",
            "ints"]
 
-Kind = Literal["positional", "value", "list", "pairs", "off-switch"]
+Kind = Literal["positional", "value", "list", "pairs", "off-switch", "switch"]
 """How a field is given: a positional argument; ``--flag VALUE``; ``--flag A,B,C`` (a tuple);
-``--flag KEY=VALUE`` repeated (a dict); a flag without a value that turns a ``True`` field off."""
+``--flag KEY=VALUE`` repeated (a dict); a flag without a value that turns a ``True`` field off
+(``off-switch``) or a ``False`` one on (``switch``)."""
 
 _META = "trajslam_bench.train_option"
 
@@ -116,7 +117,7 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
                 f"{doc} (default {_shown(default)})"
         if meta["kind"] == "positional":
             parser.add_argument(f.name, help=doc, type=meta["type"] or str, choices=meta["choices"])
-        elif meta["kind"] == "off-switch":
+        elif meta["kind"] in ("off-switch", "switch"):
             parser.add_argument(meta["flag"], dest=f.name, action="store_true", help=doc)
         elif meta["kind"] == "pairs":
             parser.add_argument(meta["flag"], dest=f.name, action="append", default=[], help=doc,
@@ -152,6 +153,8 @@ def from_namespace(args: argparse.Namespace, cls: type) -> Any:
             value = _pairs(value, meta["flag"])
         elif meta["kind"] == "off-switch":
             value = not value
+        elif meta["kind"] == "switch":
+            value = bool(value)
         elif meta["kind"] == "list" and value is not None:
             value = tuple(value)
         values[f.name] = value
@@ -176,7 +179,7 @@ def to_arguments(config: Any) -> list[str]:
             positional.append(str(value))
         elif not meta["always"] and _default(f) is not dataclasses.MISSING and value == getattr(baseline, f.name):
             continue
-        elif meta["kind"] == "off-switch":
+        elif meta["kind"] in ("off-switch", "switch"):
             args.append(meta["flag"])
         elif meta["kind"] == "pairs":
             for k, v in value.items():

@@ -1,4 +1,4 @@
-"""TD3 whose actor is pulled towards a fixed action: :class:`ActionPriorTD3`.
+"""TD3 with a pull of the actor towards a fixed action, and updates that overlap the environments.
 
 The actor maximises ``Q(s, a) - action_prior * mean|Q| * mean((a - prior_action)^2)``
 (see ``TrainConfig.action_prior``); the critics learn as in plain TD3. The two settings are
@@ -6,12 +6,20 @@ attributes of the model, so Stable-Baselines3's ``save`` writes them into the ch
 data and ``ActionPriorTD3.load`` restores them; the policy (``policy.pth``) is a plain TD3
 policy, which the pickle-free loader (:func:`trajslam_bench.agents.sb3_policy.load_policy`)
 rebuilds as it rebuilds any other.
+
+With ``overlap`` the gradient steps that Stable-Baselines3 runs after each rollout are held
+back and run inside the next vector step, between sending the actions to the environments'
+processes and collecting what they return (:class:`~trajslam_bench.training.envs.OverlappedVecEnv`
+calls :meth:`ActionPriorTD3.run_pending`). The updates see the same replay data as without
+it; only the policy that picks each action is one gradient phase older.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from typing import Any
+
+import time
 
 import numpy as np
 import torch as th
@@ -32,12 +40,14 @@ class ActionPriorTD3(TD3):
         prior_action: the action the actor is pulled towards (default zeros).
         action_prior_steps: environment steps (``num_timesteps``) after which the pull is
             switched off, once the critic is warm (default ``None``: it stays on).
+        overlap: hold each rollout's gradient steps back until the next vector step is in
+            flight (see the module docstring); the environment must call :meth:`run_pending`.
         **kwargs: the other :class:`stable_baselines3.TD3` arguments.
     """
 
     def __init__(self, policy: Any, env: Any, action_prior: float = 0.0,
                  prior_action: Sequence[float] | None = None, action_prior_steps: int | None = None,
-                 **kwargs: Any) -> None:
+                 overlap: bool = False, **kwargs: Any) -> None:
         if action_prior < 0:
             raise ValueError(f"action_prior must be >= 0, got {action_prior!r}")
         if action_prior_steps is not None and action_prior_steps < 1:
@@ -46,7 +56,31 @@ class ActionPriorTD3(TD3):
         self.action_prior = float(action_prior)
         self.prior_action = None if prior_action is None else [float(a) for a in prior_action]
         self.action_prior_steps = None if action_prior_steps is None else int(action_prior_steps)
+        self.overlap = bool(overlap)
+        self._pending = (0, 0)  # (gradient steps, batch size) held back for the next vector step
+        self.overlapped_train_s = 0.0  # seconds of gradient steps run inside vector steps
         super().__init__(policy, env, **kwargs)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_pending", "overlapped_train_s"]
+
+    def run_pending(self) -> None:
+        """Run the gradient steps held back since the last rollout (the environments are stepping now)."""
+        n, batch_size = getattr(self, "_pending", (0, 0))
+        if n <= 0:
+            return
+        self._pending = (0, 0)
+        t = time.perf_counter()
+        self._train_now(n, batch_size)
+        self.policy.set_training_mode(False)  # back to acting, as the rollout left it
+        self.overlapped_train_s = getattr(self, "overlapped_train_s", 0.0) + time.perf_counter() - t
+
+    def learn(self, *args: Any, **kwargs: Any) -> Any:
+        """SB3's ``learn``; with ``overlap``, the gradient steps still held back at the end run before it returns."""
+        try:
+            return super().learn(*args, **kwargs)
+        finally:
+            self.run_pending()
 
     @property
     def prior_weight(self) -> float:
@@ -75,6 +109,14 @@ class ActionPriorTD3(TD3):
         return q - weight * scale * ((actions - target) ** 2).mean(dim=1, keepdim=True)
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        """The gradient steps after a rollout: now (:meth:`_train_now`), or with ``overlap`` in the next vector step."""
+        if getattr(self, "overlap", False):
+            held, _ = getattr(self, "_pending", (0, 0))
+            self._pending = (held + int(gradient_steps), int(batch_size))
+            return
+        self._train_now(gradient_steps, batch_size)
+
+    def _train_now(self, gradient_steps: int, batch_size: int = 100) -> None:
         """SB3's ``TD3.train``, with :meth:`actor_objective` as the actor's loss when the prior is on.
 
         The loop follows ``stable_baselines3.td3.TD3.train`` step for step (the same random

@@ -64,7 +64,7 @@ def _make_model(config: TrainConfig, venv: Any, out: Path) -> Any:
     d = venv.action_space.shape[0]
     return ActionPriorTD3(
         SharedEncoderTD3Policy, venv, action_prior=config.action_prior, prior_action=config.prior_action,
-        action_prior_steps=config.action_prior_steps,
+        action_prior_steps=config.action_prior_steps, overlap=config.overlap,
         learning_rate=config.learning_rate,
         buffer_size=int(config.buffer_size or config.steps), learning_starts=config.learning_starts,
         batch_size=config.batch_size, tau=config.tau, gamma=config.gamma, train_freq=(config.train_freq, "step"),
@@ -122,8 +122,14 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
     keep_freed_memory()
 
     options = config.env_options()
-    venv = FiniteCheck(make_vec_env(config.level, options, config.seed, config.n_envs,
-                                    first_episode=state["next_episode"] if state else None), out / CHECKPOINTS)
+    venv: Any = FiniteCheck(make_vec_env(config.level, options, config.seed, config.n_envs,
+                                    first_episode=state["next_episode"] if state else None,
+                                    subprocess=True if config.overlap else None), out / CHECKPOINTS)
+    overlapped = None
+    if config.overlap:
+        from trajslam_bench.training.overlap import OverlappedVecEnv
+
+        venv = overlapped = OverlappedVecEnv(venv)
     eval_env = level_env(config.level, options)
     monitor = TrainingMonitor(config, out, state, eval_env, progress)
     if state is None:
@@ -135,8 +141,11 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
             # the action prior is part of the saved model: load() restores it
             model = ActionPriorTD3.load(folder / "model.zip", env=venv, device="cpu")
             model.load_replay_buffer(folder / "replay_buffer.pkl")
+            model.overlap = config.overlap  # a checkpoint older than the setting has none
         else:
             model = _make_model(config, venv, out)
+        if overlapped is not None:
+            overlapped.hook = model.run_pending
         remaining = config.steps - model.num_timesteps
         if remaining > 0:
             try:
