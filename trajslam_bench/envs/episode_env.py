@@ -11,6 +11,7 @@ from gymnasium import spaces
 from gymnasium.core import RenderFrame
 
 from trajslam_bench.envs.episode import Episode, EpisodeConfig, TickRecord
+from trajslam_bench.envs.infos import text
 
 __all__ = ["EpisodeEnv", "RENDER_MODES"]
 
@@ -88,6 +89,11 @@ class EpisodeEnv(gym.Env):
             self._last_tick = None
             # the list mode's first frame is the start, as Gymnasium's render collections have it
             self._frames = [self._picture()] if self.render_mode == "rgb_array_list" else []
+
+    def _reset_info(self) -> dict[str, Any]:
+        """The ``info`` of ``reset()`` at both levels: the episode's seed, coverage and abort reason."""
+        return {"episode_seed": int(self._episode_seed), "coverage": float(self.episode.coverage),
+                "aborted": text(self.episode.aborted)}
 
     def _check_running(self) -> None:
         if self.episode.ekf is None or self.episode.done:

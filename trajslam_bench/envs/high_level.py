@@ -78,8 +78,7 @@ class HighLevelEnv(EpisodeEnv):
         self._start_episode(seed)
         self.episode.follow_fixed = False
         self.low.reset(agent_seed(self._episode_seed, "low"))
-        return self._obs(), {"episode_seed": int(self._episode_seed),
-                             "coverage": float(self.episode.coverage), "aborted": text(self.episode.aborted)}
+        return self._obs(), self._reset_info()
 
     def step(self, action):
         ep = self.episode

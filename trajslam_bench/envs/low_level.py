@@ -94,8 +94,7 @@ class LowLevelEnv(EpisodeEnv):
         self.high.reset(agent_seed(self._episode_seed, "high"))
         self.episode.follow_fixed = self.high.prescribed
         choose_target(self.episode, self.high)
-        return self._obs(), {"episode_seed": int(self._episode_seed),
-                             "coverage": float(self.episode.coverage), "aborted": text(self.episode.aborted)}
+        return self._obs(), self._reset_info()
 
     def step(self, action):
         ep = self.episode

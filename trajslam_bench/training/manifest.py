@@ -85,7 +85,8 @@ def write_manifest(config: TrainConfig, out: Path, model_path: Path, model: Any,
                      "python": sys.version.split()[0]},
         "environment": environment_fingerprint(),
         "config": config.as_dict(),
-        "command": config.command(steps if steps != config.steps else None),
+        # the steps reached, without the time limit: the command of the run that was made
+        "command": config.command(steps),
     }
     if monitor.best_model is not None:
         # the run's best held-out evaluation and its model (best_model.zip), beside the final one
