@@ -66,14 +66,14 @@ class ActionPriorTD3(TD3):
 
     def run_pending(self) -> None:
         """Run the gradient steps held back since the last rollout (the environments are stepping now)."""
-        n, batch_size = getattr(self, "_pending", (0, 0))
+        n, batch_size = self._pending
         if n <= 0:
             return
         self._pending = (0, 0)
         t = time.perf_counter()
         self._train_now(n, batch_size)
         self.policy.set_training_mode(False)  # back to acting, as the rollout left it
-        self.overlapped_train_s = getattr(self, "overlapped_train_s", 0.0) + time.perf_counter() - t
+        self.overlapped_train_s += time.perf_counter() - t
 
     def learn(self, *args: Any, **kwargs: Any) -> Any:
         """SB3's ``learn``; with ``overlap``, the gradient steps still held back at the end run before it returns."""
@@ -110,8 +110,8 @@ class ActionPriorTD3(TD3):
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         """The gradient steps after a rollout: now (:meth:`_train_now`), or with ``overlap`` in the next vector step."""
-        if getattr(self, "overlap", False):
-            held, _ = getattr(self, "_pending", (0, 0))
+        if self.overlap:
+            held, _ = self._pending
             self._pending = (held + int(gradient_steps), int(batch_size))
             return
         self._train_now(gradient_steps, batch_size)
