@@ -8,10 +8,31 @@ world's physics and sensing). The runner records what each part added over one e
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
+from types import TracebackType
 
 __all__ = ["Timings"]
+
+_clock = time.perf_counter
+
+
+class _Stopwatch:
+    """The ``with`` block of :meth:`Timings.timed`.
+
+    A plain class rather than ``contextlib.contextmanager``: the loop enters five of these
+    every control tick, and a generator-based one costs four times as much.
+    """
+
+    __slots__ = ("timings", "name", "t0")
+
+    def __init__(self, timings: Timings, name: str) -> None:
+        self.timings, self.name = timings, name
+
+    def __enter__(self) -> None:
+        self.t0 = _clock()
+
+    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.timings[self.name] += _clock() - self.t0
 
 
 class Timings(dict[str, float]):
@@ -20,11 +41,6 @@ class Timings(dict[str, float]):
     def __init__(self, *names: str) -> None:
         super().__init__(dict.fromkeys(names, 0.0))
 
-    @contextmanager
-    def timed(self, name: str) -> Iterator[None]:
+    def timed(self, name: str) -> _Stopwatch:
         """Add the time the ``with`` block takes to ``name`` (also when it raises)."""
-        t0 = time.perf_counter()
-        try:
-            yield
-        finally:
-            self[name] += time.perf_counter() - t0
+        return _Stopwatch(self, name)

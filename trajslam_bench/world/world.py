@@ -141,7 +141,10 @@ class World:
             wheels = self.data.qpos[self._wheel_qpos]
             wheel_speeds = (wheels - self._wheel_angles) / self.dt
             self._wheel_angles = wheels
-            odometry = self.robot.body_velocity(wheel_speeds) + self._rng.normal(0.0, self._odometry_std)
+            # what ``rng.normal(0.0, std)`` draws, bit for bit (``0.0 + std * z``), at a sixth of
+            # its cost: numpy's broadcasting path for array arguments is slow for two numbers
+            noise = self._rng.standard_normal(2) * self._odometry_std + 0.0
+            odometry = self.robot.body_velocity(wheel_speeds) + noise
             self.tick += 1
             self.frame = self._sense(odometry, u, collided)
         return self.frame
