@@ -125,3 +125,29 @@ def test_the_actor_reads_the_critic_extractor_without_owning_or_training_it():
     obs = _obs(space, np.random.default_rng(1))
     policy.actor(obs).sum().backward()
     assert all(p.grad is None for p in policy.critic.features_extractor.parameters())
+
+
+def test_a_pooled_grid_extractor_keeps_the_later_shapes_for_a_quarter_of_the_first_layer():
+    from trajslam_bench.agents.td3_policy import default_policy_kwargs
+
+    space = high_level_space(48, 120, grid_view="maps")
+    plain, pooled = TrajSlamExtractor(space), TrajSlamExtractor(space, grid_pool=2)
+    convs = [[m for m in ex.grid if isinstance(m, th.nn.Conv2d)] for ex in (plain, pooled)]
+    # the same layers after the first, so the same joining layer
+    assert [c.weight.shape for c in convs[0][1:]] == [c.weight.shape for c in convs[1][1:]]
+    assert plain.join[0].weight.shape == pooled.join[0].weight.shape
+    assert convs[1][0].kernel_size == (4, 4) and convs[1][0].stride == (2, 2)
+    assert convs[1][0].weight.numel() * 4 == convs[0][0].weight.numel()
+    # it sees the grid: another map, other features
+    obs = _obs(space, np.random.default_rng(2))
+    obs["grid"] = obs["grid"] * 255
+    other = {k: v.clone() for k, v in obs.items()}
+    other["grid"] = other["grid"].flip(-1)
+    with th.no_grad():
+        assert not th.allclose(pooled(obs), pooled(other))
+    with pytest.raises(ValueError, match="grid_pool"):
+        TrajSlamExtractor(space, grid_pool=3)
+    # the default configuration's kwargs are what they were before the option existed
+    assert default_policy_kwargs("high")["features_extractor_kwargs"] == {"features_dim": 128}
+    assert default_policy_kwargs("high", grid_pool=2)["features_extractor_kwargs"] == {"features_dim": 128,
+                                                                                        "grid_pool": 2}

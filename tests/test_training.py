@@ -193,12 +193,18 @@ def test_nan_in_the_loss_stops_training_with_a_message(trained, tmp_path):
 
 @pytest.mark.slow
 def test_a_high_level_agent_trains_on_a_mixture_of_scenarios(tmp_path):
-    config = TrainConfig("high", "wall-1+maze", 6, str(tmp_path / "mix"), n_envs=1, seed=2,
+    # with the pooled first layer: it trains, and its checkpoint loads without unpickling
+    config = TrainConfig("high", "wall-1+maze", 6, str(tmp_path / "mix"), n_envs=1, seed=2, grid_pool=2,
                          **{**TINY, "env_kwargs": {"n_trajectories": 2, "grid_view": "maps"}})
     result = train(config, progress=False)
     manifest = json.loads(Path(result.manifest).read_text())
     assert manifest["scenario"] == "wall-1+maze" and manifest["config"]["scenario"] == "wall-1+maze"
+    assert manifest["hyperparameters"]["grid_pool"] == 2 and "--grid-pool 2" in manifest["command"]
     assert result.steps >= 6
+    from trajslam_bench.agents.sb3_policy import load_policy
+
+    policy = load_policy(Path(result.manifest).parent / manifest["weights"], "high", manifest=manifest)
+    assert isinstance(policy.critic.features_extractor.grid[0], th.nn.AvgPool2d)
     # the training episodes came from both members: the sequence's seeds, drawn as the mixture draws
     from trajslam_bench.world.scenarios import get_scenario
     mix = get_scenario("wall-1+maze")
@@ -264,7 +270,7 @@ def test_every_training_setting_is_a_train_option_and_a_run_s_command_parses_bac
                       batch_size=16, gamma=0.9, tau=0.01, learning_rate=0.001, learning_starts_episodes=2,
                       policy_noise=0.3, noise_clip=0.4, policy_delay=3, action_noise=0.2, action_prior=0.5,
                       action_prior_steps=40, prior_action=(0.1, -0.123456789), train_freq=2, gradient_steps=3, buffer_size=1000,
-                      features_dim=32, net_arch=(32, 16), critic_encoder=False, overlap=True, eval_every=10,
+                      features_dim=32, net_arch=(32, 16), critic_encoder=False, overlap=True, grid_pool=2, eval_every=10,
                       eval_episodes=2,
                       eval_seed=8, checkpoint_every=20, torch_threads=2, max_minutes=1.5,
                       env_kwargs={"n_trajectories": 4, "trajectory": "cubic", "known_correspondence": True})
@@ -300,6 +306,10 @@ def test_bad_training_options_are_refused_with_the_reason():
         TrainConfig("low", "wall-1", 10, "x", reward="c2", reward_weights={"rmse": 2})
     with pytest.raises(ValueError, match="level"):
         TrainConfig("middle", "wall-1", 10, "x")
+    with pytest.raises(ValueError, match="grid_pool must be 1 or 2"):
+        TrainConfig("high", "wall-1", 10, "x", grid_pool=4)
+    with pytest.raises(ValueError, match="no grid"):
+        TrainConfig("low", "wall-1", 10, "x", grid_pool=2)
 
 
 def test_environments_register_their_horizon():

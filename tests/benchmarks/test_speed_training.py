@@ -71,3 +71,29 @@ def test_env_steps_with_gradient_updates(benchmark, setup):
     benchmark.pedantic(step_and_train, rounds=10, iterations=1)
     if benchmark.stats is not None:
         benchmark.extra_info["env_steps_per_s"] = venv.num_envs / benchmark.stats.stats.median
+
+
+@pytest.mark.parametrize("grid_pool", [1, 2])
+def test_one_gradient_step_high_level_map_view(benchmark, tmp_path, grid_pool):
+    """One high-level gradient step on the 8-channel map view: the thesis's first layer (1) against
+    the pooled one (2, a quarter of that layer's work)."""
+    th.set_num_threads(1)
+    benchmark.group = "TD3 gradient step (high level, map view)"
+    cfg = TrainConfig("high", "wall-1", 2000, str(tmp_path / "run"), learning_starts_episodes=0, n_envs=1,
+                      grid_pool=grid_pool, env_kwargs={"grid_view": "maps"})
+    venv = make_vec_env("high", cfg.env_options(), cfg.seed, cfg.n_envs)
+    try:
+        model: TD3 = _make_model(cfg, venv, tmp_path / "tb")
+        model._setup_learn(10, None)
+        obs = venv.reset()
+        for _ in range(8):
+            actions = np.stack([venv.action_space.sample() for _ in range(venv.num_envs)])
+            new, rewards, dones, infos = venv.step(actions)
+            model.replay_buffer.add(obs, new, actions, rewards, dones, infos)
+            obs = new
+        benchmark.pedantic(lambda: model.train(gradient_steps=1, batch_size=256), rounds=12, warmup_rounds=2,
+                           iterations=1)
+        if benchmark.stats is not None:
+            benchmark.extra_info["ms_per_gradient_step"] = 1000 * benchmark.stats.stats.median
+    finally:
+        venv.close()

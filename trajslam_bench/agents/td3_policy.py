@@ -52,11 +52,16 @@ class TrajSlamExtractor(BaseFeaturesExtractor):
         grid_channels: channels of the three grid convolutions (high level).
         landmark_dim: width of the per-landmark MLP.
         length_scale: metres per unit of the robot-frame coordinates (the LIDAR range).
+        grid_pool: ``2`` averages the grid over 2 x 2 cells before the first convolution, whose
+            kernel and stride then halve (4 x 4, stride 2), so every later layer sees the
+            shapes it sees at ``1`` (the default, the thesis's 8 x 8, stride 4) for a quarter
+            of the first layer's work: on the 8-channel map view that layer is most of a
+            gradient step.
     """
 
     def __init__(self, observation_space: spaces.Dict, features_dim: int = 128,
                  lidar_channels: tuple[int, int] = (8, 16), grid_channels: tuple[int, int, int] = (8, 16, 16),
-                 landmark_dim: int = 32, length_scale: float = 0.6) -> None:
+                 landmark_dim: int = 32, length_scale: float = 0.6, grid_pool: int = 1) -> None:
         super().__init__(observation_space, features_dim)
         keys = set(observation_space.spaces)
         need = {"state", "mask", "lidar"}
@@ -80,11 +85,16 @@ class TrajSlamExtractor(BaseFeaturesExtractor):
         n += 4  # pose: position / scale and heading as cos, sin
         if self.low:
             n += 6 + _shape(observation_space["prev_action"])[0]  # start and target in the robot frame (x, y, r)
+        if grid_pool not in (1, 2):
+            raise ValueError(f"grid_pool must be 1 or 2, got {grid_pool!r}")
+        self.grid_pool = int(grid_pool)
         if self.has_grid:
             g = _shape(observation_space["grid"])
             k1, k2, k3 = grid_channels
+            first: list[nn.Module] = [nn.Conv2d(g[0], k1, 8, stride=4)] if grid_pool == 1 else [
+                nn.AvgPool2d(2), nn.Conv2d(g[0], k1, 4, stride=2)]
             self.grid = nn.Sequential(
-                nn.Conv2d(g[0], k1, 8, stride=4), nn.ReLU(),
+                *first, nn.ReLU(),
                 nn.Conv2d(k1, k2, 4, stride=2), nn.ReLU(),
                 nn.Conv2d(k2, k3, 3, stride=1), nn.ReLU(), nn.Flatten())
             with th.no_grad():
@@ -203,12 +213,18 @@ class SharedEncoderTD3Policy(TD3Policy):
 
 
 def default_policy_kwargs(level: str, features_dim: int = 128, net_arch: tuple[int, ...] = (128, 128),
-                          critic_encoder: bool = True) -> dict[str, Any]:
-    """The ``policy_kwargs`` of the suite's TD3 agents for ``level`` (``"high"`` or ``"low"``)."""
+                          critic_encoder: bool = True, grid_pool: int = 1) -> dict[str, Any]:
+    """The ``policy_kwargs`` of the suite's TD3 agents for ``level`` (``"high"`` or ``"low"``).
+
+    ``grid_pool`` (high level; see :class:`TrajSlamExtractor`) is written only where it is
+    not 1, so the kwargs of a default configuration are what they were before it existed.
+    """
     if level not in ("high", "low"):
         raise ValueError(f"level must be 'high' or 'low', got {level!r}")
-    return {"features_extractor_class": TrajSlamExtractor,
-            "features_extractor_kwargs": {"features_dim": int(features_dim)},
+    extractor: dict[str, Any] = {"features_dim": int(features_dim)}
+    if int(grid_pool) != 1:
+        extractor["grid_pool"] = int(grid_pool)
+    return {"features_extractor_class": TrajSlamExtractor, "features_extractor_kwargs": extractor,
             "net_arch": list(net_arch), "critic_encoder": bool(critic_encoder)}
 
 

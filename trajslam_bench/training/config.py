@@ -109,6 +109,10 @@ class TrainConfig:
                                       type=positive)
     features_dim: int = setting(128, doc="width of the extractor's joining layer "
                                          "(trajslam_bench.agents.td3_policy)", type=positive)
+    grid_pool: int = setting(1, doc="high level: 2 averages the grid view over 2 x 2 cells before a first "
+                                    "convolution of half the kernel and stride (a quarter of the work of the "
+                                    "layer that dominates a gradient step; the later layers' shapes unchanged); "
+                                    "1 is the thesis's network", type=positive)
     net_arch: tuple[int, ...] = setting((128, 128), doc="hidden layers of the actor and critic heads", type=ints,
                                         kind="list")
     critic_encoder: bool = setting(True, doc="give actor and critic their own extractors (default: the actor "
@@ -153,6 +157,10 @@ class TrainConfig:
                      "eval_episodes", "checkpoint_every", "torch_threads", "features_dim", "action_prior_steps"):
             if getattr(self, name) is not None and int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
+        if self.grid_pool not in (1, 2):
+            raise ValueError(f"grid_pool must be 1 or 2, got {self.grid_pool!r}")
+        if self.grid_pool != 1 and self.level != "high":
+            raise ValueError("grid_pool applies to the high level's grid view; the low level has no grid")
         if self.learning_starts_episodes < 0:
             raise ValueError(f"learning_starts_episodes must be >= 0, got {self.learning_starts_episodes!r}")
         if self.max_minutes is not None and not self.max_minutes > 0:
@@ -209,7 +217,7 @@ class TrainConfig:
         keys = ("batch_size", "gamma", "tau", "learning_rate", "learning_starts_episodes", "policy_noise",
                 "noise_clip", "policy_delay", "action_noise", "action_prior", "action_prior_steps", "prior_action",
                 "train_freq", "gradient_steps", "buffer_size",
-                "features_dim", "net_arch", "critic_encoder", "n_envs", "overlap")
+                "features_dim", "net_arch", "critic_encoder", "n_envs", "overlap", "grid_pool")
         out = {k: getattr(self, k) for k in keys}
         out["net_arch"] = list(self.net_arch)
         out["prior_action"] = list(self.prior_action) if self.prior_action is not None else None

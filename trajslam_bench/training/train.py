@@ -72,7 +72,8 @@ def _make_model(config: TrainConfig, venv: Any, out: Path) -> Any:
         action_noise=NormalActionNoise(np.zeros(d), config.action_noise * np.ones(d)),
         policy_delay=config.policy_delay, target_policy_noise=config.policy_noise,
         target_noise_clip=config.noise_clip,
-        policy_kwargs=default_policy_kwargs(config.level, config.features_dim, config.net_arch, config.critic_encoder),
+        policy_kwargs=default_policy_kwargs(config.level, config.features_dim, config.net_arch, config.critic_encoder,
+                                            config.grid_pool),
         tensorboard_log=str(out / "tensorboard"), seed=config.seed, device="cpu", verbose=0)
 
 
