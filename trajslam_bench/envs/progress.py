@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from trajslam_bench.mapping import map_quality
+from trajslam_bench.mapping import explored_share
 
 if TYPE_CHECKING:
     from trajslam_bench.envs.episode import Episode
@@ -67,7 +67,7 @@ class ExplorationProgress:
     def sample(self, rmse_landmarks: float) -> None:
         """Record the state at the end of a trajectory whose landmark RMSE was ``rmse_landmarks``."""
         ep = self._episode
-        share = map_quality(ep.mapper.grid, ep.ground_truth_grid(), ep.spec)["explored_share"]
+        share = explored_share(ep.mapper.grid, ep.ground_truth_grid())
         self._samples.append((int(ep.tick), self.distance, float(ep.coverage), float(share), float(rmse_landmarks)))
 
     def samples(self) -> dict[str, list[Any]]:

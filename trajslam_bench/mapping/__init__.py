@@ -8,7 +8,7 @@ from trajslam_bench.mapping.occupancy_grid import (
     downsample_keep_walls,
     to_float_view,
 )
-from trajslam_bench.mapping.quality import map_quality
+from trajslam_bench.mapping.quality import explored_share, map_quality
 
 __all__ = [
     "FREE",
@@ -18,4 +18,5 @@ __all__ = [
     "to_float_view",
     "downsample_keep_walls",
     "map_quality",
+    "explored_share",
 ]

@@ -31,7 +31,17 @@ import cv2
 from trajslam_bench.geometry import GridSpec
 from trajslam_bench.mapping.occupancy_grid import FREE, OCCUPIED, UNKNOWN
 
-__all__ = ["map_quality"]
+__all__ = ["map_quality", "explored_share"]
+
+
+def explored_share(mapped: np.ndarray, ground_truth: np.ndarray) -> float:
+    """Share of the ground truth's free cells that the map holds as free (:func:`map_quality`'s
+    ``explored_share``, without its other measures: the loop samples it after every trajectory)."""
+    gt_free = np.asarray(ground_truth) >= 128  # the complement of map_quality's "anything dark is occupied"
+    n_gt_free = int(np.count_nonzero(gt_free))
+    if not n_gt_free:
+        return 0.0
+    return float(int(np.count_nonzero((np.asarray(mapped) == FREE) & gt_free))) / n_gt_free
 
 
 def map_quality(mapped: np.ndarray, ground_truth: np.ndarray,
@@ -84,7 +94,7 @@ def map_quality(mapped: np.ndarray, ground_truth: np.ndarray,
         "free_accuracy": share(free_ok, n_free),
         "occupied_accuracy": share(occ_ok, n_occ),
         "explored_area_m2": n_free * res * res,
-        "explored_share": share(free_ok, n_gt_free) if n_gt_free else 0.0,
+        "explored_share": explored_share(mapped, gt),
         "known_cells": float(n_known),
         "gt_free_area_m2": n_gt_free * res * res,
     }
