@@ -8,7 +8,7 @@ import pytest
 from trajslam_bench.estimation import (CHI2_2DOF_95, CHI2_2DOF_9999, EKFSLAM, EstimationError, JointInnovation,
                                        exclusive_nearest, jcbb, nearest_within_gate)
 from trajslam_bench.estimation.models import observation_model
-from trajslam_bench.estimation.stamp_association import _separate_nearest, decide_unpaired, filter_joint_innovation
+from trajslam_bench.estimation.stamp_association import filter_joint_innovation
 
 R = np.diag([0.01 ** 2, 0.005 ** 2])
 Q = np.diag([1e-6, 1e-6])
@@ -49,40 +49,6 @@ def test_exclusive_gives_each_landmark_at_most_one_observation():
     # a second observation of a landmark taken by another is new when no free one is near
     a, b = exclusive_nearest(np.array([[0.5], [1.0]]), CHI2_2DOF_95, CHI2_2DOF_9999)
     assert (a.kind, a.slot) == ("update", 0) and b.kind == "new" and b.d2 == np.inf
-
-
-def _hungarian_decisions(d2, gate, new_landmark):
-    """exclusive_nearest's rule with the Hungarian method on every stamp (no shortcut)."""
-    from scipy.optimize import linear_sum_assignment
-
-    k, m = d2.shape
-    ok = d2 < gate
-    rows, cols = linear_sum_assignment(np.where(ok, d2, gate * (k + 1)))
-    pairing = [-1] * k
-    for i, j in zip(rows, cols, strict=True):
-        if ok[i, j]:
-            pairing[i] = int(j)
-    return decide_unpaired(d2, pairing, gate, new_landmark)
-
-
-def test_exclusive_decides_uncontested_stamps_as_the_hungarian_method_does():
-    # stamps like the filter's: a few observations, up to 30 landmarks, mostly far away,
-    # some contested (two observations nearest to one landmark), some with exact ties
-    rng = np.random.default_rng(0)
-    shortcut = 0
-    for trial in range(3000):
-        k, m = int(rng.integers(1, 6)), int(rng.integers(1, 31))
-        d2 = rng.choice([0.5, 3.0, 40.0, 500.0], size=(k, m)) * rng.random((k, m))
-        if trial % 7 == 0:
-            d2[:, int(rng.integers(m))] = rng.random(k)  # every observation near one landmark
-        if trial % 11 == 0 and m > 1:
-            d2[0, 1] = d2[0, 0]  # an exact tie
-        if trial % 13 == 0:
-            d2[rng.random((k, m)) < 0.2] = np.inf
-        shortcut += k <= m and _separate_nearest(d2, d2 < CHI2_2DOF_95) is not None
-        assert exclusive_nearest(d2, CHI2_2DOF_95, CHI2_2DOF_9999) == _hungarian_decisions(
-            d2, CHI2_2DOF_95, CHI2_2DOF_9999), (trial, d2)
-    assert 1000 < shortcut < 3000  # both paths were taken
 
 
 def test_exclusive_rejects_an_observation_near_a_free_landmark_outside_the_gate():

@@ -69,8 +69,8 @@ def decide_unpaired(d2: np.ndarray, pairing: Sequence[int], gate: float,
         new_landmark: distance from which an unpaired observation is a new landmark.
     """
     threshold = gate if new_landmark is None else new_landmark
-    free = np.ones(d2.shape[1], bool)
-    free[[j for j in pairing if j >= 0]] = False
+    taken = {j for j in pairing if j >= 0}
+    free = np.array([j not in taken for j in range(d2.shape[1])], bool)
     out = []
     for i, j in enumerate(pairing):
         if j >= 0:
@@ -99,49 +99,17 @@ def exclusive_nearest(d2: np.ndarray, gate: float, new_landmark: float | None = 
     pairing = [-1] * k
     if k and m:
         ok = d2 < gate
-        nearest = _separate_nearest(d2, ok) if k <= m else None
-        if nearest is not None:
-            pairing = nearest
-        else:
-            # a pairing outside the gate costs more than all gated ones together, so the
-            # assignment first maximises the number of gated pairings, then minimises their sum
-            big = gate * (k + 1)
-            cost = np.where(ok, d2, big)
-            from scipy.optimize import linear_sum_assignment  # here: only this rule needs scipy.optimize
+        # a pairing outside the gate costs more than all gated ones together, so the
+        # assignment first maximises the number of gated pairings, then minimises their sum
+        big = gate * (k + 1)
+        cost = np.where(ok, d2, big)
+        from scipy.optimize import linear_sum_assignment  # here: only this rule needs scipy.optimize
 
-            rows, cols = linear_sum_assignment(cost)
-            for i, j in zip(rows.tolist(), cols.tolist(), strict=True):
-                if ok[i, j]:
-                    pairing[i] = j
+        rows, cols = linear_sum_assignment(cost)
+        for i, j in zip(rows.tolist(), cols.tolist(), strict=True):
+            if ok[i, j]:
+                pairing[i] = j
     return decide_unpaired(d2, pairing, gate, new_landmark)
-
-
-def _separate_nearest(d2: np.ndarray, ok: np.ndarray) -> list[int] | None:
-    """The gated assignment when no two observations compete: each observation's nearest
-    gated landmark, if those are all different and each is clearly nearest; else ``None``.
-
-    Then no assignment can do better, every observation with a gated landmark gets one and
-    each takes its own minimum, so that assignment is the only optimum and the Hungarian
-    method (on at least as many landmarks as observations) returns it too. A runner-up
-    within a relative 1e-9 of the minimum hands the stamp to the Hungarian method, whose
-    floating-point sums could break such a near tie either way.
-    """
-    gated = ok.any(axis=1)
-    rows = np.flatnonzero(gated)
-    pairing = [-1] * d2.shape[0]
-    if rows.size == 0:
-        return pairing
-    sub = np.where(ok[rows], d2[rows], np.inf)
-    cols = sub.argmin(axis=1)
-    if len(set(cols.tolist())) < rows.size:
-        return None
-    best = sub[np.arange(rows.size), cols]
-    sub[np.arange(rows.size), cols] = np.inf
-    if not np.all(sub.min(axis=1) > best * (1.0 + 1e-9)):
-        return None
-    for i, j in zip(rows.tolist(), cols.tolist(), strict=True):
-        pairing[i] = j
-    return pairing
 
 
 def jcbb(d2: np.ndarray, joint_d2: Callable[[Sequence[tuple[int, int]]], float], gate: float,
