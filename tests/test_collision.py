@@ -160,3 +160,36 @@ def test_tracker_batch_equals_single_sequences():
         GoalTracker(np.zeros((0, 2)))
     with pytest.raises(ValueError):
         RotateToHeading(threshold=0.0)
+
+
+def test_the_distance_tables_do_not_depend_on_opencvs_thread_count():
+    # OpenCV's precise distance transform differs in the last bits between one thread (its
+    # sequential path: a one-CPU machine) and two or more; the suite always takes the latter
+    import cv2
+
+    from trajslam_bench.planning.distance import distance_transform
+
+    rng = np.random.default_rng(4)
+    spec = GridSpec(0.0, 0.0, 0.005, 400, 300)
+    grid = rng.choice(np.array([OCCUPIED, UNKNOWN, FREE], np.uint8), size=spec.shape, p=[0.01, 0.3, 0.69])
+    free = (grid != OCCUPIED).view(np.uint8)
+    before = cv2.getNumThreads()
+    results = {}
+    try:
+        for threads in (1, 2, 4):
+            cv2.setNumThreads(threads)
+            raw = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            cmap = ClearanceMap(grid, spec)
+            cmap.clearance(np.array([[1.0, 0.75]]))
+            results[threads] = (raw, distance_transform(free), cmap.tables()[1].copy(),
+                                cmap.tables(unknown=True)[1].copy(),
+                                FreeSpacePaths(grid, spec, (1.0, 0.75), 0.1, 0.05).distance)
+            assert cv2.getNumThreads() == threads  # left as it was
+    finally:
+        cv2.setNumThreads(before)
+    assert not np.array_equal(results[1][0], results[2][0])  # what the suite works around
+    assert np.array_equal(results[2][0], results[4][0])
+    for threads in (1, 4):
+        for ours, reference in zip(results[threads][1:], results[2][1:], strict=True):
+            assert np.array_equal(ours, reference)
+    assert np.array_equal(results[1][1], results[2][0])

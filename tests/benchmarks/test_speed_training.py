@@ -76,7 +76,11 @@ def test_env_steps_with_gradient_updates(benchmark, setup):
 @pytest.mark.parametrize("grid_pool", [1, 2])
 def test_one_gradient_step_high_level_map_view(benchmark, tmp_path, grid_pool):
     """One high-level gradient step on the 8-channel map view: the thesis's first layer (1) against
-    the pooled one (2, a quarter of that layer's work)."""
+    the pooled one (2, a quarter of that layer's work). As training runs it: one thread, the
+    allocator keeping its large freed blocks (which then holds for the rest of the process)."""
+    from trajslam_bench.training.allocator import keep_freed_memory
+
+    keep_freed_memory()
     th.set_num_threads(1)
     benchmark.group = "TD3 gradient step (high level, map view)"
     cfg = TrainConfig("high", "wall-1", 2000, str(tmp_path / "run"), learning_starts_episodes=0, n_envs=1,

@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from trajslam_bench.geometry import GridSpec
+from trajslam_bench.planning.distance import distance_transform
 
 __all__ = ["ClearanceMap", "BorrowedClearanceMap", "FootprintSweep", "sweep_footprint", "densify_path"]
 
@@ -147,7 +148,7 @@ class ClearanceMap:
         cap = self.horizon + cell
         if not blocked.any():
             return np.full(blocked.shape, cap, np.float32)
-        d = cv2.distanceTransform(np.logical_not(blocked).view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        d = distance_transform(np.logical_not(blocked).view(np.uint8))
         # from a cell's centre to its corner, so a point anywhere in the cell is not closer;
         # the offset (a float64 scalar) makes the rest float64: the clamps work in that one
         # buffer rather than in a temporary each

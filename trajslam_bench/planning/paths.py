@@ -19,6 +19,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from trajslam_bench.geometry import GridSpec
 from trajslam_bench.mapping.coarse import CoarseGrid, pooled
+from trajslam_bench.planning.distance import distance_transform
 
 __all__ = ["FreeSpacePaths"]
 
@@ -88,7 +89,7 @@ class FreeSpacePaths:
         self.spec = coarse.spec
         cell = self.spec.resolution
         if occupied.any():
-            gap = cv2.distanceTransform((~occupied).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * cell
+            gap = distance_transform((~occupied).astype(np.uint8)) * cell
         else:
             gap = np.full(occupied.shape, np.inf, np.float32)
         passable = free & (gap >= robot_radius)
