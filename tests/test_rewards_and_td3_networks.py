@@ -147,6 +147,11 @@ def test_a_pooled_grid_extractor_keeps_the_later_shapes_for_a_quarter_of_the_fir
         assert not th.allclose(pooled(obs), pooled(other))
     with pytest.raises(ValueError, match="grid_pool"):
         TrajSlamExtractor(space, grid_pool=3)
+    # the pooling is AvgPool2d(2)'s
+    from trajslam_bench.agents.td3_policy import MeanPool2x2
+
+    x = th.rand(3, 8, 72, 72)
+    th.testing.assert_close(MeanPool2x2()(x), th.nn.functional.avg_pool2d(x, 2))
     # the default configuration's kwargs are what they were before the option existed
     assert default_policy_kwargs("high")["features_extractor_kwargs"] == {"features_dim": 128}
     assert default_policy_kwargs("high", grid_pool=2)["features_extractor_kwargs"] == {"features_dim": 128,

@@ -204,7 +204,9 @@ def test_a_high_level_agent_trains_on_a_mixture_of_scenarios(tmp_path):
     from trajslam_bench.agents.sb3_policy import load_policy
 
     policy = load_policy(Path(result.manifest).parent / manifest["weights"], "high", manifest=manifest)
-    assert isinstance(policy.critic.features_extractor.grid[0], th.nn.AvgPool2d)
+    from trajslam_bench.agents.td3_policy import MeanPool2x2
+
+    assert isinstance(policy.critic.features_extractor.grid[0], MeanPool2x2)
     # the training episodes came from both members: the sequence's seeds, drawn as the mixture draws
     from trajslam_bench.world.scenarios import get_scenario
     mix = get_scenario("wall-1+maze")
