@@ -28,16 +28,22 @@ def setup(request, tmp_path_factory):
     th.set_num_threads(1)
     cfg = TrainConfig(level, LEVELS[level], 2000, str(tmp_path_factory.mktemp(level)), learning_starts_episodes=0)
     venv = make_vec_env(level, cfg.env_options(), cfg.seed, cfg.n_envs)
-    model: TD3 = _make_model(cfg, venv, tmp_path_factory.mktemp("tb"))
+    yield level, venv, _model_with_transitions(cfg, venv, tmp_path_factory.mktemp("tb"))
+    venv.close()
+
+
+def _model_with_transitions(cfg: TrainConfig, venv, tb) -> TD3:
+    """The training run's model with 8 vector steps of real transitions in its replay buffer
+    (a batch samples them with replacement)."""
+    model: TD3 = _make_model(cfg, venv, tb)
     model._setup_learn(10, None)
     obs = venv.reset()
-    for _ in range(8):  # real transitions (a batch samples them with replacement)
+    for _ in range(8):
         actions = np.stack([venv.action_space.sample() for _ in range(venv.num_envs)])
         new, rewards, dones, infos = venv.step(actions)
         model.replay_buffer.add(obs, new, actions, rewards, dones, infos)
         obs = new
-    yield level, venv, model
-    venv.close()
+    return model
 
 
 def _vector_step(venv):
@@ -87,14 +93,7 @@ def test_one_gradient_step_high_level_map_view(benchmark, tmp_path, grid_pool):
                       grid_pool=grid_pool, env_kwargs={"grid_view": "maps"})
     venv = make_vec_env("high", cfg.env_options(), cfg.seed, cfg.n_envs)
     try:
-        model: TD3 = _make_model(cfg, venv, tmp_path / "tb")
-        model._setup_learn(10, None)
-        obs = venv.reset()
-        for _ in range(8):
-            actions = np.stack([venv.action_space.sample() for _ in range(venv.num_envs)])
-            new, rewards, dones, infos = venv.step(actions)
-            model.replay_buffer.add(obs, new, actions, rewards, dones, infos)
-            obs = new
+        model = _model_with_transitions(cfg, venv, tmp_path / "tb")
         benchmark.pedantic(lambda: model.train(gradient_steps=1, batch_size=256), rounds=12, warmup_rounds=2,
                            iterations=1)
         if benchmark.stats is not None:

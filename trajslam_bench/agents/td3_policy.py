@@ -87,7 +87,6 @@ class TrajSlamExtractor(BaseFeaturesExtractor):
             n += 6 + _shape(observation_space["prev_action"])[0]  # start and target in the robot frame (x, y, r)
         if grid_pool not in (1, 2):
             raise ValueError(f"grid_pool must be 1 or 2, got {grid_pool!r}")
-        self.grid_pool = int(grid_pool)
         if self.has_grid:
             g = _shape(observation_space["grid"])
             k1, k2, k3 = grid_channels
