@@ -29,7 +29,7 @@ from trajslam_bench.planning import NoValidSensingLocation
 from trajslam_bench.planning.paths import FreeSpacePaths
 from trajslam_bench.planning.sensing import prefetch_placements
 
-__all__ = ["polar_to_action", "RandomSensing", "NearestLandmark", "FrontierExploration", "PrescribedSensing"]
+__all__ = ["polar_to_action", "carrot_action", "RandomSensing", "NearestLandmark", "FrontierExploration", "PrescribedSensing"]
 
 
 def polar_to_action(distance: float, angle: float, sensing: SensingConfig) -> np.ndarray:
@@ -341,27 +341,33 @@ class FrontierExploration(Agent):
         return kept[best] if gains[best] >= gains[0] * (1 + self.view_gain) else kept[0]
 
     def _carrot(self, context: DecisionContext, path: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """The action whose sensing location lies farthest along ``path`` (a pure-pursuit carrot).
+        return carrot_action(context, path, target, self.carrot_tolerance, self.carrot_stride)
 
-        Path points within ``d_max`` are tried from the farthest back; the first whose
-        action the episode would place on the point itself (within ``carrot_tolerance``)
-        wins. Without one the action aims straight at ``target`` and the episode snaps it.
-        """
-        position = np.asarray(context.pose, float)[:2]
-        if len(path):
-            near = np.linalg.norm(path - position, axis=1) <= context.sensing.d_max
-            reach = int(np.argmin(near)) if not near.all() else len(path)  # the first point beyond d_max
-            for j in range(reach - 1, 0, -self.carrot_stride):
-                if np.linalg.norm(path[j] - position) < context.sensing.d_min:
-                    break
-                action = _aim(context, path[j])
-                try:
-                    loc = context.sensing_location(action)
-                except NoValidSensingLocation:
-                    break
-                if np.linalg.norm(loc.position - path[j]) <= self.carrot_tolerance:
-                    return action
-        return _aim(context, target)
+
+def carrot_action(context: DecisionContext, path: np.ndarray, target: np.ndarray, tolerance: float = 0.03,
+                  stride: int = 2) -> np.ndarray:
+    """The action whose sensing location lies farthest along ``path`` (a pure-pursuit carrot).
+
+    Path points within ``d_max`` of the robot are tried from the farthest back, every
+    ``stride``-th; the first whose action the episode would place on the point itself
+    (within ``tolerance`` m) wins. Without one the action aims straight at ``target`` and
+    the episode snaps it.
+    """
+    position = np.asarray(context.pose, float)[:2]
+    if len(path):
+        near = np.linalg.norm(path - position, axis=1) <= context.sensing.d_max
+        reach = int(np.argmin(near)) if not near.all() else len(path)  # the first point beyond d_max
+        for j in range(reach - 1, 0, -stride):
+            if np.linalg.norm(path[j] - position) < context.sensing.d_min:
+                break
+            action = _aim(context, path[j])
+            try:
+                loc = context.sensing_location(action)
+            except NoValidSensingLocation:
+                break
+            if np.linalg.norm(loc.position - path[j]) <= tolerance:
+                return action
+    return _aim(context, target)
 
 
 def visible_unknown_area(grid: np.ndarray, spec, points: np.ndarray, max_range: float, cell_size: float = 0.02,

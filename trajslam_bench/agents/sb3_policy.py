@@ -170,7 +170,8 @@ def trained_config(manifest: Mapping[str, Any] | None):
     """The episode settings a checkpoint's observations were built with, as far as they matter here.
 
     Only the grid view is taken from the manifest's training ``config.env_kwargs``; every
-    other observation setting must be the default, which the layout fingerprint checks.
+    other observation setting must be the default, which the layout fingerprint checks
+    (the way the action is read is :func:`trained_high_action`).
     """
     from trajslam_bench.envs.episode import EpisodeConfig
 
@@ -178,6 +179,17 @@ def trained_config(manifest: Mapping[str, Any] | None):
     view = env.get("grid_view", "egocentric")
     return EpisodeConfig(grid_view=view) if isinstance(view, str) and view in PLAYABLE_GRID_VIEWS \
         else EpisodeConfig()
+
+
+def trained_high_action(manifest: Mapping[str, Any] | None) -> str:
+    """How a checkpoint's high-level actions are read: the manifest's training ``config.high_action``."""
+    from trajslam_bench.agents.map_goal import HIGH_ACTIONS
+
+    action = ((manifest or {}).get("config") or {}).get("high_action", "polar")
+    if action not in HIGH_ACTIONS:
+        raise CheckpointError(f"its manifest reads the action as {action!r}; this suite knows "
+                              f"{', '.join(map(repr, HIGH_ACTIONS))}")
+    return action
 
 
 def check_json_spaces(data: dict, level: str, path: str | Path, config=None) -> None:
@@ -372,6 +384,7 @@ class SB3Policy(Agent):
         self.algo = algo or info.get("algo", "td3")
         self.manifest = info
         self.grid_view = trained_config(info).grid_view if self.level == "high" else None
+        self.high_action = trained_high_action(info) if self.level == "high" else "polar"
         check_sha256(weights, info.get("sha256"))  # before any byte of the weights is interpreted
         self._check_fingerprint(weights, info)
         trust = trust_pickle_default() if trust_pickle is None else bool(trust_pickle)
@@ -394,7 +407,8 @@ class SB3Policy(Agent):
         from trajslam_bench.envs.observations import observation_fingerprint
 
         config = trained_config(info)
-        now = observation_fingerprint(self.level, config)
+        now = observation_fingerprint(self.level, config, trained_high_action(info) if self.level == "high"
+                                      else "polar")
         if trained_on != now:
             view = f" with grid view {config.grid_view!r}" if self.level == "high" else ""
             raise CheckpointError(f"{weights}: trained on observation layout {trained_on}, the {self.level} level's "
@@ -408,14 +422,28 @@ class SB3Policy(Agent):
             torch.manual_seed(int(seed) % (2**31))
 
     def act(self, observation, context: DecisionContext | None = None) -> np.ndarray:
-        """The policy's action for ``observation`` (the level's Gymnasium observation)."""
+        """The policy's action for ``observation`` (the level's Gymnasium observation).
+
+        A policy trained on goal actions (``high_action="goal"``) returns the polar action
+        its goal plans to (:func:`~trajslam_bench.agents.map_goal.goal_to_action`), which
+        every track's episodes take.
+        """
+        needs = [why for why, on in (("observes map channels it draws", self.grid_view == "maps"),
+                                     ("plans its goals on the map", self.high_action == "goal")) if on]
+        if needs and context is None:
+            raise ValueError(f"{self.name} {' and '.join(needs)} from the decision context; pass the context")
         if self.grid_view == "maps":
-            if context is None:
-                raise ValueError(f"{self.name} observes map channels it draws from the decision context; "
-                                 f"pass the context")
             from trajslam_bench.envs.observations import context_grid
 
             observation = {**observation, "grid": context_grid(context)}
+        action = self._policy_action(observation)
+        if self.high_action == "goal":
+            from trajslam_bench.agents.map_goal import goal_to_action
+
+            return goal_to_action(cast(DecisionContext, context), action).action
+        return action
+
+    def _policy_action(self, observation) -> np.ndarray:
         if self.deterministic:
             if self._actor is None:
                 from trajslam_bench.agents.inference import CPUIndependentActor

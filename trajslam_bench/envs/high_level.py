@@ -1,8 +1,10 @@
 """``trajslam_bench/HighLevel-v0``: one step = one sensing location, reached by a low-level planner.
 
 The agent picks a sensing location in polar form around the robot (thesis 4.3.2; invalid
-directions snap to the LIDAR's valid region, distances are clipped to it); a pluggable
-low-level planner shapes the trajectory there. Reward (eq. 4.11):
+directions snap to the LIDAR's valid region, distances are clipped to it), or with
+``high_action="goal"`` a long-term goal on the map that a planner leads it towards
+(:mod:`trajslam_bench.agents.map_goal`); a pluggable low-level planner shapes the
+trajectory there. Reward (eq. 4.11):
 ``100 - 100 * L_undiscovered / L_all`` after the trajectory, ``collision_penalty_high``
 (-200) on a collision. An episode has at most ``n_trajectories`` (10) steps and ends when
 every landmark is discovered. Other rewards (the landmarks found on this trajectory, the
@@ -17,6 +19,7 @@ from collections.abc import Mapping
 import numpy as np
 from gymnasium import spaces
 
+from trajslam_bench.agents.map_goal import HIGH_ACTIONS, goal_to_action
 from trajslam_bench.contract import DEFAULT_PARTNER, Agent
 from trajslam_bench.envs.episode import EpisodeConfig
 from trajslam_bench.envs.episode_env import EpisodeEnv
@@ -40,6 +43,9 @@ class HighLevelEnv(EpisodeEnv):
         reward: ``"landmarks"`` (eq. 4.11, the default), ``"new-landmarks"``, ``"explored"``
             or terms joined by ``+`` (see :mod:`trajslam_bench.envs.rewards`).
         reward_weights: weight per reward term (default 1 each).
+        high_action: ``"polar"`` (the thesis's sensing location, the default) or ``"goal"``: the
+            action is a goal on the map (:func:`~trajslam_bench.agents.map_goal.goal_to_action`
+            turns it into the polar action the episode takes).
         config: further :class:`EpisodeConfig` fields.
         render_mode: ``None``, ``"rgb_array"`` (the picture of the last tick) or
             ``"rgb_array_list"`` (every tick's frame); see
@@ -56,12 +62,18 @@ class HighLevelEnv(EpisodeEnv):
       ``distance_clipped``, ``backed_off`` (bools); the trajectory's metrics, the same keys
       as :class:`~trajslam_bench.envs.LowLevelEnv`'s (``index`` -1, counts 0, metrics nan
       when no trajectory ran), ``predicted_collision`` among them; ``coverage`` (float) and
-      ``aborted`` (str, ``""`` unless a fault or no valid sensing location ended the episode).
+      ``aborted`` (str, ``""`` unless a fault or no valid sensing location ended the episode);
+      with ``high_action="goal"`` also ``goal``, the world point the action named, and
+      ``goal_target``, the reachable point nearest it that the plan leads to (``(2,)`` each).
     """
 
     def __init__(self, scenario: str = "landmarks-15", low: str | Agent = DEFAULT_PARTNER["high"],
                  render_mode: str | None = None, reward: str = "landmarks",
-                 reward_weights: Mapping[str, float] | None = None, **config: Any) -> None:
+                 reward_weights: Mapping[str, float] | None = None, high_action: str = "polar",
+                 **config: Any) -> None:
+        if high_action not in HIGH_ACTIONS:
+            raise ValueError(f"high_action must be one of {', '.join(map(repr, HIGH_ACTIONS))}, got {high_action!r}")
+        self.high_action = high_action
         self.reward_spec = parse_reward(reward, "high", reward_weights)
         super().__init__(EpisodeConfig(scenario=scenario, **config), render_mode)
         self._explored = ExploredShare() if "explored" in self.reward_spec.terms else None
@@ -86,7 +98,9 @@ class HighLevelEnv(EpisodeEnv):
         coverage_before = ep.coverage
         explored_before = self._explored(ep) if self._explored is not None else 0.0
         n_before = ep.n_done
-        placed = ep.set_target(np.asarray(action, dtype=float))
+        action = np.asarray(action, dtype=float)
+        plan = goal_to_action(ep.context("high"), action) if self.high_action == "goal" else None
+        placed = ep.set_target(plan.action if plan is not None else action)
         end = None
         if not ep.done:
             ep.run_trajectory(choose_trajectory_action(ep, self.low))
@@ -94,6 +108,8 @@ class HighLevelEnv(EpisodeEnv):
         # a back-off that touched a wall is scored as this step's trajectory
         result = ep.trajectories[-1] if ep.n_done > n_before else None
         info: dict = {"sensing": sensing_info(placed), **trajectory_info(result, end)}
+        if plan is not None:
+            info.update(goal=plan.goal.copy(), goal_target=plan.target.copy())
         if ep.collided:
             reward = self.config.collision_penalty_high
         else:

@@ -114,16 +114,22 @@ def _lidar(episode) -> np.ndarray:
     return np.clip(episode.frame.scan_ranges / r, 0.0, 1.0).astype(np.float32)
 
 
-def observation_layout(level: str, config) -> dict:
+def observation_layout(level: str, config, high_action: str = "polar") -> dict:
     """What an agent of ``level`` observes and how its action is read, for an :class:`EpisodeConfig`.
 
     The spaces' keys, shapes, dtypes and bounds, plus the settings that change what the
     numbers mean (LIDAR fan, landmark slots, grid view, trajectory kind and scale, the
-    sensing-location range). Two configurations with the same layout can run each other's
-    trained agents.
+    sensing-location range, and a high-level action read as a goal on the map,
+    :mod:`trajslam_bench.agents.map_goal`). Two configurations with the same layout can run
+    each other's trained agents.
     """
+    from trajslam_bench.agents.map_goal import HIGH_ACTIONS
+
     if level not in ("high", "low"):
         raise ValueError(f"level must be 'high' or 'low', got {level!r}")
+    if high_action not in HIGH_ACTIONS or (level == "low" and high_action != "polar"):
+        raise ValueError(f"high_action must be one of {', '.join(map(repr, HIGH_ACTIONS))} (high level only), "
+                         f"got {high_action!r}")
     lidar = config.lidar
     space = (high_level_space(config.max_landmarks, lidar.n_rays, grid_view=config.grid_view) if level == "high"
              else low_level_space(config.max_landmarks, lidar.n_rays))
@@ -134,13 +140,15 @@ def observation_layout(level: str, config) -> dict:
                       "max_range": float(lidar.max_range)},
             "max_landmarks": int(config.max_landmarks), "grid_view": config.grid_view if level == "high" else None,
             "trajectory": config.trajectory, "action_scale": float(config.action_scale),
-            "sensing": [float(config.sensing.d_min), float(config.sensing.d_max)]}
+            "sensing": [float(config.sensing.d_min), float(config.sensing.d_max)],
+            # named only where it is not the thesis's polar action: earlier layouts keep their fingerprints
+            **({"high_action": high_action} if high_action != "polar" else {})}
 
 
-def observation_fingerprint(level: str, config) -> str:
+def observation_fingerprint(level: str, config, high_action: str = "polar") -> str:
     """A short hash of :func:`observation_layout` (16 hex digits)."""
     import hashlib
     import json
 
-    text = json.dumps(observation_layout(level, config), sort_keys=True)
+    text = json.dumps(observation_layout(level, config, high_action), sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]

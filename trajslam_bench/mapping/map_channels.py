@@ -32,13 +32,18 @@ import numpy as np
 
 from trajslam_bench.geometry import GridSpec
 
-__all__ = ["MAP_CHANNELS", "map_channels"]
+__all__ = ["MAP_CHANNELS", "map_channels", "arena_reach"]
 
 MAP_CHANNELS = ("occupied", "explored", "robot", "path", "local occupied", "local explored", "local robot",
                 "local path")
 """Names of the channels :func:`map_channels` returns, in order."""
 
 _OCCUPIED, _UNKNOWN = 0, 127
+
+
+def arena_reach(spec: GridSpec) -> float:
+    """Half the side (m) of the arena-scale window: the grid's diagonal, so the whole map is in view."""
+    return math.hypot(spec.width, spec.height) * spec.resolution
 
 
 def _planes(grid: np.ndarray, spec: GridSpec, pose: np.ndarray, path: np.ndarray,
@@ -120,7 +125,6 @@ def map_channels(grid: np.ndarray, spec: GridSpec, pose, path, robot_radius: flo
     if size < 1 or not local_m > 0:
         raise ValueError("size must be >= 1 and local_m > 0")
     points = np.asarray(path, float).reshape(-1, 2)
-    extent = math.hypot(spec.width, spec.height) * spec.resolution
-    arena = _window(grid, spec, pose, points, robot_radius, 2.0 * extent, size)
+    arena = _window(grid, spec, pose, points, robot_radius, 2.0 * arena_reach(spec), size)
     local = _window(grid, spec, pose, points, robot_radius, local_m, size)
     return np.concatenate((arena, local), axis=2).transpose(2, 0, 1).copy()

@@ -115,6 +115,10 @@ class TrainConfig:
                                     "1 is the thesis's network", type=positive)
     net_arch: tuple[int, ...] = setting((128, 128), doc="hidden layers of the actor and critic heads", type=ints,
                                         kind="list")
+    high_action: str = setting("polar", doc="high level: how the action is read: 'polar' (the thesis's sensing "
+                                            "location around the robot) or 'goal' (a long-term goal on the map, "
+                                            "planned to through the known free space)",
+                               choices=("polar", "goal"))
     critic_encoder: bool = setting(True, doc="give actor and critic their own extractors (default: the actor "
                                              "reads the critic's)", flag="--separate-extractors", kind="off-switch")
     overlap: bool = setting(False, doc="step the environments in their own processes while the learner runs the "
@@ -161,6 +165,10 @@ class TrainConfig:
             raise ValueError(f"grid_pool must be 1 or 2, got {self.grid_pool!r}")
         if self.grid_pool != 1 and self.level != "high":
             raise ValueError("grid_pool applies to the high level's grid view; the low level has no grid")
+        if self.high_action not in ("polar", "goal"):
+            raise ValueError(f"high_action must be 'polar' or 'goal', got {self.high_action!r}")
+        if self.high_action != "polar" and self.level != "high":
+            raise ValueError("high_action applies to the high level; the low level's action is a trajectory")
         if self.learning_starts_episodes < 0:
             raise ValueError(f"learning_starts_episodes must be >= 0, got {self.learning_starts_episodes!r}")
         if self.max_minutes is not None and not self.max_minutes > 0:
@@ -208,6 +216,8 @@ class TrainConfig:
                 kw["collision_penalty_low"] = float(self.collision_penalty)
         else:
             kw["low"] = self.partner
+            if self.high_action != "polar":
+                kw["high_action"] = self.high_action
             if self.collision_penalty is not None:
                 kw["collision_penalty_high"] = float(self.collision_penalty)
         return kw
@@ -217,7 +227,7 @@ class TrainConfig:
         keys = ("batch_size", "gamma", "tau", "learning_rate", "learning_starts_episodes", "policy_noise",
                 "noise_clip", "policy_delay", "action_noise", "action_prior", "action_prior_steps", "prior_action",
                 "train_freq", "gradient_steps", "buffer_size",
-                "features_dim", "net_arch", "critic_encoder", "n_envs", "overlap", "grid_pool")
+                "features_dim", "net_arch", "critic_encoder", "n_envs", "overlap", "grid_pool", "high_action")
         out = {k: getattr(self, k) for k in keys}
         out["net_arch"] = list(self.net_arch)
         out["prior_action"] = list(self.prior_action) if self.prior_action is not None else None

@@ -1,0 +1,93 @@
+"""A goal on the map as a high-level action: Active Neural SLAM's long-term goal, planned to.
+
+The thesis's high-level action is a sensing location in polar form, at most ``d_max``
+(0.5 m) from the robot, so a policy can only ever pick among the places it could reach in
+one trajectory. Active Neural SLAM's global policy instead picks a *long-term goal* anywhere
+on the map and leaves the way there to a planner. With ``high_action="goal"`` the
+high-level action ``(a0, a1)`` in ``[-1, 1]^2`` is such a goal, in the frame of the
+arena-scale map channels (:mod:`trajslam_bench.mapping.map_channels`):
+
+* ``a0`` forward and ``a1`` to the left of the robot, in units of the arena window's half
+  side (:func:`~trajslam_bench.mapping.map_channels.arena_reach`, the grid's diagonal),
+  so ``(1, 1)`` is the window's top-left pixel and every point of the map is in reach
+  from anywhere in it;
+* the goal is moved to the point nearest it that is reachable through the known free
+  space (:class:`~trajslam_bench.planning.paths.FreeSpacePaths`, as ``frontier`` plans):
+  a goal in unexplored space becomes the edge of the explored space closest to it;
+* the sensing location is the farthest point along the shortest path there that the
+  episode would place where it lies (the pure-pursuit carrot ``frontier`` uses,
+  :func:`~trajslam_bench.agents.high_level.carrot_action`).
+
+What reaches the episode is still a polar action, so a goal policy plays every track: the
+Gymnasium environment converts its learner's actions with :func:`goal_to_action`, and a
+trained agent converts its own (:class:`~trajslam_bench.agents.sb3_policy.SB3Policy`).
+Everything here reads only the decision context (the estimated map and pose).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from trajslam_bench.contract import DecisionContext
+from trajslam_bench.mapping.coarse import pooled
+from trajslam_bench.mapping.map_channels import arena_reach
+from trajslam_bench.planning.paths import FreeSpacePaths
+
+__all__ = ["HIGH_ACTIONS", "GoalPlan", "goal_point", "goal_to_action"]
+
+HIGH_ACTIONS = ("polar", "goal")
+"""How a high-level policy's action is read: a polar sensing location (the thesis's) or a goal on the map."""
+
+CELL_SIZE = 0.02
+"""Planning cell (m), ``frontier``'s."""
+
+
+@dataclass(frozen=True)
+class GoalPlan:
+    """How a goal action became a sensing-location action.
+
+    Attributes:
+        action: the polar action the episode receives.
+        goal: the world point the goal action names.
+        target: the reachable point nearest ``goal`` that the path leads to.
+        path: ``(k, 2)`` the shortest path from the robot to ``target`` (cell centres).
+    """
+
+    action: np.ndarray
+    goal: np.ndarray
+    target: np.ndarray
+    path: np.ndarray
+
+
+def goal_point(pose, action, reach: float) -> np.ndarray:
+    """The world point of goal action ``(a0, a1)``: ``a0 * reach`` ahead of the robot and ``a1 * reach`` to its left."""
+    x, y, theta = (float(v) for v in np.asarray(pose, float).reshape(-1)[:3])
+    a = np.clip(np.asarray(action, float).reshape(-1), -1.0, 1.0)
+    if a.shape != (2,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"a goal action is 2 finite numbers, got {action!r}")
+    forward, left = a * reach
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([x + c * forward - s * left, y + s * forward + c * left])
+
+
+def goal_to_action(context: DecisionContext, action, cell_size: float = CELL_SIZE) -> GoalPlan:
+    """Plan from the robot to goal ``action`` over the known free space; the polar action of the first leg.
+
+    Raises:
+        ValueError: an action that is not 2 finite numbers.
+    """
+    from trajslam_bench.agents.high_level import carrot_action  # high_level's agents import this module's users
+
+    goal = goal_point(context.pose, action, arena_reach(context.grid_spec))
+    position = np.asarray(context.pose, float)[:2]
+    coarse = pooled(context.grid, context.grid_spec, cell_size)
+    paths = FreeSpacePaths(context.grid, context.grid_spec, position, context.safety.margin,
+                           context.safety.robot_radius, cell_size=cell_size, coarse=coarse)
+    rows, cols = np.nonzero(np.isfinite(paths.distance))
+    centres = paths.spec.to_world(np.column_stack((cols, rows)))
+    # the first of the nearest in row-major order: a tie always goes the same way
+    target = centres[int(np.argmin(np.sum((centres - goal) ** 2, axis=1)))]
+    path = paths.path_to(target)
+    return GoalPlan(carrot_action(context, path, target), goal, target, path)
