@@ -207,3 +207,28 @@ def test_verify_refuses_a_folder_without_records(tmp_path):
     with pytest.raises(FileNotFoundError, match="no records.json.gz"):
         verify_leaderboard(tmp_path, progress=False)
     assert main(["verify", str(tmp_path), "--quiet"]) == 2
+
+
+@pytest.mark.slow
+def test_a_leaderboard_from_committed_records_scores_only_the_agents_that_changed(tmp_path, capsys):
+    first = tmp_path / "first"
+    args = dict(episodes=1, workers=1, pictures=False, progress=False)
+    run_leaderboard(["wall-1-low"], ["shortest-path", "random"], out=first, **args)
+    committed = {(r["low"], r["seed"]): r for r in load_records(first)}
+    # the store (.cache/) lost, as on a fresh clone: nothing runs again, to the wall time of each episode
+    again = run_leaderboard(["wall-1-low"], ["shortest-path", "random"], out=tmp_path / "second", from_records=first,
+                            **args)
+    assert len(again) == 10 and all(r.as_dict() == committed[(r.low, r.seed)] for r in again)
+    # an agent of another version since: its episodes run again (the same numbers, other wall times), the rest not
+    manifest = json.loads((first / "manifest.json").read_text())
+    next(a for a in manifest["agents"] if a["name"] == "random")["version"] = "0"
+    (first / "manifest.json").write_text(json.dumps(manifest))
+    third = run_leaderboard(["wall-1-low"], ["shortest-path", "random"], out=tmp_path / "third", from_records=first,
+                            **args)
+    for r in third:
+        old = committed[(r.low, r.seed)]
+        assert (r.as_dict() == old) == (r.low == "shortest-path"), r.low
+        assert r.rmse_landmarks == old["rmse_landmarks"]
+    assert main(["leaderboard", "--tracks", "wall-1-low", "--out", str(tmp_path / "x"), "--quiet",
+                 "--from-records", str(tmp_path / "nowhere")]) == 2
+    assert "--from-records needs a leaderboard folder" in capsys.readouterr().err

@@ -272,7 +272,8 @@ def test_every_training_setting_is_a_train_option_and_a_run_s_command_parses_bac
                       batch_size=16, gamma=0.9, tau=0.01, learning_rate=0.001, learning_starts_episodes=2,
                       policy_noise=0.3, noise_clip=0.4, policy_delay=3, action_noise=0.2, action_prior=0.5,
                       action_prior_steps=40, prior_action=(0.1, -0.123456789), train_freq=2, gradient_steps=3, buffer_size=1000,
-                      features_dim=32, net_arch=(32, 16), critic_encoder=False, overlap=True, grid_pool=2, eval_every=10,
+                      features_dim=32, net_arch=(32, 16), critic_encoder=False, overlap=True, grid_pool=2, high_action="goal",
+                      eval_every=10,
                       eval_episodes=2,
                       eval_seed=8, checkpoint_every=20, torch_threads=2, max_minutes=1.5,
                       env_kwargs={"n_trajectories": 4, "trajectory": "cubic", "known_correspondence": True})

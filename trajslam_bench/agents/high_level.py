@@ -29,7 +29,8 @@ from trajslam_bench.planning import NoValidSensingLocation
 from trajslam_bench.planning.paths import FreeSpacePaths
 from trajslam_bench.planning.sensing import prefetch_placements
 
-__all__ = ["polar_to_action", "carrot_action", "RandomSensing", "NearestLandmark", "FrontierExploration", "PrescribedSensing"]
+__all__ = ["polar_to_action", "carrot_action", "RandomSensing", "NearestLandmark", "FrontierExploration",
+           "PrescribedSensing"]
 
 
 def polar_to_action(distance: float, angle: float, sensing: SensingConfig) -> np.ndarray:

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from trajslam_bench.agents.high_level import carrot_action
 from trajslam_bench.contract import DecisionContext
 from trajslam_bench.mapping.coarse import pooled
 from trajslam_bench.mapping.map_channels import arena_reach
@@ -78,8 +79,6 @@ def goal_to_action(context: DecisionContext, action, cell_size: float = CELL_SIZ
     Raises:
         ValueError: an action that is not 2 finite numbers.
     """
-    from trajslam_bench.agents.high_level import carrot_action  # high_level's agents import this module's users
-
     goal = goal_point(context.pose, action, arena_reach(context.grid_spec))
     position = np.asarray(context.pose, float)[:2]
     coarse = pooled(context.grid, context.grid_spec, cell_size)

@@ -34,13 +34,13 @@ from trajslam_bench.seeding import TEST_SEEDS
 from trajslam_bench.bench.harness import BACKENDS, DECISION_TIMEOUT_S, contenders, evaluate, plan
 from trajslam_bench.io import atomic_write_bytes, atomic_write_text, git_commit, strict_json
 from trajslam_bench.bench.records import TIDY_COLUMNS, EpisodeRecord, RunManifest, tidy_row
-from trajslam_bench.bench.store import ResultStore
+from trajslam_bench.bench.store import ResultStore, episode_key
 from trajslam_bench.bench.tracks import Track, get_track, tracks as all_tracks
 from trajslam_bench.contract import Level
 from trajslam_bench.registry import AgentSpec
 
-__all__ = ["run_leaderboard", "write_leaderboard", "load_records", "LEADERBOARD_DIR", "RECORDS_JSON", "track_rows",
-           "METRIC_LABELS"]
+__all__ = ["run_leaderboard", "write_leaderboard", "load_records", "store_records", "LEADERBOARD_DIR", "RECORDS_JSON",
+           "track_rows", "METRIC_LABELS"]
 
 LEADERBOARD_DIR = Path("leaderboard")
 STORE_NAME = ".cache/records.jsonl"
@@ -293,6 +293,48 @@ def load_records(folder: str | Path) -> list[dict]:
     return json.loads(gzip.decompress((Path(folder) / RECORDS_JSON).read_bytes()))
 
 
+def store_records(folder: str | Path, store: ResultStore) -> int:
+    """Put a leaderboard folder's committed episodes into ``store``, keyed as they were scored.
+
+    Each record of ``records.json.gz`` gets the key of the track version and the agent
+    version and source that the folder's ``manifest.json`` says scored it, so a run over
+    the store re-scores exactly the episodes whose track or agent changed since (another
+    version, other weights) and the ones it never held. Keys the store holds already keep
+    their record.
+
+    Returns:
+        How many records were added.
+
+    Raises:
+        FileNotFoundError: ``folder`` has no ``records.json.gz`` or ``manifest.json``.
+        ValueError: a record names a track or agent its manifest does not list.
+    """
+    folder = Path(folder)
+    for name in (RECORDS_JSON, "manifest.json"):
+        if not (folder / name).is_file():
+            raise FileNotFoundError(f"{folder / name}: no such file; --from-records needs a leaderboard folder that "
+                                    f"trajslam-bench leaderboard wrote")
+    manifest = json.loads((folder / "manifest.json").read_text())
+    versions = {t["name"]: (int(t["version"]), t["level"]) for t in manifest["tracks"]}
+    agents = {(a["level"], a["name"]): a for a in manifest["agents"]}
+    new = []
+    for row in load_records(folder):
+        if row["track"] not in versions:
+            raise ValueError(f"{folder}: a record of track {row['track']!r}, which its manifest does not list")
+        version, level = versions[row["track"]]
+        agent = agents.get((level, row[level]))
+        if agent is None:
+            raise ValueError(f"{folder}: a record of the {level}-level agent {row[level]!r}, which its manifest "
+                             f"does not list")
+        key = episode_key(row["track"], version, level, agent["name"], agent["version"], row["seed"], row["episode"],
+                          agent["source"])
+        if key not in store:
+            new.append((key, EpisodeRecord.from_dict(row)))
+    if new:
+        store.add_many(new)
+    return len(new)
+
+
 def make_manifest(tracks: Sequence[Track], specs: Sequence[AgentSpec]) -> RunManifest:
     """The run manifest of scoring ``specs`` on ``tracks``."""
     from dataclasses import asdict
@@ -353,7 +395,8 @@ def run_leaderboard(track_names: Iterable[str] | None = None, agent_names: Itera
                     episodes: int | None = None, out: str | Path = LEADERBOARD_DIR, workers: int | None = None,
                     resume: bool = True, pictures: bool = True, progress: bool = True, backend: str = "local",
                     ray_address: str | None = None, decision_timeout: float | None = DECISION_TIMEOUT_S,
-                    episode_timeout: float | None = None, seeds: Sequence[int] | None = None) -> list[EpisodeRecord]:
+                    episode_timeout: float | None = None, seeds: Sequence[int] | None = None,
+                    from_records: str | Path | None = None) -> list[EpisodeRecord]:
     """Score agents on tracks and write the leaderboard (see the module docstring).
 
     Args:
@@ -371,6 +414,9 @@ def run_leaderboard(track_names: Iterable[str] | None = None, agent_names: Itera
         seeds: protocol seeds instead of each track's five test seeds (:meth:`Track.on_seeds`);
             the pages' per-seed columns follow them. Seeds other than the test seeds make a
             held-out check, for choosing among trained agents without looking at the test.
+        from_records: a leaderboard folder (the committed ``leaderboard/``) whose episodes
+            are put into the store first (:func:`store_records`), so only what changed since
+            it was scored runs.
 
     Raises:
         KeyError: an unknown track or agent name.
@@ -403,6 +449,11 @@ def run_leaderboard(track_names: Iterable[str] | None = None, agent_names: Itera
     out = Path(out)
     store_path = out / STORE_NAME
     store = ResultStore(store_path, fresh=not resume)
+    if from_records is not None:
+        try:
+            store_records(from_records, store)
+        finally:
+            store.release()  # evaluate() takes the lock again
     tasks = plan(tracks, specs)
     records = evaluate(tasks, store, workers=workers, progress=progress, backend=backend, ray_address=ray_address,
                        decision_timeout=decision_timeout, episode_timeout=episode_timeout)

@@ -244,11 +244,18 @@ class ResultStore:
 
     def add(self, key: str, record: EpisodeRecord) -> None:
         """Append one record and flush it to disk (taking the writer's lock first, if not held)."""
+        self.add_many([(key, record)])
+
+    def add_many(self, items: Iterable[tuple[str, EpisodeRecord]]) -> None:
+        """Append ``(key, record)`` pairs with one flush to disk (taking the writer's lock first, if not held)."""
         self.acquire()
-        row = record.as_dict()
-        line = json.dumps({"key": key, "record": row, "sha256": _digest(key, row)}, allow_nan=False)
+        items = list(items)
+        lines = []
+        for key, record in items:
+            row = record.as_dict()
+            lines.append(json.dumps({"key": key, "record": row, "sha256": _digest(key, row)}, allow_nan=False) + "\n")
         with open(self.path, "a", encoding="utf-8") as fh:
-            fh.write(line + "\n")
+            fh.writelines(lines)
             fh.flush()
             os.fsync(fh.fileno())
-        self._records[key] = record
+        self._records.update(items)

@@ -78,7 +78,8 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
                                   resume=not args.fresh, pictures=not args.no_pictures, progress=not args.quiet,
                                   backend=args.backend, ray_address=args.ray_address,
                                   decision_timeout=args.decision_timeout or None,
-                                  episode_timeout=args.episode_timeout or None, seeds=args.seeds)
+                                  episode_timeout=args.episode_timeout or None, seeds=args.seeds,
+                                  from_records=args.from_records)
     except KeyboardInterrupt:
         print(f"trajslam-bench: interrupted; every finished episode is kept in {args.out}/.cache/ and the next "
               f"run resumes from there", file=sys.stderr)
@@ -190,6 +191,10 @@ def add_leaderboard(sub: argparse._SubParsersAction) -> None:
                    help="worker processes (default: the CPUs available); with --backend ray, the CPUs of the local "
                         "Ray instance")
     p.add_argument("--fresh", action="store_true", help="score every episode again instead of resuming")
+    p.add_argument("--from-records", metavar="FOLDER", default=None,
+                   help="first take the episodes a leaderboard folder holds (its records.json.gz and manifest.json, "
+                        "e.g. the committed leaderboard/) into --out's store, keyed by the track and agent versions "
+                        "that scored them: only episodes of changed tracks or agents run again")
     p.add_argument("--no-pictures", action="store_true", help="skip the picture of one episode per agent")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--decision-timeout", type=float, default=DECISION_TIMEOUT_S, metavar="S",
