@@ -26,13 +26,13 @@ Everything here reads only the decision context (the estimated map and pose).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from trajslam_bench.agents.high_level import carrot_action
 from trajslam_bench.contract import DecisionContext
-from trajslam_bench.mapping.coarse import pooled
 from trajslam_bench.mapping.map_channels import arena_reach
 from trajslam_bench.planning.paths import FreeSpacePaths
 
@@ -69,7 +69,7 @@ def goal_point(pose, action, reach: float) -> np.ndarray:
     if a.shape != (2,) or not np.all(np.isfinite(a)):
         raise ValueError(f"a goal action is 2 finite numbers, got {action!r}")
     forward, left = a * reach
-    c, s = np.cos(theta), np.sin(theta)
+    c, s = math.cos(theta), math.sin(theta)  # libm's, whatever SIMD kernels numpy dispatches to
     return np.array([x + c * forward - s * left, y + s * forward + c * left])
 
 
@@ -81,9 +81,8 @@ def goal_to_action(context: DecisionContext, action, cell_size: float = CELL_SIZ
     """
     goal = goal_point(context.pose, action, arena_reach(context.grid_spec))
     position = np.asarray(context.pose, float)[:2]
-    coarse = pooled(context.grid, context.grid_spec, cell_size)
     paths = FreeSpacePaths(context.grid, context.grid_spec, position, context.safety.margin,
-                           context.safety.robot_radius, cell_size=cell_size, coarse=coarse)
+                           context.safety.robot_radius, cell_size=cell_size)
     rows, cols = np.nonzero(np.isfinite(paths.distance))
     centres = paths.spec.to_world(np.column_stack((cols, rows)))
     # the first of the nearest in row-major order: a tie always goes the same way
