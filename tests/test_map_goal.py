@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from importlib.resources import files
 
 import numpy as np
 import pytest
@@ -122,8 +121,8 @@ def test_the_goal_action_is_part_of_the_layout_and_the_polar_layout_is_unchanged
     polar = observation_fingerprint("high", EpisodeConfig(grid_view="maps"))
     assert observation_fingerprint("high", EpisodeConfig(grid_view="maps"), "polar") == polar
     assert observation_fingerprint("high", EpisodeConfig(grid_view="maps"), "goal") != polar
-    shipped = json.loads(files("trajslam_bench").joinpath("baselines/td3-high/manifest.json").read_text())
-    assert shipped["observation_fingerprint"] == polar  # trained before the goal action: still loads
+    # the fingerprint of the polar map-channel layout that td3-high was trained on before the goal action existed
+    assert polar == "2cf7a4c03376b9f2"
     with pytest.raises(ValueError, match="high_action"):
         observation_fingerprint("low", EpisodeConfig(), "goal")
     with pytest.raises(ValueError, match="high_action applies to the high level"):

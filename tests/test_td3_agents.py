@@ -28,9 +28,11 @@ def test_shipped_agent_is_registered_with_its_training_manifest(level):
     for key in ("scenario", "reward", "partner", "steps", "seed", "wall_time_s", "commit", "observation_fingerprint",
                 "eval", "command", "hyperparameters"):
         assert key in m, key
-    # the layout of the grid view it was trained on (the thesis's egocentric window or the map channels)
+    # the layout of the grid view it was trained on (the thesis's egocentric window or the map channels) and of
+    # the way its action is read (a polar sensing location or a goal on the map)
     view = m["config"]["env_kwargs"].get("grid_view", "egocentric")
-    assert m["observation_fingerprint"] == observation_fingerprint(level, EpisodeConfig(grid_view=view))
+    action = m["config"].get("high_action", "polar")
+    assert m["observation_fingerprint"] == observation_fingerprint(level, EpisodeConfig(grid_view=view), action)
     assert m["wall_time_s"] <= 2 * 3600
     folder = SHIPPED[level]
     assert (folder / m["files"]["learning_curve"]).is_file() and (folder / "progress.csv").is_file()
