@@ -222,14 +222,28 @@ def test_overlapped_training_takes_every_update_while_the_environments_step(tmp_
     from trajslam_bench.training.prior_td3 import ActionPriorTD3
 
     plain = train(_config(tmp_path / "plain", "low", steps=12, n_envs=2), progress=False)
-    runs = [train(_config(tmp_path / f"overlap-{i}", "low", steps=12, n_envs=2, overlap=True), progress=False)
-            for i in range(2)]
+    overlapped = [_config(tmp_path / f"overlap-{i}", "low", steps=12, n_envs=2, overlap=True) for i in range(2)]
+    runs = [train(config, progress=False) for config in overlapped]
     manifests = [json.loads(r.manifest.read_text()) for r in (plain, *runs)]
     assert [m["hyperparameters"]["overlap"] for m in manifests] == [False, True, True]
     models = [ActionPriorTD3.load(r.model, device="cpu") for r in (plain, *runs)]
     # the same gradient steps (the last phase's too, run before learn() returns), none left over
     assert models[0]._n_updates == models[1]._n_updates == models[2]._n_updates > 0
     assert manifests[1]["throughput"]["train_s"] > 0
+    # the evaluation at the last step saw the model before its last held-back updates: the final one is evaluated
+    # again, so the manifest's evaluation is the saved model's
+    from trajslam_bench.training.callbacks import held_out_seeds
+    from trajslam_bench.training.evaluation import evaluate_policy
+
+    steps = [row["step"] for row in csv.DictReader((runs[0].out / "eval.csv").open())]
+    assert steps[-2:] == ["12", "12"] and [row["step"] for row in
+                                           csv.DictReader((plain.out / "eval.csv").open())][-1:] == ["12"]
+    from trajslam_bench.training.envs import level_env
+
+    config = overlapped[0]
+    again = evaluate_policy(models[1], level_env("low", config.env_options()),
+                            held_out_seeds(config.eval_seed, config.eval_episodes, exclude=(config.seed,)))
+    assert again["return"] == pytest.approx(manifests[1]["eval"]["return"], rel=1e-6)
     # deterministic, and not the plain run's numbers (each action comes from an older policy)
     weights = [m.policy.state_dict() for m in models]
     assert all(th.equal(weights[1][k], weights[2][k]) for k in weights[1])

@@ -59,10 +59,11 @@ class ActionPriorTD3(TD3):
         self.overlap = bool(overlap)
         self._pending = (0, 0)  # (gradient steps, batch size) held back for the next vector step
         self.overlapped_train_s = 0.0  # seconds of gradient steps run inside vector steps
+        self.held_back_at_end = 0  # gradient steps the end of the last learn() ran after the last rollout
         super().__init__(policy, env, **kwargs)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_pending", "overlapped_train_s"]
+        return [*super()._excluded_save_params(), "_pending", "overlapped_train_s", "held_back_at_end"]
 
     def run_pending(self) -> None:
         """Run the gradient steps held back since the last rollout (the environments are stepping now)."""
@@ -76,10 +77,12 @@ class ActionPriorTD3(TD3):
         self.overlapped_train_s += time.perf_counter() - t
 
     def learn(self, *args: Any, **kwargs: Any) -> Any:
-        """SB3's ``learn``; with ``overlap``, the gradient steps still held back at the end run before it returns."""
+        """SB3's ``learn``; with ``overlap``, the gradient steps still held back at the end run before it returns
+        (their number is kept in ``held_back_at_end``: a model evaluated at the last step was not yet this one)."""
         try:
             return super().learn(*args, **kwargs)
         finally:
+            self.held_back_at_end = self._pending[0]
             self.run_pending()
 
     @property

@@ -159,8 +159,9 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
                       f"the same command and --resume", file=sys.stderr)
                 raise
         monitor.close()
-        final = monitor.evaluate(model) if monitor.last_eval != model.num_timesteps or monitor.n_evals == 0 else \
-            _last_eval_row(out)
+        # with --overlap an evaluation at the last step saw the model before its last gradient steps: evaluate again
+        evaluated = monitor.last_eval == model.num_timesteps and monitor.n_evals > 0 and not model.held_back_at_end
+        final = _last_eval_row(out) if evaluated else monitor.evaluate(model)
         model_path = out / "model.zip"
         model.save(model_path)
         monitor.checkpoint(model)
