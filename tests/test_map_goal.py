@@ -148,7 +148,7 @@ def test_a_goal_policy_trains_loads_without_unpickling_and_plays_a_polar_track(t
     episode.reset(seed=4)
     obs = high_level_observation(episode, episode.config.max_landmarks)
     context = episode.context("high")
-    raw = agent._policy_action({**obs, "grid": context_grid(context)})
+    raw = agent.policy_action({**obs, "grid": context_grid(context)})
     np.testing.assert_array_equal(agent.act(obs, context), goal_to_action(context, raw).action)
     record = run_episode(EpisodeConfig(scenario="wall-1", n_trajectories=2), agent, "shortest-path", 12, 0)
     assert record.status == "ok" and record.trajectories >= 1

@@ -89,7 +89,8 @@ for level, Env in (("low", LowLevelEnv), ("high", HighLevelEnv)):
         seen = {**obs, "grid": context_grid(context)} if getattr(agent, "grid_view", None) == "maps" else obs
         b, _ = agent.model.predict(seen, deterministic=True)
         acts.append(a.hex() if hasattr(a, "hex") else [float(x).hex() for x in a])
-        gaps.append(float(np.abs(a - b).max()))
+        # the policy's own output (a goal policy's goal, before it is planned to a sensing location)
+        gaps.append(float(np.abs(agent.policy_action(seen) - b).max()))
         obs, _, term, trunc, _ = env.step(a)
         if term or trunc:
             obs, _ = env.reset(seed=99)

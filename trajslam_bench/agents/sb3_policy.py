@@ -436,14 +436,15 @@ class SB3Policy(Agent):
             from trajslam_bench.envs.observations import context_grid
 
             observation = {**observation, "grid": context_grid(context)}
-        action = self._policy_action(observation)
+        action = self.policy_action(observation)
         if self.high_action == "goal":
             from trajslam_bench.agents.map_goal import goal_to_action
 
             return goal_to_action(cast(DecisionContext, context), action).action
         return action
 
-    def _policy_action(self, observation) -> np.ndarray:
+    def policy_action(self, observation) -> np.ndarray:
+        """The policy's own action for an observation it reads as it is (a goal policy's goal, unplanned)."""
         if self.deterministic:
             if self._actor is None:
                 from trajslam_bench.agents.inference import CPUIndependentActor
