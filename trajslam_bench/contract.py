@@ -33,12 +33,25 @@ from trajslam_bench.planning.trajectory import N_GOALS
 from trajslam_bench.world.robot import ROBOT_RADIUS, RobotSpec
 
 __all__ = ["Agent", "DecisionContext", "Truth", "SensingConfig", "Level", "LEVELS", "ACTION_DIMS", "DEFAULT_PARTNER",
-           "PRESCRIBED"]
+           "PRESCRIBED", "HIGH_ACTIONS", "check_high_action"]
 
 Level = Literal["high", "low"]
 LEVELS: tuple[str, str] = ("high", "low")
 ACTION_DIMS = {"high": 2, "low": 3}
 """Action sizes: a polar sensing location (high), the trajectory's free parameters (low)."""
+
+HIGH_ACTIONS = ("polar", "goal")
+"""How a high-level *policy's* output is read: a polar sensing location (the thesis's) or a goal on
+the map that is planned to (:mod:`trajslam_bench.agents.map_goal`). An agent always returns the
+polar action; a goal policy converts its own."""
+
+
+def check_high_action(high_action: str) -> str:
+    """``high_action`` if it is one of :data:`HIGH_ACTIONS`, else ``ValueError`` naming them."""
+    if high_action not in HIGH_ACTIONS:
+        raise ValueError(f"high_action must be one of {', '.join(map(repr, HIGH_ACTIONS))}, got {high_action!r}")
+    return high_action
+
 
 DEFAULT_PARTNER = {"low": "nearest-landmark", "high": "shortest-path"}
 """The agent at the other level of an agent of each level, unless one is chosen: the

@@ -36,10 +36,7 @@ from trajslam_bench.contract import DecisionContext
 from trajslam_bench.mapping.map_channels import arena_reach
 from trajslam_bench.planning.paths import FreeSpacePaths
 
-__all__ = ["HIGH_ACTIONS", "GoalPlan", "goal_point", "goal_to_action"]
-
-HIGH_ACTIONS = ("polar", "goal")
-"""How a high-level policy's action is read: a polar sensing location (the thesis's) or a goal on the map."""
+__all__ = ["GoalPlan", "goal_point", "goal_to_action"]
 
 CELL_SIZE = 0.02
 """Planning cell (m), ``frontier``'s."""

@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from trajslam_bench.contract import ACTION_DIMS, Agent, DecisionContext, Level
+from trajslam_bench.contract import ACTION_DIMS, Agent, DecisionContext, Level, check_high_action
 
 if TYPE_CHECKING:  # imported where first used: it pulls in torch
     from trajslam_bench.agents.inference import CPUIndependentActor
@@ -183,13 +183,11 @@ def trained_config(manifest: Mapping[str, Any] | None):
 
 def trained_high_action(manifest: Mapping[str, Any] | None) -> str:
     """How a checkpoint's high-level actions are read: the manifest's training ``config.high_action``."""
-    from trajslam_bench.agents.map_goal import HIGH_ACTIONS
-
     action = ((manifest or {}).get("config") or {}).get("high_action", "polar")
-    if action not in HIGH_ACTIONS:
-        raise CheckpointError(f"its manifest reads the action as {action!r}; this suite knows "
-                              f"{', '.join(map(repr, HIGH_ACTIONS))}")
-    return action
+    try:
+        return check_high_action(action)
+    except ValueError as exc:
+        raise CheckpointError(f"its manifest: {exc}") from None
 
 
 def check_json_spaces(data: dict, level: str, path: str | Path, config=None) -> None:
@@ -407,8 +405,7 @@ class SB3Policy(Agent):
         from trajslam_bench.envs.observations import observation_fingerprint
 
         config = trained_config(info)
-        now = observation_fingerprint(self.level, config, trained_high_action(info) if self.level == "high"
-                                      else "polar")
+        now = observation_fingerprint(self.level, config, self.high_action)
         if trained_on != now:
             view = f" with grid view {config.grid_view!r}" if self.level == "high" else ""
             raise CheckpointError(f"{weights}: trained on observation layout {trained_on}, the {self.level} level's "

@@ -19,8 +19,8 @@ from collections.abc import Mapping
 import numpy as np
 from gymnasium import spaces
 
-from trajslam_bench.agents.map_goal import HIGH_ACTIONS, goal_to_action
-from trajslam_bench.contract import DEFAULT_PARTNER, Agent
+from trajslam_bench.agents.map_goal import goal_to_action
+from trajslam_bench.contract import DEFAULT_PARTNER, Agent, check_high_action
 from trajslam_bench.envs.episode import EpisodeConfig
 from trajslam_bench.envs.episode_env import EpisodeEnv
 from trajslam_bench.envs.observations import high_level_observation, high_level_space
@@ -71,9 +71,7 @@ class HighLevelEnv(EpisodeEnv):
                  render_mode: str | None = None, reward: str = "landmarks",
                  reward_weights: Mapping[str, float] | None = None, high_action: str = "polar",
                  **config: Any) -> None:
-        if high_action not in HIGH_ACTIONS:
-            raise ValueError(f"high_action must be one of {', '.join(map(repr, HIGH_ACTIONS))}, got {high_action!r}")
-        self.high_action = high_action
+        self.high_action = check_high_action(high_action)
         self.reward_spec = parse_reward(reward, "high", reward_weights)
         super().__init__(EpisodeConfig(scenario=scenario, **config), render_mode)
         self._explored = ExploredShare() if "explored" in self.reward_spec.terms else None

@@ -123,13 +123,12 @@ def observation_layout(level: str, config, high_action: str = "polar") -> dict:
     :mod:`trajslam_bench.agents.map_goal`). Two configurations with the same layout can run
     each other's trained agents.
     """
-    from trajslam_bench.agents.map_goal import HIGH_ACTIONS
+    from trajslam_bench.contract import check_high_action
 
     if level not in ("high", "low"):
         raise ValueError(f"level must be 'high' or 'low', got {level!r}")
-    if high_action not in HIGH_ACTIONS or (level == "low" and high_action != "polar"):
-        raise ValueError(f"high_action must be one of {', '.join(map(repr, HIGH_ACTIONS))} (high level only), "
-                         f"got {high_action!r}")
+    if check_high_action(high_action) != "polar" and level == "low":
+        raise ValueError(f"high_action {high_action!r} applies to the high level only")
     lidar = config.lidar
     space = (high_level_space(config.max_landmarks, lidar.n_rays, grid_view=config.grid_view) if level == "high"
              else low_level_space(config.max_landmarks, lidar.n_rays))

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, TypedDict
 from collections.abc import Mapping
 
-from trajslam_bench.contract import DEFAULT_PARTNER
+from trajslam_bench.contract import DEFAULT_PARTNER, HIGH_ACTIONS, check_high_action
 from trajslam_bench.seeding import TEST_SEEDS
 from trajslam_bench.training.options import attributes_doc, floats, ints, positive, setting, to_arguments
 
@@ -118,7 +118,7 @@ class TrainConfig:
     high_action: str = setting("polar", doc="high level: how the action is read: 'polar' (the thesis's sensing "
                                             "location around the robot) or 'goal' (a long-term goal on the map, "
                                             "planned to through the known free space)",
-                               choices=("polar", "goal"))
+                               choices=HIGH_ACTIONS)
     critic_encoder: bool = setting(True, doc="give actor and critic their own extractors (default: the actor "
                                              "reads the critic's)", flag="--separate-extractors", kind="off-switch")
     overlap: bool = setting(False, doc="step the environments in their own processes while the learner runs the "
@@ -165,9 +165,7 @@ class TrainConfig:
             raise ValueError(f"grid_pool must be 1 or 2, got {self.grid_pool!r}")
         if self.grid_pool != 1 and self.level != "high":
             raise ValueError("grid_pool applies to the high level's grid view; the low level has no grid")
-        if self.high_action not in ("polar", "goal"):
-            raise ValueError(f"high_action must be 'polar' or 'goal', got {self.high_action!r}")
-        if self.high_action != "polar" and self.level != "high":
+        if check_high_action(self.high_action) != "polar" and self.level != "high":
             raise ValueError("high_action applies to the high level; the low level's action is a trajectory")
         if self.learning_starts_episodes < 0:
             raise ValueError(f"learning_starts_episodes must be >= 0, got {self.learning_starts_episodes!r}")
