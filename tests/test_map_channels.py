@@ -52,12 +52,37 @@ def test_one_cell_walls_and_the_path_survive_the_arena_scale():
     assert set(np.unique(m)) <= {0, 255}
 
 
+def test_the_world_frame_fills_the_picture_with_the_grid_and_ignores_the_heading():
+    spec = GridSpec(0.0, 0.0, 0.005, 620, 400)  # not square: padded to a 3.1 m square, centred
+    grid = np.full((spec.height, spec.width), 127, np.uint8)
+    grid[:, :3] = grid[:, -3:] = 0  # the left and right edges, x = 0 and x = 3.1
+    grid[195:205, 305:315] = 255  # explored: the grid's centre
+    pictures = [map_channels(grid, spec, [2.3, 0.5, theta], np.array([[0.5, 0.5], [2.3, 0.5]]), 0.05,
+                             frame="world") for theta in (0.0, 1.0, -2.0)]
+    for m in pictures[1:]:
+        np.testing.assert_array_equal(m[:4], pictures[0][:4])  # only the local scale turns with the robot
+    assert not np.array_equal(pictures[1][4:], pictures[2][4:]) or not pictures[1][4:].any()
+    m = pictures[0]
+    occupied_cols = np.unique(np.nonzero(m[0])[1])
+    assert occupied_cols.min() == 0 and occupied_cols.max() == 71  # the grid spans the whole width
+    rows = np.unique(np.nonzero(m[0])[0])
+    # 2.0 m of 3.1 m, centred: rows 13 to 58
+    assert abs(rows.min() - 13) <= 1 and abs(rows.max() - 58) <= 1, (rows.min(), rows.max())
+    explored = np.argwhere((m[1] > 0) & (m[0] == 0)).mean(axis=0)  # explored and free
+    assert np.all(np.abs(explored - 35.5) <= 1.0)
+    robot = np.argwhere(m[2] > 0).mean(axis=0)  # (2.3, 0.5): column 2.3 / 3.1 * 72, row (0.5 + 0.55) / 3.1 * 72
+    assert abs(robot[1] - (2.3 / 3.1 * 72 - 0.5)) <= 1.0 and abs(robot[0] - (1.05 / 3.1 * 72 - 0.5)) <= 1.0, robot
+    assert (m[3] > 0).sum() >= 30  # the 1.8 m path along x
+
+
 def test_bad_inputs_are_refused():
     grid = _grid_with([])
     with pytest.raises(ValueError, match="pose"):
         map_channels(grid, SPEC, [np.nan, 0, 0], [], 0.05)
     with pytest.raises(ValueError, match="the spec"):
         map_channels(grid[:10], SPEC, [1, 1, 0], [], 0.05)
+    with pytest.raises(ValueError, match="frame"):
+        map_channels(grid, SPEC, [1, 1, 0], [], 0.05, frame="map")
     with pytest.raises(ValueError, match="grid_view"):
         EpisodeConfig(grid_view="top")
 

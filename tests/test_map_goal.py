@@ -7,14 +7,14 @@ import json
 import numpy as np
 import pytest
 
-from trajslam_bench.agents.map_goal import goal_point, goal_to_action
+from trajslam_bench.agents.map_goal import goal_point, goal_to_action, world_goal_point
 from trajslam_bench.agents.sb3_policy import CheckpointError, SB3Policy
 from trajslam_bench.bench.runner import run_episode
 from trajslam_bench.envs import HighLevelEnv
 from trajslam_bench.envs.decisions import choose_trajectory_action
 from trajslam_bench.envs.episode import Episode, EpisodeConfig
 from trajslam_bench.envs.observations import context_grid, high_level_observation, observation_fingerprint
-from trajslam_bench.mapping.map_channels import arena_reach, map_channels
+from trajslam_bench.mapping.map_channels import arena_reach, map_channels, world_window
 from trajslam_bench.planning.paths import FreeSpacePaths
 from trajslam_bench.training import TrainConfig, train
 
@@ -46,6 +46,48 @@ def test_the_goal_frame_is_the_arena_channels_picture():
         row, col = np.argwhere(arena > 0).mean(axis=0)
         # pixel (row, col) of the 72-pixel window: row 0 is a0 = 1, column 0 is a1 = 1
         assert abs(row - 35.5 * (1 - a[0])) <= 1.0 and abs(col - 35.5 * (1 - a[1])) <= 1.0, (a, row, col)
+
+
+@pytest.mark.parametrize("theta", [0.0, 2.2])
+def test_the_world_goal_frame_is_the_world_channels_picture_whatever_the_heading(theta):
+    # a world-goal names the same pixel of the world-frame picture from any pose
+    episode = Episode(EpisodeConfig(scenario="walls-5"))
+    episode.reset(seed=12)
+    spec = episode.spec
+    centre, half = world_window(spec)
+    np.testing.assert_allclose(world_goal_point(spec, [0.0, 0.0]), centre)
+    np.testing.assert_allclose(world_goal_point(spec, [1.0, -1.0]), centre + [half, -half])
+    np.testing.assert_allclose(world_goal_point(spec, [3.0, -7.0]), world_goal_point(spec, [1.0, -1.0]))  # clipped
+    with pytest.raises(ValueError, match="2 finite numbers"):
+        world_goal_point(spec, [0.0, np.inf])
+    pose = np.array([spec.x0 + 0.4, spec.y0 + 1.7, theta])
+    for a in ([0.5, 0.0], [-0.6, -0.3], [0.2, 0.7]):
+        grid = np.full(spec.shape, 127, np.uint8)
+        c, r = spec.to_cell(world_goal_point(spec, a))
+        grid[r - 2:r + 3, c - 2:c + 3] = 0
+        arena = map_channels(grid, spec, pose, np.zeros((0, 2)), 0.05, frame="world")[0]
+        row, col = np.argwhere(arena > 0).mean(axis=0)
+        # column ~ +x ~ a0 and row ~ +y ~ a1, the window's centre at pixel 35.5
+        assert abs(col - 35.5 * (1 + a[0])) <= 1.0 and abs(row - 35.5 * (1 + a[1])) <= 1.0, (a, row, col)
+
+
+def test_a_world_goal_plans_like_a_robot_frame_goal_at_the_same_point():
+    episode = _episode_after(2)
+    context = episode.context("high")
+    a = np.array([0.35, -0.4])
+    world = goal_to_action(context, a, "world-goal")
+    np.testing.assert_allclose(world.goal, world_goal_point(episode.spec, a))
+    # the robot-frame action naming that point plans the same path
+    pose = np.asarray(context.pose, float)
+    d = world.goal - pose[:2]
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    ego = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]]) / arena_reach(episode.spec)
+    robot = goal_to_action(context, ego, "goal")
+    np.testing.assert_allclose(robot.goal, world.goal, atol=1e-9)
+    np.testing.assert_array_equal(robot.target, world.target)
+    np.testing.assert_array_equal(robot.action, world.action)
+    with pytest.raises(ValueError, match="to plan a goal"):
+        goal_to_action(context, a, "polar")
 
 
 def _episode_after(decisions: int, seed: int = 3) -> Episode:

@@ -40,10 +40,11 @@ LEVELS: tuple[str, str] = ("high", "low")
 ACTION_DIMS = {"high": 2, "low": 3}
 """Action sizes: a polar sensing location (high), the trajectory's free parameters (low)."""
 
-HIGH_ACTIONS = ("polar", "goal")
-"""How a high-level *policy's* output is read: a polar sensing location (the thesis's) or a goal on
-the map that is planned to (:mod:`trajslam_bench.agents.map_goal`). An agent always returns the
-polar action; a goal policy converts its own."""
+HIGH_ACTIONS = ("polar", "goal", "world-goal")
+"""How a high-level *policy's* output is read: a polar sensing location (the thesis's), or a goal on
+the map that is planned to (:mod:`trajslam_bench.agents.map_goal`), in the robot's frame (``goal``)
+or the world's (``world-goal``). An agent always returns the polar action; a goal policy converts
+its own."""
 
 
 def check_high_action(high_action: str) -> str:

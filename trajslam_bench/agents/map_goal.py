@@ -10,7 +10,10 @@ arena-scale map channels (:mod:`trajslam_bench.mapping.map_channels`):
 * ``a0`` forward and ``a1`` to the left of the robot, in units of the arena window's half
   side (:func:`~trajslam_bench.mapping.map_channels.arena_reach`, the grid's diagonal),
   so ``(1, 1)`` is the window's top-left pixel and every point of the map is in reach
-  from anywhere in it;
+  from anywhere in it; with ``high_action="world-goal"`` instead ``a0`` along ``+x`` and
+  ``a1`` along ``+y`` from the centre of the world frame's window, in units of its half
+  side (:func:`~trajslam_bench.mapping.map_channels.world_window`), so the action box is
+  the ``grid_view="world-maps"`` picture and nearly all of it lies on the map;
 * the goal is moved to the point nearest it that is reachable through the known free
   space (:class:`~trajslam_bench.planning.paths.FreeSpacePaths`, as ``frontier`` plans):
   a goal in unexplored space becomes the edge of the explored space closest to it;
@@ -33,10 +36,10 @@ import numpy as np
 
 from trajslam_bench.agents.high_level import carrot_action
 from trajslam_bench.contract import DecisionContext
-from trajslam_bench.mapping.map_channels import arena_reach
+from trajslam_bench.mapping.map_channels import arena_reach, world_window
 from trajslam_bench.planning.paths import FreeSpacePaths
 
-__all__ = ["GoalPlan", "goal_point", "goal_to_action"]
+__all__ = ["GoalPlan", "goal_point", "world_goal_point", "goal_to_action"]
 
 CELL_SIZE = 0.02
 """Planning cell (m), ``frontier``'s."""
@@ -59,24 +62,42 @@ class GoalPlan:
     path: np.ndarray
 
 
+def _goal_action(action) -> np.ndarray:
+    a = np.asarray(action, float).reshape(-1)
+    if a.shape != (2,) or not np.all(np.isfinite(a)):  # before clipping, which would make inf 1
+        raise ValueError(f"a goal action is 2 finite numbers, got {action!r}")
+    return np.clip(a, -1.0, 1.0)
+
+
 def goal_point(pose, action, reach: float) -> np.ndarray:
     """The world point of goal action ``(a0, a1)``: ``a0 * reach`` ahead of the robot and ``a1 * reach`` to its left."""
     x, y, theta = (float(v) for v in np.asarray(pose, float).reshape(-1)[:3])
-    a = np.clip(np.asarray(action, float).reshape(-1), -1.0, 1.0)
-    if a.shape != (2,) or not np.all(np.isfinite(a)):
-        raise ValueError(f"a goal action is 2 finite numbers, got {action!r}")
-    forward, left = a * reach
+    forward, left = _goal_action(action) * reach
     c, s = math.cos(theta), math.sin(theta)  # libm's, whatever SIMD kernels numpy dispatches to
     return np.array([x + c * forward - s * left, y + s * forward + c * left])
 
 
-def goal_to_action(context: DecisionContext, action, cell_size: float = CELL_SIZE) -> GoalPlan:
+def world_goal_point(spec, action) -> np.ndarray:
+    """The world point of world-frame goal action ``(a0, a1)``: the world window's centre plus ``a`` half sides."""
+    centre, half = world_window(spec)
+    return centre + _goal_action(action) * half
+
+
+def goal_to_action(context: DecisionContext, action, high_action: str = "goal",
+                   cell_size: float = CELL_SIZE) -> GoalPlan:
     """Plan from the robot to goal ``action`` over the known free space; the polar action of the first leg.
 
+    ``high_action`` is the goal's frame: ``"goal"`` the robot's, ``"world-goal"`` the world's.
+
     Raises:
-        ValueError: an action that is not 2 finite numbers.
+        ValueError: an action that is not 2 finite numbers, or a ``high_action`` that is no goal.
     """
-    goal = goal_point(context.pose, action, arena_reach(context.grid_spec))
+    if high_action == "goal":
+        goal = goal_point(context.pose, action, arena_reach(context.grid_spec))
+    elif high_action == "world-goal":
+        goal = world_goal_point(context.grid_spec, action)
+    else:
+        raise ValueError(f"high_action must be 'goal' or 'world-goal' to plan a goal, got {high_action!r}")
     position = np.asarray(context.pose, float)[:2]
     paths = FreeSpacePaths(context.grid, context.grid_spec, position, context.safety.margin,
                            context.safety.robot_radius, cell_size=cell_size)

@@ -161,9 +161,9 @@ def _expected_spaces(level: str, config=None):
     return low_level_space(cfg.max_landmarks, cfg.lidar.n_rays)
 
 
-PLAYABLE_GRID_VIEWS = ("egocentric", "maps")
+PLAYABLE_GRID_VIEWS = ("egocentric", "maps", "world-maps")
 """Grid views a learned high level can play any track with: the tracks' own observation
-(``egocentric``), or map channels it draws from its decision context (``maps``)."""
+(``egocentric``), or map channels it draws from its decision context (``maps``, ``world-maps``)."""
 
 
 def trained_config(manifest: Mapping[str, Any] | None):
@@ -421,23 +421,25 @@ class SB3Policy(Agent):
     def act(self, observation, context: DecisionContext | None = None) -> np.ndarray:
         """The policy's action for ``observation`` (the level's Gymnasium observation).
 
-        A policy trained on goal actions (``high_action="goal"``) returns the polar action
-        its goal plans to (:func:`~trajslam_bench.agents.map_goal.goal_to_action`), which
-        every track's episodes take.
+        A policy trained on goal actions (``high_action="goal"`` or ``"world-goal"``) returns
+        the polar action its goal plans to (:func:`~trajslam_bench.agents.map_goal.goal_to_action`),
+        which every track's episodes take.
         """
-        needs = [why for why, on in (("observes map channels it draws", self.grid_view == "maps"),
-                                     ("plans its goals on the map", self.high_action == "goal")) if on]
+        from trajslam_bench.envs.observations import MAP_VIEWS
+
+        needs = [why for why, on in (("observes map channels it draws", self.grid_view in MAP_VIEWS),
+                                     ("plans its goals on the map", self.high_action != "polar")) if on]
         if needs and context is None:
             raise ValueError(f"{self.name} {' and '.join(needs)} from the decision context; pass the context")
-        if self.grid_view == "maps":
+        if self.grid_view in MAP_VIEWS:
             from trajslam_bench.envs.observations import context_grid
 
-            observation = {**observation, "grid": context_grid(context)}
+            observation = {**observation, "grid": context_grid(context, grid_view=self.grid_view)}
         action = self.policy_action(observation)
-        if self.high_action == "goal":
+        if self.high_action != "polar":
             from trajslam_bench.agents.map_goal import goal_to_action
 
-            return goal_to_action(cast(DecisionContext, context), action).action
+            return goal_to_action(cast(DecisionContext, context), action, self.high_action).action
         return action
 
     def policy_action(self, observation) -> np.ndarray:

@@ -16,7 +16,7 @@ from trajslam_bench.world.scenarios import Scenario
 __all__ = ["EpisodeConfig", "GRID_VIEWS"]
 
 
-GRID_VIEWS = ("egocentric", "arena", "maps")
+GRID_VIEWS = ("egocentric", "arena", "maps", "world-maps")
 """The high-level grid observations :attr:`EpisodeConfig.grid_view` may name."""
 
 
@@ -52,8 +52,9 @@ class EpisodeConfig:
         max_landmarks: landmark slots of the padded EKF state in observations.
         grid_resolution: occupancy grid resolution (m/px).
         grid_view: the high-level grid observation: ``"egocentric"`` (the thesis's 72 x 72
-            window), ``"arena"`` (the whole grid at 72 x 72) or ``"maps"`` (eight 72 x 72
-            map channels, :mod:`trajslam_bench.mapping.map_channels`).
+            window), ``"arena"`` (the whole grid at 72 x 72), ``"maps"`` (eight 72 x 72
+            map channels, :mod:`trajslam_bench.mapping.map_channels`, egocentric) or
+            ``"world-maps"`` (the same with the arena scale in the world frame).
         stop_when_all_discovered: end the episode once every landmark was observed.
         collision_penalty_low, collision_penalty_high: thesis 5.3.1 (-2000) and 4.3 (-200).
         max_v, max_w: the PD follower's saturation (clipped to the robot's wheel limits).

@@ -97,7 +97,7 @@ class HighLevelEnv(EpisodeEnv):
         explored_before = self._explored(ep) if self._explored is not None else 0.0
         n_before = ep.n_done
         action = np.asarray(action, dtype=float)
-        plan = goal_to_action(ep.context("high"), action) if self.high_action == "goal" else None
+        plan = goal_to_action(ep.context("high"), action, self.high_action) if self.high_action != "polar" else None
         placed = ep.set_target(plan.action if plan is not None else action)
         end = None
         if not ep.done:

@@ -13,7 +13,8 @@ image in ``[0, 255]``, which SB3 recognises as an image and feeds to its CNN.
 * high level only: ``grid`` ``(1, 72, 72)`` uint8, the median-blurred occupancy grid view;
   with ``grid_view="maps"`` ``(8, 72, 72)``, the map channels of
   :func:`~trajslam_bench.mapping.map_channels.map_channels` (obstacles, explored space, the
-  robot and its path, at the arena's scale and at a local one).
+  robot and its path, at the arena's scale and at a local one); ``grid_view="world-maps"``
+  the same channels with the arena scale in the world frame (the grid fills the picture).
 """
 
 from __future__ import annotations
@@ -25,8 +26,11 @@ from gymnasium import spaces
 
 from trajslam_bench.mapping.map_channels import MAP_CHANNELS, map_channels
 
+MAP_VIEWS = {"maps": "robot", "world-maps": "world"}
+"""The grid views that observe map channels, and the frame of their arena scale."""
+
 __all__ = ["GRID_SIZE", "low_level_space", "high_level_space", "padded_state", "observation_layout",
-           "observation_fingerprint", "grid_channels", "context_grid"]
+           "observation_fingerprint", "grid_channels", "context_grid", "MAP_VIEWS"]
 
 GRID_SIZE = 72
 _BIG = 1e3  # generous finite bounds: states are metres and radians
@@ -65,7 +69,7 @@ def low_level_space(max_landmarks: int, n_rays: int) -> spaces.Dict:
 
 def grid_channels(grid_view: str) -> int:
     """Channels of the high-level ``grid`` observation for a grid view."""
-    return len(MAP_CHANNELS) if grid_view == "maps" else 1
+    return len(MAP_CHANNELS) if grid_view in MAP_VIEWS else 1
 
 
 def high_level_space(max_landmarks: int, n_rays: int, grid_size: int = GRID_SIZE,
@@ -76,16 +80,16 @@ def high_level_space(max_landmarks: int, n_rays: int, grid_size: int = GRID_SIZE
     return spaces.Dict(entries)
 
 
-def context_grid(context, size: int = GRID_SIZE) -> np.ndarray:
+def context_grid(context, size: int = GRID_SIZE, grid_view: str = "maps") -> np.ndarray:
     """The ``(8, size, size)`` map channels of a :class:`~trajslam_bench.contract.DecisionContext`.
 
-    What ``grid_view="maps"`` observes, built from what every agent is given (the
-    estimated grid, pose and path), so an agent trained on it can play a track whose
-    episodes observe another view.
+    What ``grid_view`` (one of :data:`MAP_VIEWS`) observes, built from what every agent is
+    given (the estimated grid, pose and path), so an agent trained on it can play a track
+    whose episodes observe another view.
     """
     grid = np.asarray(context.grid)
     return map_channels(grid, context.grid_spec, context.pose, context.path, context.robot_radius,
-                        size=size)
+                        size=size, frame=MAP_VIEWS[grid_view])
 
 
 def low_level_observation(episode, max_landmarks: int) -> dict[str, np.ndarray]:
@@ -101,9 +105,9 @@ def high_level_observation(episode, max_landmarks: int) -> dict[str, np.ndarray]
     """The high-level observation of an :class:`~trajslam_bench.envs.episode.Episode` now."""
     state, mask = padded_state(episode.ekf.state, max_landmarks)
     cfg = episode.config
-    if cfg.grid_view == "maps":
+    if cfg.grid_view in MAP_VIEWS:
         grid = map_channels(episode.mapper.grid, episode.spec, episode.ekf.pose,
-                            episode.path, cfg.safety.robot_radius, size=GRID_SIZE)
+                            episode.path, cfg.safety.robot_radius, size=GRID_SIZE, frame=MAP_VIEWS[cfg.grid_view])
     else:
         grid = episode.mapper.policy_view(episode.ekf.pose, size=GRID_SIZE, mode=cfg.grid_view)[None]
     return {"state": state, "mask": mask, "lidar": _lidar(episode), "grid": grid.astype(np.uint8)}

@@ -116,8 +116,10 @@ class TrainConfig:
     net_arch: tuple[int, ...] = setting((128, 128), doc="hidden layers of the actor and critic heads", type=ints,
                                         kind="list")
     high_action: str = setting("polar", doc="high level: how the action is read: 'polar' (the thesis's sensing "
-                                            "location around the robot) or 'goal' (a long-term goal on the map, "
-                                            "planned to through the known free space)",
+                                            "location around the robot), 'goal' (a long-term goal on the map in the "
+                                            "robot's frame, planned to through the known free space) or "
+                                            "'world-goal' (the same in the world's frame, the picture of "
+                                            "--env-option grid_view=world-maps)",
                                choices=HIGH_ACTIONS)
     critic_encoder: bool = setting(True, doc="give actor and critic their own extractors (default: the actor "
                                              "reads the critic's)", flag="--separate-extractors", kind="off-switch")
