@@ -163,6 +163,8 @@ def test_the_goal_action_is_part_of_the_layout_and_the_polar_layout_is_unchanged
     polar = observation_fingerprint("high", EpisodeConfig(grid_view="maps"))
     assert observation_fingerprint("high", EpisodeConfig(grid_view="maps"), "polar") == polar
     assert observation_fingerprint("high", EpisodeConfig(grid_view="maps"), "goal") != polar
+    world = {observation_fingerprint("high", EpisodeConfig(grid_view="world-maps"), a) for a in ("polar", "world-goal")}
+    assert len(world) == 2 and polar not in world
     # the fingerprint of the polar map-channel layout that td3-high was trained on before the goal action existed
     assert polar == "2cf7a4c03376b9f2"
     with pytest.raises(ValueError, match="high_action"):
@@ -174,24 +176,29 @@ def test_the_goal_action_is_part_of_the_layout_and_the_polar_layout_is_unchanged
 
 
 @pytest.mark.slow
-def test_a_goal_policy_trains_loads_without_unpickling_and_plays_a_polar_track(tmp_path):
+@pytest.mark.parametrize("high_action, view", [("goal", "maps"), ("world-goal", "world-maps")])
+def test_a_goal_policy_trains_loads_without_unpickling_and_plays_a_polar_track(tmp_path, high_action, view):
     cfg = TrainConfig("high", "wall-1", 4, str(tmp_path / "run"), n_envs=1, learning_starts_episodes=1, batch_size=4,
                       eval_every=4, eval_episodes=1, checkpoint_every=4, features_dim=16, net_arch=(16,),
-                      high_action="goal", env_kwargs={"n_trajectories": 2, "grid_view": "maps"})
+                      high_action=high_action, env_kwargs={"n_trajectories": 2, "grid_view": view})
     out = train(cfg, progress=False).out
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["observation_fingerprint"] == observation_fingerprint("high", EpisodeConfig(grid_view="maps"),
-                                                                          "goal")
-    assert "--high-action goal" in manifest["command"]
+    assert manifest["observation_fingerprint"] == observation_fingerprint("high", EpisodeConfig(grid_view=view),
+                                                                          high_action)
+    assert f"--high-action {high_action}" in manifest["command"]
     agent = SB3Policy(out / "model.zip", out / "manifest.json")
-    assert agent.high_action == "goal"
-    # on a track's episode it returns the polar action its goal plans to
+    assert agent.high_action == high_action and agent.grid_view == view
+    # on a track's episode it returns the polar action its goal plans to, from the channels it draws
     episode = Episode(EpisodeConfig(scenario="wall-1", n_trajectories=2))
     episode.reset(seed=4)
     obs = high_level_observation(episode, episode.config.max_landmarks)
     context = episode.context("high")
-    raw = agent.policy_action({**obs, "grid": context_grid(context)})
-    np.testing.assert_array_equal(agent.act(obs, context), goal_to_action(context, raw).action)
+    drawn = context_grid(context, grid_view=view)
+    trained_on = Episode(EpisodeConfig(scenario="wall-1", n_trajectories=2, grid_view=view))
+    trained_on.reset(seed=4)
+    np.testing.assert_array_equal(drawn, high_level_observation(trained_on, trained_on.config.max_landmarks)["grid"])
+    raw = agent.policy_action({**obs, "grid": drawn})
+    np.testing.assert_array_equal(agent.act(obs, context), goal_to_action(context, raw, high_action).action)
     record = run_episode(EpisodeConfig(scenario="wall-1", n_trajectories=2), agent, "shortest-path", 12, 0)
     assert record.status == "ok" and record.trajectories >= 1
     with pytest.raises(ValueError, match="plans its goals on the map"):

@@ -74,7 +74,7 @@ def test_the_pytest_benchmark_option_fits_the_installed_version(tmp_path):
 _ACTIONS = """
 import json, numpy as np
 from trajslam_bench.envs import HighLevelEnv, LowLevelEnv
-from trajslam_bench.envs.observations import context_grid
+from trajslam_bench.envs.observations import MAP_VIEWS, context_grid
 from trajslam_bench.registry import agent_spec
 out = {}
 for level, Env in (("low", LowLevelEnv), ("high", HighLevelEnv)):
@@ -86,7 +86,8 @@ for level, Env in (("low", LowLevelEnv), ("high", HighLevelEnv)):
         context = env.episode.context(level)
         a = agent.act(obs, context)
         # an agent trained on map channels draws them from the context, as it does on a track
-        seen = {**obs, "grid": context_grid(context)} if getattr(agent, "grid_view", None) == "maps" else obs
+        view = getattr(agent, "grid_view", None)
+        seen = {**obs, "grid": context_grid(context, grid_view=view)} if view in MAP_VIEWS else obs
         b, _ = agent.model.predict(seen, deterministic=True)
         acts.append(a.hex() if hasattr(a, "hex") else [float(x).hex() for x in a])
         # the policy's own output (a goal policy's goal, before it is planned to a sensing location)
