@@ -208,3 +208,22 @@ def test_a_goal_policy_trains_loads_without_unpickling_and_plays_a_polar_track(t
     (out / "polar.json").write_text(json.dumps(manifest))
     with pytest.raises(CheckpointError, match="observation layout"):
         SB3Policy(out / "model.zip", out / "polar.json")
+    # `register` keeps the training's view and action: the baseline plays as the run's own manifest does
+    from trajslam_bench.__main__ import main
+
+    assert main(["register", "mine", "--level", "high", "--checkpoint", str(out / "model.zip"),
+                 "--out", str(tmp_path / "baselines")]) == 0
+    registered = SB3Policy(tmp_path / "baselines" / "mine-high" / "model.zip",
+                           tmp_path / "baselines" / "mine-high" / "manifest.json")
+    assert (registered.grid_view, registered.high_action) == (view, high_action)
+    np.testing.assert_array_equal(registered.act(obs, context), agent.act(obs, context))
+    from trajslam_bench.bench.register import register_checkpoint
+
+    with pytest.raises(CheckpointError, match="polar.json: trained on observation layout"):
+        register_checkpoint("other", "high", out / "model.zip", out=tmp_path / "baselines",
+                            training_manifest=out / "polar.json")
+    with pytest.raises(CheckpointError, match="not a low-level one"):
+        register_checkpoint("other", "low", out / "model.zip", out=tmp_path / "baselines",
+                            training_manifest=out / "manifest.json")
+    with pytest.raises(CheckpointError, match="observation space"):  # without it: the thesis's one-channel grid
+        register_checkpoint("other", "high", out / "model.zip", out=tmp_path / "baselines")

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
+from pathlib import Path
 
 from trajslam_bench.cli.options import (_agent_list, _backend_options, _check_backend, _names, _positive, _seeds,
                                      _trust_option)
@@ -100,8 +102,6 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
-    import json
-
     from trajslam_bench.io import atomic_write_text, check_output
     from trajslam_bench.bench.verify import format_report, verify_leaderboard
 
@@ -119,9 +119,19 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 def _cmd_register(args: argparse.Namespace) -> int:
     from trajslam_bench.bench.register import register_checkpoint
 
+    training = args.training_manifest
+    beside = Path(args.checkpoint).parent / "manifest.json"
+    if training is None and beside.is_file():
+        try:
+            info = json.loads(beside.read_text())
+        except ValueError:
+            info = None
+        if isinstance(info, dict) and isinstance(info.get("config"), dict) and "command" in info:
+            training = beside
+            print(f"the training run's manifest: {beside} (its grid view, action and command are kept)")
     path = register_checkpoint(args.name, args.level, args.checkpoint, algo=args.algo, out=args.out,
                                description=args.description, overwrite=args.overwrite,
-                               trust_pickle=args.trust_pickle)
+                               trust_pickle=args.trust_pickle, training_manifest=training)
     from trajslam_bench.registry import BASELINES_ENV, baseline_dirs
 
     print(f"registered {args.level}-level agent {args.name!r}: {path}")
@@ -243,5 +253,8 @@ def add_register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="baselines", help="baselines folder (default ./baselines, which the registry "
                    "searches when a command runs in this folder)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing baseline of that name")
+    p.add_argument("--training-manifest", default=None, help="the manifest.json of the training run that wrote the "
+                   "checkpoint (default: the one beside it, when `trajslam-bench train` wrote it); its grid view, "
+                   "action reading and command are checked and kept")
     _trust_option(p)
     p.set_defaults(func=_cmd_register)
