@@ -161,24 +161,22 @@ def _expected_spaces(level: str, config=None):
     return low_level_space(cfg.max_landmarks, cfg.lidar.n_rays)
 
 
-PLAYABLE_GRID_VIEWS = ("egocentric", "maps", "world-maps")
-"""Grid views a learned high level can play any track with: the tracks' own observation
-(``egocentric``), or map channels it draws from its decision context (``maps``, ``world-maps``)."""
-
-
 def trained_config(manifest: Mapping[str, Any] | None):
     """The episode settings a checkpoint's observations were built with, as far as they matter here.
 
-    Only the grid view is taken from the manifest's training ``config.env_kwargs``; every
-    other observation setting must be the default, which the layout fingerprint checks
-    (the way the action is read is :func:`trained_high_action`).
+    Only the grid view is taken from the manifest's training ``config.env_kwargs``, and only
+    one a learned high level can play any track with: the tracks' own (``egocentric``) or
+    map channels it draws from its decision context (:data:`~trajslam_bench.envs.config.MAP_VIEWS`).
+    Every other observation setting must be the default, which the layout fingerprint
+    checks (the way the action is read is :func:`trained_high_action`).
     """
+    from trajslam_bench.envs.config import MAP_VIEWS
     from trajslam_bench.envs.episode import EpisodeConfig
 
     env = ((manifest or {}).get("config") or {}).get("env_kwargs") or {}
     view = env.get("grid_view", "egocentric")
-    return EpisodeConfig(grid_view=view) if isinstance(view, str) and view in PLAYABLE_GRID_VIEWS \
-        else EpisodeConfig()
+    playable = isinstance(view, str) and (view == "egocentric" or view in MAP_VIEWS)
+    return EpisodeConfig(grid_view=view) if playable else EpisodeConfig()
 
 
 def trained_high_action(manifest: Mapping[str, Any] | None) -> str:
@@ -425,7 +423,7 @@ class SB3Policy(Agent):
         the polar action its goal plans to (:func:`~trajslam_bench.agents.map_goal.goal_to_action`),
         which every track's episodes take.
         """
-        from trajslam_bench.envs.observations import MAP_VIEWS
+        from trajslam_bench.envs.config import MAP_VIEWS
 
         needs = [why for why, on in (("observes map channels it draws", self.grid_view in MAP_VIEWS),
                                      ("plans its goals on the map", self.high_action != "polar")) if on]

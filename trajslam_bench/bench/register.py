@@ -31,7 +31,7 @@ from trajslam_bench.agents.sb3_policy import (CheckpointError, check_json_spaces
 from trajslam_bench.io import atomic_write_text, git_commit, strict_json
 from trajslam_bench.envs.observations import observation_fingerprint
 
-__all__ = ["register_checkpoint", "DEFAULT_BASELINES"]
+__all__ = ["register_checkpoint", "training_manifest_beside", "DEFAULT_BASELINES"]
 
 DEFAULT_BASELINES = Path("baselines")
 
@@ -103,14 +103,30 @@ def register_checkpoint(name: str, level: str, checkpoint: str | Path, *, algo: 
     return path
 
 
-def _training(path: str | Path, level: str) -> dict:
-    """The training run's manifest at ``path``, checked to be one of ``level``."""
+def training_manifest_beside(checkpoint: str | Path) -> Path | None:
+    """The ``manifest.json`` beside ``checkpoint`` if ``trajslam-bench train`` wrote it (a config and a command)."""
+    beside = Path(checkpoint).parent / "manifest.json"
+    if not beside.is_file():
+        return None
+    try:
+        return beside if "command" in _read_training(beside) else None
+    except CheckpointError:
+        return None
+
+
+def _read_training(path: str | Path) -> dict:
     try:
         info = json.loads(Path(path).read_text())
     except (OSError, ValueError) as exc:
         raise CheckpointError(f"{path}: not a readable training manifest ({type(exc).__name__}: {exc})") from None
     if not isinstance(info, dict) or not isinstance(info.get("config"), dict):
         raise CheckpointError(f"{path}: not a training manifest (no 'config'; `trajslam-bench train` writes one)")
+    return info
+
+
+def _training(path: str | Path, level: str) -> dict:
+    """The training run's manifest at ``path``, checked to be one of ``level``."""
+    info = _read_training(path)
     if info.get("level", level) != level:
         raise CheckpointError(f"{path}: the training of a {info.get('level')}-level agent, not a {level}-level one")
     return info

@@ -6,7 +6,6 @@ import argparse
 import json
 import os
 import sys
-from pathlib import Path
 
 from trajslam_bench.cli.options import (_agent_list, _backend_options, _check_backend, _names, _positive, _seeds,
                                      _trust_option)
@@ -117,18 +116,11 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _cmd_register(args: argparse.Namespace) -> int:
-    from trajslam_bench.bench.register import register_checkpoint
+    from trajslam_bench.bench.register import register_checkpoint, training_manifest_beside
 
     training = args.training_manifest
-    beside = Path(args.checkpoint).parent / "manifest.json"
-    if training is None and beside.is_file():
-        try:
-            info = json.loads(beside.read_text())
-        except ValueError:
-            info = None
-        if isinstance(info, dict) and isinstance(info.get("config"), dict) and "command" in info:
-            training = beside
-            print(f"the training run's manifest: {beside} (its grid view, action and command are kept)")
+    if training is None and (training := training_manifest_beside(args.checkpoint)) is not None:
+        print(f"the training run's manifest: {training} (its grid view, action and command are kept)")
     path = register_checkpoint(args.name, args.level, args.checkpoint, algo=args.algo, out=args.out,
                                description=args.description, overwrite=args.overwrite,
                                trust_pickle=args.trust_pickle, training_manifest=training)

@@ -13,10 +13,14 @@ from trajslam_bench.planning.safety import SafetyConfig
 from trajslam_bench.world import LidarConfig
 from trajslam_bench.world.scenarios import Scenario
 
-__all__ = ["EpisodeConfig", "GRID_VIEWS"]
+__all__ = ["EpisodeConfig", "GRID_VIEWS", "MAP_VIEWS"]
 
 
-GRID_VIEWS = ("egocentric", "arena", "maps", "world-maps")
+MAP_VIEWS = {"maps": "robot", "world-maps": "world"}
+"""The grid views that observe map channels (:mod:`trajslam_bench.mapping.map_channels`), and
+the frame of their arena scale."""
+
+GRID_VIEWS = ("egocentric", "arena", *MAP_VIEWS)
 """The high-level grid observations :attr:`EpisodeConfig.grid_view` may name."""
 
 

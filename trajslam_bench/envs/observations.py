@@ -24,10 +24,8 @@ from typing import cast
 import numpy as np
 from gymnasium import spaces
 
+from trajslam_bench.envs.config import MAP_VIEWS
 from trajslam_bench.mapping.map_channels import MAP_CHANNELS, map_channels
-
-MAP_VIEWS = {"maps": "robot", "world-maps": "world"}
-"""The grid views that observe map channels, and the frame of their arena scale."""
 
 __all__ = ["GRID_SIZE", "low_level_space", "high_level_space", "padded_state", "observation_layout",
            "observation_fingerprint", "grid_channels", "context_grid", "MAP_VIEWS"]
