@@ -44,7 +44,7 @@ from collections.abc import Callable, Iterable, Mapping
 from trajslam_bench.contract import LEVELS, PRESCRIBED, Agent, Level
 
 __all__ = ["AgentSpec", "RegistryError", "register_agent", "agent_spec", "agent_specs", "agent_names", "make_agent",
-           "ENTRY_POINT_GROUP", "baseline_dirs", "load_baseline_manifest", "LEARNED_FACTORIES",
+           "ENTRY_POINT_GROUP", "baseline_dirs", "baseline_spec", "load_baseline_manifest", "LEARNED_FACTORIES",
            "DEFAULT_LEARNED_FACTORY"]
 
 ENTRY_POINT_GROUP = "trajslam_bench.agents"
@@ -386,17 +386,31 @@ def _sha(path: Path) -> str:
     return h.hexdigest()
 
 
+def baseline_spec(manifest_path: str | Path) -> AgentSpec:
+    """The agent a learned baseline's ``manifest.json`` describes, as the registry would list it.
+
+    Its version is the first 12 hex digits of its weights' SHA-256, so re-scoring follows the
+    weights and not the manifest's other fields.
+
+    Raises:
+        RegistryError: the manifest is not readable or its weights are missing (:func:`load_baseline_manifest`).
+    """
+    manifest_path = Path(manifest_path)
+    m = load_baseline_manifest(manifest_path)
+    weights = m["_weights_path"]
+    return AgentSpec(
+        m["name"], m["level"], m.get("factory", DEFAULT_LEARNED_FACTORY),
+        m.get("description", f"learned {m.get('algo', '')} policy".strip()), bool(m.get("privileged", False)),
+        True, weights, {k: v for k, v in m.items() if not k.startswith("_")}, _sha(Path(weights))[:12],
+        f"baseline {manifest_path.parent}", {"weights": weights, "manifest": str(manifest_path)})
+
+
 def _baseline_specs() -> Iterable[AgentSpec]:
     for folder in baseline_dirs():
         for manifest_path in sorted(folder.glob("*/manifest.json")):
             try:
-                m = load_baseline_manifest(manifest_path)
+                spec = baseline_spec(manifest_path)
             except RegistryError as exc:
                 warnings.warn(f"trajslam-bench: skipped a learned baseline: {exc}", RuntimeWarning, stacklevel=3)
                 continue
-            weights = m["_weights_path"]
-            yield AgentSpec(
-                m["name"], m["level"], m.get("factory", DEFAULT_LEARNED_FACTORY),
-                m.get("description", f"learned {m.get('algo', '')} policy".strip()), bool(m.get("privileged", False)),
-                True, weights, {k: v for k, v in m.items() if not k.startswith("_")}, _sha(Path(weights))[:12],
-                f"baseline {manifest_path.parent}", {"weights": weights, "manifest": str(manifest_path)})
+            yield spec

@@ -29,7 +29,7 @@ from trajslam_bench.cli.catalog import add_arena, add_listings, add_zoo_hyperpar
 from trajslam_bench.cli.filtering import add_consistency, add_filter
 from trajslam_bench.cli.scoring import (EXIT_EPISODES_FAILED, add_leaderboard, add_register, add_run,
                                      add_verify)
-from trajslam_bench.cli.training import add_train
+from trajslam_bench.cli.training import add_select, add_train
 
 __all__ = ["main", "build_parser", "EXIT_EPISODES_FAILED"]
 
@@ -85,6 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_verify(sub)
     add_register(sub)
     add_train(sub)
+    add_select(sub)
     add_zoo_hyperparams(sub)
     add_consistency(sub)
     add_filter(sub)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from trajslam_bench.cli.options import _seeds
+from trajslam_bench.cli.options import _names, _positive, _seeds
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -45,6 +45,62 @@ def _train_sweep(args: argparse.Namespace) -> int:
 def _with_seed(args: argparse.Namespace, seed: int) -> argparse.Namespace:
     """``args`` with another ``--seed`` (the sweep's runs differ only in it)."""
     return argparse.Namespace(**{**vars(args), "seed": seed})
+
+
+def _cmd_select(args: argparse.Namespace) -> int:
+    from trajslam_bench.agents.sb3_policy import CheckpointError
+    from trajslam_bench.io import check_output_dir
+    from trajslam_bench.training.selection import candidates_from, select
+
+    check_output_dir(args.out, "--out")
+    try:
+        candidates = candidates_from(args.runs, best=args.best)
+        result = select(candidates, level=args.level, tracks=args.tracks, seeds=args.seeds, episodes=args.episodes,
+                        references=args.references, out=args.out, workers=args.workers, progress=not args.quiet,
+                        on_registered=lambda c, m: print(f"candidate {c.name}: {c.checkpoint}"
+                                                         + ("" if c.training_manifest else " (no training manifest)")))
+    except (FileNotFoundError, ValueError, CheckpointError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"trajslam-bench: interrupted; every finished episode is kept in {args.out}/.cache/ and the next "
+              f"select resumes from there", file=sys.stderr)
+        return 130
+    print(result.table())
+    print(f"chosen: {result.chosen} ({result.checkpoints[result.chosen]}); {result.wins_line(result.chosen)}")
+    print(f"wrote {args.out}/selection.md and {args.out}/selection.json")
+    return 0
+
+
+def add_select(sub: argparse._SubParsersAction) -> None:
+    """The ``select`` sub-command: rank trained runs on held-out seeds."""
+    from trajslam_bench.training.selection import SELECTION_EPISODES, SELECTION_SEEDS
+
+    p = sub.add_parser("select", help="rank trained runs on held-out seeds (never the test seeds) beside the classic "
+                       "planner, and name the one to ship",
+                       description="Score each run's model on every track of its level over held-out protocol seeds, "
+                                   "beside reference agents, and rank the runs by the mean over the tracks of the "
+                                   "track metric's mean (coverage for the high level, landmark RMSE for the low). "
+                                   "Writes OUT/selection.md, OUT/selection.json and the held-out leaderboard pages; "
+                                   "a repeated run resumes from OUT's store.")
+    p.add_argument("runs", nargs="+", metavar="RUN", help="a run folder of `trajslam-bench train` (its model.zip), "
+                   "or a checkpoint .zip, optionally as NAME=PATH")
+    p.add_argument("--best", action="store_true", help="also rank each run folder's best_model.zip (as NAME-best)")
+    p.add_argument("--level", choices=("high", "low"), default=None,
+                   help="the candidates' level (default: the one their training manifests name)")
+    p.add_argument("--tracks", type=_names, default=None, help="comma-separated tracks (default: every track of the "
+                   "level)")
+    p.add_argument("--seeds", type=_seeds, default=list(SELECTION_SEEDS),
+                   help=f"held-out protocol seeds, none a test seed (default {','.join(map(str, SELECTION_SEEDS))})")
+    p.add_argument("--episodes", type=_positive, default=SELECTION_EPISODES,
+                   help=f"episodes per seed (default {SELECTION_EPISODES})")
+    p.add_argument("--references", type=_names, default=None,
+                   help="comma-separated agents scored beside them (default: frontier for the high level, "
+                        "shortest-path for the low; the shipped td3 is one more)")
+    p.add_argument("--out", default="selection", help="output folder (default ./selection)")
+    p.add_argument("--workers", type=_positive, default=None, help="worker processes (default: the CPUs available)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_select)
 
 
 def add_train(sub: argparse._SubParsersAction) -> None:
