@@ -107,3 +107,23 @@ def test_select_cli_reports_bad_input_with_exit_2(runs, tmp_path, capsys):
     assert "test seeds" in capsys.readouterr().err
     assert main(["select", str(tmp_path / "missing"), "--out", str(tmp_path / "o")]) == 2
     assert "no such run folder" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_low_level_rule_is_the_ratio_to_shortest_path_within_the_collision_limit(runs, tmp_path):
+    out = tmp_path / "low"
+    sel = select(candidates_from([f"tiny={runs['low']}"]), tracks=["landmarks-30-low"], seeds=[9], episodes=2,
+                 out=out, workers=1, progress=False)
+    assert sel.level == "low" and sel.metric == "rmse_landmarks" and sel.references == ["shortest-path"]
+    with open(out / "records.csv", newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["track"] == "landmarks-30-low"]
+    mine = [r for r in rows if r["low"] == "tiny"]
+    ref = [r for r in rows if r["low"] == "shortest-path"]
+    assert len(mine) == len(ref) == 2 and all(r["status"] == "ok" for r in mine + ref)
+    ratio = np.mean([float(r["rmse_landmarks"]) for r in mine]) / np.mean([float(r["rmse_landmarks"]) for r in ref])
+    collided = np.mean([r["collided"] == "True" for r in mine])
+    limit = max(0.01, np.mean([r["collided"] == "True" for r in ref]))
+    entry = sel.scores["tiny"]
+    assert entry["ratio"] == pytest.approx(ratio, rel=1e-5) and entry["collision_rate"] == pytest.approx(collided)
+    assert entry["eligible"] is bool(collided <= limit)
+    assert "ratio to shortest-path" in (out / "selection.md").read_text()

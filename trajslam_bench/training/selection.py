@@ -5,12 +5,17 @@ several points between neighbouring checkpoints, so a run's best evaluation is a
 :func:`select` scores every candidate (the final ``model.zip`` of each run folder and, with
 ``best=True``, its ``best_model.zip``) beside reference agents (``frontier`` for the high
 level, ``shortest-path`` for the low) on every track of the level, over protocol seeds that
-are not test seeds (default 8, 9, 10, 11, 8 episodes each), and ranks them by one rule:
+are not test seeds (default 8, 9, 10, 11, 8 episodes each), and ranks them by one rule per
+level (:data:`RULE`):
 
-    the mean over the tracks of each track's mean (the mean of its per-seed means) of the
-    track's metric: coverage for the high level (higher is better), landmark RMSE for the
-    low level (lower is better). A failed episode scores the metric's worst case, as on the
-    leaderboard.
+* high level: the highest mean over the tracks of each track's mean coverage (the mean of
+  its per-seed means);
+* low level: among the candidates that finished every episode and collided in at most 1 %
+  of them (or no more often than the first reference), the lowest mean over the tracks of
+  each track's mean landmark RMSE divided by the first reference's (``shortest-path``); the
+  others rank after them.
+
+A failed episode scores the metric's worst case, as on the leaderboard.
 
 Each candidate is checked and copied as a learned baseline first
 (:func:`~trajslam_bench.bench.register.register_checkpoint`, with the run's
@@ -121,7 +126,9 @@ class Selection:
         episodes: episodes per seed.
         tracks: the tracks, in order.
         scores: per agent (candidates and references): per track ``{"mean", "per_seed",
-            "failed", "collided", "episodes"}``, and ``"mean"`` over the tracks.
+            "failed", "collided", "episodes"}``; over the tracks ``"mean"``,
+            ``"failed_episodes"`` and ``"collision_rate"``; at the low level also ``"ratio"``
+            (to the first reference) and ``"eligible"`` (within the rule's limits).
         candidates: the candidates' names, ranked (best first).
         references: the references' names.
         wins: per candidate, reference and track, the seeds on which the candidate's per-seed
@@ -148,15 +155,23 @@ class Selection:
     def table(self) -> str:
         """The ranking as a Markdown table: per-track means and the mean over the tracks."""
         digits = 1 if self.metric == "coverage" else 4
-        head = ["rank", "agent", *self.tracks, "mean"]
-        lines = ["| " + " | ".join(head) + " |", "|---|---|" + "---:|" * (len(self.tracks) + 1)]
+        low = self.level == "low"
+        head = ["rank", "agent", *self.tracks, "mean", *([f"ratio to {self.references[0]}", "collisions"]
+                                                          if low and self.references else [])]
+        lines = ["| " + " | ".join(head) + " |", "|---|---|" + "---:|" * (len(head) - 2)]
         ranked = [*self.candidates, *self.references]
         for i, name in enumerate(ranked):
             s = self.scores[name]
             cells = [f"{s[t]['mean']:.{digits}f}" + (f" ({s[t]['failed']} failed)" if s[t]["failed"] else "")
                      for t in self.tracks]
+            if low and self.references:
+                cells += [f"{s['mean']:.{digits}f}", f"{s['ratio']:.3f}", f"{100 * s['collision_rate']:.1f} %"]
+            else:
+                cells.append(f"{s['mean']:.{digits}f}")
             rank = str(i + 1) if name in self.candidates else "ref."
-            lines.append(f"| {rank} | `{name}` | " + " | ".join(cells) + f" | {s['mean']:.{digits}f} |")
+            if name in self.candidates and low and not s.get("eligible", True):
+                rank += " (over the collision limit)"
+            lines.append(f"| {rank} | `{name}` | " + " | ".join(cells) + " |")
         return "\n".join(lines)
 
     def wins_line(self, name: str) -> str:
@@ -176,10 +191,20 @@ class Selection:
                 "wins": self.wins}
 
 
+COLLISION_LIMIT = 0.01
+"""The low level's rule counts only candidates that collided in at most this share of their
+episodes (or in no more than the first reference, where it collides more)."""
+
 RULE = {"high": "the highest mean over the tracks of each track's mean held-out coverage (the mean of its "
                 "per-seed means; a failed episode scores 0)",
-        "low": "the lowest mean over the tracks of each track's mean held-out landmark RMSE (the mean of its "
-               "per-seed means; a failed episode scores the RMSE cap)"}
+        "low": "among the candidates that finished every episode and collided in at most 1 % of them (or no more "
+               "often than the first reference), the lowest mean over the tracks of each track's mean held-out "
+               "landmark RMSE divided by the first reference's (a failed episode scores the RMSE cap); the others "
+               "rank after them"}
+
+
+def _records_of(records, track: str, level: str, name: str) -> list:
+    return [r for r in records if r.track == track and (r.high if level == "high" else r.low) == name]
 
 
 def _check_seeds(seeds: Sequence[int]) -> list[int]:
@@ -281,15 +306,31 @@ def select(candidates: Sequence[Candidate], *, level: Level | None = None, track
         for row in track_rows(track, [r for r in records if r.track == track.name], specs):
             ok = [r for r in row.records if r.status == "ok"]
             scores[row.spec.name][track.name] = {
-                "mean": round(float(row.estimate["mean"]), 6), "per_seed": [round(float(v), 6) for v in row.per_seed],
+                "mean": float(row.estimate["mean"]), "per_seed": [float(v) for v in row.per_seed],
                 "failed": row.failed, "collided": float(np.mean([r.collided for r in ok])) if ok else float("nan"),
                 "episodes": len(row.records)}
     names = [t.name for t in track_list]
-    for s in scores.values():
-        s["mean"] = round(float(np.mean([s[t]["mean"] for t in names])), 6)
+    for name, entry in scores.items():
+        entry["mean"] = float(np.mean([entry[t]["mean"] for t in names]))
+        rows = [r for t in names for r in _records_of(records, t, level, name)]
+        ok = [r for r in rows if r.status == "ok"]
+        entry["failed_episodes"] = len(rows) - len(ok)
+        entry["collision_rate"] = float(np.mean([r.collided for r in ok])) if ok else float("nan")
     higher = track_list[0].higher_is_better
-    sign = -1.0 if higher else 1.0
-    ranked = sorted((c.name for c in candidates), key=lambda n: (sign * scores[n]["mean"], n))
+    if level == "low":
+        first = scores[refs[0]] if refs else None
+        limit = max(COLLISION_LIMIT, first["collision_rate"] if first else 0.0)
+        for entry in scores.values():
+            entry["ratio"] = (float(np.mean([entry[t]["mean"] / first[t]["mean"] for t in names]))
+                              if first else entry["mean"])
+            entry["eligible"] = bool(entry["failed_episodes"] == 0 and entry["collision_rate"] <= limit + 1e-12)
+
+        def key(n: str) -> tuple:
+            return (not scores[n]["eligible"], scores[n]["ratio"], n)
+    else:
+        def key(n: str) -> tuple:
+            return (-scores[n]["mean"], n)
+    ranked = sorted((c.name for c in candidates), key=key)
     wins: dict[str, dict[str, dict[str, int]]] = {}
     for n in ranked:
         wins[n] = {}
