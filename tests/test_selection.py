@@ -127,3 +127,5 @@ def test_the_low_level_rule_is_the_ratio_to_shortest_path_within_the_collision_l
     assert entry["ratio"] == pytest.approx(ratio, rel=1e-5) and entry["collision_rate"] == pytest.approx(collided)
     assert entry["eligible"] is bool(collided <= limit)
     assert "ratio to shortest-path" in (out / "selection.md").read_text()
+    ours, theirs = sel.scores["tiny"]["landmarks-30-low"]["per_seed"], sel.scores["shortest-path"]["landmarks-30-low"]
+    assert sel.wins["tiny"]["shortest-path"]["landmarks-30-low"] == int(ours[0] < theirs["per_seed"][0])

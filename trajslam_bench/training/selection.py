@@ -132,7 +132,8 @@ class Selection:
         candidates: the candidates' names, ranked (best first).
         references: the references' names.
         wins: per candidate, reference and track, the seeds on which the candidate's per-seed
-            mean is at or better than the reference's.
+            mean is at or above the reference's coverage (high level) or below its landmark
+            RMSE (low level), as the learned agents' targets are written.
     """
 
     level: Level
@@ -179,7 +180,7 @@ class Selection:
         parts = []
         for ref in self.references:
             per = ", ".join(f"{t} {self.wins[name][ref][t]}/{len(self.seeds)}" for t in self.tracks)
-            parts.append(f"at or {'above' if self.higher_is_better else 'below'} `{ref}` on {per} seeds")
+            parts.append(f"{'at or above' if self.higher_is_better else 'below'} `{ref}` on {per} seeds")
         return "; ".join(parts)
 
     def as_dict(self) -> dict:
@@ -335,7 +336,7 @@ def select(candidates: Sequence[Candidate], *, level: Level | None = None, track
     for n in ranked:
         wins[n] = {}
         for r in refs:
-            wins[n][r] = {t: int(sum((a >= b) if higher else (a <= b) for a, b in
+            wins[n][r] = {t: int(sum((a >= b) if higher else (a < b) for a, b in
                                      zip(scores[n][t]["per_seed"], scores[r][t]["per_seed"], strict=True)))
                           for t in names}
     selection = Selection(level, track_list[0].metric, higher, seeds, episodes, names, scores, ranked, refs, wins,
