@@ -15,6 +15,8 @@ from trajslam_bench.cli import main
 from trajslam_bench.training import TrainConfig, train
 from trajslam_bench.training.selection import Candidate, candidates_from, select
 
+pytestmark = pytest.mark.slow  # every test reads tiny training runs
+
 TINY = {"learning_starts_episodes": 1, "batch_size": 8, "eval_every": 4, "eval_episodes": 1, "checkpoint_every": 4,
         "features_dim": 16, "net_arch": (16,), "n_envs": 1, "grid_pool": 2, "high_action": "goal",
         "env_kwargs": {"n_trajectories": 2, "grid_view": "maps"}}
@@ -34,7 +36,6 @@ def runs(tmp_path_factory) -> dict[str, Path]:
     return out
 
 
-@pytest.mark.slow
 def test_select_ranks_the_runs_by_their_held_out_means_and_resumes(runs, tmp_path):
     out = tmp_path / "sel"
     cands = candidates_from([str(runs["seed-1"]), f"second={runs['seed-2']}"])
@@ -109,7 +110,6 @@ def test_select_cli_reports_bad_input_with_exit_2(runs, tmp_path, capsys):
     assert "no such run folder" in capsys.readouterr().err
 
 
-@pytest.mark.slow
 def test_the_low_level_rule_is_the_ratio_to_shortest_path_within_the_collision_limit(runs, tmp_path):
     out = tmp_path / "low"
     sel = select(candidates_from([f"tiny={runs['low']}"]), tracks=["landmarks-30-low"], seeds=[9], episodes=2,
