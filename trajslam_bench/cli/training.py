@@ -79,8 +79,10 @@ def add_select(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("select", help="rank trained runs on held-out seeds (never the test seeds) beside the classic "
                        "planner, and name the one to ship",
                        description="Score each run's model on every track of its level over held-out protocol seeds, "
-                                   "beside reference agents, and rank the runs by the mean over the tracks of the "
-                                   "track metric's mean (coverage for the high level, landmark RMSE for the low). "
+                                   "beside reference agents, and rank the runs: high level, by the mean over the "
+                                   "tracks of each track's mean coverage; low level, by the mean ratio of each track's "
+                                   "landmark RMSE to the first reference's, among the runs that finished every "
+                                   "episode and collided in at most 1 % of them. "
                                    "Writes OUT/selection.md, OUT/selection.json and the held-out leaderboard pages; "
                                    "a repeated run resumes from OUT's store.")
     p.add_argument("runs", nargs="+", metavar="RUN", help="a run folder of `trajslam-bench train` (its model.zip), "

@@ -165,10 +165,9 @@ class Selection:
             s = self.scores[name]
             cells = [f"{s[t]['mean']:.{digits}f}" + (f" ({s[t]['failed']} failed)" if s[t]["failed"] else "")
                      for t in self.tracks]
+            cells.append(f"{s['mean']:.{digits}f}")
             if low and self.references:
-                cells += [f"{s['mean']:.{digits}f}", f"{s['ratio']:.3f}", f"{100 * s['collision_rate']:.1f} %"]
-            else:
-                cells.append(f"{s['mean']:.{digits}f}")
+                cells += [f"{s['ratio']:.3f}", f"{100 * s['collision_rate']:.1f} %"]
             rank = str(i + 1) if name in self.candidates else "ref."
             if name in self.candidates and low and not s.get("eligible", True):
                 rank += " (over the collision limit)"
@@ -204,16 +203,9 @@ RULE = {"high": "the highest mean over the tracks of each track's mean held-out 
                "rank after them"}
 
 
-def _records_of(records, track: str, level: str, name: str) -> list:
-    return [r for r in records if r.track == track and (r.high if level == "high" else r.low) == name]
-
-
 def _check_seeds(seeds: Sequence[int]) -> list[int]:
+    """``seeds`` as ints, none a test seed (:meth:`Track.on_seeds` checks that they are distinct and >= 0)."""
     seeds = [int(s) for s in seeds]
-    if not seeds:
-        raise ValueError("select needs at least one held-out seed")
-    if len(set(seeds)) != len(seeds) or min(seeds) < 0:
-        raise ValueError(f"held-out seeds must be distinct and >= 0, got {seeds}")
     test = sorted(set(seeds) & set(TEST_SEEDS))
     if test:
         raise ValueError(f"seed(s) {', '.join(map(str, test))} are test seeds: choosing on them would fit the "
@@ -303,19 +295,18 @@ def select(candidates: Sequence[Candidate], *, level: Level | None = None, track
         write_leaderboard(out, track_list, records, make_manifest(track_list, specs), pictures=False, specs=specs)
 
     scores: dict[str, dict] = {s.name: {} for s in specs}
+    finished: dict[str, list] = {s.name: [] for s in specs}  # the episodes each agent finished, every track
     for track in track_list:
         for row in track_rows(track, [r for r in records if r.track == track.name], specs):
-            ok = [r for r in row.records if r.status == "ok"]
             scores[row.spec.name][track.name] = {
                 "mean": float(row.estimate["mean"]), "per_seed": [float(v) for v in row.per_seed],
-                "failed": row.failed, "collided": float(np.mean([r.collided for r in ok])) if ok else float("nan"),
-                "episodes": len(row.records)}
+                "failed": row.failed, "collided": row.collision_rate, "episodes": len(row.records)}
+            finished[row.spec.name] += [r for r in row.records if r.status == "ok"]
     names = [t.name for t in track_list]
     for name, entry in scores.items():
         entry["mean"] = float(np.mean([entry[t]["mean"] for t in names]))
-        rows = [r for t in names for r in _records_of(records, t, level, name)]
-        ok = [r for r in rows if r.status == "ok"]
-        entry["failed_episodes"] = len(rows) - len(ok)
+        entry["failed_episodes"] = sum(entry[t]["failed"] for t in names)
+        ok = finished[name]
         entry["collision_rate"] = float(np.mean([r.collided for r in ok])) if ok else float("nan")
     higher = track_list[0].higher_is_better
     if level == "low":
