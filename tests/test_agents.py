@@ -426,6 +426,33 @@ def test_greedy_simulates_the_filter_noise_model_of_the_context(open_run):
         np.testing.assert_allclose(p[:2], pose[:2], atol=1e-12)
 
 
+@pytest.mark.parametrize("slip, score", [("filter", "sum"), (None, "final"), ((0.55, 0.33), "sum")])
+def test_greedy_compiled_simulation_is_the_filter_loop(open_run, wall_run, monkeypatch, slip, score):
+    """The compiled rollout of the filter gives the scores, choices and final estimate of
+    driving the real filter tick by tick (predict, then an update per expected landmark),
+    to round-off: the predict's products are summed in scalars there, in BLAS here."""
+    agent = GreedyUncertainty(slip=slip, score=score)
+    contexts = [open_run.low_context((a, 1.0)) for a in (-0.6, 0.2, 0.9)] + [wall_run.low_context((0.0, 1.0))]
+    compiled, final = [], []
+    for ctx in contexts:
+        agent.reset(3)
+        compiled.append((agent.act({}, ctx), agent.last_scores.copy()))
+        commands, poses = agent.rollout(ctx, agent.trajectory(ctx, np.array([0.4, -0.7, 0.5])))
+        ekf = agent.scratch_filter(ctx)
+        final.append((agent.uncertainty(ctx, commands, poses, ekf), ekf.state, ekf.covariance))
+    monkeypatch.setattr(GreedyUncertainty, "_compiled_trace", lambda self, *args: None)
+    for ctx, (action, scores), (score_c, x_c, p_c) in zip(contexts, compiled, final, strict=True):
+        agent.reset(3)
+        np.testing.assert_array_equal(agent.act({}, ctx), action)
+        np.testing.assert_allclose(agent.last_scores, scores, rtol=1e-13)
+        assert np.isfinite(scores).sum() >= 2  # candidates were really simulated
+        commands, poses = agent.rollout(ctx, agent.trajectory(ctx, np.array([0.4, -0.7, 0.5])))
+        ekf = agent.scratch_filter(ctx)
+        assert agent.uncertainty(ctx, commands, poses, ekf) == pytest.approx(score_c, rel=1e-13)
+        np.testing.assert_allclose(ekf.state, x_c, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(ekf.covariance, p_c, rtol=1e-11, atol=1e-18)
+
+
 def test_greedy_options_validate():
     for bad in ((0.5, -1.0), "context", (1.0,), ("a", "b")):
         with pytest.raises(ValueError, match="slip"):

@@ -76,6 +76,13 @@ def test_filter_noise_is_immutable_and_validated():
     np.testing.assert_allclose(slipping.Q, noise.Q * 2, rtol=1e-15)
     q, cx = slipping.step_noise(np.array([0.2, -0.5]), 0.05)
     np.testing.assert_allclose(q, 2 * (slipping.Q + np.diag([0.0, 0.005])), rtol=1e-15)
+    # the noise of many predicts at once is each predict's, bit for bit
+    u = np.random.default_rng(0).normal(0.0, 0.5, (50, 2))
+    for model in (noise, slipping, slipping.replace(slip=[[0.001, 0.002], [0.003, 0.004]])):
+        qs = model.step_noises(u)
+        assert qs.shape == (50, 2, 2)
+        for row, qk in zip(u, qs, strict=True):
+            np.testing.assert_array_equal(qk, model.step_noise(row, model.dt)[0])
     for bad in ({"Q": -np.eye(2)}, {"Cx": np.ones((2, 2))}, {"slip": [-1, 0, 0, 0]}, {"odometry_scale": (1, 0)},
                 {"dt": 0.2}):
         with pytest.raises(ValueError):

@@ -462,20 +462,33 @@ class FilterNoise:
         """The ``(v, w)`` a predict with odometry ``u`` moves by: ``u`` times :attr:`odometry_scale`."""
         return u * self.odometry_scale if self.has_scale else u
 
+    def _slip_diagonal(self, v, w):
+        """The diagonal of ``Q`` at the speeds ``|v|``, ``|w|`` (floats or arrays): the slip formula, once."""
+        (a, b), (c, d) = self._slip_entries
+        (q00, _), (_, q11) = self._q_entries
+        return q00 + a * v + b * w, q11 + c * v + d * w
+
     def step_noise(self, u: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """``(Q, Cx)`` of a predict with the corrected odometry ``u`` over ``dt`` seconds: the
         slip noise at ``u``, both scaled to the interval."""
         q, cx = self.Q, self.Cx
         if self.has_slip:
             v, w = u.tolist()
-            v, w = abs(v), abs(w)
-            (a, b), (c, d) = self._slip_entries
-            (q00, q01), (q10, q11) = self._q_entries
-            q = np.array([[q00 + a * v + b * w, q01], [q10, q11 + c * v + d * w]])
+            d0, d1 = self._slip_diagonal(abs(v), abs(w))
+            q = np.array([[d0, self._q_entries[0][1]], [self._q_entries[1][0], d1]])
         if dt != self.dt:
             ratio = dt / self.dt
             q, cx = q / ratio, cx * ratio
         return q, cx
+
+    def step_noises(self, u: np.ndarray) -> np.ndarray:
+        """The ``Q`` of :meth:`step_noise` for each row of the corrected odometry ``u`` ``(T, 2)``
+        over one step :attr:`dt` (``Cx`` does not depend on ``u``): ``(T, 2, 2)``, the same numbers."""
+        u = np.asarray(u, dtype=float).reshape(-1, 2)
+        q = np.broadcast_to(self.Q, (len(u), 2, 2)).copy()
+        if self.has_slip:
+            q[:, 0, 0], q[:, 1, 1] = self._slip_diagonal(np.abs(u[:, 0]), np.abs(u[:, 1]))
+        return q
 
 
 class NoiseValue:

@@ -25,6 +25,7 @@ import numpy as np
 from trajslam_bench.contract import Agent, DecisionContext
 from trajslam_bench.control import GoalTracker
 from trajslam_bench.estimation import EKFSLAM
+from trajslam_bench.estimation.corrections import load_kernels
 from trajslam_bench.geometry import wrap_angle
 from trajslam_bench.planning import make_trajectory
 from trajslam_bench.planning.collision import densify_path
@@ -334,23 +335,32 @@ class GreedyUncertainty(Agent):
         """
         ekf = ekf if ekf is not None else self.scratch_filter(context)
         ekf.set_state(context.state, context.covariance)
-        landmarks = np.asarray(context.state, float)[3:].reshape(-1, 2)
-        r_max = float(context.sensing.max_range)
-        # zero-innovation updates leave the mean alone, so every expected observation is
-        # known up front: ranges and bearings of all landmarks from all predicted poses
-        dx = landmarks[None, :, 0] - poses[:, None, 0]
-        dy = landmarks[None, :, 1] - poses[:, None, 1]
-        ranges = np.hypot(dx, dy)
-        bearings = wrap_angle(np.arctan2(dy, dx) - poses[:, None, 2])
-        seen = (ranges <= r_max) & (ranges > 1e-6)
-        # the last tick always updates, so "final" scores see the sensing location
-        seen[(np.arange(len(poses)) - (len(poses) - 1)) % self.update_stride != 0] = False
+        end: list[np.ndarray] = []
+        score = self._uncertainty(context, commands, poses, ekf, (ekf.state, ekf.covariance), end)
+        if end:  # computed outside the filter: it is left at the end of the simulation all the same
+            ekf.set_state(*end)
+        return score
+
+    def _uncertainty(self, context: DecisionContext, commands: np.ndarray, poses: np.ndarray, ekf: EKFSLAM,
+                     start: tuple[np.ndarray, np.ndarray], end: list[np.ndarray] | None = None) -> float:
+        """:meth:`uncertainty` from ``start``, the context's estimate as ``ekf`` validated it
+        (a decision validates it once for all its candidates). Computed outside ``ekf`` (the
+        compiled path), the final state and covariance are appended to ``end`` when given;
+        otherwise ``ekf`` holds them."""
+        seen, ranges, bearings = self._expected_observations(context, poses)
         # slip=(base, per_rad_s): this agent's own yaw-rate noise at each tick's turn rate
         # (with "filter" the scratch filter's slip matrix does it, as the real filter does)
         turn_q = None
         if isinstance(self.slip, tuple):
             q_ww = float(np.asarray(context.Q, float)[1, 1])
             turn_q = q_ww * (self.slip[0] + self.slip[1] * np.abs(commands[:, 1]))
+        compiled = self._compiled_trace(ekf, start, commands, turn_q, seen, ranges, bearings)
+        if compiled is not None:
+            total, final, x, P = compiled
+            if end is not None:
+                end += [x, P]
+            return total if self.score == "sum" else final
+        ekf.set_state(context.state, context.covariance)
         Qk = np.array(context.Q, float)
         total = 0.0
         for k in range(len(poses)):
@@ -362,6 +372,54 @@ class GreedyUncertainty(Agent):
                 ekf.observe((ranges[k, j], bearings[k, j]), slot=j)
             total += ekf.trace_P
         return total if self.score == "sum" else ekf.trace_P
+
+    def _expected_observations(self, context: DecisionContext,
+                               poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Which estimated landmarks each predicted pose updates ``(T, m)``, and their ranges and bearings."""
+        landmarks = np.asarray(context.state, float)[3:].reshape(-1, 2)
+        r_max = float(context.sensing.max_range)
+        # zero-innovation updates leave the mean alone, so every expected observation is
+        # known up front: ranges and bearings of all landmarks from all predicted poses
+        dx = landmarks[None, :, 0] - poses[:, None, 0]
+        dy = landmarks[None, :, 1] - poses[:, None, 1]
+        ranges = np.hypot(dx, dy)
+        bearings = wrap_angle(np.arctan2(dy, dx) - poses[:, None, 2])
+        seen = (ranges <= r_max) & (ranges > 1e-6)
+        # the last tick always updates, so "final" scores see the sensing location
+        seen[(np.arange(len(poses)) - (len(poses) - 1)) % self.update_stride != 0] = False
+        return seen, ranges, bearings
+
+    def _compiled_trace(self, ekf: EKFSLAM, start: tuple[np.ndarray, np.ndarray], commands: np.ndarray,
+                        turn_q: np.ndarray | None, seen: np.ndarray, ranges: np.ndarray,
+                        bearings: np.ndarray) -> tuple[float, float, np.ndarray, np.ndarray] | None:
+        """``(sum of trace(P), final trace(P), final state, final P)`` of :meth:`uncertainty`'s
+        loop in one compiled call.
+
+        The same predicts (the filter's noise and calibration) and zero-innovation updates
+        (the filter's own update kernel), without a call into the filter per tick; the
+        predict's products are summed in scalars, so the numbers agree with the loop to
+        round-off. ``None`` where it does not apply (no numba, a filter other than the
+        standard euler one, a tick whose update fails: the loop then raises as the
+        filter does).
+        """
+        kernels = load_kernels()
+        corr = ekf.correction
+        if not kernels.HAVE_NUMBA or corr.name != "numba" or corr.linearization != "standard" \
+                or ekf.motion != "euler":
+            return None
+        noise = ekf.noise
+        u = noise.corrected(np.asarray(commands, float).reshape(-1, 2))
+        qs = noise.step_noises(u)
+        if turn_q is not None:
+            qs[:, 1, 1] = turn_q
+        x, P = np.array(start[0], float), np.array(start[1], float, order="C")
+        totals = np.empty(3)
+        kernels.simulate_trace(x, P, np.ascontiguousarray(u), qs, np.array(noise.Cx, float),
+                               float(noise.dt), np.ascontiguousarray(seen), np.ascontiguousarray(ranges),
+                               np.ascontiguousarray(bearings), np.array(noise.R, float), totals)
+        if totals[0] != kernels.UPDATE_OK:
+            return None
+        return float(totals[1]), float(totals[2]), x, P
 
     def simulate(self, context: DecisionContext, action, ekf: EKFSLAM | None = None) -> float:
         """Score of ``action`` (lower is better): the filter simulated along its trajectory."""
@@ -404,9 +462,12 @@ class GreedyUncertainty(Agent):
         ok = low >= np.minimum(clearance, first) - 1e-9
         scores = np.full(len(actions), np.inf)
         ekf = self.scratch_filter(context)
+        if ok.any():
+            ekf.set_state(context.state, context.covariance)
+            start = (ekf.state, ekf.covariance)
         for i in np.flatnonzero(ok).tolist():
             commands, poses = plans[i]
-            scores[i] = self.uncertainty(context, commands, poses, ekf)
+            scores[i] = self._uncertainty(context, commands, poses, ekf, start)
         turning = np.abs(all_commands[:, :, 1]).sum(axis=1) * float(context.dt) * float(
             np.asarray(context.odometry_scale, float).reshape(2)[1])
         costs = self.decision_costs(scores, turning)

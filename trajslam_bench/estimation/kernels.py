@@ -254,9 +254,74 @@ if numba is not None:  # HAVE_NUMBA
             for cc in range(n):
                 P[rr, cc] += ur * b[cc] + br * u[cc]
 
+    @numba.njit(cache=True)
+    def _predict_covariance(x, P, v, w, dt, q, cx):
+        """The euler predict of :meth:`.NumpyCorrection.predict` in scalars (round-off apart):
+        ``P_rr' = G P_rr G^T + V q V^T + Cx`` (symmetrised), ``P_rm' = G P_rm``."""
+        n = x.shape[0]
+        th = x[2]
+        c, s = math.cos(th), math.sin(th)
+        g02, g12 = -dt * v * s, dt * v * c
+        gp = np.empty((3, 3))
+        for k in range(3):
+            gp[0, k] = P[0, k] + g02 * P[2, k]
+            gp[1, k] = P[1, k] + g12 * P[2, k]
+            gp[2, k] = P[2, k]
+        vv = np.array([[dt * c, 0.0], [dt * s, 0.0], [0.0, dt]])
+        prr = np.empty((3, 3))
+        for i in range(3):
+            vq0 = vv[i, 0] * q[0, 0] + vv[i, 1] * q[1, 0]
+            vq1 = vv[i, 0] * q[0, 1] + vv[i, 1] * q[1, 1]
+            prr[i, 0] = (gp[i, 0] + g02 * gp[i, 2]) + ((vq0 * vv[0, 0] + vq1 * vv[0, 1]) + cx[i, 0])
+            prr[i, 1] = (gp[i, 1] + g12 * gp[i, 2]) + ((vq0 * vv[1, 0] + vq1 * vv[1, 1]) + cx[i, 1])
+            prr[i, 2] = gp[i, 2] + ((vq0 * vv[2, 0] + vq1 * vv[2, 1]) + cx[i, 2])
+        for i in range(3):
+            for j in range(3):
+                P[i, j] = 0.5 * (prr[i, j] + prr[j, i])
+        for k in range(3, n):
+            a, b = P[0, k] + g02 * P[2, k], P[1, k] + g12 * P[2, k]
+            P[0, k], P[1, k] = a, b
+            P[k, 0], P[k, 1], P[k, 2] = a, b, P[2, k]
+        x[0] = x[0] + dt * v * c
+        x[1] = x[1] + dt * v * s
+        x[2] = (th + dt * w + _PI) % _TWO_PI - _PI
+
+    @numba.njit(numba.void(_vec, _mat, _mat, _f8[:, :, ::1], _mat, _f8, numba.boolean[:, ::1], _mat, _mat, _mat,
+                           _vec), cache=True)
+    def simulate_trace(x, P, u, qs, cx, dt, seen, ranges, bearings, R, totals):
+        """The filter's covariance along a known mean motion, with zero-innovation updates.
+
+        For each tick ``k``: the euler predict with the corrected odometry ``u[k]`` and its
+        noise ``qs[k]`` (2x2) and ``cx`` (3x3), then :func:`sparse_update` by the
+        observation ``(ranges[k, j], bearings[k, j])`` of every landmark ``j`` with
+        ``seen[k, j]``, in slot order. ``x`` and ``P`` (C-contiguous) are changed in place.
+
+        ``totals`` (length 3) receives ``status`` (:data:`UPDATE_OK`, or the first failing
+        update's status), the sum over the ticks of ``trace(P)`` after each, and the final
+        ``trace(P)``. On a failed update the simulation stops there.
+        """
+        n = x.shape[0]
+        info = np.empty(UPDATE_INFO_SIZE)
+        total = 0.0
+        trace = 0.0
+        for k in range(u.shape[0]):
+            _predict_covariance(x, P, u[k, 0], u[k, 1], dt, qs[k], cx)
+            for j in range(seen.shape[1]):
+                if seen[k, j]:
+                    b = (bearings[k, j] + _PI) % _TWO_PI - _PI
+                    sparse_update(x, P, R, j, ranges[k, j], b, info)
+                    if info[0] != UPDATE_OK:
+                        totals[0], totals[1], totals[2] = info[0], total, trace
+                        return
+            trace = 0.0
+            for i in range(n):
+                trace += P[i, i]
+            total += trace
+        totals[0], totals[1], totals[2] = UPDATE_OK, total, trace
+
     COMPILE_SECONDS = time.perf_counter() - _start
     del _start
-    __all__ += ["mahalanobis_state", "sparse_update", "reframe"]
+    __all__ += ["mahalanobis_state", "sparse_update", "reframe", "simulate_trace"]
 
 
 def mahalanobis_to_landmarks(pose, landmarks, P, R, z) -> np.ndarray:
