@@ -193,3 +193,41 @@ def test_the_distance_tables_do_not_depend_on_opencvs_thread_count():
         for ours, reference in zip(results[threads][1:], results[2][1:], strict=True):
             assert np.array_equal(ours, reference)
     assert np.array_equal(results[1][1], results[2][0])
+
+
+def test_the_distances_are_the_exact_euclidean_ones_so_no_box_changes_them():
+    """The transform rounds the exact distance once (checked here by brute force), so a
+    clearance map's looked-up values do not depend on the box it computed them over: a
+    map that starts from a small disc (``around``) answers as one that starts from a wide
+    box, bit for bit, while transforming fewer cells."""
+    from trajslam_bench.planning.distance import distance_transform
+
+    rng = np.random.default_rng(11)
+    spec = GridSpec(0.0, 0.0, 0.005, 480, 360)
+    grid = rng.choice(np.array([OCCUPIED, UNKNOWN, FREE], np.uint8), size=spec.shape, p=[0.002, 0.2, 0.798])
+    grid[100:104, 40:200] = OCCUPIED  # a wall among the scattered hits
+    free = (grid != OCCUPIED).view(np.uint8)
+    zeros = np.argwhere(free == 0)
+    cells = np.argwhere(np.ones(spec.shape, bool))[rng.choice(spec.shape[0] * spec.shape[1], 20000, replace=False)]
+    exact = np.empty(len(cells), np.float32)
+    for a in range(0, len(cells), 2048):
+        d2 = ((cells[a:a + 2048, None, :] - zeros[None]) ** 2).sum(axis=2).min(axis=1)
+        exact[a:a + 2048] = np.sqrt(d2.astype(np.float32))  # one rounding of the exact distance
+    np.testing.assert_array_equal(distance_transform(free)[cells[:, 0], cells[:, 1]], exact)
+
+    points = rng.uniform((0.2, 0.2), (1.4, 1.0), (400, 2))
+    wide = ClearanceMap(grid, spec)
+    small = ClearanceMap(grid, spec, around=(0.8, 0.6, 0.2))
+    for name in ("clearance", "unknown_clearance"):
+        for batch in np.array_split(points, 7):  # queries that grow the small map's box
+            np.testing.assert_array_equal(getattr(small, name)(batch), getattr(wide, name)(batch))
+    box = ClearanceMap(grid, spec, around=(0.8, 0.6, 0.2))
+    box.clearance(np.array([[0.8, 0.6]]))
+    c0, r0, c1, r1 = box.region
+    pad = int(np.ceil(0.3 / 0.005)) + 3 + 2
+    side = 2 * 40 + 2 * pad  # the disc's square (0.4 m: 80 cells) and the pad, to a cell
+    assert side <= c1 - c0 <= side + 2 and side <= r1 - r0 <= side + 2
+    a0, b0, a1, b1 = wide.region
+    assert (c1 - c0) * (r1 - r0) < 0.5 * (a1 - a0) * (b1 - b0)
+    with pytest.raises(ValueError, match="around"):
+        ClearanceMap(grid, spec, around=(0.0, 0.0, -1.0))

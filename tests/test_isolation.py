@@ -330,8 +330,9 @@ def test_a_borrowed_clearance_map_gets_the_episode_maps_own_tables_computed_once
 
     spec, grid = _scattered_grid(5)
     queries = np.array([[2.2, 1.5], [0.3, 1.8], [2.9, 0.1], [0.5, 0.5]])
-    for first in (None, np.array([[0.5, 0.5]])):  # the episode's map untouched, or queried before the agent
-        in_place, episode = ClearanceMap(grid, spec), ClearanceMap(grid, spec)
+    # the episode's map untouched, or queried before the agent; a wide first box, or one around the robot
+    for first, around in ((None, None), (np.array([[0.5, 0.5]]), None), (None, (1.5, 1.0, 0.3))):
+        in_place, episode = ClearanceMap(grid, spec, around=around), ClearanceMap(grid, spec, around=around)
         if first is not None:
             in_place.clearance(first)
             episode.clearance(first)
@@ -350,7 +351,7 @@ def test_a_borrowed_clearance_map_gets_the_episode_maps_own_tables_computed_once
             return _answer(episode, {"request": request, "box": box})
 
         borrowed = BorrowedClearanceMap(grid, spec, episode.horizon, episode.gap_px, episode.reach, episode.region,
-                                        fetch)
+                                        fetch, episode.around)
         # the agent's queries, and the episode's own after them, as if the agent had queried in place
         got = (borrowed.clearance(queries), borrowed.unknown_clearance(queries))
         want = (in_place.clearance(queries), in_place.unknown_clearance(queries))

@@ -145,8 +145,9 @@ def borrowed_map(context, state: dict | None, fetch):
         return context
     from trajslam_bench.planning.collision import BorrowedClearanceMap
 
+    around = state.get("around")
     cmap = BorrowedClearanceMap(context.grid, context.grid_spec, state["horizon"], state["gap_px"], state["reach"],
-                                state["region"], fetch)
+                                state["region"], fetch, None if around is None else tuple(around))
     return replace(context, clearance_map=cmap)
 
 

@@ -247,6 +247,10 @@ class GreedyUncertainty(Agent):
             leaves the grid reads 0. Distances are capped at the map's horizon.
         """
         low, first = np.empty(len(paths)), np.empty(len(paths))
+        if context.clearance_map is not None and paths:
+            # one look-up over every path first gives the map one box for them all (its
+            # distances do not depend on the box), not a larger one per path that leaves it
+            context.clearance_map.clearance(np.concatenate(paths))
         for i, path in enumerate(paths):
             sweep = context.predict_collision(path[1:], unknown_blocks=False, radius=0.0)
             low[i], first[i] = sweep.clearance, sweep.start_clearance

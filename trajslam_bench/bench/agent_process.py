@@ -256,7 +256,8 @@ def _map_state(context: DecisionContext | None) -> tuple[DecisionContext | None,
     if context is None or cmap is None:
         return context, None
     return replace(context, clearance_map=None), {"horizon": cmap.horizon, "gap_px": cmap.gap_px,
-                                                  "reach": cmap.reach, "region": cmap.region}
+                                                  "reach": cmap.reach, "around": cmap.around,
+                                                  "region": cmap.region}
 
 
 def grid_change(grid: np.ndarray, before: np.ndarray | None) -> tuple | None:

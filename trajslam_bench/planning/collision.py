@@ -59,10 +59,19 @@ class ClearanceMap:
         gap_px: closing radius (cells) that fills slits of unknown between LIDAR rays.
         reach: the first query computes the distances this far (m) around the queried
             points too, so that the queries of one decision share one transform.
+        around: ``(x, y, radius)``, the disc (world frame, metres) the queries of a decision
+            will lie in (an episode's: the robot and its farthest sensing location); the first
+            query then computes the distances over the disc's square and the queried points,
+            not ``reach`` around them. Queries outside it still work: they grow the box.
+
+    The distances are the same whatever the box: OpenCV's precise transform on two or more
+    threads (:func:`~trajslam_bench.planning.distance.distance_transform`) rounds the exact
+    Euclidean distance once, and a box reaches ``horizon`` (plus the closing radius) past
+    every queried cell, so each looked-up value sees every cell it depends on.
     """
 
     def __init__(self, grid: np.ndarray, spec: GridSpec, horizon: float = 0.3, gap_px: int = 3,
-                 reach: float = 0.8) -> None:
+                 reach: float = 0.8, around: tuple[float, float, float] | None = None) -> None:
         grid = np.asarray(grid)
         if grid.dtype != np.uint8 or grid.shape != spec.shape:
             raise ValueError(f"need a uint8 grid of shape {spec.shape}, got {grid.dtype} {grid.shape}")
@@ -73,6 +82,12 @@ class ClearanceMap:
         self.horizon = float(horizon)
         self.gap_px = int(gap_px)
         self.reach = float(reach)
+        if around is not None:
+            x, y, radius = (float(v) for v in around)
+            if not (np.isfinite([x, y, radius]).all() and radius >= 0):
+                raise ValueError(f"around must be a finite (x, y, radius >= 0), got {around!r}")
+            around = (x, y, radius)
+        self.around = around
         self._roi: tuple[int, int, int, int] | None = None  # c0, r0, c1, r1
         self._occupied: np.ndarray | None = None
         self._unknown: np.ndarray | None = None
@@ -88,6 +103,11 @@ class ClearanceMap:
             if a0 <= c0 and b0 <= r0 and c1 <= a1 and r1 <= b1:
                 return
             c0, r0, c1, r1 = min(a0, c0), min(b0, r0), max(a1, c1), max(b1, r1)
+        elif self.around is not None:
+            x, y, radius = self.around
+            corners = spec.to_cell(np.array([[x - radius, y - radius], [x + radius, y + radius]]))
+            c0, r0 = np.maximum(np.minimum(corners.min(axis=0) - pad, (c0, r0)), 0)
+            c1, r1 = np.minimum(np.maximum(corners.max(axis=0) + pad + 1, (c1, r1)), (spec.width, spec.height))
         else:
             extra = int(np.ceil(self.reach / spec.resolution))
             c0, r0 = max(c0 - extra, 0), max(r0 - extra, 0)
@@ -208,7 +228,7 @@ class BorrowedClearanceMap(ClearanceMap):
     original would choose them, from the same region, so the numbers are the same.
 
     Args:
-        grid, spec, horizon, gap_px, reach: as :class:`ClearanceMap` (the original's).
+        grid, spec, horizon, gap_px, reach, around: as :class:`ClearanceMap` (the original's).
         region: the original's :attr:`region` when the copy was made.
         fetch: ``fetch(request, box)`` asks the original: ``"cover"`` with a box (compute
             over it too), ``"occupied"`` or ``"unknown"`` (``box`` ``None``); it returns the
@@ -216,8 +236,9 @@ class BorrowedClearanceMap(ClearanceMap):
     """
 
     def __init__(self, grid: np.ndarray, spec: GridSpec, horizon: float, gap_px: int, reach: float,
-                 region: tuple[int, int, int, int] | None, fetch) -> None:
-        super().__init__(grid, spec, horizon, gap_px, reach)
+                 region: tuple[int, int, int, int] | None, fetch,
+                 around: tuple[float, float, float] | None = None) -> None:
+        super().__init__(grid, spec, horizon, gap_px, reach, around)
         self._roi = None if region is None else tuple(int(v) for v in region)  # type: ignore[assignment]
         self._fetch = fetch
 

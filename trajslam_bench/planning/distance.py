@@ -9,7 +9,9 @@ machine (a small container, ``taskset -c 0``) it ran the sequential path, and si
 clearance maps and the path planner compare these distances with thresholds, about half of
 a sample of the committed leaderboard's episodes re-scored to other numbers there.
 :func:`distance_transform` always takes the parallel path, the one the leaderboard was
-scored with.
+scored with. That path gives the exact Euclidean distance rounded once to float32 (the
+tests check it against a brute-force computation), so the distances of a cell do not depend
+on the box they are computed over, as long as the box holds every blocked cell near it.
 """
 
 from __future__ import annotations
