@@ -67,8 +67,11 @@ def test_frontier_decision_mid_episode(benchmark, track):
     ctx = _mid_episode(track)
     agent = FrontierExploration()
 
+    around = ctx.clearance_map.around  # the episode's: the robot and its farthest sensing location
+
     def fresh():  # the episode's state of that tick: a new clearance map and placement cache
-        return (replace(ctx, clearance_map=ClearanceMap(ctx.grid, ctx.grid_spec), placement_cache={}),), {}
+        return (replace(ctx, clearance_map=ClearanceMap(ctx.grid, ctx.grid_spec, around=around),
+                        placement_cache={}),), {}
 
     def decide(context):
         agent.reset(0)
