@@ -339,18 +339,17 @@ class GreedyUncertainty(Agent):
         """
         ekf = ekf if ekf is not None else self.scratch_filter(context)
         ekf.set_state(context.state, context.covariance)
-        end: list[np.ndarray] = []
-        score = self._uncertainty(context, commands, poses, ekf, (ekf.state, ekf.covariance), end)
-        if end:  # computed outside the filter: it is left at the end of the simulation all the same
+        score, end = self._uncertainty(context, commands, poses, ekf, (ekf.state, ekf.covariance))
+        if end is not None:  # computed outside the filter: it is left at the end of the simulation all the same
             ekf.set_state(*end)
         return score
 
     def _uncertainty(self, context: DecisionContext, commands: np.ndarray, poses: np.ndarray, ekf: EKFSLAM,
-                     start: tuple[np.ndarray, np.ndarray], end: list[np.ndarray] | None = None) -> float:
+                     start: tuple[np.ndarray, np.ndarray]) -> tuple[float, tuple[np.ndarray, np.ndarray] | None]:
         """:meth:`uncertainty` from ``start``, the context's estimate as ``ekf`` validated it
-        (a decision validates it once for all its candidates). Computed outside ``ekf`` (the
-        compiled path), the final state and covariance are appended to ``end`` when given;
-        otherwise ``ekf`` holds them."""
+        (a decision validates it once for all its candidates), and the final state and
+        covariance where they were computed outside ``ekf`` (the compiled path; ``None``:
+        ``ekf`` holds them)."""
         seen, ranges, bearings = self._expected_observations(context, poses)
         # slip=(base, per_rad_s): this agent's own yaw-rate noise at each tick's turn rate
         # (with "filter" the scratch filter's slip matrix does it, as the real filter does)
@@ -361,9 +360,7 @@ class GreedyUncertainty(Agent):
         compiled = self._compiled_trace(ekf, start, commands, turn_q, seen, ranges, bearings)
         if compiled is not None:
             total, final, x, P = compiled
-            if end is not None:
-                end += [x, P]
-            return total if self.score == "sum" else final
+            return (total if self.score == "sum" else final), (x, P)
         ekf.set_state(context.state, context.covariance)
         Qk = np.array(context.Q, float)
         total = 0.0
@@ -375,7 +372,7 @@ class GreedyUncertainty(Agent):
             for j in np.flatnonzero(seen[k]).tolist():
                 ekf.observe((ranges[k, j], bearings[k, j]), slot=j)
             total += ekf.trace_P
-        return total if self.score == "sum" else ekf.trace_P
+        return (total if self.score == "sum" else ekf.trace_P), None
 
     def _expected_observations(self, context: DecisionContext,
                                poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -471,7 +468,7 @@ class GreedyUncertainty(Agent):
             start = (ekf.state, ekf.covariance)
         for i in np.flatnonzero(ok).tolist():
             commands, poses = plans[i]
-            scores[i] = self._uncertainty(context, commands, poses, ekf, start)
+            scores[i] = self._uncertainty(context, commands, poses, ekf, start)[0]
         turning = np.abs(all_commands[:, :, 1]).sum(axis=1) * float(context.dt) * float(
             np.asarray(context.odometry_scale, float).reshape(2)[1])
         costs = self.decision_costs(scores, turning)

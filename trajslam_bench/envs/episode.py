@@ -191,8 +191,7 @@ class Episode:
         if self._clearance is None or self._clearance[0] != self.tick:
             # this tick's queries (its sensing locations, the sweep to one) lie within the
             # farthest sensing location of the robot: one transform over that disc's square
-            x, y = (float(v) for v in self._filter.pose[:2])
-            around = (x, y, float(self.config.sensing.d_max))
+            around = (*self._filter.pose[:2], self.config.sensing.d_max)
             self._clearance = (self.tick, ClearanceMap(self.mapper.grid, self.spec, around=around))
         return self._clearance[1]
 
