@@ -124,6 +124,22 @@ def test_resume_continues_the_step_count_the_logs_and_the_episode_sequence(tmp_p
 
 
 @pytest.mark.slow  # runs episodes in worker processes or trains
+def test_keep_models_keeps_every_checkpoint_s_model_where_select_finds_the_run_s_manifest(tmp_path):
+    from trajslam_bench.bench.register import training_manifest_beside
+
+    cfg = _config(tmp_path, "low", steps=8, eval_every=100, keep_models=True)
+    result = train(cfg, progress=False)
+    kept = sorted((Path(cfg.out) / "models").glob("*.zip"))
+    assert [p.name for p in kept] == ["step-000000004.zip", "step-000000008.zip"]
+    assert [TD3.load(p).num_timesteps for p in kept] == [4, 8]
+    assert len(list((Path(cfg.out) / "checkpoints").glob("step-*"))) == 1  # the checkpoints keep only the latest
+    assert training_manifest_beside(kept[0]) == result.manifest
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    shutil.copy(kept[0], elsewhere / "step.zip")
+    assert training_manifest_beside(elsewhere / "step.zip") is None
+
+
 def test_resume_refuses_other_settings_and_a_missing_checkpoint(trained, tmp_path):
     with pytest.raises(TrainingError, match="no checkpoint"):
         train(_config(tmp_path, "low", steps=4), resume=True, progress=False)
@@ -289,7 +305,7 @@ def test_every_training_setting_is_a_train_option_and_a_run_s_command_parses_bac
                       features_dim=32, net_arch=(32, 16), critic_encoder=False, overlap=True, grid_pool=2, high_action="goal",
                       eval_every=10,
                       eval_episodes=2,
-                      eval_seed=8, checkpoint_every=20, torch_threads=2, max_minutes=1.5,
+                      eval_seed=8, checkpoint_every=20, keep_models=True, torch_threads=2, max_minutes=1.5,
                       env_kwargs={"n_trajectories": 4, "trajectory": "cubic", "known_correspondence": True})
     required = {"level", "scenario", "steps", "out"}
     # every setting with a default is changed here, so each one's option is exercised

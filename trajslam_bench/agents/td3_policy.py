@@ -149,7 +149,8 @@ class MeanPool2x2(nn.Module):
 
     def forward(self, x: th.Tensor) -> th.Tensor:
         rows = x[..., ::2, :] + x[..., 1::2, :]
-        return (rows[..., ::2] + rows[..., 1::2]) * 0.25
+        # in place: the sum is a new tensor, and addition's backward does not read its output
+        return (rows[..., ::2] + rows[..., 1::2]).mul_(0.25)
 
 
 def _shape(space: spaces.Space) -> tuple[int, ...]:

@@ -104,8 +104,14 @@ def register_checkpoint(name: str, level: str, checkpoint: str | Path, *, algo: 
 
 
 def training_manifest_beside(checkpoint: str | Path) -> Path | None:
-    """The ``manifest.json`` beside ``checkpoint`` if ``trajslam-bench train`` wrote it (a config and a command)."""
-    beside = Path(checkpoint).parent / "manifest.json"
+    """The ``manifest.json`` beside ``checkpoint`` if ``trajslam-bench train`` wrote it (a config and a command).
+
+    A model that ``train --keep-models`` kept (``RUN/models/step-N.zip``) has its run's manifest.
+    """
+    folder = Path(checkpoint).parent
+    beside = folder / "manifest.json"
+    if not beside.is_file() and folder.name == "models":
+        beside = folder.parent / "manifest.json"
     if not beside.is_file():
         return None
     try:

@@ -9,6 +9,7 @@ gradient steps).
 
 from __future__ import annotations
 
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -27,6 +28,7 @@ from trajslam_bench.training.evaluation import (HIGHER_IS_BETTER, INFO_KEYS, LEV
 __all__ = ["TrainingMonitor", "BEST_MODEL"]
 
 BEST_MODEL = "best_model.zip"
+KEPT_MODELS = "models"  # --keep-models: every checkpoint's model.zip, as step-N.zip
 """The model of the run's best held-out evaluation so far, beside ``model.zip``."""
 
 
@@ -202,6 +204,10 @@ class TrainingMonitor(BaseCallback):
         t = time.perf_counter()
         self.last_checkpoint = model.num_timesteps
         folder = write_checkpoint(model, self.out, self.state(model))
+        if self.config.keep_models:
+            kept = self.out / KEPT_MODELS
+            kept.mkdir(exist_ok=True)
+            shutil.copyfile(folder / "model.zip", kept / f"{folder.name}.zip")
         self.t_mark += time.perf_counter() - t
         return folder
 

@@ -133,6 +133,10 @@ class TrainConfig:
     eval_seed: int = setting(7, doc="protocol seed of the held-out evaluation episodes", type=int)
     checkpoint_every: int = setting(1000, doc="steps between checkpoints (model, replay buffer, logs)",
                                     type=positive)
+    keep_models: bool = setting(False, doc="also keep every checkpoint's model as models/step-N.zip (a checkpoint "
+                                           "folder keeps only the latest, with its replay buffer), so that "
+                                           "`trajslam-bench select` can choose among them once the run is done",
+                                kind="switch")
     torch_threads: int = setting(1, doc="torch threads of the learner process", flag="--threads", type=positive)
     max_minutes: float | None = setting(None, doc="stop after this much training wall time (over all sessions of "
                                                   "the run) even if --steps are not done; the manifest then records "

@@ -23,7 +23,9 @@ import time
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3 import TD3
+from stable_baselines3.common.preprocessing import is_image_space, preprocess_obs
 from stable_baselines3.common.utils import polyak_update
 from torch.nn import functional as F
 
@@ -141,6 +143,10 @@ class ActionPriorTD3(TD3):
         for _ in range(gradient_steps):
             self._n_updates += 1
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            if shared:
+                # the critic, its target and the actor's objective read one batch's two sides
+                observations = self.preprocessed(replay_data.observations)
+                next_observations = self.preprocessed(replay_data.next_observations)
             # n-step replay (SB3 >= 2.6) stores the discounts; older replay data has none
             discounts = getattr(replay_data, "discounts", None)
             if discounts is None:
@@ -150,8 +156,7 @@ class ActionPriorTD3(TD3):
                 noise = replay_data.actions.clone().data.normal_(0, self.target_policy_noise)
                 noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
                 if shared:
-                    features = self.critic_target.extract_features(replay_data.next_observations,
-                                                                   self.critic_target.features_extractor)
+                    features = self.critic_target.features_extractor(next_observations)
                     next_actions = (self.actor_target.mu(features) + noise).clamp(-1, 1)
                     pair = th.cat([features, next_actions], dim=1)
                     next_q_values = th.cat([q(pair) for q in self.critic_target.q_networks], dim=1)
@@ -161,7 +166,12 @@ class ActionPriorTD3(TD3):
                 next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
                 target_q_values = replay_data.rewards + (1 - replay_data.dones) * discounts * next_q_values
 
-            current_q_values = self.critic(replay_data.observations, replay_data.actions)
+            if shared:
+                # ContinuousCritic.forward on the preprocessed batch (the critic owns its extractor)
+                pair = th.cat([self.critic.features_extractor(observations), replay_data.actions], dim=1)
+                current_q_values = tuple(q(pair) for q in self.critic.q_networks)
+            else:
+                current_q_values = self.critic(replay_data.observations, replay_data.actions)
             critic_loss = sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)
             assert isinstance(critic_loss, th.Tensor)
             critic_losses.append(critic_loss.item())
@@ -171,7 +181,7 @@ class ActionPriorTD3(TD3):
 
             if self._n_updates % self.policy_delay == 0:
                 if shared:
-                    actor_loss = -self._shared_actor_objective(replay_data.observations, target).mean()
+                    actor_loss = -self._shared_actor_objective(observations, target).mean()
                 else:
                     actor_loss = -self.actor_objective(replay_data.observations, target).mean()
                 actor_losses.append(actor_loss.item())
@@ -189,9 +199,30 @@ class ActionPriorTD3(TD3):
             self.logger.record("train/actor_loss", np.mean(actor_losses))
         self.logger.record("train/critic_loss", np.mean(critic_losses))
 
+    def preprocessed(self, observations: Any) -> Any:
+        """``preprocess_obs`` of a replay batch as the policy's networks apply it, the same numbers in less work.
+
+        A gradient step reads each side of its batch two or three times; converting it once
+        saves the rest, and an image's ``uint8 -> float / 255`` is divided in place in the
+        new float tensor (a 128-view batch of 8 x 72 x 72 maps is 21 MB per conversion).
+        """
+        space, normalize = self.policy.observation_space, self.policy.normalize_images
+        if not isinstance(space, spaces.Dict) or not isinstance(observations, dict):
+            return preprocess_obs(observations, space, normalize_images=normalize)
+        out = {}
+        for key, value in observations.items():
+            if normalize and value.dtype == th.uint8 and is_image_space(space[key]):
+                out[key] = value.float().div_(255.0)
+            else:
+                out[key] = preprocess_obs(value, space[key], normalize_images=normalize)
+        return out
+
     def _shared_actor_objective(self, observations: Any, target: th.Tensor) -> th.Tensor:
-        """:meth:`actor_objective` (plain ``Q1`` without the prior) from one pass of the critic's extractor."""
+        """:meth:`actor_objective` (plain ``Q1`` without the prior) from one pass of the critic's extractor.
+
+        ``observations`` are already :meth:`preprocessed`.
+        """
         with th.no_grad():
-            features = self.critic.extract_features(observations, self.critic.features_extractor)
+            features = self.critic.features_extractor(observations)
         actions = self.actor.mu(features)
         return self._pulled(self.critic.q_networks[0](th.cat([features, actions], dim=1)), actions, target)
