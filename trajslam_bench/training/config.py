@@ -255,9 +255,12 @@ class TrainConfig:
             raise ValueError(f"unknown training settings {unknown}")
         return cls(**dict(data))
 
-    def differences(self, other: TrainConfig, ignore: tuple[str, ...] = ("steps", "out", "max_minutes")
-                    ) -> dict[str, tuple]:
-        """Settings (other than ``ignore``) whose values differ: ``{name: (self's, other's)}``."""
+    def differences(self, other: TrainConfig,
+                    ignore: tuple[str, ...] = ("steps", "out", "max_minutes", "keep_models")) -> dict[str, tuple]:
+        """Settings (other than ``ignore``) whose values differ: ``{name: (self's, other's)}``.
+
+        The default ``ignore`` holds what a resumed run may change: none of it changes what is learnt.
+        """
         a, b = self.as_dict(), other.as_dict()
         # a checkpoint written before the default resolved it holds the number it meant
         a["gradient_steps"], b["gradient_steps"] = self.gradient_steps_per_phase, other.gradient_steps_per_phase
