@@ -146,6 +146,24 @@ def test_the_same_probe_registered_privileged_does_find_the_truth(probe_module):
 
 
 @pytest.mark.slow
+def test_a_leaderboard_picture_runs_the_agent_as_a_score_does_so_it_finds_no_truth(probe_module):
+    from trajslam_bench.bench.leaderboard import _episode_picture
+
+    found = {}
+    for privileged in (False, True):
+        report = probe_module / f"picture-{privileged}.jsonl"
+        spec = AgentSpec("truth-probe", "low", "truth_probe:Probe", privileged=privileged,
+                         source="plugin truth-probe", kwargs={"report": str(report), "landmarks": _true_landmarks()})
+        picture = probe_module / f"picture-{privileged}.png"
+        _episode_picture(TRACK, spec, picture)
+        assert picture.stat().st_size > 1000  # the episode's last frame
+        found[privileged] = [json.loads(line) for line in report.read_text().splitlines()]
+    assert found[False] and all(not f["truth"] and not f["objects"] and not f["landmark_arrays"]
+                                and not f["frames_holding_truth"] for f in found[False])
+    assert found[True] and all(f["truth"] and f["landmark_arrays"] > 0 for f in found[True])
+
+
+@pytest.mark.slow
 def test_isolated_and_in_process_agents_give_the_same_records_bit_for_bit():
     # frontier tries sensing locations (context.sensing_location: the scan, the clearance
     # map, the placement cache); greedy-uncertainty sweeps its candidates over the map

@@ -204,17 +204,10 @@ def _efficiency_plot(track: Track, rows: list[_Row], folder: Path) -> Path | Non
 
 
 def _episode_picture(track: Track, spec: AgentSpec, path: Path) -> None:
-    """The last frame of episode 0 of the track's first seed, with this agent."""
-    from trajslam_bench.bench.runner import run_episode
-    from trajslam_bench.envs.episode import Episode
-    from trajslam_bench.render.episode_video import EpisodeVideo
+    """The last frame of episode 0 of the track's first seed, with this agent run as it is scored."""
+    from trajslam_bench.bench.worker import EpisodeTask, episode_picture
 
-    episode = Episode(track.episode_config())
-    video = EpisodeVideo(episode, last_only=True)
-    high, low = track.pair(spec.name)
-    run_episode(episode, spec.build() if track.level == "high" else high,
-                spec.build() if track.level == "low" else low, track.seeds[0], 0, on_tick=video.on_tick)
-    video.save(path)
+    episode_picture(EpisodeTask(track, spec, track.seeds[0], 0), path)
 
 
 def write_leaderboard(out: str | Path, tracks: Sequence[Track], records: Sequence[EpisodeRecord],

@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import os
 import traceback
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
 
 from trajslam_bench import DECISION_TIMEOUT_S
 from trajslam_bench.bench.agent_process import (AgentDied, AgentFailure, Guarded, IsolatedAgent, Timed, contained,
@@ -32,8 +34,8 @@ from trajslam_bench.envs.episode import Episode
 from trajslam_bench.registry import AgentSpec, agent_spec
 from trajslam_bench.seeding import episode_seed
 
-__all__ = ["EpisodeTask", "AgentFailure", "DECISION_TIMEOUT_S", "run_batch", "partner_specs", "failed_record",
-           "spec_key", "default_workers"]
+__all__ = ["EpisodeTask", "AgentFailure", "DECISION_TIMEOUT_S", "run_batch", "episode_picture", "partner_specs",
+           "failed_record", "spec_key", "default_workers"]
 
 
 @dataclass(frozen=True)
@@ -127,9 +129,45 @@ def run_batch(tasks: Sequence[EpisodeTask], partners: Mapping[tuple[str, str], A
     return out
 
 
+def episode_picture(task: EpisodeTask, path: str | Path, partners: Mapping[tuple[str, str], AgentSpec] | None = None,
+                    *, isolation: bool = True, decision_timeout: float | None = DECISION_TIMEOUT_S) -> EpisodeRecord:
+    """Save the last frame of ``task``'s episode to ``path`` (PNG), its agent run as :func:`run_batch` runs it.
+
+    The agent under test gets what it gets in a scored episode, its own process unless it
+    is privileged, so a picture gives it no way to the ground truth that a score does not.
+
+    Returns:
+        The episode's record.
+
+    Raises:
+        AgentFailure: the episode failed (the record's error); nothing is written.
+    """
+    from trajslam_bench.render.episode_video import EpisodeVideo
+
+    videos: list[EpisodeVideo] = []
+
+    def watch(episode: Episode) -> Callable[[Any], None]:
+        videos.append(EpisodeVideo(episode, last_only=True))
+        return videos[-1].on_tick
+
+    try:
+        record = _run_task(task, partners, isolation and isolable(task.agent), decision_timeout, watch)
+    except AgentDied as exc:
+        raise AgentFailure(f"the process running it died ({exc})") from None
+    if record.status == "failed" or not videos:
+        raise AgentFailure(record.error or "the episode did not run")
+    videos[-1].save(path)
+    return record
+
+
 def _run_task(task: EpisodeTask, partners: Mapping[tuple[str, str], AgentSpec] | None, isolated: bool,
-              decision_timeout: float | None) -> EpisodeRecord:
-    """One episode's record; raises :class:`AgentDied` only (to be retried)."""
+              decision_timeout: float | None,
+              watch: Callable[[Episode], Callable[[Any], None]] | None = None) -> EpisodeRecord:
+    """One episode's record; raises :class:`AgentDied` only (to be retried).
+
+    ``watch`` gives the episode's tick observer (a picture's), which is removed afterwards:
+    the episode is cached for the next task.
+    """
     track = task.track
     ekey = (track.name, track.version, str(track.scenario), repr(sorted(track.config.items())))
     try:
@@ -150,7 +188,9 @@ def _run_task(task: EpisodeTask, partners: Mapping[tuple[str, str], AgentSpec] |
         pkey = (track.partner_level, track.partner)
         partner = _agent(partners[pkey] if partners and pkey in partners else agent_spec(*pkey))
         high, low = (partner, agent) if track.level == "low" else (agent, partner)
-        return run_episode(_EPISODES[ekey], high, low, task.seed, task.episode, track=track.name)
+        episode = _EPISODES[ekey]
+        return run_episode(episode, high, low, task.seed, task.episode, track=track.name,
+                           on_tick=None if watch is None else watch(episode))
     except AgentDied:
         raise
     except AgentFailure as exc:
@@ -159,6 +199,9 @@ def _run_task(task: EpisodeTask, partners: Mapping[tuple[str, str], AgentSpec] |
         if not contained(exc):
             raise
         return failed_record(task, f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}")
+    finally:
+        if ekey in _EPISODES:
+            _EPISODES[ekey].on_tick = None
 
 
 def partner_specs(tasks: Iterable[EpisodeTask]) -> dict[tuple[str, str], AgentSpec]:
