@@ -142,3 +142,69 @@ def test_the_shipped_checkpoints_load_as_action_prior_models_and_act_as_the_safe
     policy = load_policy(path, level, manifest=manifest)
     for obs in _fixed_observations(level, **manifest["config"]["env_kwargs"]):
         assert np.array_equal(model.predict(obs, deterministic=True)[0], policy.predict(obs, deterministic=True)[0])
+
+
+def _high_model(replay_buffer_class=None, seed: int = 5):
+    from stable_baselines3.common.buffers import DictReplayBuffer
+
+    env = HighLevelEnv("wall-1", n_trajectories=3, grid_view="maps")
+    return ActionPriorTD3(SharedEncoderTD3Policy, env, action_prior=0.1, learning_starts=1, batch_size=6,
+                          buffer_size=40, seed=seed, device="cpu",
+                          replay_buffer_class=replay_buffer_class or DictReplayBuffer,
+                          policy_kwargs=default_policy_kwargs("high", 16, (16,), grid_pool=2))
+
+
+@pytest.mark.slow  # steps a high-level environment
+def test_a_buffer_of_pooled_map_views_gives_the_gradient_steps_of_the_plain_buffer_bit_for_bit():
+    from stable_baselines3.common.preprocessing import preprocess_obs
+
+    from trajslam_bench.agents.td3_policy import MeanPool2x2
+    from trajslam_bench.training.replay import PooledMapsReplayBuffer
+
+    plain = _high_model()
+    pooled = _high_model(PooledMapsReplayBuffer)
+    env = HighLevelEnv("wall-1", n_trajectories=6, grid_view="maps")
+    obs, _ = env.reset(seed=12)
+    rng = np.random.default_rng(1)
+    for _ in range(12):
+        action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+        nxt, reward, done, truncated, _ = env.step(action)
+        for model in (plain, pooled):
+            model.replay_buffer.add({k: v[None] for k, v in obs.items()}, {k: v[None] for k, v in nxt.items()},
+                                    action[None], np.array([reward]), np.array([done]), [{}])
+        obs = env.reset(seed=int(rng.integers(100)))[0] if done or truncated else nxt
+    assert pooled.replay_buffer.observations["grid"].nbytes == plain.replay_buffer.observations["grid"].nbytes
+    # a sample's stored views are the extractor's first layer of the raw ones
+    np.random.seed(0)
+    a = plain.replay_buffer.sample(6)
+    np.random.seed(0)
+    b = pooled.replay_buffer.sample(6)
+    raw = preprocess_obs(a.next_observations, plain.observation_space)["grid"]
+    assert th.equal(MeanPool2x2()(raw), b.next_observations["grid"])
+    ext = pooled.critic.features_extractor
+    assert th.equal(ext(pooled.preprocessed(b.observations), grid_pooled=True),
+                    ext(preprocess_obs(a.observations, plain.observation_space)))
+    from stable_baselines3.common.logger import configure
+
+    for model in (plain, pooled):
+        model.set_logger(configure(None, []))
+        np.random.seed(3)
+        th.manual_seed(3)
+        model._n_updates = 0
+        model.train(gradient_steps=4, batch_size=6)
+    assert _weights(plain).keys() == _weights(pooled).keys()
+    assert all(np.array_equal(_weights(plain)[k], _weights(pooled)[k]) for k in _weights(plain))
+    assert not np.array_equal(_weights(plain)["critic.qf0.0.weight"], _weights(_high_model())["critic.qf0.0.weight"])
+
+
+def test_a_pooled_buffer_needs_uint8_map_views_with_even_sides():
+    from gymnasium import spaces
+
+    from trajslam_bench.training.replay import PooledMapsReplayBuffer
+
+    action = spaces.Box(-1, 1, (2,))
+    for grid in (spaces.Box(0, 255, (1, 7, 8), np.uint8), spaces.Box(0, 1, (1, 8, 8), np.float32)):
+        with pytest.raises(ValueError, match="PooledMapsReplayBuffer needs a uint8"):
+            PooledMapsReplayBuffer(4, spaces.Dict({"grid": grid}), action)
+    with pytest.raises(ValueError, match="PooledMapsReplayBuffer needs a uint8"):
+        PooledMapsReplayBuffer(4, spaces.Dict({"lidar": spaces.Box(0, 1, (3,))}), action)

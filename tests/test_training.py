@@ -223,6 +223,15 @@ def test_a_high_level_agent_trains_on_a_mixture_of_scenarios(tmp_path):
     from trajslam_bench.agents.td3_policy import MeanPool2x2
 
     assert isinstance(policy.critic.features_extractor.grid[0], MeanPool2x2)
+    # its replay buffer held the views pooled (the same gradient steps: tests/test_prior_td3.py)
+    import pickle
+
+    from trajslam_bench.training.replay import PooledMapsReplayBuffer
+
+    state = latest_checkpoint(config.out)
+    with open(Path(state["_folder"]) / "replay_buffer.pkl", "rb") as f:
+        buffer = pickle.load(f)
+    assert isinstance(buffer, PooledMapsReplayBuffer) and buffer.observations["grid"].shape[-2:] == (36, 36)
     # the training episodes came from both members: the sequence's seeds, drawn as the mixture draws
     from trajslam_bench.world.scenarios import get_scenario
     mix = get_scenario("wall-1+maze")

@@ -112,7 +112,13 @@ class TrajSlamExtractor(BaseFeaturesExtractor):
     def _with_norm(p: th.Tensor) -> th.Tensor:
         return th.cat((p, th.linalg.vector_norm(p, dim=-1, keepdim=True)), -1)
 
-    def forward(self, obs: dict[str, th.Tensor]) -> th.Tensor:
+    def forward(self, obs: dict[str, th.Tensor], grid_pooled: bool = False) -> th.Tensor:
+        """The features of a preprocessed batch.
+
+        ``grid_pooled``: the grid entry is already scaled and 2 x 2 averaged (``grid_pool=2``),
+        as :class:`~trajslam_bench.training.replay.PooledMapsReplayBuffer` stores it, so the
+        first layer is skipped.
+        """
         state, mask = obs["state"], obs["mask"]
         pose = state[:, :3]
         b, m = mask.shape
@@ -135,7 +141,13 @@ class TrajSlamExtractor(BaseFeaturesExtractor):
                   self.lidar(obs["lidar"][:, None, :])]
         if self.has_grid:
             # the weights' dtype, not float32: evaluation runs a float64 copy (agents/inference.py)
-            parts.append(self.grid(obs["grid"].to(cast(nn.Linear, self.join[0]).weight.dtype)))
+            grid = obs["grid"].to(cast(nn.Linear, self.join[0]).weight.dtype)
+            if grid_pooled:
+                if not isinstance(self.grid[0], MeanPool2x2):
+                    raise ValueError("grid_pooled=True needs an extractor built with grid_pool=2")
+                parts.append(self.grid[1:](grid))
+            else:
+                parts.append(self.grid(grid))
         return self.join(th.cat(parts, -1))
 
 

@@ -132,6 +132,9 @@ class ActionPriorTD3(TD3):
         gradient, so the numbers are the same and a gradient step does less work.
         """
         shared = bool(getattr(self.policy, "critic_encoder", False))
+        if self._pooled_key() and not shared:
+            raise ValueError("a PooledMapsReplayBuffer needs the shared extractor (SharedEncoderTD3Policy with "
+                             "critic_encoder=True): only its gradient step reads pooled map views")
         if self.prior_weight == 0 and not shared:
             super().train(gradient_steps, batch_size)
             return
@@ -156,7 +159,7 @@ class ActionPriorTD3(TD3):
                 noise = replay_data.actions.clone().data.normal_(0, self.target_policy_noise)
                 noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
                 if shared:
-                    features = self.critic_target.features_extractor(next_observations)
+                    features = self.features(self.critic_target.features_extractor, next_observations)
                     next_actions = (self.actor_target.mu(features) + noise).clamp(-1, 1)
                     pair = th.cat([features, next_actions], dim=1)
                     next_q_values = th.cat([q(pair) for q in self.critic_target.q_networks], dim=1)
@@ -168,7 +171,8 @@ class ActionPriorTD3(TD3):
 
             if shared:
                 # ContinuousCritic.forward on the preprocessed batch (the critic owns its extractor)
-                pair = th.cat([self.critic.features_extractor(observations), replay_data.actions], dim=1)
+                pair = th.cat([self.features(self.critic.features_extractor, observations), replay_data.actions],
+                              dim=1)
                 current_q_values = tuple(q(pair) for q in self.critic.q_networks)
             else:
                 current_q_values = self.critic(replay_data.observations, replay_data.actions)
@@ -209,13 +213,27 @@ class ActionPriorTD3(TD3):
         space, normalize = self.policy.observation_space, self.policy.normalize_images
         if not isinstance(space, spaces.Dict) or not isinstance(observations, dict):
             return preprocess_obs(observations, space, normalize_images=normalize)
+        pooled = self._pooled_key()
         out = {}
         for key, value in observations.items():
-            if normalize and value.dtype == th.uint8 and is_image_space(space[key]):
+            if key == pooled:  # stored as the extractor's first layer makes it
+                out[key] = value
+            elif normalize and value.dtype == th.uint8 and is_image_space(space[key]):
                 out[key] = value.float().div_(255.0)
             else:
                 out[key] = preprocess_obs(value, space[key], normalize_images=normalize)
         return out
+
+    def _pooled_key(self) -> str | None:
+        """The entry the replay buffer stores pooled (:class:`PooledMapsReplayBuffer`), if any."""
+        from trajslam_bench.training.replay import PooledMapsReplayBuffer
+
+        buffer = self.replay_buffer
+        return buffer.pooled_key if isinstance(buffer, PooledMapsReplayBuffer) else None
+
+    def features(self, extractor: Any, observations: Any) -> th.Tensor:
+        """``extractor``'s features of a :meth:`preprocessed` batch (map views pooled where the buffer pooled them)."""
+        return extractor(observations, grid_pooled=True) if self._pooled_key() else extractor(observations)
 
     def _shared_actor_objective(self, observations: Any, target: th.Tensor) -> th.Tensor:
         """:meth:`actor_objective` (plain ``Q1`` without the prior) from one pass of the critic's extractor.
@@ -223,6 +241,6 @@ class ActionPriorTD3(TD3):
         ``observations`` are already :meth:`preprocessed`.
         """
         with th.no_grad():
-            features = self.critic.features_extractor(observations)
+            features = self.features(self.critic.features_extractor, observations)
         actions = self.actor.mu(features)
         return self._pulled(self.critic.q_networks[0](th.cat([features, actions], dim=1)), actions, target)

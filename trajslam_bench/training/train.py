@@ -60,8 +60,13 @@ def _make_model(config: TrainConfig, venv: Any, out: Path) -> Any:
 
     from trajslam_bench.agents.td3_policy import SharedEncoderTD3Policy, default_policy_kwargs
     from trajslam_bench.training.prior_td3 import ActionPriorTD3
+    from trajslam_bench.training.replay import PooledMapsReplayBuffer
 
     d = venv.action_space.shape[0]
+    grid = getattr(venv.observation_space, "spaces", {}).get("grid")
+    pooled = config.critic_encoder and config.grid_pool == 2 and grid is not None
+    # the suite's own gradient step reads pooled views (ActionPriorTD3.features); SB3's would not
+    buffer: dict[str, Any] = {"replay_buffer_class": PooledMapsReplayBuffer} if pooled else {}
     return ActionPriorTD3(
         SharedEncoderTD3Policy, venv, action_prior=config.action_prior, prior_action=config.prior_action,
         action_prior_steps=config.action_prior_steps, overlap=config.overlap,
@@ -74,7 +79,7 @@ def _make_model(config: TrainConfig, venv: Any, out: Path) -> Any:
         target_noise_clip=config.noise_clip,
         policy_kwargs=default_policy_kwargs(config.level, config.features_dim, config.net_arch, config.critic_encoder,
                                             config.grid_pool),
-        tensorboard_log=str(out / "tensorboard"), seed=config.seed, device="cpu", verbose=0)
+        tensorboard_log=str(out / "tensorboard"), seed=config.seed, device="cpu", verbose=0, **buffer)
 
 
 def _check_resume(config: TrainConfig, out: Path, resume: bool) -> dict | None:
