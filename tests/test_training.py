@@ -120,7 +120,11 @@ def test_resume_continues_the_step_count_the_logs_and_the_episode_sequence(tmp_p
     assert after[: len(rows)] == rows and len(after) > len(rows)
     idx = [int(r.split(",")[3]) for r in after]
     assert len(set(idx)) == len(idx)  # no episode of the sequence is played twice
-    assert json.loads((Path(cfg.out) / "manifest.json").read_text())["steps"] == 10
+    manifest = json.loads((Path(cfg.out) / "manifest.json").read_text())
+    assert manifest["steps"] == 10
+    # each session of the run: where it started and from which code
+    assert [s["from_step"] for s in manifest["sessions"]] == [0, 6]
+    assert all(s["commit"] == manifest["commit"] and s["started"] for s in manifest["sessions"])
 
 
 @pytest.mark.slow  # runs episodes in worker processes or trains

@@ -68,6 +68,9 @@ class TrainingMonitor(BaseCallback):
         self.best_model: dict | None = st.get("best_model")  # step and score of best_model.zip
         self.metric = LEVEL_METRIC[config.level]
         self.commit: str | None = st.get("commit")
+        # one entry per train() call of the run: where it started, from which code (older checkpoints: the first)
+        self.sessions: list[dict] = list(st.get("sessions") or (
+            [{"from_step": 0, "commit": self.commit, "started": None}] if st else []))
         self.stopped_by: str | None = None
         self.returns: list[float] = []
         self.acc = [self._fresh() for _ in range(n)]
@@ -196,7 +199,7 @@ class TrainingMonitor(BaseCallback):
                 "eval_rows": self.n_evals, "next_episode": [c + n for c in self.current],
                 "wall_time_s": round(self.wall(), 3), "timing": self.timing, "last_eval_step": self.last_eval,
                 "last_eval_score": self.last_score, "best_model": self.best_model, "config": self.config.as_dict(),
-                "commit": self.commit,
+                "commit": self.commit, "sessions": self.sessions,
                 "saved": utc_now()}
 
     def checkpoint(self, model: Any) -> Path:

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from trajslam_bench.training.checkpoints import CHECKPOINTS, LATEST, TrainingError, latest_checkpoint
+from trajslam_bench.training.checkpoints import CHECKPOINTS, LATEST, TrainingError, latest_checkpoint, utc_now
 from trajslam_bench.training.config import TrainConfig
 from trajslam_bench.training.curves import plot_learning_curve
 from trajslam_bench.training.evaluation import evaluate_policy
@@ -140,6 +140,8 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
     monitor = TrainingMonitor(config, out, state, eval_env, progress)
     if state is None:
         monitor.commit = git_commit()
+    monitor.sessions.append({"from_step": int(state["num_timesteps"]) if state else 0, "commit": git_commit(),
+                             "started": utc_now()})
     previous = _terminate_as_interrupt()
     try:
         if state is not None:
