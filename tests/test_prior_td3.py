@@ -181,6 +181,9 @@ def test_a_buffer_of_pooled_map_views_gives_the_gradient_steps_of_the_plain_buff
     b = pooled.replay_buffer.sample(6)
     raw = preprocess_obs(a.next_observations, plain.observation_space)["grid"]
     assert th.equal(MeanPool2x2()(raw), b.next_observations["grid"])
+    stored = pooled.replay_buffer.next_observations["grid"].copy()
+    b.next_observations["grid"].add_(1.0)  # a sample is the batch's own memory, not the buffer's
+    assert np.array_equal(stored, pooled.replay_buffer.next_observations["grid"])
     ext = pooled.critic.features_extractor
     assert th.equal(ext(pooled.preprocessed(b.observations), grid_pooled=True),
                     ext(preprocess_obs(a.observations, plain.observation_space)))

@@ -70,3 +70,12 @@ class PooledMapsReplayBuffer(DictReplayBuffer):
             action: np.ndarray, reward: np.ndarray, done: np.ndarray, infos: list[dict[str, Any]]) -> None:
         """``DictReplayBuffer.add`` with the map views pooled first."""
         super().add(self._pooled(obs), self._pooled(next_obs), action, reward, done, infos)
+
+    def to_torch(self, array: np.ndarray, copy: bool = True) -> th.Tensor:
+        """The samples' arrays as tensors without the parent's second copy.
+
+        ``_get_samples`` hands this only arrays it has just made (fancy-indexed copies and
+        the results of arithmetic on them), never a view of the stored transitions.
+        """
+        return th.as_tensor(array, device=self.device)
+
