@@ -28,8 +28,9 @@ from trajslam_bench.training.evaluation import (HIGHER_IS_BETTER, INFO_KEYS, LEV
 __all__ = ["TrainingMonitor", "BEST_MODEL"]
 
 BEST_MODEL = "best_model.zip"
-KEPT_MODELS = "models"  # --keep-models: every checkpoint's model.zip, as step-N.zip
 """The model of the run's best held-out evaluation so far, beside ``model.zip``."""
+KEPT_MODELS = "models"
+"""The folder of ``--keep-models``: every checkpoint's ``model.zip``, as ``step-N.zip``."""
 
 
 class TrainingMonitor(BaseCallback):

@@ -78,4 +78,3 @@ class PooledMapsReplayBuffer(DictReplayBuffer):
         the results of arithmetic on them), never a view of the stored transitions.
         """
         return th.as_tensor(array, device=self.device)
-

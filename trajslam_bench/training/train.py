@@ -138,9 +138,10 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
         venv = overlapped = OverlappedVecEnv(venv)
     eval_env = level_env(config.level, options)
     monitor = TrainingMonitor(config, out, state, eval_env, progress)
+    commit = git_commit()
     if state is None:
-        monitor.commit = git_commit()
-    monitor.sessions.append({"from_step": int(state["num_timesteps"]) if state else 0, "commit": git_commit(),
+        monitor.commit = commit
+    monitor.sessions.append({"from_step": int(state["num_timesteps"]) if state else 0, "commit": commit,
                              "started": utc_now()})
     previous = _terminate_as_interrupt()
     try:
